@@ -9,3 +9,6 @@
 //! attitude + thrust setpoint; the shell owns sockets, clocks and files.
 //! The module list and the data flow are documented in `docs/interfaces.md`
 //! and kept current below as modules land.
+
+pub mod change_detect;
+pub mod mass;

@@ -1,0 +1,1002 @@
+//! Online mass / hover-thrust estimator for the vertical dynamics.
+//!
+//! The outer loop needs the vehicle's mass in (12) (`u_f = m_hat |u_c + g e3 + ..|`):
+//! with a wrong mass the gravity bias makes the vehicle sag and breaks the
+//! z-axis regression (paper-notes finding 5). Under the linear thrust model
+//! of the contract,
+//!
+//! ```text
+//! thrust_n = thrust_norm * m_nominal * g / hover_thrust_nominal
+//! ```
+//!
+//! so the thrust per unit mass is `g * thrust_norm / hover_thrust` with
+//! `hover_thrust = hover_thrust_nominal * m / m_nominal` the normalised thrust
+//! that holds the *actual* mass. Estimating the mass is estimating the hover
+//! thrust.
+//!
+//! # Filter
+//!
+//! A scalar Kalman filter on the **inverse** hover thrust `x = 1 / hover_thrust`
+//! (random walk), in which the measurement is exactly linear (no EKF
+//! linearisation, unlike PX4's `mc_hover_thrust_estimator`, which is the anchor):
+//!
+//! * IMU (preferred): the specific force projected onto the thrust axis
+//!   `n = R(q) (-e_z)`, i.e. `y = -f_z(FRD) + c_drag (n . v_ned)`, measures
+//!   `y = g * T_motor * x`, whatever the tilt. (Projecting on the vertical
+//!   instead would scale the signal by `cos(tilt)` and mix in horizontal drag.)
+//! * Velocity fallback (no specific force): the vertical velocity increment
+//!   over a short window, `y = dv_up/dt + g + c_drag v_up`, measures
+//!   `y = g * mean(cos(tilt) * T_motor) * x`.
+//!
+//! `T_motor` is the commanded thrust passed through a first-order motor lag
+//! model (exact zero-order-hold discretisation), so commanded thrust and
+//! measured acceleration are aligned in time.
+//!
+//! Beyond the anchor: adaptive measurement noise per source (innovation
+//! variance, clipped so that a step cannot inflate it), a sigma gate on
+//! outliers, and a two-sided CUSUM (log-likelihood ratio for a relative
+//! hover-thrust step of `step_min_rel`) on the innovations. When it fires,
+//! the change time is taken where the CUSUM last left zero and the state is
+//! re-estimated by least squares on the samples since then (kept in a short
+//! buffer), so re-convergence uses all post-step data instead of waiting for
+//! an inflated covariance to shrink. Nothing is estimated on the ground; on
+//! take-off the covariance is re-opened (payload changes happen on the ground).
+//!
+//! Pure and clock-free: time is the `time_us` argument.
+
+use std::collections::VecDeque;
+
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+/// A configuration value is out of its valid range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("controller.mass_estimator.{key}: {reason}")]
+pub struct MassConfigError {
+    /// The offending key (relative to `controller.mass_estimator`).
+    pub key: &'static str,
+    /// Why it is refused.
+    pub reason: String,
+}
+
+/// Tuning of the mass estimator (`controller.mass_estimator` in the config).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MassEstimatorConfig {
+    /// Run the estimator. When false the nominal mass is reported unchanged.
+    pub enabled: bool,
+    /// Prior standard deviation of the hover thrust (normalised thrust, 0..1),
+    /// also used to re-open the covariance on take-off.
+    pub hover_thrust_prior_std: f64,
+    /// Random-walk process noise of the hover thrust (normalised thrust per
+    /// sqrt(second)): how fast battery sag etc. may move it between steps.
+    pub hover_thrust_process_noise: f64,
+    /// Initial standard deviation of the IMU acceleration measurement (m/s^2).
+    pub accel_noise_std_mps2: f64,
+    /// Lower bound of the adapted measurement noise (m/s^2).
+    pub accel_noise_min_mps2: f64,
+    /// Upper bound of the adapted measurement noise (m/s^2).
+    pub accel_noise_max_mps2: f64,
+    /// Time constant of the measurement-noise adaptation (s); 0 disables it.
+    pub noise_adapt_time_s: f64,
+    /// Samples whose innovation exceeds this many standard deviations do not
+    /// update the state (they still feed the step detector, clipped).
+    pub gate_sigma: f64,
+    /// Smallest relative hover-thrust (= mass) step the CUSUM is tuned for
+    /// (dimensionless, e.g. 0.1 = 10 %).
+    pub step_min_rel: f64,
+    /// CUSUM alarm threshold (log-likelihood ratio, dimensionless). Larger
+    /// means fewer false re-convergences and a slower reaction.
+    pub step_threshold: f64,
+    /// Longest history used to re-estimate after a step (s).
+    pub step_lookback_s: f64,
+    /// First-order motor time constant between commanded and produced thrust (s);
+    /// 0 = thrust follows the command instantly.
+    pub motor_time_constant_s: f64,
+    /// Linear drag along the thrust axis / vertical, as acceleration per
+    /// velocity (1/s); 0 = ignore drag.
+    pub drag_per_s: f64,
+    /// Below this commanded thrust (normalised) the motors may be saturated
+    /// low: samples are skipped.
+    pub thrust_min_norm: f64,
+    /// Above this commanded thrust (normalised) the motors may be saturated
+    /// high: samples are skipped.
+    pub thrust_max_norm: f64,
+    /// Samples at a larger tilt (deg) are skipped.
+    pub max_tilt_deg: f64,
+    /// Window of the velocity-difference fallback (s).
+    pub velocity_window_s: f64,
+    /// A gap between updates longer than this (s) restarts the timing state.
+    pub max_dt_s: f64,
+    /// Lower bound of the estimated mass as a fraction of the nominal mass.
+    pub mass_ratio_min: f64,
+    /// Upper bound of the estimated mass as a fraction of the nominal mass.
+    pub mass_ratio_max: f64,
+    /// Re-open the covariance (to `hover_thrust_prior_std`) on every take-off.
+    pub reset_on_takeoff: bool,
+}
+
+impl Default for MassEstimatorConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            hover_thrust_prior_std: 0.1,
+            hover_thrust_process_noise: 0.0005,
+            accel_noise_std_mps2: 1.0,
+            accel_noise_min_mps2: 0.05,
+            accel_noise_max_mps2: 5.0,
+            noise_adapt_time_s: 5.0,
+            gate_sigma: 3.0,
+            step_min_rel: 0.1,
+            step_threshold: 20.0,
+            step_lookback_s: 3.0,
+            motor_time_constant_s: 0.05,
+            drag_per_s: 0.0,
+            thrust_min_norm: 0.05,
+            thrust_max_norm: 0.95,
+            max_tilt_deg: 45.0,
+            velocity_window_s: 0.1,
+            max_dt_s: 0.25,
+            mass_ratio_min: 0.5,
+            mass_ratio_max: 2.0,
+            reset_on_takeoff: true,
+        }
+    }
+}
+
+fn check(ok: bool, key: &'static str, reason: impl Into<String>) -> Result<(), MassConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(MassConfigError {
+            key,
+            reason: reason.into(),
+        })
+    }
+}
+
+fn pos(v: f64) -> bool {
+    v.is_finite() && v > 0.0
+}
+
+fn nonneg(v: f64) -> bool {
+    v.is_finite() && v >= 0.0
+}
+
+impl MassEstimatorConfig {
+    /// Refuse values that would make the filter meaningless, naming the key.
+    pub fn validate(&self) -> Result<(), MassConfigError> {
+        check(
+            pos(self.hover_thrust_prior_std) && self.hover_thrust_prior_std < 1.0,
+            "hover_thrust_prior_std",
+            format!("must be in (0, 1), got {}", self.hover_thrust_prior_std),
+        )?;
+        check(
+            nonneg(self.hover_thrust_process_noise),
+            "hover_thrust_process_noise",
+            format!("must be >= 0, got {}", self.hover_thrust_process_noise),
+        )?;
+        check(
+            pos(self.accel_noise_min_mps2),
+            "accel_noise_min_mps2",
+            format!("must be > 0, got {}", self.accel_noise_min_mps2),
+        )?;
+        check(
+            pos(self.accel_noise_max_mps2)
+                && self.accel_noise_max_mps2 >= self.accel_noise_min_mps2,
+            "accel_noise_max_mps2",
+            format!(
+                "must be finite and >= accel_noise_min_mps2 ({}), got {}",
+                self.accel_noise_min_mps2, self.accel_noise_max_mps2
+            ),
+        )?;
+        check(
+            self.accel_noise_std_mps2 >= self.accel_noise_min_mps2
+                && self.accel_noise_std_mps2 <= self.accel_noise_max_mps2,
+            "accel_noise_std_mps2",
+            format!(
+                "must lie in [accel_noise_min_mps2, accel_noise_max_mps2] = [{}, {}], got {}",
+                self.accel_noise_min_mps2, self.accel_noise_max_mps2, self.accel_noise_std_mps2
+            ),
+        )?;
+        check(
+            nonneg(self.noise_adapt_time_s),
+            "noise_adapt_time_s",
+            format!("must be >= 0, got {}", self.noise_adapt_time_s),
+        )?;
+        check(
+            self.gate_sigma.is_finite() && self.gate_sigma >= 1.0,
+            "gate_sigma",
+            format!("must be >= 1, got {}", self.gate_sigma),
+        )?;
+        check(
+            pos(self.step_min_rel) && self.step_min_rel < 0.5,
+            "step_min_rel",
+            format!("must be in (0, 0.5), got {}", self.step_min_rel),
+        )?;
+        check(
+            pos(self.step_threshold),
+            "step_threshold",
+            format!("must be > 0, got {}", self.step_threshold),
+        )?;
+        check(
+            pos(self.step_lookback_s) && self.step_lookback_s <= 30.0,
+            "step_lookback_s",
+            format!("must be in (0, 30], got {}", self.step_lookback_s),
+        )?;
+        check(
+            nonneg(self.motor_time_constant_s) && self.motor_time_constant_s < 1.0,
+            "motor_time_constant_s",
+            format!("must be in [0, 1), got {}", self.motor_time_constant_s),
+        )?;
+        check(
+            nonneg(self.drag_per_s),
+            "drag_per_s",
+            format!("must be >= 0, got {}", self.drag_per_s),
+        )?;
+        check(
+            nonneg(self.thrust_min_norm) && self.thrust_min_norm < 1.0,
+            "thrust_min_norm",
+            format!("must be in [0, 1), got {}", self.thrust_min_norm),
+        )?;
+        check(
+            self.thrust_max_norm.is_finite()
+                && self.thrust_max_norm > self.thrust_min_norm
+                && self.thrust_max_norm <= 1.0,
+            "thrust_max_norm",
+            format!(
+                "must be in (thrust_min_norm = {}, 1], got {}",
+                self.thrust_min_norm, self.thrust_max_norm
+            ),
+        )?;
+        check(
+            pos(self.max_tilt_deg) && self.max_tilt_deg < 90.0,
+            "max_tilt_deg",
+            format!("must be in (0, 90), got {}", self.max_tilt_deg),
+        )?;
+        check(
+            pos(self.velocity_window_s) && self.velocity_window_s <= 2.0,
+            "velocity_window_s",
+            format!("must be in (0, 2], got {}", self.velocity_window_s),
+        )?;
+        check(
+            pos(self.max_dt_s),
+            "max_dt_s",
+            format!("must be > 0, got {}", self.max_dt_s),
+        )?;
+        check(
+            pos(self.mass_ratio_min) && self.mass_ratio_min < 1.0,
+            "mass_ratio_min",
+            format!("must be in (0, 1), got {}", self.mass_ratio_min),
+        )?;
+        check(
+            self.mass_ratio_max.is_finite() && self.mass_ratio_max > 1.0,
+            "mass_ratio_max",
+            format!("must be > 1, got {}", self.mass_ratio_max),
+        )?;
+        Ok(())
+    }
+}
+
+/// Bad arguments to [`MassEstimator::new`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MassEstimatorError {
+    /// The configuration failed [`MassEstimatorConfig::validate`].
+    #[error(transparent)]
+    Config(#[from] MassConfigError),
+    /// A physical parameter is out of range.
+    #[error("mass estimator: {name} must be {expected}, got {value}")]
+    Parameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The valid range.
+        expected: &'static str,
+        /// The value given.
+        value: f64,
+    },
+}
+
+/// Why a sample did not update the estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SkipReason {
+    /// The estimator is disabled in the configuration.
+    Disabled,
+    /// On the ground: nothing is estimated.
+    NotAirborne,
+    /// An input was NaN or infinite (the sample is dropped and counted).
+    NonFinite,
+    /// First sample, time going backwards, or a gap longer than `max_dt_s`.
+    TimeGap,
+    /// Tilt above `max_tilt_deg`.
+    Tilt,
+    /// Commanded thrust outside `[thrust_min_norm, thrust_max_norm]`.
+    ThrustSaturated,
+    /// Velocity fallback: the difference window is still filling.
+    Accumulating,
+}
+
+/// What happened to a sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "status", content = "reason")]
+pub enum SampleStatus {
+    /// The sample updated the estimate.
+    Used,
+    /// The innovation exceeded `gate_sigma`: rejected as an outlier (it still
+    /// fed the step detector).
+    Gated,
+    /// No measurement update this time.
+    Skipped(SkipReason),
+}
+
+/// Which measurement produced the innovation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MeasurementSource {
+    /// IMU specific force along the thrust axis.
+    Imu,
+    /// Differentiated vertical velocity.
+    Velocity,
+}
+
+/// Result of one [`MassEstimator::update`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MassUpdate {
+    /// Vehicle time of the sample (us).
+    pub time_us: u64,
+    /// Estimated mass (kg), to use in (12).
+    pub mass_kg: f64,
+    /// One-sigma uncertainty of `mass_kg` (kg).
+    pub std_kg: f64,
+    /// Estimated hover thrust for the actual mass (normalised, 0..1).
+    pub hover_thrust_norm: f64,
+    /// One-sigma uncertainty of `hover_thrust_norm`.
+    pub hover_thrust_std: f64,
+    /// Measurement innovation (m/s^2); 0 when no measurement was formed.
+    pub innovation_mps2: f64,
+    /// Innovation normalised by its predicted standard deviation (signed,
+    /// dimensionless); 0 when no measurement was formed.
+    pub innovation_test: f64,
+    /// The adapted measurement noise of the source used (m/s^2).
+    pub accel_noise_std_mps2: f64,
+    /// CUSUM statistic for a mass increase (log-likelihood ratio).
+    pub cusum_increase: f64,
+    /// CUSUM statistic for a mass decrease (log-likelihood ratio).
+    pub cusum_decrease: f64,
+    /// A step was detected on this sample and the estimate was re-initialised.
+    pub step_detected: bool,
+    /// Measurement source of this sample, if one was formed.
+    pub source: Option<MeasurementSource>,
+    /// What happened to the sample.
+    pub status: SampleStatus,
+}
+
+/// Counters for diagnostics (telemetry, tests).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MassEstimatorStats {
+    /// Samples that updated the state.
+    pub used: u64,
+    /// Samples rejected by the gate.
+    pub gated: u64,
+    /// Samples with non-finite inputs (dropped).
+    pub non_finite: u64,
+    /// Steps detected (re-initialisations).
+    pub steps: u64,
+    /// CUSUM alarms whose re-estimate was within `step_min_rel / 2` of the
+    /// current estimate (no re-initialisation).
+    pub steps_rejected: u64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct Sample {
+    time_us: u64,
+    h: f64,
+    y: f64,
+    r: f64,
+}
+
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+struct VelocityWindow {
+    v_up_start_mps: f64,
+    dt_s: f64,
+    h_int: f64,
+    v_up_int: f64,
+}
+
+/// Online mass / hover-thrust estimator. Serde so that a checkpoint keeps it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MassEstimator {
+    cfg: MassEstimatorConfig,
+    nominal_mass_kg: f64,
+    nominal_hover_thrust_norm: f64,
+    gravity_mps2: f64,
+    /// State: inverse hover thrust.
+    x: f64,
+    /// Its variance.
+    p: f64,
+    /// Adapted measurement variance, IMU source ((m/s^2)^2).
+    r_imu: f64,
+    /// Adapted measurement variance, velocity source ((m/s^2)^2).
+    r_vel: f64,
+    last_time_us: Option<u64>,
+    motor_thrust_norm: Option<f64>,
+    was_airborne: bool,
+    ever_used: bool,
+    vel_window: Option<VelocityWindow>,
+    cusum_inc: f64,
+    cusum_dec: f64,
+    /// Time of the last sample at which each CUSUM was zero.
+    cusum_inc_zero_us: u64,
+    cusum_dec_zero_us: u64,
+    history: VecDeque<Sample>,
+    stats: MassEstimatorStats,
+    last: MassUpdate,
+}
+
+impl MassEstimator {
+    /// A new estimator whose prior is the nominal mass.
+    ///
+    /// `hover_thrust_norm` is the normalised thrust that holds `nominal_mass_kg`
+    /// (PX4's `MPC_THR_HOVER`), `gravity_mps2` the local gravity.
+    pub fn new(
+        cfg: &MassEstimatorConfig,
+        nominal_mass_kg: f64,
+        hover_thrust_norm: f64,
+        gravity_mps2: f64,
+    ) -> Result<Self, MassEstimatorError> {
+        cfg.validate()?;
+        let param = |name, expected, value: f64, ok: bool| {
+            if ok && value.is_finite() {
+                Ok(())
+            } else {
+                Err(MassEstimatorError::Parameter {
+                    name,
+                    expected,
+                    value,
+                })
+            }
+        };
+        param(
+            "nominal_mass_kg",
+            "> 0",
+            nominal_mass_kg,
+            nominal_mass_kg > 0.0,
+        )?;
+        param(
+            "hover_thrust_norm",
+            "in (0, 1)",
+            hover_thrust_norm,
+            hover_thrust_norm > 0.0 && hover_thrust_norm < 1.0,
+        )?;
+        param("gravity_mps2", "> 0", gravity_mps2, gravity_mps2 > 0.0)?;
+        let mut est = Self {
+            cfg: cfg.clone(),
+            nominal_mass_kg,
+            nominal_hover_thrust_norm: hover_thrust_norm,
+            gravity_mps2,
+            x: 1.0 / hover_thrust_norm,
+            p: 0.0,
+            r_imu: cfg.accel_noise_std_mps2.powi(2),
+            r_vel: cfg.accel_noise_std_mps2.powi(2),
+            last_time_us: None,
+            motor_thrust_norm: None,
+            was_airborne: false,
+            ever_used: false,
+            vel_window: None,
+            cusum_inc: 0.0,
+            cusum_dec: 0.0,
+            cusum_inc_zero_us: 0,
+            cusum_dec_zero_us: 0,
+            history: VecDeque::new(),
+            stats: MassEstimatorStats::default(),
+            last: MassUpdate {
+                time_us: 0,
+                mass_kg: nominal_mass_kg,
+                std_kg: 0.0,
+                hover_thrust_norm,
+                hover_thrust_std: 0.0,
+                innovation_mps2: 0.0,
+                innovation_test: 0.0,
+                accel_noise_std_mps2: cfg.accel_noise_std_mps2,
+                cusum_increase: 0.0,
+                cusum_decrease: 0.0,
+                step_detected: false,
+                source: None,
+                status: SampleStatus::Skipped(SkipReason::NotAirborne),
+            },
+        };
+        est.p = est.prior_var_x();
+        est.last = est.report(0, None, 0.0, 0.0, false, est.last.status);
+        Ok(est)
+    }
+
+    /// The nominal (configured) mass (kg).
+    pub fn nominal_mass_kg(&self) -> f64 {
+        self.nominal_mass_kg
+    }
+
+    /// The hover thrust that holds the nominal mass (normalised).
+    pub fn nominal_hover_thrust_norm(&self) -> f64 {
+        self.nominal_hover_thrust_norm
+    }
+
+    /// The latest result (also before the first update).
+    pub fn last(&self) -> &MassUpdate {
+        &self.last
+    }
+
+    /// Diagnostic counters.
+    pub fn stats(&self) -> MassEstimatorStats {
+        self.stats
+    }
+
+    /// The vehicle reported its hover thrust for the nominal mass (e.g.
+    /// `MPC_THR_HOVER`). Changes the thrust model; before the first used
+    /// sample it also moves the prior there. Out-of-range values are ignored
+    /// (returns false).
+    pub fn set_nominal_hover_thrust_norm(&mut self, hover_thrust_norm: f64) -> bool {
+        if !(hover_thrust_norm.is_finite() && hover_thrust_norm > 0.0 && hover_thrust_norm < 1.0) {
+            return false;
+        }
+        if !self.ever_used {
+            self.nominal_hover_thrust_norm = hover_thrust_norm;
+            self.x = 1.0 / hover_thrust_norm;
+            self.p = self.prior_var_x();
+        } else {
+            // The state is the physical hover thrust: keep it, only the mass
+            // conversion (hover thrust of the nominal mass) changes.
+            self.nominal_hover_thrust_norm = hover_thrust_norm;
+            self.x = self.x.clamp(self.x_min(), self.x_max());
+        }
+        self.last = self.report(self.last.time_us, None, 0.0, 0.0, false, self.last.status);
+        true
+    }
+
+    fn prior_var_x(&self) -> f64 {
+        // x = 1/T: sigma_x = sigma_T / T^2.
+        let t = 1.0 / self.x;
+        (self.cfg.hover_thrust_prior_std / (t * t)).powi(2)
+    }
+
+    fn ht_bounds(&self) -> (f64, f64) {
+        let lo = (self.nominal_hover_thrust_norm * self.cfg.mass_ratio_min).max(1e-3);
+        let hi = (self.nominal_hover_thrust_norm * self.cfg.mass_ratio_max)
+            .min(self.cfg.thrust_max_norm);
+        (lo, hi.max(lo))
+    }
+
+    fn x_min(&self) -> f64 {
+        1.0 / self.ht_bounds().1
+    }
+
+    fn x_max(&self) -> f64 {
+        1.0 / self.ht_bounds().0
+    }
+
+    fn report(
+        &self,
+        time_us: u64,
+        source: Option<MeasurementSource>,
+        innovation_mps2: f64,
+        innovation_test: f64,
+        step_detected: bool,
+        status: SampleStatus,
+    ) -> MassUpdate {
+        let ht = 1.0 / self.x;
+        let ht_std = self.p.max(0.0).sqrt() * ht * ht;
+        let scale = self.nominal_mass_kg / self.nominal_hover_thrust_norm;
+        let r = match source {
+            Some(MeasurementSource::Velocity) => self.r_vel,
+            _ => self.r_imu,
+        };
+        MassUpdate {
+            time_us,
+            mass_kg: ht * scale,
+            std_kg: ht_std * scale,
+            hover_thrust_norm: ht,
+            hover_thrust_std: ht_std,
+            innovation_mps2,
+            innovation_test,
+            accel_noise_std_mps2: r.sqrt(),
+            cusum_increase: self.cusum_inc,
+            cusum_decrease: self.cusum_dec,
+            step_detected,
+            source,
+            status,
+        }
+    }
+
+    fn skip(&mut self, time_us: u64, reason: SkipReason) -> MassUpdate {
+        self.last = self.report(
+            time_us,
+            None,
+            0.0,
+            0.0,
+            false,
+            SampleStatus::Skipped(reason),
+        );
+        self.last
+    }
+
+    fn reset_detector(&mut self, time_us: u64) {
+        self.cusum_inc = 0.0;
+        self.cusum_dec = 0.0;
+        self.cusum_inc_zero_us = time_us;
+        self.cusum_dec_zero_us = time_us;
+        self.history.clear();
+    }
+
+    /// One state update; call once per vehicle state.
+    ///
+    /// * `time_us`: vehicle time of the state (us, monotonic).
+    /// * `thrust_norm_applied`: the normalised collective thrust the vehicle
+    ///   has been commanded since the previous update (the last setpoint
+    ///   sent, held until now).
+    /// * `q_ned_frd`: attitude, FRD body -> NED.
+    /// * `specific_force_frd_mps2`: IMU specific force in FRD (m/s^2; about
+    ///   (0, 0, -g) in hover), or `None` to use the velocity fallback.
+    /// * `vel_ned_mps`: velocity in NED (m/s).
+    /// * `airborne`: false on the ground (nothing is estimated then).
+    pub fn update(
+        &mut self,
+        time_us: u64,
+        thrust_norm_applied: f64,
+        q_ned_frd: UnitQuaternion<f64>,
+        specific_force_frd_mps2: Option<Vector3<f64>>,
+        vel_ned_mps: Vector3<f64>,
+        airborne: bool,
+    ) -> MassUpdate {
+        if !self.cfg.enabled {
+            return self.skip(time_us, SkipReason::Disabled);
+        }
+        let sf_ok = specific_force_frd_mps2.is_none_or(|f| f.iter().all(|c| c.is_finite()));
+        let q_ok = q_ned_frd.coords.iter().all(|c| c.is_finite());
+        if !(thrust_norm_applied.is_finite()
+            && sf_ok
+            && q_ok
+            && vel_ned_mps.iter().all(|c| c.is_finite()))
+        {
+            self.stats.non_finite += 1;
+            // Drop the sample, keep timing: the next good sample sees a longer dt.
+            return self.skip(time_us, SkipReason::NonFinite);
+        }
+
+        // Timing and the motor-lag model of the thrust actually produced.
+        let dt_s = match self.last_time_us {
+            Some(t0) if time_us > t0 => (time_us - t0) as f64 * 1e-6,
+            _ => f64::INFINITY,
+        };
+        self.last_time_us = Some(time_us);
+        if !(dt_s <= self.cfg.max_dt_s) {
+            self.motor_thrust_norm = Some(thrust_norm_applied);
+            self.vel_window = None;
+            self.was_airborne = airborne;
+            return self.skip(time_us, SkipReason::TimeGap);
+        }
+        let tau = self.cfg.motor_time_constant_s;
+        let prev = self.motor_thrust_norm.unwrap_or(thrust_norm_applied);
+        let (motor_now, motor_avg) = if tau > 0.0 {
+            let a = (-dt_s / tau).exp();
+            let now = thrust_norm_applied + (prev - thrust_norm_applied) * a;
+            let avg = thrust_norm_applied + (prev - thrust_norm_applied) * tau / dt_s * (1.0 - a);
+            (now, avg)
+        } else {
+            (thrust_norm_applied, thrust_norm_applied)
+        };
+        self.motor_thrust_norm = Some(motor_now);
+
+        // Random walk of the hover thrust, mapped to x = 1/T (sigma_x = sigma_T x^2).
+        let q_x = (self.cfg.hover_thrust_process_noise * self.x * self.x).powi(2);
+        self.p += q_x * dt_s;
+
+        if !airborne {
+            self.was_airborne = false;
+            self.vel_window = None;
+            self.reset_detector(time_us);
+            return self.skip(time_us, SkipReason::NotAirborne);
+        }
+        if !self.was_airborne {
+            self.was_airborne = true;
+            if self.cfg.reset_on_takeoff {
+                self.p = self.p.max(self.prior_var_x());
+            }
+            self.reset_detector(time_us);
+        }
+
+        let thrust_axis_ned = q_ned_frd.transform_vector(&(-Vector3::z()));
+        // Up component of the thrust axis = cos(tilt).
+        let cos_tilt = -thrust_axis_ned.z;
+        if cos_tilt < self.cfg.max_tilt_deg.to_radians().cos() {
+            self.vel_window = None;
+            return self.skip(time_us, SkipReason::Tilt);
+        }
+        if thrust_norm_applied < self.cfg.thrust_min_norm
+            || thrust_norm_applied > self.cfg.thrust_max_norm
+        {
+            self.vel_window = None;
+            return self.skip(time_us, SkipReason::ThrustSaturated);
+        }
+
+        let g = self.gravity_mps2;
+        let c = self.cfg.drag_per_s;
+        let v_up = -vel_ned_mps.z;
+        let (source, h, y) = match specific_force_frd_mps2 {
+            Some(f_frd) => {
+                self.vel_window = None;
+                let v_axis = thrust_axis_ned.dot(&vel_ned_mps);
+                (MeasurementSource::Imu, g * motor_now, -f_frd.z + c * v_axis)
+            }
+            None => {
+                let Some(w) = self.vel_window.as_mut() else {
+                    // This sample starts the window; integrate from here on.
+                    self.vel_window = Some(VelocityWindow {
+                        v_up_start_mps: v_up,
+                        dt_s: 0.0,
+                        h_int: 0.0,
+                        v_up_int: 0.0,
+                    });
+                    return self.skip(time_us, SkipReason::Accumulating);
+                };
+                w.dt_s += dt_s;
+                w.h_int += g * cos_tilt * motor_avg * dt_s;
+                w.v_up_int += v_up * dt_s;
+                if w.dt_s + 1e-9 < self.cfg.velocity_window_s {
+                    return self.skip(time_us, SkipReason::Accumulating);
+                }
+                let y = (v_up - w.v_up_start_mps) / w.dt_s + g + c * w.v_up_int / w.dt_s;
+                let h = w.h_int / w.dt_s;
+                *w = VelocityWindow {
+                    v_up_start_mps: v_up,
+                    dt_s: 0.0,
+                    h_int: 0.0,
+                    v_up_int: 0.0,
+                };
+                (MeasurementSource::Velocity, h, y)
+            }
+        };
+        self.measurement_update(time_us, dt_s, source, h, y)
+    }
+
+    fn measurement_update(
+        &mut self,
+        time_us: u64,
+        dt_s: f64,
+        source: MeasurementSource,
+        h: f64,
+        y: f64,
+    ) -> MassUpdate {
+        let r = match source {
+            MeasurementSource::Imu => self.r_imu,
+            MeasurementSource::Velocity => self.r_vel,
+        };
+        let nu = y - h * self.x;
+        let s = h * h * self.p + r;
+        let z = nu / s.sqrt();
+
+        // Two-sided CUSUM on the normalised innovation for a relative
+        // hover-thrust step of +-d: x -> x/(1+d) gives an innovation mean
+        // h x (1/(1+d) - 1) (negative: mass up).
+        let d = self.cfg.step_min_rel;
+        let sd = s.sqrt();
+        let mu_inc = h * self.x * (1.0 - 1.0 / (1.0 + d)) / sd; // magnitude, sign -
+        let mu_dec = h * self.x * (1.0 / (1.0 - d) - 1.0) / sd; // magnitude, sign +
+        let zc = z.clamp(-5.0, 5.0);
+        self.cusum_inc = (self.cusum_inc + mu_inc * (-zc - 0.5 * mu_inc)).max(0.0);
+        self.cusum_dec = (self.cusum_dec + mu_dec * (zc - 0.5 * mu_dec)).max(0.0);
+        if self.cusum_inc == 0.0 {
+            self.cusum_inc_zero_us = time_us;
+        }
+        if self.cusum_dec == 0.0 {
+            self.cusum_dec_zero_us = time_us;
+        }
+        self.history.push_back(Sample { time_us, h, y, r });
+        let lookback_us = (self.cfg.step_lookback_s * 1e6) as u64;
+        while self
+            .history
+            .front()
+            .is_some_and(|s| s.time_us + lookback_us < time_us)
+        {
+            self.history.pop_front();
+        }
+
+        let mut step_detected = false;
+        let alarm = if self.cusum_inc > self.cfg.step_threshold {
+            Some(self.cusum_inc_zero_us)
+        } else if self.cusum_dec > self.cfg.step_threshold {
+            Some(self.cusum_dec_zero_us)
+        } else {
+            None
+        };
+        if let Some(since_us) = alarm {
+            // Least squares on the samples since the CUSUM last left zero.
+            let (mut shy, mut shh) = (0.0, 0.0);
+            for smp in self.history.iter().filter(|s| s.time_us > since_us) {
+                shy += smp.h * smp.y / smp.r;
+                shh += smp.h * smp.h / smp.r;
+            }
+            if shh > 0.0 {
+                let x_ls = (shy / shh).clamp(self.x_min(), self.x_max());
+                if ((x_ls - self.x) / self.x).abs() > 0.5 * d {
+                    self.x = x_ls;
+                    // The LS variance assumes white noise; allow for correlated
+                    // disturbances (gusts) over the short window.
+                    self.p = 4.0 / shh;
+                    step_detected = true;
+                    self.stats.steps += 1;
+                    tracing::debug!(
+                        time_us,
+                        hover_thrust = 1.0 / self.x,
+                        "mass estimator: step detected"
+                    );
+                } else {
+                    self.stats.steps_rejected += 1;
+                }
+            }
+            self.reset_detector(time_us);
+            if step_detected {
+                self.ever_used = true;
+                self.last = self.report(time_us, Some(source), nu, z, true, SampleStatus::Used);
+                return self.last;
+            }
+        }
+
+        let status = if z.abs() > self.cfg.gate_sigma {
+            self.stats.gated += 1;
+            SampleStatus::Gated
+        } else {
+            let k = self.p * h / s;
+            self.x = (self.x + k * nu).clamp(self.x_min(), self.x_max());
+            self.p = ((1.0 - k * h) * self.p).max(1e-12);
+            self.stats.used += 1;
+            self.ever_used = true;
+            SampleStatus::Used
+        };
+
+        // Adapt the measurement noise from the innovation variance, each
+        // sample clipped at the gate so a step cannot blow it up.
+        if self.cfg.noise_adapt_time_s > 0.0 {
+            // The velocity source forms one measurement per window.
+            let span_s = match source {
+                MeasurementSource::Imu => dt_s,
+                MeasurementSource::Velocity => self.cfg.velocity_window_s.max(dt_s),
+            };
+            let alpha = (span_s / self.cfg.noise_adapt_time_s).min(1.0);
+            let nu2 = (nu * nu).min(self.cfg.gate_sigma.powi(2) * s);
+            let target = (nu2 - h * h * self.p).max(0.0);
+            let (lo, hi) = (
+                self.cfg.accel_noise_min_mps2.powi(2),
+                self.cfg.accel_noise_max_mps2.powi(2),
+            );
+            let r_new = (r + alpha * (target - r)).clamp(lo, hi);
+            match source {
+                MeasurementSource::Imu => self.r_imu = r_new,
+                MeasurementSource::Velocity => self.r_vel = r_new,
+            }
+        }
+
+        self.last = self.report(time_us, Some(source), nu, z, step_detected, status);
+        self.last
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn level() -> UnitQuaternion<f64> {
+        UnitQuaternion::identity()
+    }
+
+    #[test]
+    fn default_config_is_valid_and_bad_keys_are_named() {
+        MassEstimatorConfig::default().validate().unwrap();
+        let cfg = MassEstimatorConfig {
+            gate_sigma: 0.5,
+            ..Default::default()
+        };
+        let err = cfg.validate().unwrap_err();
+        assert_eq!(err.key, "gate_sigma");
+        assert!(err
+            .to_string()
+            .contains("controller.mass_estimator.gate_sigma"));
+        let cfg = MassEstimatorConfig {
+            accel_noise_max_mps2: 0.01,
+            ..Default::default()
+        };
+        assert_eq!(cfg.validate().unwrap_err().key, "accel_noise_max_mps2");
+        let cfg = MassEstimatorConfig {
+            step_threshold: f64::NAN,
+            ..Default::default()
+        };
+        assert_eq!(cfg.validate().unwrap_err().key, "step_threshold");
+        let yaml = "gate_sigma: 3.5\nbogus: 1\n";
+        assert!(serde_yaml::from_str::<MassEstimatorConfig>(yaml).is_err());
+        let yaml = "gate_sigma: 3.5\n";
+        let cfg: MassEstimatorConfig = serde_yaml::from_str(yaml).unwrap();
+        assert_eq!(cfg.gate_sigma, 3.5);
+        assert_eq!(
+            cfg.step_threshold,
+            MassEstimatorConfig::default().step_threshold
+        );
+    }
+
+    #[test]
+    fn bad_parameters_are_refused() {
+        let cfg = MassEstimatorConfig::default();
+        assert!(MassEstimator::new(&cfg, 0.0, 0.5, 9.81).is_err());
+        assert!(MassEstimator::new(&cfg, 1.0, 1.2, 9.81).is_err());
+        assert!(MassEstimator::new(&cfg, 1.0, 0.5, f64::NAN).is_err());
+    }
+
+    /// Noise-free: a heavier vehicle hovering at its own hover thrust. The
+    /// estimate must converge to the true mass (sign of the model matters).
+    #[test]
+    fn converges_on_exact_hover_measurements() {
+        let cfg = MassEstimatorConfig::default();
+        let (m0, th0, g) = (1.0, 0.5, 9.81);
+        let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+        let m_true = 1.2;
+        let thrust = th0 * m_true / m0; // hover thrust of the true mass
+        let mut u = *est.last();
+        for k in 0..500u64 {
+            // Specific force of a hovering vehicle: thrust/m along -z = g.
+            u = est.update(
+                k * 10_000,
+                thrust,
+                level(),
+                Some(Vector3::new(0.0, 0.0, -g)),
+                Vector3::zeros(),
+                true,
+            );
+        }
+        assert!((u.mass_kg - m_true).abs() < 0.002 * m_true, "{u:?}");
+        assert!((u.hover_thrust_norm - thrust).abs() < 1e-3);
+    }
+
+    /// Tilted hover at 30 deg: IMU path is tilt-independent; velocity path
+    /// must account for cos(tilt) (vehicle accelerating horizontally only).
+    #[test]
+    fn tilt_is_accounted_for_in_both_paths() {
+        let cfg = MassEstimatorConfig {
+            motor_time_constant_s: 0.0,
+            ..Default::default()
+        };
+        let (m0, th0, g) = (1.0, 0.5, 9.81);
+        let tilt = 30f64.to_radians();
+        let q = UnitQuaternion::from_euler_angles(tilt, 0.0, 0.0);
+        // Level flight at a tilt: vertical thrust = weight, thrust = weight / cos.
+        let thrust = th0 / tilt.cos();
+        let f_frd = Vector3::new(0.0, 0.0, -g / tilt.cos());
+        let mut imu = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+        let mut vel = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+        let (mut a, mut b) = (*imu.last(), *vel.last());
+        for k in 0..1000u64 {
+            a = imu.update(k * 10_000, thrust, q, Some(f_frd), Vector3::zeros(), true);
+            b = vel.update(k * 10_000, thrust, q, None, Vector3::zeros(), true);
+        }
+        assert!((a.mass_kg - m0).abs() < 0.002, "imu {a:?}");
+        assert!((b.mass_kg - m0).abs() < 0.002, "vel {b:?}");
+        // A sign error in the tilt (treating cos as 1) would give 1/cos = 15 % off.
+    }
+
+    #[test]
+    fn nothing_is_estimated_on_the_ground_and_nan_is_dropped() {
+        let cfg = MassEstimatorConfig::default();
+        let mut est = MassEstimator::new(&cfg, 1.0, 0.5, 9.81).unwrap();
+        for k in 0..100u64 {
+            let u = est.update(
+                k * 10_000,
+                0.0,
+                level(),
+                Some(Vector3::new(0.0, 0.0, -9.81)),
+                Vector3::zeros(),
+                false,
+            );
+            assert_eq!(u.mass_kg, 1.0);
+        }
+        let u = est.update(1_000_000, f64::NAN, level(), None, Vector3::zeros(), true);
+        assert_eq!(u.status, SampleStatus::Skipped(SkipReason::NonFinite));
+        assert!(u.mass_kg.is_finite());
+        assert_eq!(est.stats().non_finite, 1);
+    }
+}
