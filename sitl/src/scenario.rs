@@ -1,0 +1,632 @@
+//! Scenario files: the vehicle, its actuators, the air around it, sensor
+//! noise, the link, and timed events, read from YAML.
+//!
+//! Every section is optional and defaults to the paper's ideal case, so a
+//! scenario only states what it changes. Unknown keys are refused
+//! (`deny_unknown_fields`) and every number is checked by [`Scenario::validate`],
+//! whose errors name the key path and the reason.
+
+use serde::Deserialize;
+use std::path::Path;
+
+/// Why a scenario could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("cannot read scenario {path}: {source}")]
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("scenario YAML: {0}")]
+    Yaml(#[from] serde_yaml::Error),
+    #[error("scenario key `{key}`: {reason}")]
+    Invalid { key: String, reason: String },
+}
+
+fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        key: key.into(),
+        reason: reason.into(),
+    }
+}
+
+/// A complete simulation setup.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// Free text shown in logs.
+    pub name: String,
+    pub vehicle: VehicleConfig,
+    pub motors: MotorConfig,
+    pub aero: AeroConfig,
+    pub wind: WindConfig,
+    pub noise: NoiseConfig,
+    pub attitude_control: AttitudeControlConfig,
+    pub position_control: PositionControlConfig,
+    pub physics: PhysicsConfig,
+    pub initial: InitialConfig,
+    pub px4: Px4Config,
+    /// Faults applied to every link from the start.
+    pub link_faults: LinkFaults,
+    /// Changes at given simulation times.
+    pub events: Vec<Event>,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario {
+            name: "default".into(),
+            vehicle: VehicleConfig::default(),
+            motors: MotorConfig::default(),
+            aero: AeroConfig::default(),
+            wind: WindConfig::default(),
+            noise: NoiseConfig::default(),
+            attitude_control: AttitudeControlConfig::default(),
+            position_control: PositionControlConfig::default(),
+            physics: PhysicsConfig::default(),
+            initial: InitialConfig::default(),
+            px4: Px4Config::default(),
+            link_faults: LinkFaults::default(),
+            events: Vec::new(),
+        }
+    }
+}
+
+/// Rigid-body parameters of equations (1)-(4).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleConfig {
+    /// Nominal mass m, kg (payload events change the true mass, not this).
+    pub mass_kg: f64,
+    /// Principal moments of inertia J = diag(Jxx, Jyy, Jzz) in the FRD body frame, kg m^2.
+    pub inertia_diag_kgm2: [f64; 3],
+    /// Total thrust of all rotors at full command, N. Thrust model:
+    /// `thrust_n = thrust_norm * max_thrust_n` (linear, as PX4 SIH).
+    pub max_thrust_n: f64,
+    /// Gravity g, m/s^2 (the paper uses 9.8).
+    pub gravity_mps2: f64,
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        VehicleConfig {
+            mass_kg: 1.121,
+            inertia_diag_kgm2: [0.01, 0.0082, 0.0148],
+            max_thrust_n: 22.0,
+            gravity_mps2: 9.8,
+        }
+    }
+}
+
+/// How the rotors follow the commanded thrust and torque.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MotorModel {
+    /// Thrust and torque equal the command instantly.
+    #[default]
+    Ideal,
+    /// First-order lag with `time_constant_s` on thrust and on torque.
+    FirstOrder,
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotorConfig {
+    pub model: MotorModel,
+    /// Lag time constant for `first_order`, s (PX4 SIH: 0.05).
+    pub time_constant_s: f64,
+}
+
+impl Default for MotorConfig {
+    fn default() -> Self {
+        MotorConfig {
+            model: MotorModel::Ideal,
+            time_constant_s: 0.05,
+        }
+    }
+}
+
+/// Aerodynamic damping.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct AeroConfig {
+    /// Linear drag on the air-relative velocity, N per m/s: F = -c (v - v_wind).
+    pub drag_n_per_mps: f64,
+    /// Angular damping, N m per rad/s: tau = -c omega.
+    pub angular_damping_nm_per_radps: f64,
+}
+
+/// Wind: a constant part plus first-order Gauss-Markov gusts.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindConfig {
+    /// Mean wind velocity in NED, m/s (the air moves this way).
+    pub constant_ned_mps: [f64; 3],
+    pub gusts: GustConfig,
+}
+
+/// Gusts: per NED axis an Ornstein-Uhlenbeck process (Dryden-like, first order).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct GustConfig {
+    /// Standard deviation of the gust velocity per NED axis, m/s (0 = off).
+    pub sigma_ned_mps: [f64; 3],
+    /// Correlation time of the gusts, s.
+    pub time_constant_s: f64,
+}
+
+impl Default for GustConfig {
+    fn default() -> Self {
+        GustConfig {
+            sigma_ned_mps: [0.0; 3],
+            time_constant_s: 2.0,
+        }
+    }
+}
+
+/// White Gaussian noise (standard deviations) on every published state.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseConfig {
+    /// Position, m, per NED axis.
+    pub position_m: f64,
+    /// Velocity, m/s, per NED axis.
+    pub velocity_mps: f64,
+    /// Attitude, rad, a small rotation per body axis.
+    pub attitude_rad: f64,
+    /// Body rates (gyro), rad/s, per axis.
+    pub rate_radps: f64,
+    /// Specific force (accelerometer), m/s^2, per axis.
+    pub accel_mps2: f64,
+}
+
+/// The vehicle's inner loop: the paper's quaternion attitude controller (46)-(51).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AttitudeControlConfig {
+    /// Proportional gain on the error quaternion's vector part, N m (paper: 4).
+    pub kp: f64,
+    /// Derivative gain on the body-rate error, N m per rad/s (paper: 0.5).
+    pub kd: f64,
+}
+
+impl Default for AttitudeControlConfig {
+    fn default() -> Self {
+        AttitudeControlConfig { kp: 4.0, kd: 0.5 }
+    }
+}
+
+/// The SITL's own position controller (hold, take-off, land, failsafe).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PositionControlConfig {
+    /// Position error -> velocity setpoint, 1/s.
+    pub pos_gain_per_s: f64,
+    /// Velocity error -> acceleration, 1/s.
+    pub vel_gain_per_s: f64,
+    /// Integral of the vertical velocity error -> acceleration, 1/s^2.
+    pub vel_z_integral_per_s2: f64,
+    /// Horizontal speed limit, m/s.
+    pub max_speed_xy_mps: f64,
+    /// Climb rate limit, m/s (PX4 MPC_Z_VEL_MAX_UP).
+    pub max_climb_mps: f64,
+    /// Descent rate limit, m/s (PX4 MPC_Z_VEL_MAX_DN).
+    pub max_descent_mps: f64,
+    /// Tilt limit, rad.
+    pub max_tilt_rad: f64,
+    /// Take-off altitude above home when NAV_TAKEOFF gives none, m (PX4 MIS_TAKEOFF_ALT).
+    pub takeoff_alt_m: f64,
+    /// Landing descent rate, m/s (PX4 MPC_LAND_SPEED).
+    pub land_speed_mps: f64,
+}
+
+impl Default for PositionControlConfig {
+    fn default() -> Self {
+        PositionControlConfig {
+            pos_gain_per_s: 1.0,
+            vel_gain_per_s: 2.0,
+            vel_z_integral_per_s2: 0.5,
+            max_speed_xy_mps: 5.0,
+            max_climb_mps: 3.0,
+            max_descent_mps: 1.5,
+            max_tilt_rad: 0.6,
+            takeoff_alt_m: 2.5,
+            land_speed_mps: 0.7,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PhysicsConfig {
+    /// Fixed RK4 step rate, Hz. Commands are held constant over a step.
+    pub rate_hz: f64,
+}
+
+impl Default for PhysicsConfig {
+    fn default() -> Self {
+        PhysicsConfig { rate_hz: 1000.0 }
+    }
+}
+
+/// Where and how the flight starts.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitialConfig {
+    /// Start flying (armed, level, attitude target preset to hover thrust)
+    /// instead of disarmed on the ground.
+    pub airborne: bool,
+    /// Start position in NED, m. Down must be <= 0 (the ground is down = 0).
+    pub position_ned_m: [f64; 3],
+    /// Start heading, rad, clockwise from north.
+    pub yaw_rad: f64,
+}
+
+/// PX4 behaviour and the parameters a companion can read.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Px4Config {
+    /// MAV_SYS_ID.
+    pub system_id: u8,
+    /// COM_OF_LOSS_T: offboard setpoint loss timeout, s.
+    pub com_of_loss_t_s: f64,
+    /// COM_OBL_RC_ACT: action on offboard loss (0 position, 1 altitude, 4 land, 5 hold; others hold).
+    pub com_obl_rc_act: i32,
+    /// COM_DISARM_LAND: auto-disarm after landing, s.
+    pub com_disarm_land_s: f64,
+    /// COM_DISARM_PRFLT: auto-disarm when armed but never taken off, s.
+    pub com_disarm_prflt_s: f64,
+}
+
+impl Default for Px4Config {
+    fn default() -> Self {
+        Px4Config {
+            system_id: 1,
+            com_of_loss_t_s: 1.0,
+            com_obl_rc_act: 0,
+            com_disarm_land_s: 2.0,
+            com_disarm_prflt_s: 10.0,
+        }
+    }
+}
+
+/// Link impairments, applied to frames the SITL sends (loss also to frames it receives).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkFaults {
+    /// Probability that a frame is dropped, 0..1.
+    pub loss: f64,
+    /// Fixed delay of outgoing frames, ms of simulation time.
+    pub delay_ms: f64,
+    /// Extra uniform random delay 0..jitter_ms, ms of simulation time.
+    pub jitter_ms: f64,
+    /// Probability that an outgoing frame is sent twice, 0..1.
+    pub duplicate: f64,
+}
+
+impl LinkFaults {
+    /// True when the link is perfect.
+    pub fn is_clean(&self) -> bool {
+        self.loss == 0.0 && self.delay_ms == 0.0 && self.jitter_ms == 0.0 && self.duplicate == 0.0
+    }
+}
+
+/// A change at simulation time `at_s`. Give at least one change.
+#[derive(Debug, Clone, Deserialize, PartialEq, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Event {
+    /// Simulation time since boot, s.
+    pub at_s: f64,
+    /// New true mass, kg.
+    pub mass_kg: Option<f64>,
+    /// New true mass as a multiple of the nominal `vehicle.mass_kg`.
+    pub mass_scale: Option<f64>,
+    /// New constant wind, NED m/s.
+    pub wind_ned_mps: Option<[f64; 3]>,
+    /// New gust process.
+    pub gusts: Option<GustConfig>,
+    /// New link faults.
+    pub link_faults: Option<LinkFaults>,
+    /// Which link (0-based, in `--link` order) `link_faults` applies to; all when absent.
+    pub link: Option<usize>,
+}
+
+impl Scenario {
+    /// Parse and validate YAML text.
+    pub fn from_yaml_str(text: &str) -> Result<Scenario, ScenarioError> {
+        let scenario: Scenario = serde_yaml::from_str(text)?;
+        scenario.validate()?;
+        Ok(scenario)
+    }
+
+    /// Read, parse and validate a scenario file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Scenario, ScenarioError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_yaml_str(&text)
+    }
+
+    /// Normalised thrust that balances the nominal weight: PX4's MPC_THR_HOVER.
+    pub fn hover_thrust_norm(&self) -> f64 {
+        self.vehicle.mass_kg * self.vehicle.gravity_mps2 / self.vehicle.max_thrust_n
+    }
+
+    /// Check every number; the error names the key.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let v = &self.vehicle;
+        positive("vehicle.mass_kg", v.mass_kg)?;
+        for (i, j) in v.inertia_diag_kgm2.iter().enumerate() {
+            positive(&format!("vehicle.inertia_diag_kgm2[{i}]"), *j)?;
+        }
+        let [a, b, c] = v.inertia_diag_kgm2;
+        if a + b < c || b + c < a || a + c < b {
+            return Err(invalid(
+                "vehicle.inertia_diag_kgm2",
+                "violates the triangle inequality of a rigid body",
+            ));
+        }
+        positive("vehicle.max_thrust_n", v.max_thrust_n)?;
+        positive("vehicle.gravity_mps2", v.gravity_mps2)?;
+        if self.hover_thrust_norm() >= 1.0 {
+            return Err(invalid(
+                "vehicle.max_thrust_n",
+                format!(
+                    "{} N cannot lift {} kg (hover thrust would be {:.3} of full)",
+                    v.max_thrust_n,
+                    v.mass_kg,
+                    self.hover_thrust_norm()
+                ),
+            ));
+        }
+        if self.motors.model == MotorModel::FirstOrder {
+            positive("motors.time_constant_s", self.motors.time_constant_s)?;
+        }
+        non_negative("aero.drag_n_per_mps", self.aero.drag_n_per_mps)?;
+        non_negative(
+            "aero.angular_damping_nm_per_radps",
+            self.aero.angular_damping_nm_per_radps,
+        )?;
+        finite3("wind.constant_ned_mps", self.wind.constant_ned_mps)?;
+        check_gusts("wind.gusts", &self.wind.gusts)?;
+        let n = &self.noise;
+        non_negative("noise.position_m", n.position_m)?;
+        non_negative("noise.velocity_mps", n.velocity_mps)?;
+        non_negative("noise.attitude_rad", n.attitude_rad)?;
+        non_negative("noise.rate_radps", n.rate_radps)?;
+        non_negative("noise.accel_mps2", n.accel_mps2)?;
+        positive("attitude_control.kp", self.attitude_control.kp)?;
+        positive("attitude_control.kd", self.attitude_control.kd)?;
+        let p = &self.position_control;
+        positive("position_control.pos_gain_per_s", p.pos_gain_per_s)?;
+        positive("position_control.vel_gain_per_s", p.vel_gain_per_s)?;
+        non_negative(
+            "position_control.vel_z_integral_per_s2",
+            p.vel_z_integral_per_s2,
+        )?;
+        positive("position_control.max_speed_xy_mps", p.max_speed_xy_mps)?;
+        positive("position_control.max_climb_mps", p.max_climb_mps)?;
+        positive("position_control.max_descent_mps", p.max_descent_mps)?;
+        if !(p.max_tilt_rad > 0.0 && p.max_tilt_rad < 1.5) {
+            return Err(invalid(
+                "position_control.max_tilt_rad",
+                format!("must be in (0, 1.5) rad, got {}", p.max_tilt_rad),
+            ));
+        }
+        positive("position_control.takeoff_alt_m", p.takeoff_alt_m)?;
+        positive("position_control.land_speed_mps", p.land_speed_mps)?;
+        let hz = self.physics.rate_hz;
+        if !(hz.is_finite() && (50.0..=100_000.0).contains(&hz)) {
+            return Err(invalid(
+                "physics.rate_hz",
+                format!("must be in 50..=100000 Hz, got {hz}"),
+            ));
+        }
+        if (1e6 / hz).fract() != 0.0 {
+            return Err(invalid(
+                "physics.rate_hz",
+                format!("the step 1/{hz} s must be a whole number of microseconds"),
+            ));
+        }
+        finite3("initial.position_ned_m", self.initial.position_ned_m)?;
+        if self.initial.position_ned_m[2] > 0.0 {
+            return Err(invalid(
+                "initial.position_ned_m",
+                "down must be <= 0: the ground is at down = 0",
+            ));
+        }
+        if self.initial.airborne && self.initial.position_ned_m[2] >= 0.0 {
+            return Err(invalid(
+                "initial.airborne",
+                "an airborne start needs initial.position_ned_m down < 0",
+            ));
+        }
+        if !self.initial.yaw_rad.is_finite() {
+            return Err(invalid("initial.yaw_rad", "must be finite"));
+        }
+        let x = &self.px4;
+        if x.system_id == 0 {
+            return Err(invalid("px4.system_id", "0 is the broadcast id"));
+        }
+        positive("px4.com_of_loss_t_s", x.com_of_loss_t_s)?;
+        if !(0..=7).contains(&x.com_obl_rc_act) {
+            return Err(invalid(
+                "px4.com_obl_rc_act",
+                format!("PX4 accepts 0..=7, got {}", x.com_obl_rc_act),
+            ));
+        }
+        positive("px4.com_disarm_land_s", x.com_disarm_land_s)?;
+        positive("px4.com_disarm_prflt_s", x.com_disarm_prflt_s)?;
+        check_faults("link_faults", &self.link_faults)?;
+        for (i, e) in self.events.iter().enumerate() {
+            let k = format!("events[{i}]");
+            non_negative(&format!("{k}.at_s"), e.at_s)?;
+            if let Some(m) = e.mass_kg {
+                positive(&format!("{k}.mass_kg"), m)?;
+            }
+            if let Some(s) = e.mass_scale {
+                positive(&format!("{k}.mass_scale"), s)?;
+            }
+            if e.mass_kg.is_some() && e.mass_scale.is_some() {
+                return Err(invalid(k, "give mass_kg or mass_scale, not both"));
+            }
+            let mass = e
+                .mass_kg
+                .or(e.mass_scale.map(|s| s * v.mass_kg))
+                .unwrap_or(0.0);
+            if mass * v.gravity_mps2 >= v.max_thrust_n {
+                return Err(invalid(
+                    format!("{k}.mass"),
+                    format!("{mass} kg is too heavy for vehicle.max_thrust_n"),
+                ));
+            }
+            if let Some(w) = e.wind_ned_mps {
+                finite3(&format!("{k}.wind_ned_mps"), w)?;
+            }
+            if let Some(g) = &e.gusts {
+                check_gusts(&format!("{k}.gusts"), g)?;
+            }
+            if let Some(f) = &e.link_faults {
+                check_faults(&format!("{k}.link_faults"), f)?;
+            }
+            if e.link.is_some() && e.link_faults.is_none() {
+                return Err(invalid(
+                    format!("{k}.link"),
+                    "only meaningful with link_faults",
+                ));
+            }
+            if e.mass_kg.is_none()
+                && e.mass_scale.is_none()
+                && e.wind_ned_mps.is_none()
+                && e.gusts.is_none()
+                && e.link_faults.is_none()
+            {
+                return Err(invalid(k, "an event must change something"));
+            }
+        }
+        Ok(())
+    }
+}
+
+fn positive(key: &str, x: f64) -> Result<(), ScenarioError> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!("must be a finite number > 0, got {x}"),
+        ))
+    }
+}
+
+fn non_negative(key: &str, x: f64) -> Result<(), ScenarioError> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!("must be a finite number >= 0, got {x}"),
+        ))
+    }
+}
+
+fn finite3(key: &str, x: [f64; 3]) -> Result<(), ScenarioError> {
+    if x.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be finite, got {x:?}")))
+    }
+}
+
+fn probability(key: &str, x: f64) -> Result<(), ScenarioError> {
+    if (0.0..=1.0).contains(&x) {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!("must be a probability in 0..=1, got {x}"),
+        ))
+    }
+}
+
+fn check_gusts(key: &str, g: &GustConfig) -> Result<(), ScenarioError> {
+    for (i, s) in g.sigma_ned_mps.iter().enumerate() {
+        non_negative(&format!("{key}.sigma_ned_mps[{i}]"), *s)?;
+    }
+    positive(&format!("{key}.time_constant_s"), g.time_constant_s)
+}
+
+fn check_faults(key: &str, f: &LinkFaults) -> Result<(), ScenarioError> {
+    probability(&format!("{key}.loss"), f.loss)?;
+    probability(&format!("{key}.duplicate"), f.duplicate)?;
+    non_negative(&format!("{key}.delay_ms"), f.delay_ms)?;
+    non_negative(&format!("{key}.jitter_ms"), f.jitter_ms)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_paper_vehicle() {
+        let s = Scenario::from_yaml_str("{}").unwrap();
+        assert_eq!(s.vehicle.mass_kg, 1.121);
+        assert_eq!(s.vehicle.inertia_diag_kgm2, [0.01, 0.0082, 0.0148]);
+        assert_eq!(s.attitude_control.kp, 4.0);
+        assert_eq!(s.attitude_control.kd, 0.5);
+        assert_eq!(s.physics.rate_hz, 1000.0);
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_its_name() {
+        let e = Scenario::from_yaml_str("vehicle:\n  mass: 1.0\n").unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("unknown field `mass`"), "{msg}");
+    }
+
+    #[test]
+    fn invalid_values_name_the_key() {
+        let cases = [
+            ("vehicle:\n  mass_kg: -1\n", "vehicle.mass_kg"),
+            ("vehicle:\n  max_thrust_n: 5\n", "vehicle.max_thrust_n"),
+            ("link_faults:\n  loss: 1.5\n", "link_faults.loss"),
+            ("events:\n  - at_s: 1\n", "events[0]"),
+            (
+                "events:\n  - at_s: 1\n    mass_scale: .nan\n",
+                "events[0].mass_scale",
+            ),
+            ("physics:\n  rate_hz: 333\n", "physics.rate_hz"),
+            (
+                "initial:\n  airborne: true\n  position_ned_m: [0, 0, 0]\n",
+                "initial.airborne",
+            ),
+            (
+                "motors:\n  model: first_order\n  time_constant_s: 0\n",
+                "motors.time_constant_s",
+            ),
+        ];
+        for (yaml, key) in cases {
+            match Scenario::from_yaml_str(yaml) {
+                Err(ScenarioError::Invalid { key: k, .. }) => assert_eq!(k, key, "{yaml}"),
+                other => panic!("{yaml}: expected Invalid({key}), got {other:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn bundled_scenarios_load() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios");
+        let mut n = 0;
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "yaml") {
+                Scenario::from_file(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                n += 1;
+            }
+        }
+        assert!(n >= 1);
+    }
+}
