@@ -1,0 +1,495 @@
+//! Failsafes of the daemon: what is checked, what it triggers, in which order
+//! the actions run. Pure: wall-clock time is passed in (seconds on a
+//! monotonic clock of the caller's choosing), so every path is tested by
+//! scripting time.
+//!
+//! | trigger | actions, in order |
+//! |---|---|
+//! | state silent > `state_timeout_s` (wall) | stop learning, hand back |
+//! | `max_invalid_states` NaN / out-of-range states in a row | stop learning, hand back |
+//! | one NaN / out-of-range state | drop it: no setpoint, no learning from it |
+//! | tracking error > `tracking_fallback_m` | stop learning, fall back to the behaviour policy |
+//! | tracking error > `tracking_hand_back_m` | stop learning, hand back |
+//! | learner divergence (non-finite or huge weights) | stop learning, fall back to the behaviour policy |
+//! | offboard lost (the vehicle left the mode) | stop learning, stop setpoints (the pilot or autopilot has it) |
+//! | vehicle heartbeat lost | stop learning, stop setpoints |
+//!
+//! Every trigger fires once (latched) and is announced by STATUSTEXT.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::ConfigError;
+use crate::link::HandBack;
+use crate::state::VehicleState;
+
+/// `failsafe:` section of the daemon configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FailsafeConfig {
+    /// Hand back when no valid state arrived for this long (s, wall clock).
+    /// PX4's own offboard-loss timeout COM_OF_LOSS_T defaults to 1 s.
+    pub state_timeout_s: f64,
+    /// Hand back after this many invalid states in a row.
+    pub max_invalid_states: u32,
+    /// A position component beyond this is invalid (m, local NED).
+    pub max_abs_position_m: f64,
+    /// A speed beyond this is invalid (m/s).
+    pub max_speed_mps: f64,
+    /// A body rate component beyond this is invalid (rad/s).
+    pub max_rate_radps: f64,
+    /// A tilt (body z from vertical) beyond this is invalid (deg).
+    pub max_tilt_deg: f64,
+    /// Fall back to the behaviour policy beyond this tracking error (m).
+    pub tracking_fallback_m: f64,
+    /// Hand the vehicle back beyond this tracking error (m).
+    pub tracking_hand_back_m: f64,
+    /// The learner has diverged when a weight exceeds this magnitude.
+    pub max_weight_abs: f64,
+    /// Where the vehicle goes on a hand-back failsafe.
+    pub hand_back: HandBack,
+}
+
+impl Default for FailsafeConfig {
+    fn default() -> Self {
+        Self {
+            state_timeout_s: 0.5,
+            max_invalid_states: 5,
+            max_abs_position_m: 1000.0,
+            max_speed_mps: 20.0,
+            max_rate_radps: 10.0,
+            max_tilt_deg: 70.0,
+            tracking_fallback_m: 2.5,
+            tracking_hand_back_m: 5.0,
+            max_weight_abs: 100.0,
+            hand_back: HandBack::Hold,
+        }
+    }
+}
+
+impl FailsafeConfig {
+    /// Checks ranges; `p` is the key path of this section.
+    pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        let pos = |k: &str, x: f64| {
+            if x.is_finite() && x > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid {
+                    key: format!("{p}.{k}"),
+                    reason: format!("must be a finite number > 0, got {x}"),
+                })
+            }
+        };
+        pos("state_timeout_s", self.state_timeout_s)?;
+        pos("max_abs_position_m", self.max_abs_position_m)?;
+        pos("max_speed_mps", self.max_speed_mps)?;
+        pos("max_rate_radps", self.max_rate_radps)?;
+        pos("max_tilt_deg", self.max_tilt_deg)?;
+        pos("tracking_fallback_m", self.tracking_fallback_m)?;
+        pos("tracking_hand_back_m", self.tracking_hand_back_m)?;
+        pos("max_weight_abs", self.max_weight_abs)?;
+        if self.max_tilt_deg >= 90.0 {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.max_tilt_deg"),
+                reason: format!("must be below 90 deg, got {}", self.max_tilt_deg),
+            });
+        }
+        if self.max_invalid_states == 0 {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.max_invalid_states"),
+                reason: "must be at least 1".into(),
+            });
+        }
+        if self.tracking_hand_back_m <= self.tracking_fallback_m {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.tracking_hand_back_m"),
+                reason: format!(
+                    "must exceed tracking_fallback_m = {} m, got {}",
+                    self.tracking_fallback_m, self.tracking_hand_back_m
+                ),
+            });
+        }
+        Ok(())
+    }
+}
+
+/// What went wrong.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "trigger", rename_all = "snake_case")]
+pub enum Trigger {
+    /// No valid state for `age_s` seconds of wall time.
+    StateStale {
+        /// Seconds since the last valid state.
+        age_s: f64,
+    },
+    /// Too many invalid states in a row.
+    InvalidState {
+        /// The last reason.
+        reason: String,
+    },
+    /// Tracking error beyond the fallback bound.
+    TrackingError {
+        /// Position error, m.
+        error_m: f64,
+    },
+    /// Tracking error beyond the hand-back bound.
+    TrackingErrorSevere {
+        /// Position error, m.
+        error_m: f64,
+    },
+    /// The learner's weights are non-finite or too large.
+    LearnerDivergence {
+        /// What was seen.
+        reason: String,
+    },
+    /// The vehicle left the offboard mode (pilot, or its own failsafe).
+    OffboardLost,
+    /// The vehicle's heartbeat stopped.
+    VehicleLost,
+}
+
+/// One step of a failsafe response.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Action {
+    /// Stop feeding the learner; keep the current policy.
+    StopLearning,
+    /// Fly the fixed behaviour policy (no probing).
+    FallBackToBehaviour,
+    /// Command the hand-back mode and stop setpoints.
+    HandBack(HandBack),
+    /// Stop sending setpoints (the vehicle is no longer ours to fly).
+    StopSetpoints,
+}
+
+impl Trigger {
+    /// Short stable name (for logs and the flight record).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::StateStale { .. } => "state_stale",
+            Self::InvalidState { .. } => "invalid_state",
+            Self::TrackingError { .. } => "tracking_error",
+            Self::TrackingErrorSevere { .. } => "tracking_error_severe",
+            Self::LearnerDivergence { .. } => "learner_divergence",
+            Self::OffboardLost => "offboard_lost",
+            Self::VehicleLost => "vehicle_lost",
+        }
+    }
+
+    /// The ordered actions for this trigger.
+    pub fn actions(&self, cfg: &FailsafeConfig) -> Vec<Action> {
+        match self {
+            Self::StateStale { .. }
+            | Self::InvalidState { .. }
+            | Self::TrackingErrorSevere { .. } => {
+                vec![Action::StopLearning, Action::HandBack(cfg.hand_back)]
+            }
+            Self::TrackingError { .. } | Self::LearnerDivergence { .. } => {
+                vec![Action::StopLearning, Action::FallBackToBehaviour]
+            }
+            Self::OffboardLost | Self::VehicleLost => {
+                vec![Action::StopLearning, Action::StopSetpoints]
+            }
+        }
+    }
+
+    /// True when the trigger ends the daemon's control of the vehicle.
+    pub fn ends_control(&self, cfg: &FailsafeConfig) -> bool {
+        self.actions(cfg)
+            .iter()
+            .any(|a| matches!(a, Action::HandBack(_) | Action::StopSetpoints))
+    }
+
+    /// The STATUSTEXT announcing it (at most 50 characters).
+    pub fn statustext(&self) -> String {
+        match self {
+            Self::StateStale { age_s } => {
+                format!("IRL failsafe: state stale {age_s:.2}s, hand back")
+            }
+            Self::InvalidState { reason } => format!("IRL failsafe: bad state ({reason})"),
+            Self::TrackingError { error_m } => {
+                format!("IRL failsafe: track err {error_m:.2}m, behaviour")
+            }
+            Self::TrackingErrorSevere { error_m } => {
+                format!("IRL failsafe: track err {error_m:.2}m, hand back")
+            }
+            Self::LearnerDivergence { .. } => "IRL failsafe: learner diverged, behaviour".into(),
+            Self::OffboardLost => "IRL failsafe: offboard lost, stopped".into(),
+            Self::VehicleLost => "IRL failsafe: vehicle heartbeat lost".into(),
+        }
+    }
+}
+
+/// What to do with one received state.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StateVerdict {
+    /// Use it.
+    Valid,
+    /// Drop it (no setpoint, no learning); the reason is for the counters.
+    Drop(String),
+    /// Drop it, and this trigger fired.
+    Trigger(Trigger),
+}
+
+/// The failsafe monitor.
+#[derive(Debug, Clone)]
+pub struct Failsafe {
+    cfg: FailsafeConfig,
+    last_valid_s: Option<f64>,
+    invalid_run: u32,
+    fired: Vec<&'static str>,
+    /// Number of states dropped as invalid.
+    pub dropped_states: u64,
+}
+
+impl Failsafe {
+    /// A monitor with the given limits.
+    pub fn new(cfg: FailsafeConfig) -> Self {
+        Self {
+            cfg,
+            last_valid_s: None,
+            invalid_run: 0,
+            fired: Vec::new(),
+            dropped_states: 0,
+        }
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &FailsafeConfig {
+        &self.cfg
+    }
+
+    /// Triggers that have fired so far (names).
+    pub fn fired(&self) -> &[&'static str] {
+        &self.fired
+    }
+
+    /// Latches a trigger: returns it the first time, `None` after.
+    pub fn fire(&mut self, t: Trigger) -> Option<Trigger> {
+        if self.fired.contains(&t.name()) {
+            None
+        } else {
+            self.fired.push(t.name());
+            Some(t)
+        }
+    }
+
+    /// Why a state is not usable, or `None` when it is.
+    pub fn invalid_reason(&self, s: &VehicleState) -> Option<String> {
+        if !s.is_finite() {
+            return Some("NaN".into());
+        }
+        let c = &self.cfg;
+        if s.pos_ned_m.amax() > c.max_abs_position_m {
+            return Some(format!("position {:.0} m", s.pos_ned_m.amax()));
+        }
+        if s.vel_ned_mps.norm() > c.max_speed_mps {
+            return Some(format!("speed {:.1} m/s", s.vel_ned_mps.norm()));
+        }
+        if s.omega_frd_radps.amax() > c.max_rate_radps {
+            return Some(format!("rate {:.1} rad/s", s.omega_frd_radps.amax()));
+        }
+        // Tilt: angle between body z (FRD down) and NED down.
+        let down = s.q_ned_frd.transform_vector(&nalgebra::Vector3::z());
+        let tilt_deg = down.z.clamp(-1.0, 1.0).acos().to_degrees();
+        if tilt_deg > c.max_tilt_deg {
+            return Some(format!("tilt {tilt_deg:.0} deg"));
+        }
+        None
+    }
+
+    /// Checks one received state at wall time `now_s`.
+    pub fn check_state(&mut self, s: &VehicleState, now_s: f64) -> StateVerdict {
+        match self.invalid_reason(s) {
+            None => {
+                self.invalid_run = 0;
+                self.last_valid_s = Some(now_s);
+                StateVerdict::Valid
+            }
+            Some(reason) => {
+                self.dropped_states += 1;
+                self.invalid_run += 1;
+                if self.invalid_run >= self.cfg.max_invalid_states {
+                    if let Some(t) = self.fire(Trigger::InvalidState {
+                        reason: reason.clone(),
+                    }) {
+                        return StateVerdict::Trigger(t);
+                    }
+                }
+                StateVerdict::Drop(reason)
+            }
+        }
+    }
+
+    /// Starts the stale-state clock (call when setpoints start flowing).
+    pub fn arm_stale_check(&mut self, now_s: f64) {
+        self.last_valid_s = Some(now_s);
+    }
+
+    /// Checks for a silent state stream at wall time `now_s`.
+    pub fn check_stale(&mut self, now_s: f64) -> Option<Trigger> {
+        let last = self.last_valid_s?;
+        let age_s = now_s - last;
+        if age_s > self.cfg.state_timeout_s {
+            self.fire(Trigger::StateStale { age_s })
+        } else {
+            None
+        }
+    }
+
+    /// Checks the tracking error (m) of the latest state.
+    pub fn check_tracking(&mut self, error_m: f64) -> Option<Trigger> {
+        if !error_m.is_finite() || error_m > self.cfg.tracking_hand_back_m {
+            return self.fire(Trigger::TrackingErrorSevere { error_m });
+        }
+        if error_m > self.cfg.tracking_fallback_m {
+            return self.fire(Trigger::TrackingError { error_m });
+        }
+        None
+    }
+
+    /// Checks the learner's weights.
+    pub fn check_learner(&mut self, weights: &[f64]) -> Option<Trigger> {
+        if let Some(i) = weights.iter().position(|w| !w.is_finite()) {
+            return self.fire(Trigger::LearnerDivergence {
+                reason: format!("weight {i} not finite"),
+            });
+        }
+        let max = weights.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+        if max > self.cfg.max_weight_abs {
+            return self.fire(Trigger::LearnerDivergence {
+                reason: format!("|w| = {max:.3e}"),
+            });
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn state() -> VehicleState {
+        VehicleState {
+            time_us: 1,
+            pos_ned_m: Vector3::new(1.0, 0.0, -0.5),
+            vel_ned_mps: Vector3::new(0.1, 0.0, 0.0),
+            q_ned_frd: UnitQuaternion::identity(),
+            omega_frd_radps: Vector3::zeros(),
+            specific_force_frd_mps2: None,
+            airborne: true,
+        }
+    }
+
+    #[test]
+    fn stale_state_hands_back_once() {
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        assert_eq!(f.check_stale(10.0), None, "not armed before the stream");
+        assert_eq!(f.check_state(&state(), 10.0), StateVerdict::Valid);
+        assert_eq!(f.check_stale(10.4), None);
+        let t = f.check_stale(10.6).expect("stale after 0.5 s");
+        assert_eq!(t.name(), "state_stale");
+        assert_eq!(
+            t.actions(f.config()),
+            vec![Action::StopLearning, Action::HandBack(HandBack::Hold)]
+        );
+        assert_eq!(f.check_stale(11.0), None, "latched");
+    }
+
+    #[test]
+    fn nan_is_dropped_and_a_run_of_them_hands_back() {
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        let mut s = state();
+        s.vel_ned_mps.y = f64::NAN;
+        for i in 0..4 {
+            assert!(matches!(
+                f.check_state(&s, i as f64 * 0.01),
+                StateVerdict::Drop(_)
+            ));
+        }
+        // A valid state in between resets the run.
+        assert_eq!(f.check_state(&state(), 0.05), StateVerdict::Valid);
+        for i in 0..4 {
+            assert!(matches!(
+                f.check_state(&s, 0.1 + i as f64 * 0.01),
+                StateVerdict::Drop(_)
+            ));
+        }
+        let StateVerdict::Trigger(t) = f.check_state(&s, 0.2) else {
+            panic!("fifth NaN in a row must trigger")
+        };
+        assert!(t.ends_control(f.config()));
+        assert_eq!(f.dropped_states, 9);
+    }
+
+    #[test]
+    fn out_of_range_values_are_invalid() {
+        let f = Failsafe::new(FailsafeConfig::default());
+        let mut s = state();
+        s.vel_ned_mps = Vector3::new(30.0, 0.0, 0.0);
+        assert!(f.invalid_reason(&s).unwrap().contains("speed"));
+        let mut s = state();
+        s.q_ned_frd = UnitQuaternion::from_euler_angles(80f64.to_radians(), 0.0, 0.0);
+        assert!(f.invalid_reason(&s).unwrap().contains("tilt"));
+        let mut s = state();
+        s.q_ned_frd = UnitQuaternion::from_euler_angles(0.0, 60f64.to_radians(), 2.0);
+        assert!(f.invalid_reason(&s).is_none(), "60 deg is allowed");
+        let mut s = state();
+        s.omega_frd_radps.z = -11.0;
+        assert!(f.invalid_reason(&s).unwrap().contains("rate"));
+    }
+
+    #[test]
+    fn tracking_error_falls_back_then_hands_back() {
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        assert_eq!(f.check_tracking(1.0), None);
+        let t = f.check_tracking(3.0).unwrap();
+        assert_eq!(
+            t.actions(f.config()),
+            vec![Action::StopLearning, Action::FallBackToBehaviour]
+        );
+        assert!(!t.ends_control(f.config()));
+        assert_eq!(f.check_tracking(3.0), None);
+        let t = f.check_tracking(6.0).unwrap();
+        assert!(t.ends_control(f.config()));
+        assert!(t.statustext().len() <= 50, "{}", t.statustext());
+    }
+
+    #[test]
+    fn divergence_on_nan_or_huge_weights() {
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        assert_eq!(f.check_learner(&[0.1, 1.8, 2.0]), None);
+        let t = f.check_learner(&[0.1, f64::INFINITY]).unwrap();
+        assert_eq!(t.name(), "learner_divergence");
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        assert!(f.check_learner(&[1e4]).is_some());
+    }
+
+    #[test]
+    fn all_texts_fit_statustext() {
+        let ts = [
+            Trigger::StateStale { age_s: 123.456 },
+            Trigger::InvalidState {
+                reason: "speed 123.4 m/s".into(),
+            },
+            Trigger::TrackingError { error_m: 12.34 },
+            Trigger::TrackingErrorSevere { error_m: 123.4 },
+            Trigger::LearnerDivergence { reason: "x".into() },
+            Trigger::OffboardLost,
+            Trigger::VehicleLost,
+        ];
+        for t in ts {
+            assert!(t.statustext().len() <= 50, "{}", t.statustext());
+        }
+    }
+
+    #[test]
+    fn bad_config_names_the_key() {
+        let c = FailsafeConfig {
+            tracking_hand_back_m: 1.0,
+            ..Default::default()
+        };
+        let e = c.validate("failsafe").unwrap_err().to_string();
+        assert!(e.contains("failsafe.tracking_hand_back_m"), "{e}");
+    }
+}

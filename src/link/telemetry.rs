@@ -1,0 +1,131 @@
+//! Outgoing telemetry: identity heartbeat, STATUSTEXT, NAMED_VALUE_FLOAT and
+//! the `irl_w` DEBUG_FLOAT_ARRAY. Pure message builders; the daemon sends them.
+
+use mavlink::dialects::common::{
+    MavAutopilot, MavMessage, MavModeFlag, MavSeverity, MavState, MavType, DEBUG_FLOAT_ARRAY_DATA,
+    HEARTBEAT_DATA, NAMED_VALUE_FLOAT_DATA, STATUSTEXT_DATA,
+};
+
+/// Component id of the daemon: MAV_COMP_ID_ONBOARD_COMPUTER.
+pub const COMPANION_COMPONENT_ID: u8 = 191;
+
+/// Name of the DEBUG_FLOAT_ARRAY carrying the 24 weights.
+pub const WEIGHTS_ARRAY_NAME: &str = "irl_w";
+/// array_id of `irl_w`, so a GCS can tell it from other arrays.
+pub const WEIGHTS_ARRAY_ID: u16 = 24;
+
+/// The companion's HEARTBEAT: ONBOARD_CONTROLLER, autopilot INVALID, base_mode 0.
+pub fn heartbeat(status: MavState) -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: status,
+        mavlink_version: 3,
+    })
+}
+
+/// STATUSTEXT, truncated to the 50 characters the message holds.
+pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
+    let mut bytes = [0u8; 50];
+    let t = truncate_utf8(text, 50);
+    bytes[..t.len()].copy_from_slice(t.as_bytes());
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: bytes.into(),
+        id: 0,
+        chunk_seq: 0,
+    })
+}
+
+/// NAMED_VALUE_FLOAT with a name of at most 10 characters.
+pub fn named_value(time_boot_ms: u32, name: &str, value: f32) -> MavMessage {
+    let mut bytes = [0u8; 10];
+    let t = truncate_utf8(name, 10);
+    bytes[..t.len()].copy_from_slice(t.as_bytes());
+    MavMessage::NAMED_VALUE_FLOAT(NAMED_VALUE_FLOAT_DATA {
+        time_boot_ms,
+        value,
+        name: bytes.into(),
+    })
+}
+
+/// DEBUG_FLOAT_ARRAY `irl_w`: the 24 weights in the paper's order
+/// (critic 9, actor x 5, y 5, z 5), the remaining 34 slots zero.
+pub fn weights_array(time_usec: u64, weights: &[f64; 24]) -> MavMessage {
+    let mut data = [0f32; 58];
+    for (d, w) in data.iter_mut().zip(weights.iter()) {
+        *d = *w as f32;
+    }
+    let mut name = [0u8; 10];
+    name[..WEIGHTS_ARRAY_NAME.len()].copy_from_slice(WEIGHTS_ARRAY_NAME.as_bytes());
+    MavMessage::DEBUG_FLOAT_ARRAY(DEBUG_FLOAT_ARRAY_DATA {
+        time_usec,
+        array_id: WEIGHTS_ARRAY_ID,
+        name: name.into(),
+        data,
+    })
+}
+
+/// Text of a fixed-size MAVLink char array, up to the first NUL.
+pub fn char_array_str(bytes: &[u8]) -> String {
+    let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());
+    String::from_utf8_lossy(&bytes[..end]).into_owned()
+}
+
+fn truncate_utf8(s: &str, max: usize) -> &str {
+    if s.len() <= max {
+        return s;
+    }
+    let mut end = max;
+    while !s.is_char_boundary(end) {
+        end -= 1;
+    }
+    &s[..end]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heartbeat_is_a_companion_not_an_autopilot() {
+        let MavMessage::HEARTBEAT(h) = heartbeat(MavState::MAV_STATE_ACTIVE) else {
+            panic!()
+        };
+        assert_eq!(h.mavtype, MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+        assert_eq!(h.autopilot, MavAutopilot::MAV_AUTOPILOT_INVALID);
+        assert!(h.base_mode.is_empty(), "generated default would say ARMED");
+    }
+
+    #[test]
+    fn statustext_truncates_at_50_bytes_on_a_char_boundary() {
+        let long = "é".repeat(40); // 80 bytes
+        let MavMessage::STATUSTEXT(s) = statustext(MavSeverity::MAV_SEVERITY_INFO, &long) else {
+            panic!()
+        };
+        let text = char_array_str(&s.text[..]);
+        assert_eq!(text.len(), 50);
+        assert_eq!(text, "é".repeat(25));
+    }
+
+    #[test]
+    fn weights_array_keeps_paper_order() {
+        let mut w = [0.0; 24];
+        for (i, x) in w.iter_mut().enumerate() {
+            *x = i as f64 + 0.5;
+        }
+        let MavMessage::DEBUG_FLOAT_ARRAY(d) = weights_array(7, &w) else {
+            panic!()
+        };
+        assert_eq!(char_array_str(&d.name[..]), "irl_w");
+        assert_eq!(d.data[0], 0.5);
+        assert_eq!(d.data[23], 23.5);
+        assert_eq!(d.data[24], 0.0);
+        let MavMessage::NAMED_VALUE_FLOAT(n) = named_value(3, "bellman_residual", 1.5) else {
+            panic!()
+        };
+        assert_eq!(char_array_str(&n.name[..]), "bellman_re");
+    }
+}
