@@ -43,12 +43,15 @@ pub struct ChangeConfigError {
 pub struct MassChangeConfig {
     /// Run the detector. When false it never reports a change.
     pub enabled: bool,
-    /// Smallest relative mass change reported (dimensionless, 0.08 = 8 %).
+    /// Smallest relative mass change reported (dimensionless, 0.1 = 10 %).
     pub rel_threshold: f64,
     /// The change must also exceed this many standard deviations of the estimate.
     pub sigma_threshold: f64,
     /// The estimate must be at least this certain: std_kg / mass_kg (dimensionless).
     pub max_std_rel: f64,
+    /// Without a reference set by the controller, the first estimate at least
+    /// this certain (std_kg / mass_kg) becomes the reference (dimensionless).
+    pub reference_max_std_rel: f64,
     /// How long the change must persist, airborne, before it is reported (s).
     pub confirm_s: f64,
     /// Hold-off after an event before the settled estimate becomes the new
@@ -65,10 +68,11 @@ impl Default for MassChangeConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            rel_threshold: 0.08,
+            rel_threshold: 0.1,
             sigma_threshold: 3.0,
             max_std_rel: 0.05,
-            confirm_s: 1.0,
+            reference_max_std_rel: 0.01,
+            confirm_s: 2.0,
             rearm_s: 3.0,
             bellman_threshold: None,
             bellman_consecutive: 3,
@@ -97,6 +101,12 @@ impl MassChangeConfig {
             return err(
                 "max_std_rel",
                 format!("must be > 0, got {}", self.max_std_rel),
+            );
+        }
+        if !(self.reference_max_std_rel.is_finite() && self.reference_max_std_rel > 0.0) {
+            return err(
+                "reference_max_std_rel",
+                format!("must be > 0, got {}", self.reference_max_std_rel),
             );
         }
         if !(self.confirm_s.is_finite() && self.confirm_s >= 0.0) {
@@ -247,7 +257,7 @@ impl MassChangeDetector {
             if u.time_us < t {
                 return None;
             }
-            if airborne && self.certain(u) {
+            if airborne && u.std_kg <= self.cfg.reference_max_std_rel * u.mass_kg {
                 self.rearm_at_us = None;
                 self.reference_mass_kg = Some(u.mass_kg);
             }
@@ -258,7 +268,7 @@ impl MassChangeDetector {
             return None;
         }
         let Some(m_ref) = self.reference_mass_kg else {
-            if self.certain(u) {
+            if u.std_kg.is_finite() && u.std_kg <= self.cfg.reference_max_std_rel * u.mass_kg {
                 self.reference_mass_kg = Some(u.mass_kg);
             }
             return None;
@@ -403,9 +413,9 @@ mod tests {
             }
         }
         assert_eq!(events.len(), 2, "{events:?}");
-        assert!((events[0].time_us as f64 * 1e-6 - 6.0).abs() < 0.02);
+        assert!((events[0].time_us as f64 * 1e-6 - 7.0).abs() < 0.02);
         assert!((events[0].rel_change - 0.3).abs() < 1e-9);
-        assert!((events[1].time_us as f64 * 1e-6 - 13.0).abs() < 0.02);
+        assert!((events[1].time_us as f64 * 1e-6 - 14.0).abs() < 0.02);
         assert!((events[1].reference_mass_kg - 1.3).abs() < 1e-9);
         assert!((d.reference_mass_kg().unwrap() - 1.0).abs() < 1e-9);
     }
@@ -416,10 +426,10 @@ mod tests {
         d.set_reference(1.0);
         for k in 0..3000 {
             let t = k as f64 * 0.01;
-            // 0.9 s excursions of 20 %, a persistent 5 % offset, an uncertain 30 %.
+            // 1.9 s excursions of 20 %, a persistent 8 % offset, an uncertain 30 %.
             let (m, s) = match t {
-                t if (5.0..5.9).contains(&t) => (1.2, 0.01),
-                t if (10.0..20.0).contains(&t) => (1.05, 0.005),
+                t if (5.0..6.9).contains(&t) => (1.2, 0.01),
+                t if (10.0..20.0).contains(&t) => (1.08, 0.005),
                 t if (20.0..25.0).contains(&t) => (1.3, 0.1),
                 _ => (1.0, 0.01),
             };

@@ -85,11 +85,23 @@ pub struct MassEstimatorConfig {
     /// Smallest relative hover-thrust (= mass) step the CUSUM is tuned for
     /// (dimensionless, e.g. 0.1 = 10 %).
     pub step_min_rel: f64,
+    /// Standard deviation of slow disturbance accelerations (gusts: force /
+    /// mass, m/s^2) added to the innovation variance in the step detector
+    /// only, so that its sensitivity does not grow without bound with the
+    /// sample rate and a quiet IMU (the noise the filter averages is white,
+    /// gusts are not).
+    pub disturbance_accel_std_mps2: f64,
+    /// Correlation time of those disturbances (s).
+    pub disturbance_time_s: f64,
     /// CUSUM alarm threshold (log-likelihood ratio, dimensionless). Larger
     /// means fewer false re-convergences and a slower reaction.
     pub step_threshold: f64,
     /// Longest history used to re-estimate after a step (s).
     pub step_lookback_s: f64,
+    /// A step that is undone (back to within `step_min_rel / 2` of the
+    /// estimate before it) within this time (s) was a transient force (a
+    /// gust): the estimate before it is restored. 0 disables.
+    pub transient_max_s: f64,
     /// First-order motor time constant between commanded and produced thrust (s);
     /// 0 = thrust follows the command instantly.
     pub motor_time_constant_s: f64,
@@ -104,7 +116,10 @@ pub struct MassEstimatorConfig {
     pub thrust_max_norm: f64,
     /// Samples at a larger tilt (deg) are skipped.
     pub max_tilt_deg: f64,
-    /// Window of the velocity-difference fallback (s).
+    /// Fuse the velocity-difference measurement in addition to the IMU (it is
+    /// always used when no specific force is given).
+    pub fuse_velocity: bool,
+    /// Window of the velocity-difference measurement (s).
     pub velocity_window_s: f64,
     /// A gap between updates longer than this (s) restarts the timing state.
     pub max_dt_s: f64,
@@ -121,20 +136,24 @@ impl Default for MassEstimatorConfig {
         Self {
             enabled: true,
             hover_thrust_prior_std: 0.1,
-            hover_thrust_process_noise: 0.0005,
+            hover_thrust_process_noise: 0.0003,
             accel_noise_std_mps2: 1.0,
             accel_noise_min_mps2: 0.05,
             accel_noise_max_mps2: 5.0,
             noise_adapt_time_s: 5.0,
             gate_sigma: 3.0,
-            step_min_rel: 0.1,
-            step_threshold: 20.0,
+            step_min_rel: 0.15,
+            disturbance_accel_std_mps2: 0.2,
+            disturbance_time_s: 1.0,
+            step_threshold: 8.0,
             step_lookback_s: 3.0,
+            transient_max_s: 3.0,
             motor_time_constant_s: 0.05,
             drag_per_s: 0.0,
             thrust_min_norm: 0.05,
             thrust_max_norm: 0.95,
             max_tilt_deg: 45.0,
+            fuse_velocity: true,
             velocity_window_s: 0.1,
             max_dt_s: 0.25,
             mass_ratio_min: 0.5,
@@ -215,6 +234,16 @@ impl MassEstimatorConfig {
             format!("must be in (0, 0.5), got {}", self.step_min_rel),
         )?;
         check(
+            nonneg(self.disturbance_accel_std_mps2),
+            "disturbance_accel_std_mps2",
+            format!("must be >= 0, got {}", self.disturbance_accel_std_mps2),
+        )?;
+        check(
+            pos(self.disturbance_time_s),
+            "disturbance_time_s",
+            format!("must be > 0, got {}", self.disturbance_time_s),
+        )?;
+        check(
             pos(self.step_threshold),
             "step_threshold",
             format!("must be > 0, got {}", self.step_threshold),
@@ -223,6 +252,11 @@ impl MassEstimatorConfig {
             pos(self.step_lookback_s) && self.step_lookback_s <= 30.0,
             "step_lookback_s",
             format!("must be in (0, 30], got {}", self.step_lookback_s),
+        )?;
+        check(
+            nonneg(self.transient_max_s),
+            "transient_max_s",
+            format!("must be >= 0, got {}", self.transient_max_s),
         )?;
         check(
             nonneg(self.motor_time_constant_s) && self.motor_time_constant_s < 1.0,
@@ -385,6 +419,8 @@ pub struct MassEstimatorStats {
     /// CUSUM alarms whose re-estimate was within `step_min_rel / 2` of the
     /// current estimate (no re-initialisation).
     pub steps_rejected: u64,
+    /// Steps undone within `transient_max_s` (gusts): estimate restored.
+    pub transients: u64,
 }
 
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
@@ -429,6 +465,8 @@ pub struct MassEstimator {
     cusum_inc_zero_us: u64,
     cusum_dec_zero_us: u64,
     history: VecDeque<Sample>,
+    /// State before the last step re-initialisation: (x, p, time_us).
+    pre_step: Option<(f64, f64, u64)>,
     stats: MassEstimatorStats,
     last: MassUpdate,
 }
@@ -488,6 +526,7 @@ impl MassEstimator {
             cusum_inc_zero_us: 0,
             cusum_dec_zero_us: 0,
             history: VecDeque::new(),
+            pre_step: None,
             stats: MassEstimatorStats::default(),
             last: MassUpdate {
                 time_us: 0,
@@ -720,14 +759,15 @@ impl MassEstimator {
         let g = self.gravity_mps2;
         let c = self.cfg.drag_per_s;
         let v_up = -vel_ned_mps.z;
-        let (source, h, y) = match specific_force_frd_mps2 {
-            Some(f_frd) => {
-                self.vel_window = None;
-                let v_axis = thrust_axis_ned.dot(&vel_ned_mps);
-                (MeasurementSource::Imu, g * motor_now, -f_frd.z + c * v_axis)
-            }
-            None => {
-                let Some(w) = self.vel_window.as_mut() else {
+        // IMU: every sample. Velocity difference: one per window, fused in
+        // addition to the IMU (`fuse_velocity`) or alone when there is no IMU.
+        let imu = specific_force_frd_mps2.map(|f_frd| {
+            let v_axis = thrust_axis_ned.dot(&vel_ned_mps);
+            (MeasurementSource::Imu, g * motor_now, -f_frd.z + c * v_axis)
+        });
+        let vel = if imu.is_none() || self.cfg.fuse_velocity {
+            match self.vel_window.as_mut() {
+                None => {
                     // This sample starts the window; integrate from here on.
                     self.vel_window = Some(VelocityWindow {
                         v_up_start_mps: v_up,
@@ -735,26 +775,61 @@ impl MassEstimator {
                         h_int: 0.0,
                         v_up_int: 0.0,
                     });
-                    return self.skip(time_us, SkipReason::Accumulating);
-                };
-                w.dt_s += dt_s;
-                w.h_int += g * cos_tilt * motor_avg * dt_s;
-                w.v_up_int += v_up * dt_s;
-                if w.dt_s + 1e-9 < self.cfg.velocity_window_s {
-                    return self.skip(time_us, SkipReason::Accumulating);
+                    None
                 }
-                let y = (v_up - w.v_up_start_mps) / w.dt_s + g + c * w.v_up_int / w.dt_s;
-                let h = w.h_int / w.dt_s;
-                *w = VelocityWindow {
-                    v_up_start_mps: v_up,
-                    dt_s: 0.0,
-                    h_int: 0.0,
-                    v_up_int: 0.0,
-                };
-                (MeasurementSource::Velocity, h, y)
+                Some(w) => {
+                    w.dt_s += dt_s;
+                    w.h_int += g * cos_tilt * motor_avg * dt_s;
+                    w.v_up_int += v_up * dt_s;
+                    if w.dt_s + 1e-9 < self.cfg.velocity_window_s {
+                        None
+                    } else {
+                        let y = (v_up - w.v_up_start_mps) / w.dt_s + g + c * w.v_up_int / w.dt_s;
+                        let h = w.h_int / w.dt_s;
+                        *w = VelocityWindow {
+                            v_up_start_mps: v_up,
+                            dt_s: 0.0,
+                            h_int: 0.0,
+                            v_up_int: 0.0,
+                        };
+                        Some((MeasurementSource::Velocity, h, y))
+                    }
+                }
             }
+        } else {
+            self.vel_window = None;
+            None
         };
-        self.measurement_update(time_us, dt_s, source, h, y)
+        let mut out: Option<MassUpdate> = None;
+        let n_sources = if imu.is_some() && self.cfg.fuse_velocity {
+            2
+        } else {
+            1
+        };
+        for (source, h, y) in [imu, vel].into_iter().flatten() {
+            let u = self.measurement_update(time_us, dt_s, source, h, y, n_sources);
+            out = Some(match out {
+                // Report the IMU sample, but keep a step seen by either.
+                Some(first) => MassUpdate {
+                    mass_kg: u.mass_kg,
+                    std_kg: u.std_kg,
+                    hover_thrust_norm: u.hover_thrust_norm,
+                    hover_thrust_std: u.hover_thrust_std,
+                    cusum_increase: u.cusum_increase,
+                    cusum_decrease: u.cusum_decrease,
+                    step_detected: first.step_detected || u.step_detected,
+                    ..first
+                },
+                None => u,
+            });
+        }
+        match out {
+            Some(u) => {
+                self.last = u;
+                u
+            }
+            None => self.skip(time_us, SkipReason::Accumulating),
+        }
     }
 
     fn measurement_update(
@@ -764,23 +839,38 @@ impl MassEstimator {
         source: MeasurementSource,
         h: f64,
         y: f64,
+        n_sources: usize,
     ) -> MassUpdate {
         let r = match source {
             MeasurementSource::Imu => self.r_imu,
             MeasurementSource::Velocity => self.r_vel,
         };
+        // The span of time this measurement covers.
+        let span_s = match source {
+            MeasurementSource::Imu => dt_s,
+            MeasurementSource::Velocity => self.cfg.velocity_window_s.max(dt_s),
+        };
+        // Gusts: a correlated disturbance of variance sd2 and correlation
+        // time tau looks, to a filter averaging samples of span dt, like white
+        // noise of variance sd2 * 2 tau / dt. Both sources see the same gust,
+        // so with two sources each carries it twice (counted once overall).
+        let sd2 = self.cfg.disturbance_accel_std_mps2.powi(2);
+        let r_dist = sd2 * 2.0 * self.cfg.disturbance_time_s / span_s * n_sources as f64;
         let nu = y - h * self.x;
-        let s = h * h * self.p + r;
+        // Innovation variance (for the gate and the reported test) and the
+        // white-equivalent one (for the gain and the step detector).
+        let s = h * h * self.p + r + sd2;
+        let s_kf = h * h * self.p + r + r_dist;
         let z = nu / s.sqrt();
 
         // Two-sided CUSUM on the normalised innovation for a relative
         // hover-thrust step of +-d: x -> x/(1+d) gives an innovation mean
         // h x (1/(1+d) - 1) (negative: mass up).
         let d = self.cfg.step_min_rel;
-        let sd = s.sqrt();
+        let sd = s_kf.sqrt();
         let mu_inc = h * self.x * (1.0 - 1.0 / (1.0 + d)) / sd; // magnitude, sign -
         let mu_dec = h * self.x * (1.0 / (1.0 - d) - 1.0) / sd; // magnitude, sign +
-        let zc = z.clamp(-5.0, 5.0);
+        let zc = (nu / sd).clamp(-5.0, 5.0);
         self.cusum_inc = (self.cusum_inc + mu_inc * (-zc - 0.5 * mu_inc)).max(0.0);
         self.cusum_dec = (self.cusum_dec + mu_dec * (zc - 0.5 * mu_dec)).max(0.0);
         if self.cusum_inc == 0.0 {
@@ -789,7 +879,12 @@ impl MassEstimator {
         if self.cusum_dec == 0.0 {
             self.cusum_dec_zero_us = time_us;
         }
-        self.history.push_back(Sample { time_us, h, y, r });
+        self.history.push_back(Sample {
+            time_us,
+            h,
+            y,
+            r: r + r_dist,
+        });
         let lookback_us = (self.cfg.step_lookback_s * 1e6) as u64;
         while self
             .history
@@ -816,11 +911,22 @@ impl MassEstimator {
             }
             if shh > 0.0 {
                 let x_ls = (shy / shh).clamp(self.x_min(), self.x_max());
-                if ((x_ls - self.x) / self.x).abs() > 0.5 * d {
+                let tmax_us = (self.cfg.transient_max_s * 1e6) as u64;
+                let undone = self.pre_step.filter(|&(xb, _, t0)| {
+                    time_us <= t0 + tmax_us && ((x_ls - xb) / xb).abs() < 0.5 * d
+                });
+                if let Some((xb, pb, t0)) = undone {
+                    // Back to where it was before the last "step": a gust.
+                    let q_x = (self.cfg.hover_thrust_process_noise * xb * xb).powi(2);
+                    self.x = xb;
+                    self.p = pb + q_x * (time_us - t0) as f64 * 1e-6;
+                    self.pre_step = None;
+                    self.stats.transients += 1;
+                } else if ((x_ls - self.x) / self.x).abs() > 0.5 * d {
+                    self.pre_step = Some((self.x, self.p, time_us));
                     self.x = x_ls;
-                    // The LS variance assumes white noise; allow for correlated
-                    // disturbances (gusts) over the short window.
-                    self.p = 4.0 / shh;
+                    // Variance with the gust-equivalent noise included.
+                    self.p = 1.0 / shh;
                     step_detected = true;
                     self.stats.steps += 1;
                     tracing::debug!(
@@ -844,7 +950,7 @@ impl MassEstimator {
             self.stats.gated += 1;
             SampleStatus::Gated
         } else {
-            let k = self.p * h / s;
+            let k = self.p * h / s_kf;
             self.x = (self.x + k * nu).clamp(self.x_min(), self.x_max());
             self.p = ((1.0 - k * h) * self.p).max(1e-12);
             self.stats.used += 1;
@@ -855,14 +961,9 @@ impl MassEstimator {
         // Adapt the measurement noise from the innovation variance, each
         // sample clipped at the gate so a step cannot blow it up.
         if self.cfg.noise_adapt_time_s > 0.0 {
-            // The velocity source forms one measurement per window.
-            let span_s = match source {
-                MeasurementSource::Imu => dt_s,
-                MeasurementSource::Velocity => self.cfg.velocity_window_s.max(dt_s),
-            };
             let alpha = (span_s / self.cfg.noise_adapt_time_s).min(1.0);
             let nu2 = (nu * nu).min(self.cfg.gate_sigma.powi(2) * s);
-            let target = (nu2 - h * h * self.p).max(0.0);
+            let target = (nu2 - h * h * self.p - sd2).max(0.0);
             let (lo, hi) = (
                 self.cfg.accel_noise_min_mps2.powi(2),
                 self.cfg.accel_noise_max_mps2.powi(2),
