@@ -232,7 +232,6 @@ impl Sim {
 
     /// One physics step of `1 / physics.rate_hz` with the command held.
     pub fn step(&mut self) {
-        self.apply_due_events();
         let dt_s = self.dt_us as f64 * 1e-6;
         // Gusts: exact discretisation of an Ornstein-Uhlenbeck process, held over the step.
         let tau = self.gusts.time_constant_s;
@@ -302,6 +301,8 @@ impl Sim {
             plant::accel_ned(&self.params, &self.state, &input)
         };
         self.time_us += self.dt_us;
+        // Events due at the new time take effect before anyone samples it.
+        self.apply_due_events();
     }
 
     /// Simulation time since boot, us.
