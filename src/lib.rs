@@ -12,3 +12,14 @@
 
 pub mod change_detect;
 pub mod mass;
+
+pub mod config;
+pub mod controller;
+pub mod frames;
+pub mod irl;
+pub mod lqr;
+pub mod observer;
+pub mod outer_loop;
+pub mod reference;
+pub mod state;
+pub mod supervisor;

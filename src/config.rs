@@ -1,0 +1,781 @@
+//! The typed configuration tree (YAML). Every key is documented with its unit,
+//! unknown keys are refused (`deny_unknown_fields`), and `validate` names the
+//! key path and the reason for any value it refuses.
+//!
+//! Sections: `controller` (the learning outer loop). Other sections (link,
+//! mission, failsafe, records) are owned by the daemon shell and live below
+//! the controller section in this file.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+/// A configuration value refused, with where and why.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config {path}: {source}")]
+    Io {
+        /// The file path.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The YAML does not parse into the typed tree (unknown key, wrong type).
+    #[error("invalid config: {0}")]
+    Parse(String),
+    /// A value parses but is not acceptable.
+    #[error("invalid config value at `{key}`: {reason}")]
+    Invalid {
+        /// Dotted key path, e.g. `controller.cost.kappa_n`.
+        key: String,
+        /// Why it was refused.
+        reason: String,
+    },
+}
+
+fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid {
+        key: key.to_string(),
+        reason: reason.into(),
+    }
+}
+
+fn positive(key: &str, x: f64) -> Result<(), ConfigError> {
+    if x.is_finite() && x > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!("must be a finite number > 0, got {x}"),
+        ))
+    }
+}
+
+fn non_negative(key: &str, x: f64) -> Result<(), ConfigError> {
+    if x.is_finite() && x >= 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!("must be a finite number >= 0, got {x}"),
+        ))
+    }
+}
+
+fn finite(key: &str, x: f64) -> Result<(), ConfigError> {
+    if x.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be finite, got {x}")))
+    }
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The learning outer-loop controller.
+    #[serde(default)]
+    pub controller: ControllerConfig,
+}
+
+impl Config {
+    /// Parse and validate a YAML document.
+    pub fn from_yaml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Config =
+            serde_yaml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read, parse and validate a YAML file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_yaml_str(&text)
+    }
+
+    /// Check every section; the first refused value is reported.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.controller.validate("controller")?;
+        Ok(())
+    }
+}
+
+// ---------------------------------------------------------------------------
+// controller
+// ---------------------------------------------------------------------------
+
+/// The outer-loop controller: plant constants, cost, reference, outer loop,
+/// behaviour policy, probing, learner and supervisor.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Vehicle constants used by (12) and the applied-control reconstruction.
+    pub vehicle: VehicleConfig,
+    /// The cost (14)-(15).
+    pub cost: CostConfig,
+    /// The desired trajectory p_d(t).
+    pub reference: ReferenceConfig,
+    /// Thrust/attitude computation (12)-(13), (41) and the observer (42)-(45).
+    pub outer_loop: OuterLoopConfig,
+    /// The fixed stabilising behaviour policy u_c = -k_p p~ - k_v v~.
+    pub behaviour: BehaviourConfig,
+    /// Probing noise (53) added to the behaviour policy while learning.
+    pub probing: ProbingConfig,
+    /// Algorithm 1: data, regression, solver, convergence.
+    pub learner: LearnerConfig,
+    /// Safety gate, switching and fallback.
+    pub supervisor: SupervisorConfig,
+}
+
+impl ControllerConfig {
+    /// Validate; `path` is the key path of this section.
+    pub fn validate(&self, path: &str) -> Result<(), ConfigError> {
+        self.vehicle.validate(&format!("{path}.vehicle"))?;
+        self.cost.validate(&format!("{path}.cost"))?;
+        let mg = self.vehicle.mass_kg * self.vehicle.gravity_mps2;
+        if self.cost.kappa_n >= mg {
+            return Err(invalid(
+                &format!("{path}.cost.kappa_n"),
+                format!(
+                    "must be below vehicle.mass_kg * vehicle.gravity_mps2 = {mg:.3} N so that the thrust (12) never vanishes, got {}",
+                    self.cost.kappa_n
+                ),
+            ));
+        }
+        self.reference.validate(&format!("{path}.reference"))?;
+        self.outer_loop.validate(&format!("{path}.outer_loop"))?;
+        self.behaviour.validate(&format!("{path}.behaviour"))?;
+        self.probing.validate(&format!("{path}.probing"))?;
+        self.learner.validate(&format!("{path}.learner"))?;
+        self.supervisor.validate(&format!("{path}.supervisor"))?;
+        Ok(())
+    }
+}
+
+/// Vehicle constants.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VehicleConfig {
+    /// Nominal vehicle mass, kg. The initial value of the mass estimate used
+    /// in (12) and in the applied-control reconstruction. Paper: 1.121.
+    pub mass_kg: f64,
+    /// Gravitational acceleration, m/s^2. Paper: 9.8.
+    pub gravity_mps2: f64,
+    /// Normalised thrust (0..1) that holds the vehicle at `mass_kg` in hover
+    /// (PX4 MPC_THR_HOVER). Replaced at run time by `set_hover_thrust_norm`.
+    pub hover_thrust_norm: f64,
+    /// Time constant of the thrust response to a command, s (0 = ideal
+    /// actuator). Used only to reconstruct the applied thrust for learning.
+    pub thrust_lag_s: f64,
+}
+
+impl Default for VehicleConfig {
+    fn default() -> Self {
+        Self {
+            mass_kg: 1.121,
+            gravity_mps2: 9.8,
+            hover_thrust_norm: 0.5,
+            thrust_lag_s: 0.0,
+        }
+    }
+}
+
+impl VehicleConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        positive(&format!("{p}.mass_kg"), self.mass_kg)?;
+        positive(&format!("{p}.gravity_mps2"), self.gravity_mps2)?;
+        if !(self.hover_thrust_norm > 0.0 && self.hover_thrust_norm < 1.0) {
+            return Err(invalid(
+                &format!("{p}.hover_thrust_norm"),
+                format!(
+                    "must lie strictly between 0 and 1, got {}",
+                    self.hover_thrust_norm
+                ),
+            ));
+        }
+        non_negative(&format!("{p}.thrust_lag_s"), self.thrust_lag_s)
+    }
+}
+
+/// The cost (14) with Q = diag(q_position I3, q_velocity I3), R = r I3, and
+/// the saturation bound kappa of (15).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CostConfig {
+    /// Weight on squared position error, 1/(m^2 s) in cost units. Paper: 1.
+    pub q_position: f64,
+    /// Weight on squared velocity error, s/m^2 in cost units. Paper: 1.
+    pub q_velocity: f64,
+    /// Weight r of R = r I3 on the control integrand (15), per N^2. Paper: 1.
+    pub r: f64,
+    /// Saturation bound kappa on each component of the virtual control u_c, N.
+    /// Must be below m g. Paper: 10.
+    pub kappa_n: f64,
+}
+
+impl Default for CostConfig {
+    fn default() -> Self {
+        Self {
+            q_position: 1.0,
+            q_velocity: 1.0,
+            r: 1.0,
+            kappa_n: 10.0,
+        }
+    }
+}
+
+impl CostConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        positive(&format!("{p}.q_position"), self.q_position)?;
+        positive(&format!("{p}.q_velocity"), self.q_velocity)?;
+        positive(&format!("{p}.r"), self.r)?;
+        positive(&format!("{p}.kappa_n"), self.kappa_n)
+    }
+}
+
+/// Where the reference is placed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Anchor {
+    /// Coordinates are absolute (local ENU origin).
+    Absolute,
+    /// The whole reference is translated so that p_d(0) is the vehicle's
+    /// position at the first update: no initial error, whatever the start.
+    Start,
+}
+
+/// The desired trajectory. Times are measured from the controller's first
+/// update; positions are ENU metres (z up).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ReferenceConfig {
+    /// The paper's figure-8 (52): p_d = c + [a_x cos(w t), a_y sin(2 w t), 0],
+    /// w = 2 pi / period_s. Paper: c = [0, 0, 0.5], a = [1, 1], period 120 s.
+    Figure8 {
+        /// Centre, ENU m.
+        center_enu_m: [f64; 3],
+        /// Half-widths along x and y, m.
+        amplitude_m: [f64; 2],
+        /// Period of the x motion, s.
+        period_s: f64,
+        /// Absolute or relative to the start position.
+        anchor: Anchor,
+    },
+    /// Hold a point.
+    Hover {
+        /// The point, ENU m.
+        position_enu_m: [f64; 3],
+        /// Absolute or relative to the start position.
+        anchor: Anchor,
+    },
+    /// A horizontal circle, counter-clockwise seen from above.
+    Circle {
+        /// Centre, ENU m.
+        center_enu_m: [f64; 3],
+        /// Radius, m.
+        radius_m: f64,
+        /// Time per revolution, s.
+        period_s: f64,
+        /// Absolute or relative to the start position (p_d(0) = c + [r, 0, 0]).
+        anchor: Anchor,
+    },
+    /// Straight segments between waypoints with a minimum-jerk (quintic)
+    /// profile on each segment: rest to rest, continuous p, v, a.
+    Waypoints {
+        /// Waypoints, ENU m; the first is the start point.
+        points_enu_m: Vec<[f64; 3]>,
+        /// Peak speed on a segment, m/s.
+        max_speed_mps: f64,
+        /// Peak acceleration on a segment, m/s^2.
+        max_accel_mps2: f64,
+        /// Rest at each waypoint, s.
+        dwell_s: f64,
+        /// Absolute or relative to the start position.
+        anchor: Anchor,
+    },
+}
+
+impl Default for ReferenceConfig {
+    fn default() -> Self {
+        ReferenceConfig::Figure8 {
+            center_enu_m: [0.0, 0.0, 0.5],
+            amplitude_m: [1.0, 1.0],
+            period_s: 120.0,
+            anchor: Anchor::Start,
+        }
+    }
+}
+
+impl ReferenceConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        let vec3 = |k: &str, v: &[f64; 3]| -> Result<(), ConfigError> {
+            for (i, x) in v.iter().enumerate() {
+                finite(&format!("{p}.{k}[{i}]"), *x)?;
+            }
+            Ok(())
+        };
+        match self {
+            ReferenceConfig::Figure8 {
+                center_enu_m,
+                amplitude_m,
+                period_s,
+                ..
+            } => {
+                vec3("center_enu_m", center_enu_m)?;
+                for (i, a) in amplitude_m.iter().enumerate() {
+                    non_negative(&format!("{p}.amplitude_m[{i}]"), *a)?;
+                }
+                positive(&format!("{p}.period_s"), *period_s)
+            }
+            ReferenceConfig::Hover { position_enu_m, .. } => vec3("position_enu_m", position_enu_m),
+            ReferenceConfig::Circle {
+                center_enu_m,
+                radius_m,
+                period_s,
+                ..
+            } => {
+                vec3("center_enu_m", center_enu_m)?;
+                non_negative(&format!("{p}.radius_m"), *radius_m)?;
+                positive(&format!("{p}.period_s"), *period_s)
+            }
+            ReferenceConfig::Waypoints {
+                points_enu_m,
+                max_speed_mps,
+                max_accel_mps2,
+                dwell_s,
+                ..
+            } => {
+                if points_enu_m.is_empty() {
+                    return Err(invalid(
+                        &format!("{p}.points_enu_m"),
+                        "needs at least one waypoint",
+                    ));
+                }
+                for (i, w) in points_enu_m.iter().enumerate() {
+                    vec3(&format!("points_enu_m[{i}]"), w)?;
+                }
+                positive(&format!("{p}.max_speed_mps"), *max_speed_mps)?;
+                positive(&format!("{p}.max_accel_mps2"), *max_accel_mps2)?;
+                non_negative(&format!("{p}.dwell_s"), *dwell_s)
+            }
+        }
+    }
+}
+
+/// How the desired yaw psi_d (free in (13)) is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
+pub enum YawConfig {
+    /// A fixed psi_d of the paper's x-y-z Euler angles, rad (ENU, 0 = nose
+    /// east, counter-clockwise seen from above).
+    Fixed {
+        /// The angle, rad.
+        psi_enu_rad: f64,
+    },
+    /// Hold the heading measured at the first update.
+    HoldInitial,
+}
+
+impl Default for YawConfig {
+    fn default() -> Self {
+        YawConfig::HoldInitial
+    }
+}
+
+/// The high-gain observer (42): delta pi1' = pi2, delta pi2' = -lambda1 pi2 - pi1 + gamma_d.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObserverConfig {
+    /// delta, s: the observer's time scale (bandwidth 1/delta rad/s). The
+    /// paper's "delta = 20" read as 1/20 s; read literally it diverges.
+    pub delta_s: f64,
+    /// lambda1 (dimensionless): s^2 + lambda1 s + 1 must be Hurwitz (> 0). Paper: 2.
+    pub lambda1: f64,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self {
+            delta_s: 0.05,
+            lambda1: 2.0,
+        }
+    }
+}
+
+/// Outer loop (12)-(13), (41)-(45).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OuterLoopConfig {
+    /// Desired yaw.
+    pub yaw: YawConfig,
+    /// High-gain observer of the desired Euler angles and their rates.
+    pub observer: ObserverConfig,
+    /// Send the observer's rate estimate as body-rate feed-forward.
+    pub body_rate_feed_forward: bool,
+}
+
+impl Default for OuterLoopConfig {
+    fn default() -> Self {
+        Self {
+            yaw: YawConfig::default(),
+            observer: ObserverConfig::default(),
+            body_rate_feed_forward: true,
+        }
+    }
+}
+
+impl OuterLoopConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        if let YawConfig::Fixed { psi_enu_rad } = self.yaw {
+            finite(&format!("{p}.yaw.psi_enu_rad"), psi_enu_rad)?;
+        }
+        positive(&format!("{p}.observer.delta_s"), self.observer.delta_s)?;
+        if self.observer.delta_s > 1.0 {
+            return Err(invalid(
+                &format!("{p}.observer.delta_s"),
+                format!(
+                    "is a time scale in seconds (paper's 20 means 1/20 s); {} s is too slow for attitude feed-forward (max 1)",
+                    self.observer.delta_s
+                ),
+            ));
+        }
+        positive(&format!("{p}.observer.lambda1"), self.observer.lambda1)
+    }
+}
+
+/// The behaviour policy u_c = -k_position p~ - k_velocity v~ (per axis).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BehaviourConfig {
+    /// Position gain, N/m. Paper: 1.
+    pub k_position_n_per_m: f64,
+    /// Velocity gain, N/(m/s). Paper: 1.
+    pub k_velocity_n_per_mps: f64,
+}
+
+impl Default for BehaviourConfig {
+    fn default() -> Self {
+        Self {
+            k_position_n_per_m: 1.0,
+            k_velocity_n_per_mps: 1.0,
+        }
+    }
+}
+
+impl BehaviourConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        positive(&format!("{p}.k_position_n_per_m"), self.k_position_n_per_m)?;
+        positive(
+            &format!("{p}.k_velocity_n_per_mps"),
+            self.k_velocity_n_per_mps,
+        )
+    }
+}
+
+/// Probing noise n(t) = a_i (sin(8t)^2 cos(2t) + sin(20t)^4 cos(7t)) of (53),
+/// added to the virtual control while learning.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProbingConfig {
+    /// Add probing while learning.
+    pub enabled: bool,
+    /// Amplitude a_i per ENU axis, N on u_c. The paper adds (53) with
+    /// [0.15, 0.15, 0.075] to both the position and the velocity feed-forward
+    /// of u_c = -p~ - v~, i.e. 2 x (53) on u_c: default [0.3, 0.3, 0.15].
+    pub amplitude_n: [f64; 3],
+    /// Give each axis its own waveform (time-shifted by
+    /// `axis_time_offset_s`) instead of the paper's common waveform.
+    pub independent_axes: bool,
+    /// Time shift of each axis's waveform when `independent_axes`, s.
+    pub axis_time_offset_s: [f64; 3],
+}
+
+impl Default for ProbingConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            amplitude_n: [0.3, 0.3, 0.15],
+            independent_axes: false,
+            axis_time_offset_s: [0.0, 1.7, 3.1],
+        }
+    }
+}
+
+impl ProbingConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        for i in 0..3 {
+            non_negative(&format!("{p}.amplitude_n[{i}]"), self.amplitude_n[i])?;
+            finite(
+                &format!("{p}.axis_time_offset_s[{i}]"),
+                self.axis_time_offset_s[i],
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// Which weight-update rule Algorithm 1 uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LearnerMethod {
+    /// Batch least squares (SVD) per axis, policy iteration re-solved on the
+    /// stored samples (default).
+    LeastSquares,
+    /// The paper's normalised gradient law (39) on the joint 24-weight vector.
+    Gradient,
+}
+
+/// What "the applied virtual control" in the regression (36) is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AppliedControl {
+    /// u_f Omega(q_measured) e3 - m g e3 - m pdd_d: commanded thrust along the
+    /// measured thrust axis (default; what the attitude loop really achieved).
+    MeasuredAttitude,
+    /// The commanded u_c itself (the paper read literally; fails on the
+    /// horizontal axes when the attitude loop cannot follow the probing).
+    Commanded,
+}
+
+/// The paper's gradient law (39): W' = -Gamma Phi (W^T Phi - Y) / (1 + Phi^T Phi)^2.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GradientConfig {
+    /// Learning rate on the 9 critic weights (Gamma = diag(gamma_critic I9,
+    /// gamma_actor I15)), 1/s. Paper: 50.
+    pub gamma_critic: f64,
+    /// Learning rate on the 15 actor weights, 1/s. Paper: 5.
+    pub gamma_actor: f64,
+}
+
+impl Default for GradientConfig {
+    fn default() -> Self {
+        Self {
+            gamma_critic: 50.0,
+            gamma_actor: 5.0,
+        }
+    }
+}
+
+/// Algorithm 1: data collection, regression, solver, convergence.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Weight-update rule.
+    pub method: LearnerMethod,
+    /// Applied-control reconstruction for the regression.
+    pub applied_control: AppliedControl,
+    /// Reinforcement interval T of (23), s. Paper: 0.1.
+    pub interval_s: f64,
+    /// Data needed before the first solve, s of airborne flight.
+    pub min_data_s: f64,
+    /// Period of policy-iteration solves while learning, s.
+    pub solve_every_s: f64,
+    /// Maximum learning window, s: learning stops (without a switch if not
+    /// converged) after this much airborne data. Paper: 100.
+    pub max_window_s: f64,
+    /// Largest acceptable condition number of a per-axis regression matrix
+    /// (columns scaled to unit norm). Above it the solve is refused.
+    pub max_condition: f64,
+    /// Policy iterations j per solve, at most.
+    pub max_policy_iterations: usize,
+    /// Policy iteration stops when the relative change of the weights between
+    /// j and j+1 is below this (dimensionless).
+    pub policy_tolerance: f64,
+    /// Learning has converged when the relative weight change between
+    /// successive solves stays below this (dimensionless) ...
+    pub convergence_tolerance: f64,
+    /// ... for this many consecutive solves.
+    pub convergence_consecutive: usize,
+    /// Gains of the gradient law (39).
+    pub gradient: GradientConfig,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        Self {
+            method: LearnerMethod::LeastSquares,
+            applied_control: AppliedControl::MeasuredAttitude,
+            interval_s: 0.1,
+            min_data_s: 3.0,
+            solve_every_s: 1.0,
+            max_window_s: 100.0,
+            max_condition: 1e6,
+            max_policy_iterations: 30,
+            policy_tolerance: 1e-6,
+            convergence_tolerance: 0.005,
+            convergence_consecutive: 2,
+            gradient: GradientConfig::default(),
+        }
+    }
+}
+
+impl LearnerConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        positive(&format!("{p}.interval_s"), self.interval_s)?;
+        positive(&format!("{p}.min_data_s"), self.min_data_s)?;
+        if self.min_data_s < 10.0 * self.interval_s {
+            return Err(invalid(
+                &format!("{p}.min_data_s"),
+                format!(
+                    "must cover at least 10 intervals (10 x interval_s = {} s) for 8 unknowns per axis",
+                    10.0 * self.interval_s
+                ),
+            ));
+        }
+        positive(&format!("{p}.solve_every_s"), self.solve_every_s)?;
+        positive(&format!("{p}.max_window_s"), self.max_window_s)?;
+        if self.max_window_s < self.min_data_s {
+            return Err(invalid(
+                &format!("{p}.max_window_s"),
+                "must be at least min_data_s",
+            ));
+        }
+        if !(self.max_condition.is_finite() && self.max_condition > 1.0) {
+            return Err(invalid(
+                &format!("{p}.max_condition"),
+                "must be a finite number > 1",
+            ));
+        }
+        if self.max_policy_iterations == 0 {
+            return Err(invalid(
+                &format!("{p}.max_policy_iterations"),
+                "must be at least 1",
+            ));
+        }
+        positive(&format!("{p}.policy_tolerance"), self.policy_tolerance)?;
+        positive(
+            &format!("{p}.convergence_tolerance"),
+            self.convergence_tolerance,
+        )?;
+        if self.convergence_consecutive == 0 {
+            return Err(invalid(
+                &format!("{p}.convergence_consecutive"),
+                "must be at least 1",
+            ));
+        }
+        positive(
+            &format!("{p}.gradient.gamma_critic"),
+            self.gradient.gamma_critic,
+        )?;
+        positive(
+            &format!("{p}.gradient.gamma_actor"),
+            self.gradient.gamma_actor,
+        )
+    }
+}
+
+/// Safety gate, switch and fallback.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    /// The learned linearised gains (kappa x actor linear weights) must lie
+    /// within [behaviour / ratio, behaviour x ratio] per axis (dimensionless, > 1).
+    pub gain_ratio_max: f64,
+    /// Position-error half-range over which the learned policy must be
+    /// monotone, m.
+    pub monotone_range_m: f64,
+    /// Velocity-error half-range over which the learned policy must be
+    /// monotone, m/s.
+    pub monotone_range_mps: f64,
+    /// Largest acceptable relative RMS Bellman residual of the solve
+    /// (dimensionless, RMS(e) / RMS(Y)).
+    pub residual_max: f64,
+    /// Duration of the blend from behaviour (+ probing) to the learned policy, s.
+    pub switch_blend_s: f64,
+    /// Fall back to the behaviour policy when the position error exceeds this
+    /// while flying the learned policy, m.
+    pub fallback_error_m: f64,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            gain_ratio_max: 4.0,
+            monotone_range_m: 1.0,
+            monotone_range_mps: 1.0,
+            residual_max: 0.2,
+            switch_blend_s: 0.5,
+            fallback_error_m: 2.0,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        if !(self.gain_ratio_max.is_finite() && self.gain_ratio_max > 1.0) {
+            return Err(invalid(
+                &format!("{p}.gain_ratio_max"),
+                "must be a finite number > 1",
+            ));
+        }
+        positive(&format!("{p}.monotone_range_m"), self.monotone_range_m)?;
+        positive(&format!("{p}.monotone_range_mps"), self.monotone_range_mps)?;
+        positive(&format!("{p}.residual_max"), self.residual_max)?;
+        non_negative(&format!("{p}.switch_blend_s"), self.switch_blend_s)?;
+        positive(&format!("{p}.fallback_error_m"), self.fallback_error_m)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_document_gives_paper_defaults() {
+        let cfg = Config::from_yaml_str("{}").unwrap();
+        assert_eq!(cfg.controller.vehicle.mass_kg, 1.121);
+        assert_eq!(cfg.controller.cost.kappa_n, 10.0);
+        assert_eq!(cfg.controller.learner.interval_s, 0.1);
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_its_name() {
+        let err = Config::from_yaml_str("controller:\n  cost:\n    kapa_n: 3\n").unwrap_err();
+        assert!(err.to_string().contains("kapa_n"), "{err}");
+    }
+
+    #[test]
+    fn bad_value_names_key_path_and_reason() {
+        let err = Config::from_yaml_str("controller:\n  cost:\n    r: -1\n").unwrap_err();
+        let s = err.to_string();
+        assert!(s.contains("controller.cost.r") && s.contains("> 0"), "{s}");
+        let err = Config::from_yaml_str("controller:\n  cost:\n    kappa_n: 12\n").unwrap_err();
+        assert!(err.to_string().contains("controller.cost.kappa_n"), "{err}");
+        let err =
+            Config::from_yaml_str("controller:\n  outer_loop:\n    observer:\n      delta_s: 20\n")
+                .unwrap_err();
+        assert!(err.to_string().contains("observer.delta_s"), "{err}");
+    }
+
+    #[test]
+    fn reference_variants_parse_and_refuse_unknown_fields() {
+        let cfg = Config::from_yaml_str(
+            "controller:\n  reference:\n    kind: hover\n    position_enu_m: [1, 2, 3]\n    anchor: absolute\n",
+        )
+        .unwrap();
+        assert!(matches!(
+            cfg.controller.reference,
+            ReferenceConfig::Hover {
+                anchor: Anchor::Absolute,
+                ..
+            }
+        ));
+        let err = Config::from_yaml_str(
+            "controller:\n  reference:\n    kind: hover\n    position_enu_m: [1, 2, 3]\n    anchor: absolute\n    speed: 3\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("speed"), "{err}");
+        let err = Config::from_yaml_str(
+            "controller:\n  reference:\n    kind: waypoints\n    points_enu_m: []\n    max_speed_mps: 1\n    max_accel_mps2: 1\n    dwell_s: 0\n    anchor: start\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("reference.points_enu_m"), "{err}");
+    }
+}

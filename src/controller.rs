@@ -1,0 +1,685 @@
+//! The core: `Controller::update(&VehicleState) -> AttitudeSetpoint`. It
+//! composes the reference, the outer loop, the supervisor (behaviour /
+//! learned policy) and the learner's data buffer. Pure and clock-free: the
+//! vehicle time in the state is the only time. The policy-iteration solve is
+//! kept off the control path: `take_solve_request` hands out the data,
+//! `SolveRequest::solve` runs anywhere, `apply_solve` brings the result back.
+//!
+//! Frames: inputs and outputs are NED/FRD; everything inside is the paper's
+//! ENU/FLU (thrust along body +z), converted in `frames.rs`.
+
+use nalgebra::{UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{AppliedControl, ControllerConfig, LearnerMethod, YawConfig};
+use crate::frames;
+use crate::irl::cost::stage_cost;
+use crate::irl::policy::{actor_axis, ActorWeights, Weights};
+use crate::irl::{gradient, regression, LearnError, LearnParams, Sample, SampleBuffer, Solution};
+use crate::outer_loop::{self, OuterLoop};
+use crate::reference::Reference;
+use crate::state::{AttitudeSetpoint, VehicleState};
+use crate::supervisor::{probing_noise, BehaviourPolicy, Supervisor};
+
+pub use crate::supervisor::{ControllerEvent, Phase};
+
+/// Largest gap between two state samples that still counts as contiguous
+/// learning data, s.
+const MAX_SAMPLE_GAP_S: f64 = 0.25;
+/// A solve request not answered within this much vehicle time is forgotten, s.
+const SOLVE_TIMEOUT_S: f64 = 10.0;
+/// Checkpoint format version.
+const CHECKPOINT_VERSION: u32 = 1;
+
+/// Errors of the core.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// A checkpoint cannot be used.
+    #[error("checkpoint refused: {0}")]
+    Checkpoint(String),
+}
+
+/// A policy-iteration job: owns its data, runs anywhere (`Send`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SolveRequest {
+    /// Learning generation it belongs to (stale results are ignored).
+    pub generation: u64,
+    /// Vehicle time of the request, us.
+    pub time_us: u64,
+    /// Least squares or the gradient law (39).
+    pub method: LearnerMethod,
+    /// Regression and iteration parameters.
+    pub params: LearnParams,
+    /// The admissible initial policy u^0 (the behaviour policy's actor).
+    pub initial_actor: ActorWeights,
+    /// The raw samples of this learning episode.
+    pub samples: Vec<Sample>,
+}
+
+/// The result of a [`SolveRequest`].
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SolveResult {
+    /// Generation of the request.
+    pub generation: u64,
+    /// Vehicle time of the request, us.
+    pub time_us: u64,
+    /// Seconds of data used.
+    pub data_s: f64,
+    /// Weights, or why none.
+    pub outcome: Result<Solution, LearnError>,
+}
+
+impl SolveRequest {
+    /// Run Algorithm 1 on the request's data. Pure.
+    pub fn solve(self) -> SolveResult {
+        let data_s = match (self.samples.first(), self.samples.last()) {
+            (Some(a), Some(b)) => b.t_s - a.t_s,
+            _ => 0.0,
+        };
+        let outcome = match self.method {
+            LearnerMethod::LeastSquares => {
+                regression::policy_iteration(&self.samples, &self.initial_actor, &self.params)
+            }
+            LearnerMethod::Gradient => {
+                gradient::gradient_law(&self.samples, &self.initial_actor, &self.params)
+            }
+        };
+        SolveResult {
+            generation: self.generation,
+            time_us: self.time_us,
+            data_s,
+            outcome,
+        }
+    }
+}
+
+/// A snapshot for the shell's telemetry.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    /// Vehicle time of the last update, us.
+    pub time_us: u64,
+    /// Supervisor phase.
+    pub phase: Phase,
+    /// Policy iterations of the last solve.
+    pub iteration: usize,
+    /// Successful solves in this learning generation.
+    pub solves: usize,
+    /// Relative Bellman residual: of the last solve while learning, of the
+    /// on-policy monitor once the learned policy flies.
+    pub bellman_residual: f64,
+    /// Integrand of (14) at the last update, xi^T Q xi + U(u_c).
+    pub cost_rate: f64,
+    /// Mass used in (12), kg.
+    pub mass_estimate_kg: f64,
+    /// Hover thrust at the estimated mass, 0..1.
+    pub hover_thrust_norm: f64,
+    /// The 24 weights in the paper's order (critic 9, actor x, y, z): the
+    /// learned weights once switched, the latest solve while learning.
+    pub weights: [f64; 24],
+    /// Seconds of learning data in the buffer.
+    pub data_s: f64,
+    /// Position error norm, m.
+    pub position_error_m: f64,
+    /// Virtual control u_c (ENU), N.
+    pub u_c_enu_n: [f64; 3],
+    /// Learning generation (bumped by re-learning).
+    pub generation: u64,
+}
+
+/// What survives a restart: the policies and the mass estimate.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    /// Format version.
+    pub version: u32,
+    /// Phase at the time of the checkpoint.
+    pub phase: Phase,
+    /// The behaviour policy.
+    pub behaviour: BehaviourPolicy,
+    /// The learned weights in use, if any.
+    pub learned: Option<Weights>,
+    /// The latest solve (learned or not yet converged).
+    pub last_solution: Option<Solution>,
+    /// Mass estimate, kg.
+    pub mass_estimate_kg: f64,
+    /// Hover thrust at that mass, 0..1.
+    pub hover_thrust_norm: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LastStep {
+    time_us: u64,
+    t_s: f64,
+    /// Commanded thrust u_f, N.
+    thrust_cmd_n: f64,
+    /// Estimated actual thrust (with the configured lag), N.
+    thrust_est_n: f64,
+    u_c: Vector3<f64>,
+    recorded: bool,
+    setpoint: AttitudeSetpoint,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct Monitor {
+    start: Option<([f64; 6], f64)>,
+    prev: Option<([f64; 6], [f64; 3], f64)>,
+    actor_int: f64,
+    stage_int: f64,
+    e2: f64,
+    y2: f64,
+}
+
+/// The learning outer-loop controller.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    cfg: ControllerConfig,
+    reference: Reference,
+    outer: OuterLoop,
+    sup: Supervisor,
+    buffer: SampleBuffer,
+    /// Mass used in (12) and in the applied-control reconstruction, kg. The
+    /// configured mass until an estimator feeds `set_mass_estimate_kg`.
+    mass_estimate_kg: f64,
+    /// Thrust per unit normalised thrust, N (physical: independent of mass).
+    newtons_per_norm: f64,
+    t0_us: Option<u64>,
+    psi_d: f64,
+    last: Option<LastStep>,
+    data_at_last_request_s: f64,
+    solve_due: bool,
+    in_flight_since_s: Option<f64>,
+    cost_rate: f64,
+    position_error_m: f64,
+    monitor: Monitor,
+}
+
+impl Controller {
+    /// A controller in the `Learning` phase with the configured behaviour policy.
+    pub fn new(cfg: &ControllerConfig) -> Result<Self, ControllerError> {
+        cfg.validate("controller")?;
+        let behaviour = BehaviourPolicy::Linear {
+            k_position: cfg.behaviour.k_position_n_per_m,
+            k_velocity: cfg.behaviour.k_velocity_n_per_mps,
+        };
+        let sup = Supervisor::new(
+            cfg.supervisor.clone(),
+            behaviour,
+            cfg.cost.kappa_n,
+            cfg.learner.convergence_tolerance,
+            cfg.learner.convergence_consecutive,
+            true,
+        );
+        // Room for the whole window at up to 250 Hz.
+        let capacity = (cfg.learner.max_window_s * 250.0).ceil() as usize + 16;
+        let m = cfg.vehicle.mass_kg;
+        Ok(Self {
+            reference: Reference::new(&cfg.reference),
+            outer: OuterLoop::new(
+                cfg.outer_loop.observer.delta_s,
+                cfg.outer_loop.observer.lambda1,
+                cfg.outer_loop.body_rate_feed_forward,
+            ),
+            sup,
+            buffer: SampleBuffer::new(capacity),
+            mass_estimate_kg: m,
+            newtons_per_norm: m * cfg.vehicle.gravity_mps2 / cfg.vehicle.hover_thrust_norm,
+            t0_us: None,
+            psi_d: 0.0,
+            last: None,
+            data_at_last_request_s: 0.0,
+            solve_due: false,
+            in_flight_since_s: None,
+            cost_rate: 0.0,
+            position_error_m: 0.0,
+            monitor: Monitor::default(),
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// Restore the policies and the mass estimate from a checkpoint. A
+    /// learned policy in use resumes in the `Learned` phase; otherwise
+    /// learning starts again from the saved behaviour policy.
+    pub fn resume(cfg: &ControllerConfig, cp: &Checkpoint) -> Result<Self, ControllerError> {
+        if cp.version != CHECKPOINT_VERSION {
+            return Err(ControllerError::Checkpoint(format!(
+                "version {} (expected {CHECKPOINT_VERSION})",
+                cp.version
+            )));
+        }
+        if !(cp.mass_estimate_kg.is_finite() && cp.mass_estimate_kg > 0.0) {
+            return Err(ControllerError::Checkpoint(format!(
+                "mass_estimate_kg {} is not a positive number",
+                cp.mass_estimate_kg
+            )));
+        }
+        if !(cp.hover_thrust_norm > 0.0 && cp.hover_thrust_norm < 1.0) {
+            return Err(ControllerError::Checkpoint(format!(
+                "hover_thrust_norm {} outside (0, 1)",
+                cp.hover_thrust_norm
+            )));
+        }
+        if let BehaviourPolicy::Actor { weights } = &cp.behaviour {
+            if !weights.iter().flatten().all(|x| x.is_finite()) {
+                return Err(ControllerError::Checkpoint(
+                    "behaviour weights not finite".into(),
+                ));
+            }
+        }
+        let mut c = Controller::new(cfg)?;
+        c.sup.restore_behaviour(cp.behaviour);
+        c.mass_estimate_kg = cp.mass_estimate_kg;
+        c.newtons_per_norm = cp.mass_estimate_kg * cfg.vehicle.gravity_mps2 / cp.hover_thrust_norm;
+        if let Some(w) = cp.learned {
+            if !w.is_finite() {
+                return Err(ControllerError::Checkpoint(
+                    "learned weights not finite".into(),
+                ));
+            }
+            if matches!(cp.phase, Phase::Learned | Phase::Switching) {
+                c.sup.restore_learned(w, 0);
+                c.sup.drain_events();
+            }
+        }
+        Ok(c)
+    }
+
+    /// Serialisable state worth keeping across a restart.
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            version: CHECKPOINT_VERSION,
+            phase: self.sup.phase(),
+            behaviour: *self.sup.behaviour(),
+            learned: self.sup.learned().copied(),
+            last_solution: self.sup.last_solution().copied(),
+            mass_estimate_kg: self.mass_estimate_kg,
+            hover_thrust_norm: self.hover_thrust_norm(),
+        }
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &ControllerConfig {
+        &self.cfg
+    }
+
+    /// Set the hover thrust (PX4 MPC_THR_HOVER) measured at the current mass
+    /// estimate. Fixes the physical newtons-per-unit-thrust slope.
+    pub fn set_hover_thrust_norm(&mut self, hover_thrust_norm: f64) {
+        if hover_thrust_norm > 0.0 && hover_thrust_norm < 1.0 {
+            self.newtons_per_norm =
+                self.mass_estimate_kg * self.cfg.vehicle.gravity_mps2 / hover_thrust_norm;
+        }
+    }
+
+    /// Hover thrust at the current mass estimate, 0..1
+    /// (thrust_norm = hover_thrust_norm * u_f / (m_hat g)).
+    pub fn hover_thrust_norm(&self) -> f64 {
+        self.mass_estimate_kg * self.cfg.vehicle.gravity_mps2 / self.newtons_per_norm
+    }
+
+    /// Feed the mass used in (12) and in the applied-control reconstruction
+    /// (from the online mass / hover-thrust estimator), kg. Ignored unless
+    /// finite and positive.
+    pub fn set_mass_estimate_kg(&mut self, mass_kg: f64) {
+        if mass_kg.is_finite() && mass_kg > 0.0 {
+            self.mass_estimate_kg = mass_kg;
+        }
+    }
+
+    /// The mass used in (12), kg.
+    pub fn mass_estimate_kg(&self) -> f64 {
+        self.mass_estimate_kg
+    }
+
+    /// Current supervisor phase.
+    pub fn phase(&self) -> Phase {
+        self.sup.phase()
+    }
+
+    /// The supervisor (read-only).
+    pub fn supervisor(&self) -> &Supervisor {
+        &self.sup
+    }
+
+    /// The learning data buffer (read-only).
+    pub fn buffer(&self) -> &SampleBuffer {
+        &self.buffer
+    }
+
+    /// Controller time of a vehicle time, s since the first update.
+    pub fn time_s(&self, time_us: u64) -> f64 {
+        match self.t0_us {
+            Some(t0) => (time_us.saturating_sub(t0)) as f64 * 1e-6,
+            None => 0.0,
+        }
+    }
+
+    /// Remark 4 re-learning: the current learned policy becomes the
+    /// behaviour policy, the data are cleared, probing is turned on and
+    /// Algorithm 1 runs again (gate and switch included).
+    pub fn request_relearn(&mut self, reason: &str, now_us: u64) {
+        self.sup.request_relearn(reason, now_us);
+        self.buffer.clear();
+        self.data_at_last_request_s = 0.0;
+        self.solve_due = false;
+        self.in_flight_since_s = None;
+        self.monitor = Monitor::default();
+        if let Some(l) = self.last.as_mut() {
+            l.recorded = false;
+        }
+    }
+
+    /// Events since the last call (phase changes, solves, switches,
+    /// fallbacks, re-learning), each with its vehicle time.
+    pub fn drain_events(&mut self) -> Vec<ControllerEvent> {
+        self.sup.drain_events()
+    }
+
+    fn learn_params(&self) -> LearnParams {
+        let l = &self.cfg.learner;
+        LearnParams {
+            kappa_n: self.cfg.cost.kappa_n,
+            q_position: self.cfg.cost.q_position,
+            q_velocity: self.cfg.cost.q_velocity,
+            r: self.cfg.cost.r,
+            interval_s: l.interval_s,
+            max_condition: l.max_condition,
+            max_policy_iterations: l.max_policy_iterations,
+            policy_tolerance: l.policy_tolerance,
+            min_rows: ((l.min_data_s / l.interval_s).floor() as usize)
+                .saturating_sub(1)
+                .max(8),
+            gamma_critic: l.gradient.gamma_critic,
+            gamma_actor: l.gradient.gamma_actor,
+        }
+    }
+
+    /// A solve job when one is due (at most one in flight).
+    pub fn take_solve_request(&mut self) -> Option<SolveRequest> {
+        if !self.solve_due || self.in_flight_since_s.is_some() || !self.sup.collecting() {
+            return None;
+        }
+        let last = self.last?;
+        self.solve_due = false;
+        self.in_flight_since_s = Some(last.t_s);
+        self.data_at_last_request_s = self.buffer.span_s();
+        Some(SolveRequest {
+            generation: self.sup.generation(),
+            time_us: last.time_us,
+            method: self.cfg.learner.method,
+            params: self.learn_params(),
+            initial_actor: self.sup.behaviour().as_actor(self.cfg.cost.kappa_n),
+            samples: self.buffer.samples().to_vec(),
+        })
+    }
+
+    /// Bring a solve result back. Stale results are ignored.
+    pub fn apply_solve(&mut self, result: SolveResult) {
+        if result.generation == self.sup.generation() {
+            self.in_flight_since_s = None;
+        }
+        let (now_us, now_s) = self
+            .last
+            .map(|l| (l.time_us, l.t_s))
+            .unwrap_or((result.time_us, 0.0));
+        self.sup.on_solve(
+            result.generation,
+            result.outcome.map_err(|e| e.to_string()),
+            now_s,
+            now_us,
+        );
+    }
+
+    /// A snapshot for telemetry.
+    pub fn telemetry(&self) -> Telemetry {
+        let kappa = self.cfg.cost.kappa_n;
+        let weights = match (self.sup.learned(), self.sup.last_solution()) {
+            (Some(w), _) => *w,
+            (None, Some(s)) => s.weights,
+            (None, None) => Weights {
+                critic: [0.0; 9],
+                actor: self.sup.behaviour().as_actor(kappa),
+            },
+        };
+        let residual = match self.sup.phase() {
+            Phase::Learned if self.monitor.y2 > 0.0 => (self.monitor.e2 / self.monitor.y2).sqrt(),
+            _ => self
+                .sup
+                .last_solution()
+                .map(|s| s.residual_rel.iter().cloned().fold(0.0, f64::max))
+                .unwrap_or(f64::NAN),
+        };
+        Telemetry {
+            time_us: self.last.map(|l| l.time_us).unwrap_or(0),
+            phase: self.sup.phase(),
+            iteration: self.sup.last_solution().map(|s| s.iterations).unwrap_or(0),
+            solves: self.sup.solves(),
+            bellman_residual: residual,
+            cost_rate: self.cost_rate,
+            mass_estimate_kg: self.mass_estimate_kg,
+            hover_thrust_norm: self.hover_thrust_norm(),
+            weights: weights.to_vec24(),
+            data_s: self.buffer.span_s(),
+            position_error_m: self.position_error_m,
+            u_c_enu_n: self
+                .last
+                .map(|l| [l.u_c.x, l.u_c.y, l.u_c.z])
+                .unwrap_or([0.0; 3]),
+            generation: self.sup.generation(),
+        }
+    }
+
+    fn hold_setpoint(&self, time_us: u64) -> AttitudeSetpoint {
+        match self.last {
+            Some(l) => AttitudeSetpoint {
+                time_boot_ms: (time_us / 1000) as u32,
+                ..l.setpoint
+            },
+            None => AttitudeSetpoint {
+                time_boot_ms: (time_us / 1000) as u32,
+                q_ned_frd: UnitQuaternion::identity(),
+                body_rates_frd_radps: Vector3::zeros(),
+                thrust_norm: self.hover_thrust_norm(),
+            },
+        }
+    }
+
+    /// One control step: state in (NED/FRD), setpoint out (NED/FRD).
+    pub fn update(&mut self, s: &VehicleState) -> AttitudeSetpoint {
+        if !s.is_finite() || self.last.map(|l| s.time_us < l.time_us).unwrap_or(false) {
+            self.sup
+                .push_event(ControllerEvent::InvalidState { time_us: s.time_us });
+            return self.hold_setpoint(s.time_us);
+        }
+        let g = self.cfg.vehicle.gravity_mps2;
+        let kappa = self.cfg.cost.kappa_n;
+        let m = self.mass_estimate_kg;
+        let pos = frames::enu_from_ned(&s.pos_ned_m);
+        let vel = frames::enu_from_ned(&s.vel_ned_mps);
+        let q = frames::q_enu_flu_from_ned_frd(&s.q_ned_frd);
+        if self.t0_us.is_none() {
+            self.t0_us = Some(s.time_us);
+            self.reference.anchor_at(&pos);
+            self.psi_d = match self.cfg.outer_loop.yaw {
+                YawConfig::Fixed { psi_enu_rad } => psi_enu_rad,
+                YawConfig::HoldInitial => outer_loop::psi_xyz(&q),
+            };
+        }
+        let t = self.time_s(s.time_us);
+        let dt = self.last.map(|l| t - l.t_s).unwrap_or(0.0);
+        let r = self.reference.sample(t);
+        let xi = outer_loop::error_state(&pos, &vel, &r);
+        let b3 = frames::body_z_in_world(&q);
+
+        // The thrust that acted up to now, and the applied control just
+        // before this sample.
+        let lag = self.cfg.vehicle.thrust_lag_s;
+        let thrust_before = match self.last {
+            Some(l) if lag > 0.0 => {
+                l.thrust_cmd_n + (l.thrust_est_n - l.thrust_cmd_n) * (-dt / lag).exp()
+            }
+            Some(l) => l.thrust_cmd_n,
+            None => m * g,
+        };
+        let mode = self.cfg.learner.applied_control;
+        let recon = |thrust: f64| {
+            let u = outer_loop::applied_control(thrust, &b3, &r.acc_enu_mps2, m, g);
+            [u.x, u.y, u.z]
+        };
+
+        // Policy.
+        let probe = if s.airborne {
+            probing_noise(&self.cfg.probing, t)
+        } else {
+            [0.0; 3]
+        };
+        let u = self.sup.control(&xi, &probe, t, s.time_us);
+        let u = outer_loop::saturate(&u, kappa);
+        let out = self
+            .outer
+            .compute(&u, &r.acc_enu_mps2, self.psi_d, m, g, dt);
+
+        // Learning data.
+        let recorded = self.sup.collecting() && s.airborne;
+        if recorded {
+            let (u_left, u_right) = match mode {
+                AppliedControl::MeasuredAttitude => {
+                    let after = if lag > 0.0 {
+                        thrust_before
+                    } else {
+                        out.thrust_n
+                    };
+                    (recon(thrust_before), recon(after))
+                }
+                AppliedControl::Commanded => {
+                    let prev = self.last.map(|l| l.u_c).unwrap_or(u);
+                    ([prev.x, prev.y, prev.z], [u.x, u.y, u.z])
+                }
+            };
+            let contiguous = self.last.map(|l| l.recorded).unwrap_or(false)
+                && dt > 0.0
+                && dt <= MAX_SAMPLE_GAP_S;
+            self.buffer.push(Sample {
+                t_s: t,
+                xi,
+                u_left_n: u_left,
+                u_right_n: u_right,
+                contiguous,
+            });
+            let span = self.buffer.span_s();
+            let l = &self.cfg.learner;
+            if span >= l.max_window_s || self.buffer.len() >= self.buffer_capacity() {
+                self.sup.window_exhausted(s.time_us);
+            } else if span >= l.min_data_s
+                && span - self.data_at_last_request_s >= l.solve_every_s - 1e-9
+            {
+                self.solve_due = true;
+            }
+        }
+        if let Some(since) = self.in_flight_since_s {
+            if t - since > SOLVE_TIMEOUT_S {
+                self.in_flight_since_s = None;
+            }
+        }
+
+        // Supervision and telemetry.
+        let perr = Vector3::new(xi[0], xi[1], xi[2]).norm();
+        self.position_error_m = perr;
+        if s.airborne {
+            self.sup.check_tracking(perr, s.time_us);
+        }
+        let cfgc = &self.cfg.cost;
+        self.cost_rate = stage_cost(
+            &xi,
+            &[u.x, u.y, u.z],
+            cfgc.q_position,
+            cfgc.q_velocity,
+            kappa,
+            cfgc.r,
+        );
+        self.monitor_step(
+            &xi,
+            &recon(thrust_before),
+            &recon(if lag > 0.0 {
+                thrust_before
+            } else {
+                out.thrust_n
+            }),
+            t,
+        );
+
+        let sp = AttitudeSetpoint {
+            time_boot_ms: (s.time_us / 1000) as u32,
+            q_ned_frd: frames::q_ned_frd_from_enu_flu(&out.q_enu_flu),
+            body_rates_frd_radps: frames::frd_from_flu(&out.body_rates_flu_radps),
+            thrust_norm: (out.thrust_n / self.newtons_per_norm).clamp(0.0, 1.0),
+        };
+        self.last = Some(LastStep {
+            time_us: s.time_us,
+            t_s: t,
+            thrust_cmd_n: out.thrust_n,
+            thrust_est_n: thrust_before,
+            u_c: u,
+            recorded,
+            setpoint: sp,
+        });
+        sp
+    }
+
+    fn buffer_capacity(&self) -> usize {
+        (self.cfg.learner.max_window_s * 250.0).ceil() as usize + 16
+    }
+
+    /// On-policy Bellman residual of the learned critic while it flies
+    /// (Remark 4 monitoring), exponentially weighted over about 10 s.
+    fn monitor_step(&mut self, xi: &[f64; 6], u_left: &[f64; 3], u_right: &[f64; 3], t: f64) {
+        let w = match (self.sup.phase(), self.sup.learned()) {
+            (Phase::Learned, Some(w)) => *w,
+            _ => {
+                self.monitor = Monitor::default();
+                return;
+            }
+        };
+        let c = &self.cfg.cost;
+        let kappa = c.kappa_n;
+        let terms = |x: &[f64; 6], u: &[f64; 3]| {
+            let mut actor_term = 0.0;
+            let mut stage = 0.0;
+            for i in 0..3 {
+                let (p, v) = (x[i], x[3 + i]);
+                let a = w.actor[i];
+                let d = crate::irl::policy::actor_argument(&a, p, v);
+                let uj = actor_axis(&a, p, v, kappa);
+                actor_term += 2.0 * kappa * c.r * d * (u[i] - uj);
+                stage += c.q_position * p * p
+                    + c.q_velocity * v * v
+                    + crate::irl::cost::u_cost_axis(uj, kappa, c.r);
+            }
+            (actor_term, stage)
+        };
+        let mon = &mut self.monitor;
+        if let Some((px, pu, pt)) = mon.prev {
+            let h = 0.5 * (t - pt);
+            let (a0, s0) = terms(&px, &pu);
+            let (a1, s1) = terms(xi, u_left);
+            mon.actor_int += h * (a0 + a1);
+            mon.stage_int += h * (s0 + s1);
+        }
+        if mon.start.is_none() {
+            mon.start = Some((*xi, t));
+        }
+        let (x0, t0) = mon.start.expect("set above");
+        if t - t0 >= self.cfg.learner.interval_s - 1e-9 {
+            let v = |x: &[f64; 6]| crate::irl::policy::critic_value(&w.critic, x);
+            let e = v(&x0) - v(xi) + mon.actor_int - mon.stage_int;
+            let decay = (-(t - t0) / 10.0).exp();
+            mon.e2 = mon.e2 * decay + e * e;
+            mon.y2 = mon.y2 * decay + mon.stage_int * mon.stage_int;
+            mon.start = Some((*xi, t));
+            mon.actor_int = 0.0;
+            mon.stage_int = 0.0;
+        }
+        mon.prev = Some((*xi, *u_right, t));
+    }
+}

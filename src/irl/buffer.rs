@@ -1,0 +1,115 @@
+//! The raw data of a learning flight: one sample per state update. Keeping
+//! raw samples (not pre-integrated rows) lets the regression (36)-(37) be
+//! rebuilt for every policy iteration j from the same data.
+
+use serde::{Deserialize, Serialize};
+
+/// One state update.
+///
+/// The applied virtual control is piecewise continuous: a new command takes
+/// effect at the sample, so both one-sided values are stored. `u_left_n` is
+/// the control just before this sample (the previous command, with the
+/// attitude measured now); `u_right_n` the control just after it (the new
+/// command). The trapezoid on the step k -> k+1 uses `u_right_n` of k and
+/// `u_left_n` of k+1.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// Time, s (vehicle time since the controller started).
+    pub t_s: f64,
+    /// Error state xi = [p~; v~], ENU, m and m/s.
+    pub xi: [f64; 6],
+    /// Applied virtual control just before the sample, ENU, N.
+    pub u_left_n: [f64; 3],
+    /// Applied virtual control just after the sample, ENU, N.
+    pub u_right_n: [f64; 3],
+    /// False when this sample does not continue the previous one (a gap:
+    /// landed, dropped states, a phase change). Integration never spans it.
+    pub contiguous: bool,
+}
+
+/// Samples of the current learning episode, bounded by `capacity`.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct SampleBuffer {
+    samples: Vec<Sample>,
+    capacity: usize,
+    span_s: f64,
+}
+
+impl SampleBuffer {
+    /// A buffer holding at most `capacity` samples.
+    pub fn new(capacity: usize) -> Self {
+        Self {
+            samples: Vec::with_capacity(capacity),
+            capacity,
+            span_s: 0.0,
+        }
+    }
+
+    /// Append a sample; returns false (and drops it) when full.
+    pub fn push(&mut self, s: Sample) -> bool {
+        if self.samples.len() >= self.capacity {
+            return false;
+        }
+        if s.contiguous {
+            if let Some(last) = self.samples.last() {
+                self.span_s += (s.t_s - last.t_s).max(0.0);
+            }
+        }
+        self.samples.push(s);
+        true
+    }
+
+    /// Drop all samples (a new learning episode).
+    pub fn clear(&mut self) {
+        self.samples.clear();
+        self.span_s = 0.0;
+    }
+
+    /// The samples, in time order.
+    pub fn samples(&self) -> &[Sample] {
+        &self.samples
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// Seconds of contiguous data (sum of the integrable steps).
+    pub fn span_s(&self) -> f64 {
+        self.span_s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn s(t: f64, contiguous: bool) -> Sample {
+        Sample {
+            t_s: t,
+            xi: [0.0; 6],
+            u_left_n: [0.0; 3],
+            u_right_n: [0.0; 3],
+            contiguous,
+        }
+    }
+
+    #[test]
+    fn span_counts_only_contiguous_steps_and_capacity_holds() {
+        let mut b = SampleBuffer::new(4);
+        assert!(b.push(s(0.0, false)));
+        assert!(b.push(s(0.02, true)));
+        assert!(b.push(s(5.0, false)));
+        assert!(b.push(s(5.02, true)));
+        assert!(!b.push(s(5.04, true)));
+        assert!((b.span_s() - 0.04).abs() < 1e-12);
+        b.clear();
+        assert!(b.is_empty() && b.span_s() == 0.0);
+    }
+}

@@ -1,0 +1,526 @@
+//! The regression (36)-(37) of Algorithm 1, rebuilt from raw samples for a
+//! given policy u^j, per axis, and the batch least-squares policy iteration.
+//!
+//! Per axis i with xi_i = (p, v) and critic weights (w_pp, w_vv, w_pv), each
+//! interval [t, t+T] gives one row
+//!
+//!   Phi = [ phi_c(t) - phi_c(t+T),  2 kappa r int phi_2i (u_i - u_i^j) dtau ]
+//!   Y   = int (q_p p^2 + q_v v^2 + U(u_i^j)) dtau
+//!
+//! (the per-axis split of (36)-(37); the joint 24-weight system is
+//! rank-deficient when the probing waveform is common to all axes). The
+//! integrals use the trapezoid rule on the state samples with the one-sided
+//! applied controls of [`Sample`].
+
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+use super::bases;
+use super::buffer::Sample;
+use super::cost::u_cost_axis;
+use super::policy::{actor_axis, ActorWeights, Weights};
+
+/// Parameters of the regression and of policy iteration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LearnParams {
+    /// Saturation bound kappa, N.
+    pub kappa_n: f64,
+    /// Q weight on position error.
+    pub q_position: f64,
+    /// Q weight on velocity error.
+    pub q_velocity: f64,
+    /// R = r I3.
+    pub r: f64,
+    /// Interval T, s.
+    pub interval_s: f64,
+    /// Largest acceptable condition number of the column-scaled matrix.
+    pub max_condition: f64,
+    /// Policy iterations per solve, at most.
+    pub max_policy_iterations: usize,
+    /// Relative weight change that ends policy iteration.
+    pub policy_tolerance: f64,
+    /// Fewest rows (intervals) accepted per axis.
+    pub min_rows: usize,
+    /// Gradient law (39): learning rate on critic weights.
+    pub gamma_critic: f64,
+    /// Gradient law (39): learning rate on actor weights.
+    pub gamma_actor: f64,
+}
+
+/// Why a solve produced no weights.
+#[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize, Deserialize)]
+pub enum LearnError {
+    /// Too few intervals.
+    #[error("not enough data: {rows} intervals, need {needed}")]
+    NotEnoughData {
+        /// Intervals available.
+        rows: usize,
+        /// Intervals required.
+        needed: usize,
+    },
+    /// The regression of one axis is (nearly) rank-deficient: not enough
+    /// excitation.
+    #[error("axis {axis}: regression condition number {condition:.3e} exceeds {max:.1e} (insufficient excitation)")]
+    IllConditioned {
+        /// 0 = x, 1 = y, 2 = z.
+        axis: usize,
+        /// Condition number found.
+        condition: f64,
+        /// Limit.
+        max: f64,
+    },
+    /// NaN or infinity in the data or the solution.
+    #[error("axis {axis}: non-finite numbers in the regression")]
+    NonFinite {
+        /// 0 = x, 1 = y, 2 = z.
+        axis: usize,
+    },
+}
+
+/// The outcome of a learning solve.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Solution {
+    /// The learned critic and actor weights.
+    pub weights: Weights,
+    /// Policy iterations j performed (largest over the axes).
+    pub iterations: usize,
+    /// True when policy iteration met its tolerance on every axis.
+    pub policy_converged: bool,
+    /// RMS(Phi W - Y) / RMS(Y) per axis for the final weights.
+    pub residual_rel: [f64; 3],
+    /// Condition number of the column-scaled regression per axis.
+    pub condition: [f64; 3],
+    /// Intervals (rows) per axis.
+    pub rows: usize,
+}
+
+/// Split the samples into intervals of length T: (first, last) sample
+/// indices, never spanning a non-contiguous sample.
+pub fn intervals(samples: &[Sample], interval_s: f64) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    if samples.len() < 2 {
+        return out;
+    }
+    let mut a = 0;
+    let mut k = 1;
+    while k < samples.len() {
+        if !samples[k].contiguous {
+            a = k;
+            k += 1;
+            continue;
+        }
+        let step = samples[k].t_s - samples[k - 1].t_s;
+        if samples[k].t_s - samples[a].t_s >= interval_s - 0.25 * step {
+            out.push((a, k));
+            a = k;
+        }
+        k += 1;
+    }
+    out
+}
+
+/// One axis's regression (Phi rows x 8, Y) for policy `w_j` (actor weights
+/// of this axis). Columns: [w_pp, w_vv, w_pv, actor 5].
+pub fn axis_regression(
+    samples: &[Sample],
+    ivals: &[(usize, usize)],
+    axis: usize,
+    w_j: &[f64; 5],
+    prm: &LearnParams,
+) -> (DMatrix<f64>, DVector<f64>) {
+    let (kappa, r) = (prm.kappa_n, prm.r);
+    // u^j and the stage cost at every sample, once.
+    let uj: Vec<f64> = samples
+        .iter()
+        .map(|s| actor_axis(w_j, s.xi[axis], s.xi[3 + axis], kappa))
+        .collect();
+    let stage: Vec<f64> = samples
+        .iter()
+        .zip(uj.iter())
+        .map(|(s, &u)| {
+            let (p, v) = (s.xi[axis], s.xi[3 + axis]);
+            prm.q_position * p * p + prm.q_velocity * v * v + u_cost_axis(u, kappa, r)
+        })
+        .collect();
+    let mut a = DMatrix::<f64>::zeros(ivals.len(), 8);
+    let mut y = DVector::<f64>::zeros(ivals.len());
+    let scale = 2.0 * kappa * r;
+    for (row, &(i0, i1)) in ivals.iter().enumerate() {
+        let s0 = &samples[i0];
+        let s1 = &samples[i1];
+        let c0 = bases::critic_axis(s0.xi[axis], s0.xi[3 + axis]);
+        let c1 = bases::critic_axis(s1.xi[axis], s1.xi[3 + axis]);
+        for c in 0..3 {
+            a[(row, c)] = c0[c] - c1[c];
+        }
+        let mut acc = [0.0; 5];
+        let mut yy = 0.0;
+        for k in i0..i1 {
+            let (sl, sr) = (&samples[k], &samples[k + 1]);
+            let h = 0.5 * (sr.t_s - sl.t_s);
+            let fl = bases::actor_axis(sl.xi[axis], sl.xi[3 + axis]);
+            let fr = bases::actor_axis(sr.xi[axis], sr.xi[3 + axis]);
+            let dl = sl.u_right_n[axis] - uj[k];
+            let dr = sr.u_left_n[axis] - uj[k + 1];
+            for c in 0..5 {
+                acc[c] += h * (fl[c] * dl + fr[c] * dr);
+            }
+            yy += h * (stage[k] + stage[k + 1]);
+        }
+        for c in 0..5 {
+            a[(row, 3 + c)] = scale * acc[c];
+        }
+        y[row] = yy;
+    }
+    (a, y)
+}
+
+/// Least squares by SVD on the column-scaled matrix, with a condition check.
+/// Returns (solution, condition number, relative RMS residual).
+pub fn solve_least_squares(
+    a: &DMatrix<f64>,
+    y: &DVector<f64>,
+    axis: usize,
+    max_condition: f64,
+) -> Result<(DVector<f64>, f64, f64), LearnError> {
+    if !a.iter().all(|x| x.is_finite()) || !y.iter().all(|x| x.is_finite()) {
+        return Err(LearnError::NonFinite { axis });
+    }
+    let n = a.ncols();
+    let mut scaled = a.clone();
+    let mut s = DVector::<f64>::zeros(n);
+    for c in 0..n {
+        let norm = a.column(c).norm();
+        if norm <= 0.0 {
+            return Err(LearnError::IllConditioned {
+                axis,
+                condition: f64::INFINITY,
+                max: max_condition,
+            });
+        }
+        s[c] = norm;
+        scaled.column_mut(c).scale_mut(1.0 / norm);
+    }
+    let svd = scaled.svd(true, true);
+    let smax = svd.singular_values.max();
+    let smin = svd.singular_values.min();
+    let condition = if smin > 0.0 {
+        smax / smin
+    } else {
+        f64::INFINITY
+    };
+    if !(condition <= max_condition) {
+        return Err(LearnError::IllConditioned {
+            axis,
+            condition,
+            max: max_condition,
+        });
+    }
+    let xs = svd
+        .solve(y, 0.0)
+        .map_err(|_| LearnError::NonFinite { axis })?;
+    let x = xs.component_div(&s);
+    if !x.iter().all(|v| v.is_finite()) {
+        return Err(LearnError::NonFinite { axis });
+    }
+    let e = a * &x - y;
+    let ynorm = y.norm();
+    let rel = if ynorm > 0.0 {
+        e.norm() / ynorm
+    } else {
+        e.norm()
+    };
+    Ok((x, condition, rel))
+}
+
+fn rel_change(new: &[f64], old: &[f64]) -> f64 {
+    let d: f64 = new.iter().zip(old).map(|(a, b)| (a - b) * (a - b)).sum();
+    let n: f64 = new.iter().map(|a| a * a).sum();
+    (d / n.max(1e-300)).sqrt()
+}
+
+/// Off-policy policy iteration with batch least squares: starting from the
+/// admissible policy `initial_actor`, rebuild the regression for u^j from
+/// the stored samples, solve for (V^{j+1}, u^{j+1}), repeat until the
+/// weights stop changing. Each axis is solved independently.
+pub fn policy_iteration(
+    samples: &[Sample],
+    initial_actor: &ActorWeights,
+    prm: &LearnParams,
+) -> Result<Solution, LearnError> {
+    let ivals = intervals(samples, prm.interval_s);
+    let needed = prm.min_rows.max(8);
+    if ivals.len() < needed {
+        return Err(LearnError::NotEnoughData {
+            rows: ivals.len(),
+            needed,
+        });
+    }
+    let mut weights = Weights {
+        critic: [0.0; 9],
+        actor: *initial_actor,
+    };
+    let mut iterations = 0;
+    let mut all_converged = true;
+    let mut residual_rel = [0.0; 3];
+    let mut condition = [0.0; 3];
+    for axis in 0..3 {
+        let mut w_j = initial_actor[axis];
+        let mut prev: Option<[f64; 8]> = None;
+        let mut converged = false;
+        let mut it = 0;
+        let mut last = [0.0; 8];
+        while it < prm.max_policy_iterations {
+            let (a, y) = axis_regression(samples, &ivals, axis, &w_j, prm);
+            let (x, cond, rel) = solve_least_squares(&a, &y, axis, prm.max_condition)?;
+            it += 1;
+            let mut w = [0.0; 8];
+            w.copy_from_slice(x.as_slice());
+            residual_rel[axis] = rel;
+            condition[axis] = cond;
+            last = w;
+            let change = match prev {
+                Some(p) => rel_change(&w, &p),
+                None => rel_change(&w[3..], &w_j),
+            };
+            w_j.copy_from_slice(&w[3..]);
+            prev = Some(w);
+            if change < prm.policy_tolerance {
+                converged = true;
+                break;
+            }
+        }
+        all_converged &= converged;
+        iterations = iterations.max(it);
+        weights.set_axis(axis, &last);
+    }
+    Ok(Solution {
+        weights,
+        iterations,
+        policy_converged: all_converged,
+        residual_rel,
+        condition,
+        rows: ivals.len(),
+    })
+}
+
+/// RMS(Phi W - Y) / RMS(Y) per axis of given weights on the samples, with
+/// the regression built for the weights' own actor (the Bellman residual of
+/// the final policy-iteration step).
+pub fn bellman_residual(samples: &[Sample], weights: &Weights, prm: &LearnParams) -> [f64; 3] {
+    let ivals = intervals(samples, prm.interval_s);
+    let mut out = [f64::NAN; 3];
+    if ivals.is_empty() {
+        return out;
+    }
+    for (axis, o) in out.iter_mut().enumerate() {
+        let (a, y) = axis_regression(samples, &ivals, axis, &weights.actor[axis], prm);
+        let w = DVector::from_row_slice(&weights.axis(axis));
+        let e = &a * w - &y;
+        let yn = y.norm();
+        *o = if yn > 0.0 { e.norm() / yn } else { e.norm() };
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::irl::policy::actor_from_gains;
+    use crate::lqr;
+    use nalgebra::{Matrix2, Matrix3, Vector2};
+
+    /// Exact ZOH discretisation of p' = v, m v' = u over h.
+    fn step(x: Vector2<f64>, u: f64, m: f64, h: f64) -> Vector2<f64> {
+        Vector2::new(x[0] + h * x[1] + 0.5 * h * h * u / m, x[1] + h * u / m)
+    }
+
+    fn probe(t: f64) -> f64 {
+        (8.0 * t).sin().powi(2) * (2.0 * t).cos() + (20.0 * t).sin().powi(4) * (7.0 * t).cos()
+    }
+
+    /// Simulate all three axes with u = -kp p - kv v + a n(t) held over each
+    /// sample step of `h`, sampled every step.
+    fn fly(m: f64, kp: f64, kv: f64, amp: f64, h: f64, dur: f64, x0: [f64; 6]) -> Vec<Sample> {
+        let mut x = [
+            Vector2::new(x0[0], x0[3]),
+            Vector2::new(x0[1], x0[4]),
+            Vector2::new(x0[2], x0[5]),
+        ];
+        let n = (dur / h).round() as usize;
+        let mut out = Vec::with_capacity(n + 1);
+        let mut u_prev = [0.0; 3];
+        for k in 0..=n {
+            let t = k as f64 * h;
+            let mut u = [0.0; 3];
+            for i in 0..3 {
+                u[i] = -kp * x[i][0] - kv * x[i][1] + amp * probe(t + i as f64 * 1.3);
+            }
+            out.push(Sample {
+                t_s: t,
+                xi: [x[0][0], x[1][0], x[2][0], x[0][1], x[1][1], x[2][1]],
+                u_left_n: if k == 0 { u } else { u_prev },
+                u_right_n: u,
+                contiguous: k > 0,
+            });
+            for i in 0..3 {
+                x[i] = step(x[i], u[i], m, h);
+            }
+            u_prev = u;
+        }
+        out
+    }
+
+    fn params(kappa: f64, qp: f64, qv: f64, r: f64) -> LearnParams {
+        LearnParams {
+            kappa_n: kappa,
+            q_position: qp,
+            q_velocity: qv,
+            r,
+            interval_s: 0.1,
+            max_condition: 1e8,
+            max_policy_iterations: 30,
+            policy_tolerance: 1e-9,
+            min_rows: 20,
+            gamma_critic: 50.0,
+            gamma_actor: 5.0,
+        }
+    }
+
+    #[test]
+    fn intervals_cover_t_and_skip_gaps() {
+        let mut s = fly(1.0, 1.0, 1.0, 0.0, 0.02, 1.0, [0.0; 6]);
+        s[26].contiguous = false; // t = 0.52
+        let iv = intervals(&s, 0.1);
+        for &(a, b) in &iv {
+            assert_eq!(b - a, 5);
+            assert!((a..=b).skip(1).all(|k| s[k].contiguous));
+        }
+        assert_eq!(iv.len(), 9);
+    }
+
+    /// The Bellman identity V(x(t)) - V(x(t+T)) = int_t^{t+T} x^T M x for the
+    /// exact value x^T P x of a linear policy, with the integral computed by
+    /// Van Loan's matrix exponential: holds to round-off.
+    #[test]
+    fn bellman_identity_exact_for_linear_policy_value() {
+        let (m, kp, kv, qp, qv, r) = (1.121, 1.0, 1.0, 1.0, 1.0, 1.0);
+        let acl = Matrix2::new(0.0, 1.0, -kp / m, -kv / m);
+        let mq = Matrix2::new(qp + r * kp * kp, r * kp * kv, r * kp * kv, qv + r * kv * kv);
+        let p = lqr::lyapunov_2x2(&acl, &mq);
+        // Critic weights on [p^2, v^2, p v].
+        let w = [p[(0, 0)], p[(1, 1)], 2.0 * p[(0, 1)]];
+        let x0 = Vector2::new(0.4, -0.3);
+        let t = 0.1;
+        let phi = (acl * t).exp();
+        let x1 = phi * x0;
+        let v = |x: &Vector2<f64>| {
+            let c = bases::critic_axis(x[0], x[1]);
+            w[0] * c[0] + w[1] * c[1] + w[2] * c[2]
+        };
+        // Van Loan: exp([[-A^T, M],[0, A]] t) gives the Gramian int e^{A^T s} M e^{A s}.
+        let mut big = nalgebra::Matrix4::<f64>::zeros();
+        big.fixed_view_mut::<2, 2>(0, 0)
+            .copy_from(&(-acl.transpose()));
+        big.fixed_view_mut::<2, 2>(0, 2).copy_from(&mq);
+        big.fixed_view_mut::<2, 2>(2, 2).copy_from(&acl);
+        let e = (big * t).exp();
+        let f22 = e.fixed_view::<2, 2>(2, 2).into_owned();
+        let f12 = e.fixed_view::<2, 2>(0, 2).into_owned();
+        let gram = f22.transpose() * f12;
+        let integral = (x0.transpose() * gram * x0)[0];
+        let lhs = v(&x0) - v(&x1);
+        assert!(
+            (lhs - integral).abs() < 1e-14 * integral.abs().max(1.0),
+            "{lhs} vs {integral}"
+        );
+        let _ = Matrix3::<f64>::zeros();
+    }
+
+    /// One policy-evaluation step on clean off-policy data recovers the value
+    /// of the evaluated policy u^0 (Lyapunov) and the improved actor, with a
+    /// near-linear cost (kappa large).
+    #[test]
+    fn one_iteration_evaluates_policy_zero() {
+        let m = 1.121;
+        let kappa = 1e4;
+        let s = fly(
+            m,
+            1.0,
+            1.0,
+            0.3,
+            1e-3,
+            10.0,
+            [0.3, -0.2, 0.1, 0.0, 0.1, 0.0],
+        );
+        let mut prm = params(kappa, 1.0, 1.0, 1.0);
+        prm.max_policy_iterations = 1;
+        let k0 = (2.0, 1.5);
+        let u0 = actor_from_gains(k0.0, k0.1, kappa);
+        let sol = policy_iteration(&s, &u0, &prm).unwrap();
+        let acl = Matrix2::new(0.0, 1.0, -k0.0 / m, -k0.1 / m);
+        let mq = Matrix2::new(
+            1.0 + k0.0 * k0.0,
+            k0.0 * k0.1,
+            k0.0 * k0.1,
+            1.0 + k0.1 * k0.1,
+        );
+        let p = lqr::lyapunov_2x2(&acl, &mq);
+        for axis in 0..3 {
+            let w = sol.weights.axis(axis);
+            let expect = [p[(0, 0)], p[(1, 1)], 2.0 * p[(0, 1)]];
+            for c in 0..3 {
+                assert!(
+                    (w[c] / expect[c] - 1.0).abs() < 1e-4,
+                    "axis {axis} c {c}: {} vs {}",
+                    w[c],
+                    expect[c]
+                );
+            }
+            // Improved policy K1 = B^T P / r = [p12, p22] / m, actor = K1 / kappa.
+            assert!((w[3] * kappa / (p[(0, 1)] / m) - 1.0).abs() < 1e-4);
+            assert!((w[4] * kappa / (p[(1, 1)] / m) - 1.0).abs() < 1e-4);
+        }
+    }
+
+    #[test]
+    fn policy_iteration_reaches_the_riccati_optimum() {
+        let m = 1.121;
+        let s = fly(m, 1.0, 1.0, 0.3, 0.02, 10.0, [0.0; 6]);
+        let prm = params(10.0, 1.0, 1.0, 1.0);
+        let sol = policy_iteration(&s, &actor_from_gains(1.0, 1.0, 10.0), &prm).unwrap();
+        let ideal = lqr::ideal_weights(m, 1.0, 1.0, 1.0, 10.0);
+        for axis in 0..3 {
+            let w = sol.weights.axis(axis);
+            let e = ideal.axis(axis);
+            for c in [0, 1, 2, 3, 4] {
+                assert!(
+                    (w[c] / e[c] - 1.0).abs() < 5e-3,
+                    "axis {axis} c {c}: {} vs {}",
+                    w[c],
+                    e[c]
+                );
+            }
+            for c in 5..8 {
+                assert!(w[c].abs() < 5e-3, "quadratic actor term {c}: {}", w[c]);
+            }
+        }
+        assert!(sol.iterations <= 10, "{}", sol.iterations);
+        assert!(
+            sol.condition.iter().all(|c| *c < 1e4),
+            "{:?}",
+            sol.condition
+        );
+    }
+
+    #[test]
+    fn no_excitation_is_refused_as_ill_conditioned() {
+        let s = fly(1.121, 1.0, 1.0, 0.0, 0.02, 10.0, [0.0; 6]);
+        let prm = params(10.0, 1.0, 1.0, 1.0);
+        let err = policy_iteration(&s, &actor_from_gains(1.0, 1.0, 10.0), &prm).unwrap_err();
+        assert!(matches!(err, LearnError::IllConditioned { .. }), "{err:?}");
+        let short = &s[..50];
+        let err = policy_iteration(short, &actor_from_gains(1.0, 1.0, 10.0), &prm).unwrap_err();
+        assert!(matches!(err, LearnError::NotEnoughData { .. }), "{err:?}");
+    }
+}
