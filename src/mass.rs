@@ -706,7 +706,7 @@ impl MassEstimator {
             _ => f64::INFINITY,
         };
         self.last_time_us = Some(time_us);
-        if !(dt_s <= self.cfg.max_dt_s) {
+        if dt_s > self.cfg.max_dt_s {
             self.motor_thrust_norm = Some(thrust_norm_applied);
             self.vel_window = None;
             self.was_airborne = airborne;
