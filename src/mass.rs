@@ -20,13 +20,14 @@
 //! (random walk), in which the measurement is exactly linear (no EKF
 //! linearisation, unlike PX4's `mc_hover_thrust_estimator`, which is the anchor):
 //!
-//! * IMU (preferred): the specific force projected onto the thrust axis
-//!   `n = R(q) (-e_z)`, i.e. `y = -f_z(FRD) + c_drag (n . v_ned)`, measures
-//!   `y = g * T_motor * x`, whatever the tilt. (Projecting on the vertical
-//!   instead would scale the signal by `cos(tilt)` and mix in horizontal drag.)
-//! * Velocity fallback (no specific force): the vertical velocity increment
-//!   over a short window, `y = dv_up/dt + g + c_drag v_up`, measures
-//!   `y = g * mean(cos(tilt) * T_motor) * x`.
+//! * IMU: the specific force rotated to NED, vertical (up) component,
+//!   `y = -(R(q) f_frd)_z + c_drag v_up`, measures `y = g cos(tilt) T_motor x`.
+//!   The vertical projection, not the thrust axis, because the drag of a
+//!   horizontal wind is horizontal: on the thrust axis of a vehicle leaning
+//!   into a 2 m/s wind it would bias the estimate by several per cent.
+//! * Velocity (fused with the IMU, or alone without one): the vertical
+//!   velocity increment over a short window, `y = dv_up/dt + g + c_drag v_up`,
+//!   measures `y = g * mean(cos(tilt) * T_motor) * x`.
 //!
 //! `T_motor` is the commanded thrust passed through a first-order motor lag
 //! model (exact zero-order-hold discretisation), so commanded thrust and
@@ -762,8 +763,13 @@ impl MassEstimator {
         // IMU: every sample. Velocity difference: one per window, fused in
         // addition to the IMU (`fuse_velocity`) or alone when there is no IMU.
         let imu = specific_force_frd_mps2.map(|f_frd| {
-            let v_axis = thrust_axis_ned.dot(&vel_ned_mps);
-            (MeasurementSource::Imu, g * motor_now, -f_frd.z + c * v_axis)
+            // Vertical (up) component of the specific force in NED.
+            let f_up = -q_ned_frd.transform_vector(&f_frd).z;
+            (
+                MeasurementSource::Imu,
+                g * cos_tilt * motor_now,
+                f_up + c * v_up,
+            )
         });
         let vel = if imu.is_none() || self.cfg.fuse_velocity {
             match self.vel_window.as_mut() {
@@ -1078,6 +1084,29 @@ mod tests {
         assert!((a.mass_kg - m0).abs() < 0.002, "imu {a:?}");
         assert!((b.mass_kg - m0).abs() < 0.002, "vel {b:?}");
         // A sign error in the tilt (treating cos as 1) would give 1/cos = 15 % off.
+    }
+
+    /// Hovering while leaning into a horizontal wind: the drag is
+    /// horizontal, so the specific force is (0, 0, -g) in NED although the
+    /// thrust is W / cos(tilt). The estimate must stay unbiased (a thrust-axis
+    /// projection would read g cos(tilt) of thrust per mass: 3.6 % off at 11 deg).
+    #[test]
+    fn horizontal_wind_drag_does_not_bias_the_imu_path() {
+        let cfg = MassEstimatorConfig {
+            fuse_velocity: false,
+            ..Default::default()
+        };
+        let (m0, th0, g) = (1.121, 0.5, 9.81);
+        let tilt = 11f64.to_radians();
+        let q = UnitQuaternion::from_euler_angles(0.0, -tilt, 0.3);
+        let thrust = th0 / tilt.cos();
+        let f_frd = q.inverse_transform_vector(&Vector3::new(0.0, 0.0, -g));
+        let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+        let mut u = *est.last();
+        for k in 0..2000u64 {
+            u = est.update(k * 10_000, thrust, q, Some(f_frd), Vector3::zeros(), true);
+        }
+        assert!(((u.mass_kg - m0) / m0).abs() < 0.002, "{u:?}");
     }
 
     #[test]
