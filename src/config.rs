@@ -78,6 +78,18 @@ pub struct Config {
     /// The learning outer-loop controller.
     #[serde(default)]
     pub controller: ControllerConfig,
+    /// Daemon: the vehicle and ground-station links.
+    #[serde(default)]
+    pub link: crate::link::LinkConfig,
+    /// Daemon: the flight sequence.
+    #[serde(default)]
+    pub mission: crate::daemon::MissionConfig,
+    /// Daemon: failsafe limits and actions.
+    #[serde(default)]
+    pub failsafe: crate::failsafe::FailsafeConfig,
+    /// Daemon: flight log, summary and checkpoint.
+    #[serde(default)]
+    pub records: crate::record::RecordsConfig,
 }
 
 impl Config {
@@ -102,6 +114,10 @@ impl Config {
     /// Check every section; the first refused value is reported.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.controller.validate("controller")?;
+        self.link.validate("link")?;
+        self.mission.validate("mission")?;
+        self.failsafe.validate("failsafe")?;
+        self.records.validate("records")?;
         Ok(())
     }
 }

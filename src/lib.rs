@@ -23,3 +23,10 @@ pub mod outer_loop;
 pub mod reference;
 pub mod state;
 pub mod supervisor;
+
+// The daemon shell (MAVLink, tasks, records).
+pub mod bench;
+pub mod daemon;
+pub mod failsafe;
+pub mod link;
+pub mod record;
