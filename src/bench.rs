@@ -415,3 +415,127 @@ pub fn proc_usage(pid: u32) -> Option<(f64, u64)> {
         .ok()?;
     Some(((utime + stime) / ticks, hwm))
 }
+
+/// Results of `irl-pilot bench`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct BenchReport {
+    /// State rate, Hz.
+    pub rate_hz: f64,
+    /// Measurement time, s.
+    pub seconds: f64,
+    /// Round trips measured.
+    pub samples: usize,
+    /// Setpoints per ODOMETRY sent during the measurement.
+    pub answered_fraction: f64,
+    /// ODOMETRY sent -> SET_ATTITUDE_TARGET received at the vehicle, median, us.
+    /// Includes two loopback traversals and the vehicle's own receive path:
+    /// an upper bound of the daemon's state-to-setpoint latency.
+    pub rtt_p50_us: f64,
+    /// Same, 99th percentile, us.
+    pub rtt_p99_us: f64,
+    /// Same, maximum, us.
+    pub rtt_max_us: f64,
+    /// Daemon CPU time / wall time, percent of one core.
+    pub cpu_percent: f64,
+    /// Daemon peak resident set (VmHWM), MB.
+    pub peak_rss_mb: f64,
+}
+
+impl BenchReport {
+    /// A human-readable table.
+    pub fn table(&self) -> String {
+        format!(
+            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered)\n\
+             state -> setpoint round trip (upper bound of daemon latency): p50 {:.0} us, p99 {:.0} us, max {:.0} us   (target p99 <= 200 us)\n\
+             daemon CPU: {:.2}% of one core   (target <= 2%)\n\
+             daemon peak RSS: {:.1} MB   (target 20 MB)",
+            self.rate_hz,
+            self.seconds,
+            self.samples,
+            self.answered_fraction * 100.0,
+            self.rtt_p50_us,
+            self.rtt_p99_us,
+            self.rtt_max_us,
+            self.cpu_percent,
+            self.peak_rss_mb
+        )
+    }
+}
+
+/// Errors of the benchmark.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// I/O (socket, temp files, child process).
+    #[error("bench: {0}")]
+    Io(#[from] std::io::Error),
+    /// The daemon did not reach offboard.
+    #[error("bench: {0}")]
+    Setup(String),
+}
+
+/// Runs `irl-pilot run` (this executable) as a child process against a
+/// [`FakeVehicle`] on loopback and measures it.
+pub async fn run_bench(seconds: f64, rate_hz: f64) -> Result<BenchReport, BenchError> {
+    let fake = FakeVehicle::start(rate_hz).await?;
+    let dir = std::env::temp_dir().join(format!("irl-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let cfg_path = dir.join("bench.yaml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "controller:\n  reference: {{kind: hover, position_enu_m: [0, 0, 0], anchor: start}}\n\
+             link: {{url: \"{}\", stream_rate_hz: {rate_hz}}}\n\
+             mission: {{duration_s: 1000000, hover_thrust: config}}\n\
+             records: {{dir: \"{}\", flight_log: true}}\n",
+            fake.url(),
+            dir.display()
+        ),
+    )?;
+    let exe = std::env::current_exe()?;
+    let mut child = std::process::Command::new(exe)
+        .args(["run", "--config"])
+        .arg(&cfg_path)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .spawn()?;
+    let pid = child.id();
+    let t0 = Instant::now();
+    loop {
+        if px4::main_mode(fake.state().custom_mode) == px4::MAIN_OFFBOARD {
+            break;
+        }
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            return Err(BenchError::Setup(
+                "daemon did not enter OFFBOARD in 20 s".into(),
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let before = fake.log();
+    let (cpu0, _) = proc_usage(pid).unwrap_or((0.0, 0));
+    let w0 = Instant::now();
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let (cpu1, hwm_kb) = proc_usage(pid).unwrap_or((0.0, 0));
+    let wall = w0.elapsed().as_secs_f64();
+    let after = fake.log();
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
+    let _ = child.wait();
+    let _ = std::fs::remove_dir_all(&dir);
+    let rtt: Vec<f64> = after.rtt_us[before.rtt_us.len()..].to_vec();
+    let sent = (after.odometry_sent - before.odometry_sent).max(1);
+    Ok(BenchReport {
+        rate_hz,
+        seconds: wall,
+        samples: rtt.len(),
+        answered_fraction: rtt.len() as f64 / sent as f64,
+        rtt_p50_us: percentile(&rtt, 0.5),
+        rtt_p99_us: percentile(&rtt, 0.99),
+        rtt_max_us: percentile(&rtt, 1.0),
+        cpu_percent: (cpu1 - cpu0) / wall * 100.0,
+        peak_rss_mb: hwm_kb as f64 / 1024.0,
+    })
+}

@@ -6,7 +6,11 @@ use anyhow::Result;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "irl-pilot", version, about = "Learning outer-loop controller for PX4 / ArduPilot companions")]
+#[command(
+    name = "irl-pilot",
+    version,
+    about = "Learning outer-loop controller for PX4 / ArduPilot companions"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -27,6 +31,41 @@ enum Command {
         #[arg(long, default_value = "irl-out/compare")]
         out: PathBuf,
     },
+    /// Run the companion daemon beside PX4 / ArduPilot (what systemd starts).
+    Run {
+        /// Configuration (YAML): controller, link, mission, failsafe, records.
+        #[arg(long)]
+        config: PathBuf,
+        /// Vehicle link URL, overrides `link.url` (udpin:, udpout:, tcpin:,
+        /// tcpout:, serial:DEV:BAUD).
+        #[arg(long)]
+        link: Option<String>,
+        /// Ground-station link URL, overrides `link.gcs_url`.
+        #[arg(long)]
+        gcs: Option<String>,
+        /// Start from the checkpoint in `records.dir` with the learned
+        /// policy under monitoring.
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Check a configuration file; prints the refused key and the reason.
+    CheckConfig {
+        /// Configuration (YAML).
+        file: PathBuf,
+    },
+    /// Measure the daemon: state-to-setpoint latency, CPU share, peak RSS,
+    /// against a scripted vehicle on loopback.
+    Bench {
+        /// Measurement time, s.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+        /// State rate, Hz.
+        #[arg(long, default_value_t = 100.0)]
+        rate: f64,
+        /// Write the results as JSON here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
 }
 
 fn main() -> Result<()> {
@@ -39,9 +78,75 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match cli.command {
-        Command::Compare { config, scenario, out } => {
+        Command::Compare {
+            config,
+            scenario,
+            out,
+        } => {
             let _ = (config, scenario, out);
             anyhow::bail!("compare: not wired yet")
         }
+        Command::Run {
+            config,
+            link,
+            gcs,
+            resume,
+        } => run_daemon(config, link, gcs, resume),
+        Command::CheckConfig { file } => {
+            let cfg = irl_pilot::config::Config::from_file(&file)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+            println!(
+                "{}: ok (link {}, mission {} s, records in {})",
+                file.display(),
+                cfg.link.url,
+                cfg.mission.duration_s,
+                cfg.records.dir.display()
+            );
+            Ok(())
+        }
+        Command::Bench { seconds, rate, out } => {
+            let rt = tokio::runtime::Runtime::new()?;
+            let r = rt.block_on(irl_pilot::bench::run_bench(seconds, rate))?;
+            println!("{}", r.table());
+            if let Some(p) = out {
+                std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;
+            }
+            Ok(())
+        }
+    }
+}
+
+/// `irl-pilot run`: the daemon until the mission ends or SIGTERM/SIGINT.
+fn run_daemon(
+    config: PathBuf,
+    link: Option<String>,
+    gcs: Option<String>,
+    resume: bool,
+) -> Result<()> {
+    let mut cfg = irl_pilot::config::Config::from_file(&config)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
+    if let Some(l) = link {
+        cfg.link.url = l;
+    }
+    if gcs.is_some() {
+        cfg.link.gcs_url = gcs;
+    }
+    cfg.validate()?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let (_tx, rx) = tokio::sync::watch::channel(false);
+    let mut opts = irl_pilot::daemon::RunOptions::new(rx);
+    opts.resume = resume;
+    opts.sd_notify = std::env::var_os("NOTIFY_SOCKET").is_some();
+    let report = rt.block_on(irl_pilot::daemon::run_until_signal(cfg, opts))?;
+    tracing::info!(outcome = ?report.outcome, flight_time_s = report.flight_time_s, "done");
+    println!("{}", serde_json::to_string_pretty(&report.summary)?);
+    match report.outcome {
+        irl_pilot::daemon::Outcome::Aborted { reason } => {
+            anyhow::bail!("mission aborted: {reason}")
+        }
+        _ => Ok(()),
     }
 }
