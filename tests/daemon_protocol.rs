@@ -1,0 +1,320 @@
+//! The daemon against a scripted PX4 stand-in on loopback UDP: the offboard
+//! handshake, offboard loss, stale and NaN state, malformed frames and
+//! messages from other systems, identity and telemetry. Physics-free: the
+//! closed loop is tested against the SITL in `daemon_sitl.rs`.
+
+use std::collections::HashSet;
+use std::time::Duration;
+
+use irl_pilot::bench::FakeVehicle;
+use irl_pilot::config::{Anchor, Config, ReferenceConfig};
+use irl_pilot::daemon::{self, Outcome, RunOptions, RunReport};
+use irl_pilot::link::profile::px4;
+use mavlink::dialects::common::{MavCmd, MavResult, MavType};
+use tokio::sync::watch;
+
+fn config(fake: &FakeVehicle, dir: &std::path::Path) -> Config {
+    let mut c = Config::default();
+    c.controller.reference = ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 0.0],
+        anchor: Anchor::Start,
+    };
+    c.link.url = fake.url();
+    c.link.telemetry_rate_hz = 20.0;
+    c.mission.duration_s = 1000.0;
+    c.mission.hover_thrust = daemon::HoverThrustSource::Vehicle;
+    c.records.dir = dir.to_path_buf();
+    c
+}
+
+async fn until(what: &str, timeout_s: f64, mut f: impl FnMut() -> bool) {
+    let t0 = std::time::Instant::now();
+    while !f() {
+        assert!(
+            t0.elapsed().as_secs_f64() < timeout_s,
+            "timed out waiting for {what}"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+fn offboard(fake: &FakeVehicle) -> bool {
+    px4::main_mode(fake.state().custom_mode) == px4::MAIN_OFFBOARD
+}
+
+/// Every setpoint answers an ODOMETRY that was sent (stamp = its time).
+fn assert_setpoints_answer_states(fake: &FakeVehicle, injected_ms: &HashSet<u32>) {
+    let log = fake.log();
+    assert!(!log.setpoints.is_empty());
+    for (_, sp) in &log.setpoints {
+        assert!(
+            !injected_ms.contains(&sp.time_boot_ms),
+            "answered an injected state stamped {}",
+            sp.time_boot_ms
+        );
+        // The fake stamps from 1 s after its start.
+        assert!(sp.time_boot_ms >= 1000, "{}", sp.time_boot_ms);
+    }
+}
+
+async fn start_daemon(
+    cfg: Config,
+) -> (
+    watch::Sender<bool>,
+    tokio::task::JoinHandle<Result<RunReport, daemon::DaemonError>>,
+) {
+    let (tx, rx) = watch::channel(false);
+    let h = tokio::spawn(daemon::run(cfg, RunOptions::new(rx)));
+    (tx, h)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn offboard_is_refused_before_the_stream_and_accepted_after() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&fake, dir.path());
+    // Ask for offboard almost at once: the vehicle must refuse until the
+    // stream has run for ~1 s, and the daemon must keep streaming and retry.
+    cfg.mission.stream_before_offboard_s = 0.02;
+    let (stop, h) = start_daemon(cfg).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    fake.send_timesync_request().await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    stop.send(true).unwrap();
+    let report = h.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+
+    let log = fake.log();
+    let modes: Vec<_> = log
+        .commands
+        .iter()
+        .filter(|c| c.1 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == px4::MAIN_OFFBOARD as f32)
+        .collect();
+    assert!(
+        modes[0].3 == MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "first request comes before 1 s of stream: {modes:?}"
+    );
+    let accepted = modes
+        .iter()
+        .find(|c| c.3 == MavResult::MAV_RESULT_ACCEPTED)
+        .expect("accepted after the stream");
+    let first_sp = log.setpoints[0].0;
+    assert!(accepted.0 >= first_sp + Duration::from_millis(900));
+    // The stream never paused during the handshake (> 2 Hz throughout).
+    let before: Vec<_> = log.setpoints.iter().filter(|s| s.0 <= accepted.0).collect();
+    for w in before.windows(2) {
+        assert!(w[1].0 - w[0].0 < Duration::from_millis(200));
+    }
+    // Stream requests at the configured rate: ODOMETRY at 100 Hz = 10000 us.
+    assert!(log
+        .commands
+        .iter()
+        .any(|c| c.1 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && c.2 == 10_000.0));
+    // Hand back to hold at shutdown: AUTO (4) / LOITER (3).
+    let last = log
+        .commands
+        .iter()
+        .rev()
+        .find(|c| c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
+        .unwrap();
+    assert_eq!(last.2, px4::MAIN_AUTO as f32);
+    assert_eq!(px4::sub_mode(fake.state().custom_mode), px4::SUB_LOITER);
+    // Identity: ONBOARD_CONTROLLER, component 191, the vehicle's sysid.
+    assert!(log
+        .heartbeats
+        .iter()
+        .all(|h| *h == (1, 191, MavType::MAV_TYPE_ONBOARD_CONTROLLER)));
+    // Telemetry and announcements.
+    assert!(
+        log.texts.iter().any(|t| t.contains("OFFBOARD accepted")),
+        "{:?}",
+        log.texts
+    );
+    assert!(
+        log.texts.iter().any(|t| t.contains("hand back")),
+        "{:?}",
+        log.texts
+    );
+    for n in ["irl_phase", "irl_iter", "irl_resid", "irl_cost", "irl_mass"] {
+        assert!(log.named_values.iter().any(|v| v == n), "{n} missing");
+    }
+    assert!(log.arrays.iter().any(|a| a == "irl_w"));
+    assert!(log.timesync_answers >= 1);
+    assert_setpoints_answer_states(&fake, &HashSet::new());
+    // MPC_THR_HOVER read from the vehicle (0.42 in the stand-in).
+    assert!(
+        log.texts.iter().any(|t| t.contains("MPC_THR_HOVER 0.420")),
+        "{:?}",
+        log.texts
+    );
+    // Summary and checkpoint written.
+    assert!(dir.path().join("summary.json").exists());
+    assert!(dir.path().join("checkpoint.json").exists());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn offboard_loss_stops_setpoints() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    // The pilot takes over (POSCTL).
+    fake.control(|c| c.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0));
+    let t_switch = fake.elapsed();
+    let report = tokio::time::timeout(Duration::from_secs(5), h)
+        .await
+        .expect("daemon ends after offboard loss")
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "offboard_lost".into()
+        }
+    );
+    let log = fake.log();
+    // Heartbeats come at 5 Hz: detection within ~200 ms, then silence.
+    let late = log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > t_switch + Duration::from_millis(400))
+        .count();
+    assert_eq!(late, 0, "setpoints after offboard loss");
+    assert!(
+        log.texts.iter().any(|t| t.contains("offboard lost")),
+        "{:?}",
+        log.texts
+    );
+    // It does not fight the pilot: no mode command after the switch.
+    assert!(log
+        .commands
+        .iter()
+        .all(|c| c.0 < t_switch || c.1 != MavCmd::MAV_CMD_DO_SET_MODE));
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stale_state_hands_back_and_never_answers_old_states() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    fake.control(|c| c.odometry = false);
+    let t_stop = fake.elapsed();
+    let n_at_stop = fake.log().setpoints.len();
+    let report = tokio::time::timeout(Duration::from_secs(5), h)
+        .await
+        .expect("daemon ends after stale state")
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "state_stale".into()
+        }
+    );
+    let log = fake.log();
+    // At most the answer to the last state in flight arrives after the stop.
+    assert!(log.setpoints.len() <= n_at_stop + 1);
+    let hand_back = log
+        .commands
+        .iter()
+        .find(|c| c.0 > t_stop && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
+        .expect("hand-back command");
+    assert_eq!(hand_back.2, px4::MAIN_AUTO as f32);
+    let delay = hand_back.0 - t_stop;
+    assert!(
+        delay >= Duration::from_millis(450) && delay < Duration::from_millis(1500),
+        "stale limit is 0.5 s wall: {delay:?}"
+    );
+    assert!(
+        log.texts.iter().any(|t| t.contains("state stale")),
+        "{:?}",
+        log.texts
+    );
+    let ck: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("checkpoint.json")).unwrap())
+            .unwrap();
+    assert_eq!(ck["reason"], "shutdown");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn nan_states_are_dropped_then_hand_back() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let n0 = fake.log().setpoints.len();
+    fake.control(|c| c.nan_state = true);
+    let report = tokio::time::timeout(Duration::from_secs(5), h)
+        .await
+        .expect("daemon ends after invalid states")
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "invalid_state".into()
+        }
+    );
+    // No setpoint answered a NaN state (one may have been in flight).
+    assert!(fake.log().setpoints.len() <= n0 + 1);
+    assert!(report.states_dropped >= 5);
+    for (_, sp) in &fake.log().setpoints {
+        assert!(sp.q.iter().all(|x| x.is_finite()) && sp.thrust.is_finite());
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn malformed_frames_and_other_systems_are_ignored() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    let mut injected = HashSet::new();
+    for i in 0..50u64 {
+        // Garbage, a frame with a broken CRC, a truncated frame.
+        fake.send_raw(&[
+            0xFD, 0x09, 0x00, 0x00, 0x07, 0x01, 0x01, 0x00, 0x00, 0x00, 0xFF,
+        ])
+        .await;
+        let t_us = 900_000_000 + i * 10_000;
+        injected.insert((t_us / 1000) as u32);
+        let far = FakeVehicle::odometry(t_us, [100.0, -50.0, -30.0], [15.0, 0.0, 0.0]);
+        let mut bytes = Vec::new();
+        mavlink::write_v2_msg(
+            &mut bytes,
+            mavlink::MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 7,
+            },
+            &far,
+        )
+        .unwrap();
+        let mut corrupt = bytes.clone();
+        let n = corrupt.len();
+        corrupt[n - 1] ^= 0x5A;
+        fake.send_raw(&corrupt).await;
+        fake.send_raw(&bytes[..bytes.len() / 2]).await;
+        fake.send_raw(b"hello, this is not mavlink at all").await;
+        // Valid frames from another system and from a VIO companion.
+        fake.send_as(2, 1, &far).await;
+        fake.send_as(1, 197, &far).await;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    stop.send(true).unwrap();
+    let report = h.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::Shutdown, "no failsafe fired");
+    assert!(report.failsafes.is_empty(), "{:?}", report.failsafes);
+    assert!(report.link.wrong_sysid >= 50, "{:?}", report.link);
+    assert_setpoints_answer_states(&fake, &injected);
+    // Still flying level at hover: no setpoint chasing the fake state.
+    for (_, sp) in &fake.log().setpoints {
+        assert!(sp.q[0] > 0.99, "tilted setpoint {:?}", sp.q);
+    }
+}
