@@ -17,7 +17,7 @@ use crate::irl::cost::stage_cost;
 use crate::irl::policy::{actor_axis, ActorWeights, Weights};
 use crate::irl::{gradient, regression, LearnError, LearnParams, Sample, SampleBuffer, Solution};
 use crate::outer_loop::{self, OuterLoop};
-use crate::reference::Reference;
+use crate::reference::{RefSample, Reference};
 use crate::state::{AttitudeSetpoint, VehicleState};
 use crate::supervisor::{probing_noise, BehaviourPolicy, Supervisor};
 
@@ -41,6 +41,10 @@ pub enum ControllerError {
     #[error("checkpoint refused: {0}")]
     Checkpoint(String),
 }
+
+/// An external policy for [`Controller::update_with_policy`]:
+/// (xi, reference, dt_s) -> u_c (ENU, N).
+pub type ExternalPolicy<'a> = dyn FnMut(&[f64; 6], &RefSample, f64) -> Vector3<f64> + 'a;
 
 /// A policy-iteration job: owns its data, runs anywhere (`Send`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -487,6 +491,40 @@ impl Controller {
 
     /// One control step: state in (NED/FRD), setpoint out (NED/FRD).
     pub fn update(&mut self, s: &VehicleState) -> AttitudeSetpoint {
+        self.update_inner(s, None)
+    }
+
+    /// A control step with an external policy in place of the supervisor's
+    /// (used by `compare` to fly the PX4-default cascade through the same
+    /// reference, outer loop and frame conversions). No learning data are
+    /// recorded. The policy gets (xi, reference, dt) and returns u_c (ENU, N).
+    pub fn update_with_policy(
+        &mut self,
+        s: &VehicleState,
+        policy: &mut ExternalPolicy<'_>,
+    ) -> AttitudeSetpoint {
+        self.update_inner(s, Some(policy))
+    }
+
+    /// Fly a fixed policy from now on (no probing, no learning): the
+    /// supervisor enters `Behaviour` with `policy` as behaviour policy.
+    pub fn set_fixed_policy(&mut self, policy: BehaviourPolicy, now_us: u64) {
+        self.sup.fly_fixed(policy, now_us);
+        self.solve_due = false;
+        self.in_flight_since_s = None;
+    }
+
+    /// The reference at a vehicle time (after the first update fixed its
+    /// origin), ENU.
+    pub fn reference_at(&self, time_us: u64) -> RefSample {
+        self.reference.sample(self.time_s(time_us))
+    }
+
+    fn update_inner(
+        &mut self,
+        s: &VehicleState,
+        mut external: Option<&mut ExternalPolicy<'_>>,
+    ) -> AttitudeSetpoint {
         if !s.is_finite() || self.last.map(|l| s.time_us < l.time_us).unwrap_or(false) {
             self.sup
                 .push_event(ControllerEvent::InvalidState { time_us: s.time_us });
@@ -511,6 +549,9 @@ impl Controller {
         let r = self.reference.sample(t);
         let xi = outer_loop::error_state(&pos, &vel, &r);
         let b3 = frames::body_z_in_world(&q);
+        // d(b3)/dt = R (omega x e3), omega measured (FLU).
+        let omega_flu = frames::flu_from_frd(&s.omega_frd_radps);
+        let b3_dot = q * omega_flu.cross(&Vector3::z());
 
         // The thrust that acted up to now, and the applied control just
         // before this sample.
@@ -534,27 +575,51 @@ impl Controller {
         } else {
             [0.0; 3]
         };
-        let u = self.sup.control(&xi, &probe, t, s.time_us);
+        let u = match external.as_mut() {
+            Some(f) => f(&xi, &r, dt),
+            None => self.sup.control(&xi, &probe, t, s.time_us),
+        };
         let u = outer_loop::saturate(&u, kappa);
         let out = self
             .outer
             .compute(&u, &r.acc_enu_mps2, self.psi_d, m, g, dt);
 
         // Learning data.
-        let recorded = self.sup.collecting() && s.airborne;
+        let recorded = self.sup.collecting() && s.airborne && external.is_none();
         if recorded {
-            let (u_left, u_right) = match mode {
+            let (u_left, u_right, du_left, du_right) = match mode {
                 AppliedControl::MeasuredAttitude => {
                     let after = if lag > 0.0 {
                         thrust_before
                     } else {
                         out.thrust_n
                     };
-                    (recon(thrust_before), recon(after))
+                    // du/dt = f' b3 + f b3' (f' from the lag model; the
+                    // reference jerk is neglected).
+                    let (fdot_l, fdot_r) = match self.last {
+                        Some(l) if lag > 0.0 => (
+                            (l.thrust_cmd_n - thrust_before) / lag,
+                            (out.thrust_n - thrust_before) / lag,
+                        ),
+                        _ => (0.0, 0.0),
+                    };
+                    let dl = b3 * fdot_l + b3_dot * thrust_before;
+                    let dr = b3 * fdot_r + b3_dot * after;
+                    (
+                        recon(thrust_before),
+                        recon(after),
+                        [dl.x, dl.y, dl.z],
+                        [dr.x, dr.y, dr.z],
+                    )
                 }
                 AppliedControl::Commanded => {
                     let prev = self.last.map(|l| l.u_c).unwrap_or(u);
-                    ([prev.x, prev.y, prev.z], [u.x, u.y, u.z])
+                    (
+                        [prev.x, prev.y, prev.z],
+                        [u.x, u.y, u.z],
+                        [0.0; 3],
+                        [0.0; 3],
+                    )
                 }
             };
             let contiguous = self.last.map(|l| l.recorded).unwrap_or(false)
@@ -565,6 +630,9 @@ impl Controller {
                 xi,
                 u_left_n: u_left,
                 u_right_n: u_right,
+                du_left_nps: du_left,
+                du_right_nps: du_right,
+                mass_kg: m,
                 contiguous,
             });
             let span = self.buffer.span_s();

@@ -30,3 +30,5 @@ pub mod daemon;
 pub mod failsafe;
 pub mod link;
 pub mod record;
+pub mod compare;
+pub mod px4_cascade;

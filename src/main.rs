@@ -30,6 +30,22 @@ enum Command {
         /// Output directory for summary.json.
         #[arg(long, default_value = "irl-out/compare")]
         out: PathBuf,
+        /// State / setpoint rate, Hz.
+        #[arg(long, default_value_t = 50.0)]
+        rate_hz: f64,
+        /// Fresh initial error on each axis (north, east, up), m.
+        #[arg(long, default_value_t = 0.5)]
+        initial_error_m: f64,
+        /// Length of each evaluation flight, s.
+        #[arg(long, default_value_t = 20.0)]
+        eval_s: f64,
+        /// SITL noise / gust seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Also compare least squares with the gradient law (39) on one
+        /// behaviour + probing flight of this many seconds (paper: 100).
+        #[arg(long)]
+        gradient_window_s: Option<f64>,
     },
     /// Run the companion daemon beside PX4 / ArduPilot (what systemd starts).
     Run {
@@ -82,9 +98,23 @@ fn main() -> Result<()> {
             config,
             scenario,
             out,
+            rate_hz,
+            initial_error_m,
+            eval_s,
+            seed,
+            gradient_window_s,
         } => {
-            let _ = (config, scenario, out);
-            anyhow::bail!("compare: not wired yet")
+            let opts = irl_pilot::compare::CompareOptions {
+                state_rate_hz: rate_hz,
+                initial_error_m,
+                eval_duration_s: eval_s,
+                seed,
+                gradient_window_s,
+                ..Default::default()
+            };
+            let (_, table) = irl_pilot::compare::run_files(&config, &scenario, &out, &opts)?;
+            print!("{table}");
+            Ok(())
         }
         Command::Run {
             config,

@@ -575,6 +575,13 @@ impl Supervisor {
         self.generation
     }
 
+    /// Fly `policy` without learning from now on (phase `Behaviour`).
+    pub fn fly_fixed(&mut self, policy: BehaviourPolicy, now_us: u64) {
+        self.behaviour = policy;
+        self.learned = None;
+        self.set_phase(Phase::Behaviour, now_us);
+    }
+
     /// Restore a learned policy (from a checkpoint) and fly it.
     pub fn restore_learned(&mut self, w: Weights, now_us: u64) {
         self.learned = Some(w);

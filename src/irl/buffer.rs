@@ -10,8 +10,10 @@ use serde::{Deserialize, Serialize};
 /// effect at the sample, so both one-sided values are stored. `u_left_n` is
 /// the control just before this sample (the previous command, with the
 /// attitude measured now); `u_right_n` the control just after it (the new
-/// command). The trapezoid on the step k -> k+1 uses `u_right_n` of k and
-/// `u_left_n` of k+1.
+/// command). A step k -> k+1 is integrated with Simpson's rule: its ends use
+/// `u_right_n` of k and `u_left_n` of k+1, its midpoint comes from cubic
+/// Hermite interpolation with the stored derivatives (`du_*`, and v~' = u/m
+/// for the error state).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Sample {
     /// Time, s (vehicle time since the controller started).
@@ -22,6 +24,13 @@ pub struct Sample {
     pub u_left_n: [f64; 3],
     /// Applied virtual control just after the sample, ENU, N.
     pub u_right_n: [f64; 3],
+    /// Time derivative of the applied control just before the sample
+    /// (thrust axis turning at the measured body rate), ENU, N/s.
+    pub du_left_nps: [f64; 3],
+    /// Time derivative of the applied control just after the sample, N/s.
+    pub du_right_nps: [f64; 3],
+    /// Mass estimate at the sample, kg (v~' = u / m for the midpoint of a step).
+    pub mass_kg: f64,
     /// False when this sample does not continue the previous one (a gap:
     /// landed, dropped states, a phase change). Integration never spans it.
     pub contiguous: bool,
@@ -96,6 +105,9 @@ mod tests {
             xi: [0.0; 6],
             u_left_n: [0.0; 3],
             u_right_n: [0.0; 3],
+            du_left_nps: [0.0; 3],
+            du_right_nps: [0.0; 3],
+            mass_kg: 1.0,
             contiguous,
         }
     }

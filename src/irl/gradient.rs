@@ -11,9 +11,10 @@
 
 use super::bases;
 use super::buffer::Sample;
-use super::cost::u_cost_axis;
-use super::policy::{actor_axis, ActorWeights, Weights};
-use super::regression::{bellman_residual, intervals, LearnError, LearnParams, Solution};
+use super::policy::{ActorWeights, Weights};
+use super::regression::{
+    bellman_residual, intervals, node, step_midpoint, LearnError, LearnParams, Solution,
+};
 
 /// Run (39) through the samples. Returns the final weights; `iterations`
 /// counts policy refreshes.
@@ -76,26 +77,21 @@ pub fn gradient_law(
         let mut y = 0.0;
         for j in k..b {
             let (sl, sr) = (&samples[j], &samples[j + 1]);
-            let h = 0.5 * (sr.t_s - sl.t_s);
+            let h6 = (sr.t_s - sl.t_s) / 6.0;
             for axis in 0..3 {
-                let (pl, vl) = (sl.xi[axis], sl.xi[3 + axis]);
-                let (pr, vr) = (sr.xi[axis], sr.xi[3 + axis]);
-                let ujl = actor_axis(&policy[axis], pl, vl, kappa);
-                let ujr = actor_axis(&policy[axis], pr, vr, kappa);
-                let fl = bases::actor_axis(pl, vl);
-                let fr = bases::actor_axis(pr, vr);
+                let w = &policy[axis];
+                let (fl, ujl, cl) = node(sl.xi[axis], sl.xi[3 + axis], w, prm);
+                let (fr, ujr, cr) = node(sr.xi[axis], sr.xi[3 + axis], w, prm);
+                let (pm, vm, um) = step_midpoint(sl, sr, axis);
+                let (fm, ujm, cm) = node(pm, vm, w, prm);
                 let dl = sl.u_right_n[axis] - ujl;
+                let dm = um - ujm;
                 let dr = sr.u_left_n[axis] - ujr;
                 for c in 0..5 {
-                    phi[9 + 5 * axis + c] += 2.0 * kappa * r * h * (fl[c] * dl + fr[c] * dr);
+                    phi[9 + 5 * axis + c] +=
+                        2.0 * kappa * r * h6 * (fl[c] * dl + 4.0 * fm[c] * dm + fr[c] * dr);
                 }
-                let cl = prm.q_position * pl * pl
-                    + prm.q_velocity * vl * vl
-                    + u_cost_axis(ujl, kappa, r);
-                let cr = prm.q_position * pr * pr
-                    + prm.q_velocity * vr * vr
-                    + u_cost_axis(ujr, kappa, r);
-                y += h * (cl + cr);
+                y += h6 * (cl + 4.0 * cm + cr);
             }
         }
         let e: f64 = w.iter().zip(phi.iter()).map(|(a, b)| a * b).sum::<f64>() - y;
@@ -138,6 +134,9 @@ mod tests {
                 xi: [x, x, x, -x, -x, -x],
                 u_left_n: [0.1, 0.1, 0.1],
                 u_right_n: [0.1, 0.1, 0.1],
+                du_left_nps: [0.0; 3],
+                du_right_nps: [0.0; 3],
+                mass_kg: 1.0,
                 contiguous: k > 0,
             });
         }

@@ -9,16 +9,16 @@
 //!
 //! (the per-axis split of (36)-(37); the joint 24-weight system is
 //! rank-deficient when the probing waveform is common to all axes). The
-//! integrals use the trapezoid rule on the state samples with the one-sided
-//! applied controls of [`Sample`].
+//! integrals use Simpson's rule per sample step, with the one-sided applied
+//! controls of [`Sample`] at the ends and cubic Hermite midpoints (the
+//! trapezoid rule at 50 Hz leaves about 1% bias on the weights).
 
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
 use super::bases;
 use super::buffer::Sample;
-use super::cost::u_cost_axis;
-use super::policy::{actor_axis, ActorWeights, Weights};
+use super::policy::{ActorWeights, Weights};
 
 /// Parameters of the regression and of policy iteration.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -119,6 +119,41 @@ pub fn intervals(samples: &[Sample], interval_s: f64) -> Vec<(usize, usize)> {
     out
 }
 
+/// Values of one axis at a quadrature node: basis phi_2, u^j and the stage
+/// cost q_p p^2 + q_v v^2 + U(u^j).
+#[inline]
+pub(crate) fn node(p: f64, v: f64, w_j: &[f64; 5], prm: &LearnParams) -> ([f64; 5], f64, f64) {
+    let f = bases::actor_axis(p, v);
+    let d = w_j[0] * f[0] + w_j[1] * f[1] + w_j[2] * f[2] + w_j[3] * f[3] + w_j[4] * f[4];
+    let k = prm.kappa_n;
+    let th = d.tanh();
+    let uj = -k * th;
+    // U(-kappa tanh d) = 2 kappa^2 r (d tanh d - ln cosh d), cheaper than atanh.
+    let ad = d.abs();
+    let ln_cosh = ad + (-2.0 * ad).exp().ln_1p() - std::f64::consts::LN_2;
+    let u_cost = 2.0 * k * k * prm.r * (d * th - ln_cosh);
+    (
+        f,
+        uj,
+        prm.q_position * p * p + prm.q_velocity * v * v + u_cost,
+    )
+}
+
+/// Midpoint of the step (sl -> sr) on one axis by cubic Hermite
+/// interpolation: (p, v, u) at t + h/2.
+#[inline]
+pub fn step_midpoint(sl: &Sample, sr: &Sample, axis: usize) -> (f64, f64, f64) {
+    let h = sr.t_s - sl.t_s;
+    let (p0, v0) = (sl.xi[axis], sl.xi[3 + axis]);
+    let (p1, v1) = (sr.xi[axis], sr.xi[3 + axis]);
+    let (u0, u1) = (sl.u_right_n[axis], sr.u_left_n[axis]);
+    let (a0, a1) = (u0 / sl.mass_kg, u1 / sr.mass_kg);
+    let pm = 0.5 * (p0 + p1) + 0.125 * h * (v0 - v1);
+    let vm = 0.5 * (v0 + v1) + 0.125 * h * (a0 - a1);
+    let um = 0.5 * (u0 + u1) + 0.125 * h * (sl.du_right_nps[axis] - sr.du_left_nps[axis]);
+    (pm, vm, um)
+}
+
 /// One axis's regression (Phi rows x 8, Y) for policy `w_j` (actor weights
 /// of this axis). Columns: [w_pp, w_vv, w_pv, actor 5].
 pub fn axis_regression(
@@ -129,18 +164,10 @@ pub fn axis_regression(
     prm: &LearnParams,
 ) -> (DMatrix<f64>, DVector<f64>) {
     let (kappa, r) = (prm.kappa_n, prm.r);
-    // u^j and the stage cost at every sample, once.
-    let uj: Vec<f64> = samples
+    // Basis, u^j and stage cost at every sample, once per iteration.
+    let nodes: Vec<([f64; 5], f64, f64)> = samples
         .iter()
-        .map(|s| actor_axis(w_j, s.xi[axis], s.xi[3 + axis], kappa))
-        .collect();
-    let stage: Vec<f64> = samples
-        .iter()
-        .zip(uj.iter())
-        .map(|(s, &u)| {
-            let (p, v) = (s.xi[axis], s.xi[3 + axis]);
-            prm.q_position * p * p + prm.q_velocity * v * v + u_cost_axis(u, kappa, r)
-        })
+        .map(|s| node(s.xi[axis], s.xi[3 + axis], w_j, prm))
         .collect();
     let mut a = DMatrix::<f64>::zeros(ivals.len(), 8);
     let mut y = DVector::<f64>::zeros(ivals.len());
@@ -157,15 +184,18 @@ pub fn axis_regression(
         let mut yy = 0.0;
         for k in i0..i1 {
             let (sl, sr) = (&samples[k], &samples[k + 1]);
-            let h = 0.5 * (sr.t_s - sl.t_s);
-            let fl = bases::actor_axis(sl.xi[axis], sl.xi[3 + axis]);
-            let fr = bases::actor_axis(sr.xi[axis], sr.xi[3 + axis]);
-            let dl = sl.u_right_n[axis] - uj[k];
-            let dr = sr.u_left_n[axis] - uj[k + 1];
+            let h6 = (sr.t_s - sl.t_s) / 6.0;
+            let (fl, ujl, cl) = nodes[k];
+            let (fr, ujr, cr) = nodes[k + 1];
+            let (pm, vm, um) = step_midpoint(sl, sr, axis);
+            let (fm, ujm, cm) = node(pm, vm, w_j, prm);
+            let dl = sl.u_right_n[axis] - ujl;
+            let dm = um - ujm;
+            let dr = sr.u_left_n[axis] - ujr;
             for c in 0..5 {
-                acc[c] += h * (fl[c] * dl + fr[c] * dr);
+                acc[c] += h6 * (fl[c] * dl + 4.0 * fm[c] * dm + fr[c] * dr);
             }
-            yy += h * (stage[k] + stage[k + 1]);
+            yy += h6 * (cl + 4.0 * cm + cr);
         }
         for c in 0..5 {
             a[(row, 3 + c)] = scale * acc[c];
@@ -361,6 +391,9 @@ mod tests {
                 xi: [x[0][0], x[1][0], x[2][0], x[0][1], x[1][1], x[2][1]],
                 u_left_n: if k == 0 { u } else { u_prev },
                 u_right_n: u,
+                du_left_nps: [0.0; 3],
+                du_right_nps: [0.0; 3],
+                mass_kg: m,
                 contiguous: k > 0,
             });
             for i in 0..3 {

@@ -1,0 +1,61 @@
+# Reproduces Section 4 of the paper with the bundled SITL's paper scenario
+# (sitl/scenarios/paper.yaml): m = 1.121 kg, Q = I, R = I, kappa = 10,
+# T = 0.1 s, behaviour policy u_c = -p~ - v~, probing (53), observer
+# delta = 1/20 s (the paper's "delta = 20" read as a time scale), lambda1 = 2,
+# figure-8 (52), learning window at most 100 s. Least squares is the learner;
+# set learner.method: gradient for the paper's law (39) with Gamma = diag(50 I9, 5 I15).
+controller:
+  vehicle:
+    mass_kg: 1.121
+    gravity_mps2: 9.8
+    hover_thrust_norm: 0.4994
+    thrust_lag_s: 0.0
+  cost:
+    q_position: 1.0
+    q_velocity: 1.0
+    r: 1.0
+    kappa_n: 10.0
+  reference:
+    kind: figure8
+    center_enu_m: [0.0, 0.0, 0.5]
+    amplitude_m: [1.0, 1.0]
+    period_s: 120.0
+    anchor: absolute
+  outer_loop:
+    yaw:
+      mode: fixed
+      psi_enu_rad: 0.0
+    observer:
+      delta_s: 0.05
+      lambda1: 2.0
+    body_rate_feed_forward: true
+  behaviour:
+    k_position_n_per_m: 1.0
+    k_velocity_n_per_mps: 1.0
+  probing:
+    enabled: true
+    amplitude_n: [0.3, 0.3, 0.15]
+    independent_axes: false
+    axis_time_offset_s: [0.0, 1.7, 3.1]
+  learner:
+    method: least_squares
+    applied_control: measured_attitude
+    interval_s: 0.1
+    min_data_s: 3.0
+    solve_every_s: 1.0
+    max_window_s: 100.0
+    max_condition: 1.0e6
+    max_policy_iterations: 30
+    policy_tolerance: 1.0e-6
+    convergence_tolerance: 0.005
+    convergence_consecutive: 2
+    gradient:
+      gamma_critic: 50.0
+      gamma_actor: 5.0
+  supervisor:
+    gain_ratio_max: 4.0
+    monotone_range_m: 1.0
+    monotone_range_mps: 1.0
+    residual_max: 0.2
+    switch_blend_s: 0.5
+    fallback_error_m: 2.0

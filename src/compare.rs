@@ -1,0 +1,669 @@
+//! The evaluation behind `irl-pilot compare`: fly the core in-process
+//! against the bundled `irl-sitl` plant (no sockets), learn, then from the
+//! same post-learning state and the same fresh initial error fly four
+//! policies - behaviour, learned, the closed-form LQR optimum and a
+//! PX4-default cascade - and compare their cost (14).
+//!
+//! This is a tool, not part of the control path: it is the one place in the
+//! library that uses the SITL crate.
+
+use std::path::Path;
+
+use irl_sitl::{AttitudeTarget, Measurement, Scenario, Sim};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::config::{ControllerConfig, LearnerMethod};
+use crate::controller::{Controller, ControllerError, Phase};
+use crate::frames;
+use crate::irl::cost::stage_cost;
+use crate::irl::{gradient, regression, Weights};
+use crate::lqr;
+use crate::outer_loop;
+use crate::px4_cascade::{Px4Cascade, Px4Gains};
+use crate::state::{AttitudeSetpoint, VehicleState};
+use crate::supervisor::BehaviourPolicy;
+
+/// Errors of the evaluation.
+#[derive(Debug, thiserror::Error)]
+pub enum CompareError {
+    /// Controller construction failed.
+    #[error(transparent)]
+    Controller(#[from] ControllerError),
+    /// The configuration file is invalid.
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    /// The scenario file is invalid.
+    #[error("scenario: {0}")]
+    Scenario(String),
+    /// Bad options.
+    #[error("invalid option: {0}")]
+    Options(String),
+    /// Writing the summary failed.
+    #[error("cannot write {path}: {source}")]
+    Io {
+        /// Path.
+        path: String,
+        /// OS error.
+        source: std::io::Error,
+    },
+}
+
+/// Options of the evaluation.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CompareOptions {
+    /// State (and setpoint) rate, Hz.
+    pub state_rate_hz: f64,
+    /// Fresh initial error on each axis, m (north, east and up).
+    pub initial_error_m: f64,
+    /// Length of each evaluation flight, s.
+    pub eval_duration_s: f64,
+    /// Give up learning after this much flight, s.
+    pub max_learning_s: f64,
+    /// Seed of the SITL's noise and gusts.
+    pub seed: u64,
+    /// Also fly a behaviour + probing flight of this length and run least
+    /// squares and the gradient law (39) on the same samples, s (None = skip).
+    pub gradient_window_s: Option<f64>,
+    /// Use noise-free measurements (the SITL's truth) instead of noisy ones.
+    pub truth_measurements: bool,
+}
+
+impl Default for CompareOptions {
+    fn default() -> Self {
+        Self {
+            state_rate_hz: 50.0,
+            initial_error_m: 0.5,
+            eval_duration_s: 20.0,
+            max_learning_s: 100.0,
+            seed: 1,
+            gradient_window_s: None,
+            truth_measurements: false,
+        }
+    }
+}
+
+/// What learning produced.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct LearnedSummary {
+    /// Actor weights per axis (x, y, z) on [p, v, p^2, p v, v^2].
+    pub actor: [[f64; 5]; 3],
+    /// Critic weights (54).
+    pub critic: [f64; 9],
+    /// Flight time at convergence, s (None if it never converged).
+    pub converged_at_s: Option<f64>,
+    /// Flight time at the completed switch, s.
+    pub switched_at_s: Option<f64>,
+    /// Policy iterations of the final solve.
+    pub iterations: usize,
+    /// Solves performed.
+    pub solves: usize,
+    /// Largest relative Bellman residual of the final solve.
+    pub residual: f64,
+    /// Largest relative deviation of an actor linear weight from the optimum.
+    pub actor_max_rel_error: f64,
+    /// Largest absolute quadratic actor weight.
+    pub actor_max_quadratic: f64,
+    /// Largest relative deviation of a critic weight from the optimum.
+    pub critic_max_rel_error: f64,
+}
+
+/// The closed-form optimum.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct OptimalSummary {
+    /// Actor weights per axis.
+    pub actor: [[f64; 5]; 3],
+    /// Critic weights (54).
+    pub critic: [f64; 9],
+    /// Gains [K1, K2].
+    pub gains: [f64; 2],
+}
+
+/// Costs (14) of the four policies over the evaluation flight.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Costs {
+    /// u_c = -k_p p~ - k_v v~.
+    pub behaviour: f64,
+    /// The learned actor.
+    pub learned: f64,
+    /// The closed-form LQR optimum.
+    pub optimal: f64,
+    /// PX4-default cascade.
+    pub px4_default: f64,
+}
+
+/// One policy's evaluation flight.
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+pub struct PolicyEval {
+    /// Cost (14) integrated over the flight (truth state, commanded u_c).
+    pub cost: f64,
+    /// RMS position error, m.
+    pub rmse_m: f64,
+    /// Largest position error after the first second, m.
+    pub max_error_after_1s_m: f64,
+}
+
+/// Least squares and the gradient law on the same samples.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GradientComparison {
+    /// Seconds of behaviour + probing data.
+    pub window_s: f64,
+    /// Least-squares weights (24, paper order).
+    pub least_squares: [f64; 24],
+    /// Gradient-law weights (24).
+    pub gradient: [f64; 24],
+    /// Largest relative actor linear-weight error, least squares.
+    pub least_squares_actor_max_rel_error: f64,
+    /// Largest relative actor linear-weight error, gradient law.
+    pub gradient_actor_max_rel_error: f64,
+    /// Fraction of the way from the initial actor to the optimum the
+    /// gradient law moved the velocity gains (mean over axes; 1 = arrived).
+    pub gradient_progress: f64,
+    /// Solve time for least squares, ms.
+    pub least_squares_ms: f64,
+    /// Solve time for the gradient law, ms.
+    pub gradient_ms: f64,
+}
+
+/// Everything `compare` reports; written as `summary.json`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CompareReport {
+    /// Scenario name.
+    pub scenario: String,
+    /// Options used.
+    pub options: CompareOptions,
+    /// Learned weights and timing.
+    pub learned: LearnedSummary,
+    /// Closed-form optimum.
+    pub optimal: OptimalSummary,
+    /// Cost per policy.
+    pub cost: Costs,
+    /// Cost ratio to the optimum per policy.
+    pub ratio: Costs,
+    /// RMS tracking error per policy, m.
+    pub rmse_m: Costs,
+    /// Least squares vs gradient law, if requested.
+    pub gradient_vs_least_squares: Option<GradientComparison>,
+}
+
+/// Convert a SITL measurement to the core's input.
+pub fn measurement_to_state(m: &Measurement) -> VehicleState {
+    let [w, x, y, z] = m.q_ned_frd;
+    VehicleState {
+        time_us: m.time_us,
+        pos_ned_m: Vector3::from(m.pos_ned_m),
+        vel_ned_mps: Vector3::from(m.vel_ned_mps),
+        q_ned_frd: UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)),
+        omega_frd_radps: Vector3::from(m.omega_frd_radps),
+        specific_force_frd_mps2: Some(Vector3::from(m.specific_force_frd_mps2)),
+        airborne: !m.landed,
+    }
+}
+
+/// Convert the core's setpoint to a SITL attitude target.
+pub fn setpoint_to_target(sp: &AttitudeSetpoint) -> AttitudeTarget {
+    let q = sp.q_ned_frd;
+    AttitudeTarget {
+        q_ned_frd: [q.w, q.i, q.j, q.k],
+        body_rates_frd_radps: Some(sp.body_rates_frd_radps.into()),
+        thrust_norm: sp.thrust_norm,
+    }
+}
+
+/// The SITL's hover thrust expressed for the controller's normalisation:
+/// the SITL's thrust_norm is thrust / max_thrust.
+pub fn plant_steps_per_update(sim: &Sim, rate_hz: f64) -> usize {
+    ((1e6 / rate_hz) / sim.dt_us() as f64).round().max(1.0) as usize
+}
+
+/// One closed-loop step: measure, update, command, advance the plant.
+/// Solves are run inline (synchronously) when `solve` is set.
+pub fn step_closed_loop(
+    sim: &mut Sim,
+    ctl: &mut Controller,
+    steps: usize,
+    truth: bool,
+    solve: bool,
+) -> VehicleState {
+    let m = if truth { sim.truth() } else { sim.measure() };
+    let s = measurement_to_state(&m);
+    let sp = ctl.update(&s);
+    sim.set_attitude_target(setpoint_to_target(&sp));
+    if solve {
+        if let Some(req) = ctl.take_solve_request() {
+            ctl.apply_solve(req.solve());
+        }
+    }
+    for _ in 0..steps {
+        sim.step();
+    }
+    s
+}
+
+/// Outcome of a learning flight.
+#[derive(Debug, Clone)]
+pub struct LearnRun {
+    /// The plant at the end.
+    pub sim: Sim,
+    /// The controller at the end.
+    pub ctl: Controller,
+    /// Flight time when learning ended (switched or gave up), s.
+    pub end_s: f64,
+}
+
+/// Fly the learning controller until the switch to the learned policy has
+/// completed (or `max_s`).
+pub fn learn(
+    cfg: &ControllerConfig,
+    scenario: &Scenario,
+    opts: &CompareOptions,
+) -> Result<LearnRun, CompareError> {
+    let mut sim = Sim::new(scenario, opts.seed);
+    let mut ctl = Controller::new(cfg)?;
+    ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
+    let steps = plant_steps_per_update(&sim, opts.state_rate_hz);
+    let t0 = sim.time_us();
+    loop {
+        step_closed_loop(&mut sim, &mut ctl, steps, opts.truth_measurements, true);
+        let t = (sim.time_us() - t0) as f64 * 1e-6;
+        match ctl.phase() {
+            Phase::Learned | Phase::Behaviour | Phase::Fallback => break,
+            _ => {}
+        }
+        if t >= opts.max_learning_s {
+            break;
+        }
+    }
+    let end_s = (sim.time_us() - t0) as f64 * 1e-6;
+    Ok(LearnRun { sim, ctl, end_s })
+}
+
+/// Which policy an evaluation flight uses.
+#[derive(Debug, Clone, Copy)]
+pub enum EvalPolicy {
+    /// A fixed policy through the controller (behaviour, learned, LQR).
+    Fixed(BehaviourPolicy),
+    /// The PX4-default cascade.
+    Px4(Px4Gains),
+}
+
+/// Fly `policy` from (sim, ctl) for `duration_s` after displacing the
+/// vehicle by `error_ned_m`; integrate the cost (14) on the true state.
+pub fn evaluate(
+    sim: &Sim,
+    ctl: &Controller,
+    policy: EvalPolicy,
+    error_ned_m: [f64; 3],
+    opts: &CompareOptions,
+) -> PolicyEval {
+    let mut sim = sim.clone();
+    let mut ctl = ctl.clone();
+    sim.displace(error_ned_m);
+    let now = sim.time_us();
+    let mut cascade = None;
+    match policy {
+        EvalPolicy::Fixed(p) => ctl.set_fixed_policy(p, now),
+        EvalPolicy::Px4(g) => {
+            ctl.set_fixed_policy(*ctl.supervisor().behaviour(), now);
+            cascade = Some(Px4Cascade::new(g));
+        }
+    }
+    let _ = ctl.drain_events();
+    let steps = plant_steps_per_update(&sim, opts.state_rate_hz);
+    let dt = 1.0 / opts.state_rate_hz;
+    let n = (opts.eval_duration_s * opts.state_rate_hz).round() as usize;
+    let c = ctl.config().cost.clone();
+    let mass = ctl.mass_estimate_kg();
+    let (mut cost, mut se, mut max_after) = (0.0, 0.0, 0.0f64);
+    for k in 0..n {
+        let truth = sim.truth();
+        let m = if opts.truth_measurements {
+            truth
+        } else {
+            sim.measure()
+        };
+        let s = measurement_to_state(&m);
+        let sp = match cascade.as_mut() {
+            Some(cas) => {
+                let mut f = |xi: &[f64; 6], r: &crate::reference::RefSample, h: f64| {
+                    cas.control(xi, r, h, mass)
+                };
+                ctl.update_with_policy(&s, &mut f)
+            }
+            None => ctl.update(&s),
+        };
+        sim.set_attitude_target(setpoint_to_target(&sp));
+        // Cost on the true state with the commanded virtual control.
+        let u = ctl.telemetry().u_c_enu_n;
+        let r = ctl.reference_at(truth.time_us);
+        let pos = frames::enu_from_ned(&Vector3::from(truth.pos_ned_m));
+        let vel = frames::enu_from_ned(&Vector3::from(truth.vel_ned_mps));
+        let xi = outer_loop::error_state(&pos, &vel, &r);
+        cost += dt * stage_cost(&xi, &u, c.q_position, c.q_velocity, c.kappa_n, c.r);
+        let e2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2];
+        se += e2;
+        if k as f64 * dt >= 1.0 {
+            max_after = max_after.max(e2.sqrt());
+        }
+        for _ in 0..steps {
+            sim.step();
+        }
+    }
+    PolicyEval {
+        cost,
+        rmse_m: (se / n.max(1) as f64).sqrt(),
+        max_error_after_1s_m: max_after,
+    }
+}
+
+fn actor_errors(w: &Weights, ideal: &Weights) -> (f64, f64, f64) {
+    let mut a_rel = 0.0f64;
+    let mut quad = 0.0f64;
+    for i in 0..3 {
+        for c in 0..2 {
+            a_rel = a_rel.max((w.actor[i][c] / ideal.actor[i][c] - 1.0).abs());
+        }
+        for c in 2..5 {
+            quad = quad.max(w.actor[i][c].abs());
+        }
+    }
+    let mut c_rel = 0.0f64;
+    for k in 0..9 {
+        c_rel = c_rel.max((w.critic[k] / ideal.critic[k] - 1.0).abs());
+    }
+    (a_rel, quad, c_rel)
+}
+
+/// Least squares and the gradient law (39) on the samples of one behaviour
+/// + probing flight of `window_s`.
+pub fn gradient_comparison(
+    cfg: &ControllerConfig,
+    scenario: &Scenario,
+    opts: &CompareOptions,
+    window_s: f64,
+) -> Result<GradientComparison, CompareError> {
+    let mut c = cfg.clone();
+    c.learner.method = LearnerMethod::LeastSquares;
+    c.learner.max_window_s = window_s + 1.0;
+    // Keep collecting for the whole window: never converge early.
+    c.learner.solve_every_s = window_s + 1.0;
+    let mut sim = Sim::new(scenario, opts.seed);
+    let mut ctl = Controller::new(&c)?;
+    ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
+    let steps = plant_steps_per_update(&sim, opts.state_rate_hz);
+    let n = (window_s * opts.state_rate_hz).round() as usize;
+    for _ in 0..n {
+        step_closed_loop(&mut sim, &mut ctl, steps, opts.truth_measurements, false);
+    }
+    let req = ctl.take_solve_request();
+    let samples = ctl.buffer().samples().to_vec();
+    let prm = match req {
+        Some(r) => r.params,
+        None => {
+            let mut cc = c.clone();
+            cc.learner.solve_every_s = 1.0;
+            // Parameters only; build through a throwaway request path.
+            let _ = cc;
+            return Err(CompareError::Options(
+                "gradient window produced no solve request".into(),
+            ));
+        }
+    };
+    let initial = ctl.supervisor().behaviour().as_actor(cfg.cost.kappa_n);
+    let ideal = lqr::ideal_weights(
+        cfg.vehicle.mass_kg,
+        cfg.cost.q_position,
+        cfg.cost.q_velocity,
+        cfg.cost.r,
+        cfg.cost.kappa_n,
+    );
+    let t = std::time::Instant::now();
+    let ls = regression::policy_iteration(&samples, &initial, &prm);
+    let ls_ms = t.elapsed().as_secs_f64() * 1e3;
+    let t = std::time::Instant::now();
+    let gr = gradient::gradient_law(&samples, &initial, &prm);
+    let gr_ms = t.elapsed().as_secs_f64() * 1e3;
+    let ls_w = ls.map(|s| s.weights).unwrap_or(Weights {
+        critic: [f64::NAN; 9],
+        actor: [[f64::NAN; 5]; 3],
+    });
+    let gr_w = gr.map(|s| s.weights).unwrap_or(Weights {
+        critic: [f64::NAN; 9],
+        actor: [[f64::NAN; 5]; 3],
+    });
+    let progress = (0..3)
+        .map(|i| (gr_w.actor[i][1] - initial[i][1]) / (ideal.actor[i][1] - initial[i][1]))
+        .sum::<f64>()
+        / 3.0;
+    Ok(GradientComparison {
+        window_s,
+        least_squares: ls_w.to_vec24(),
+        gradient: gr_w.to_vec24(),
+        least_squares_actor_max_rel_error: actor_errors(&ls_w, &ideal).0,
+        gradient_actor_max_rel_error: actor_errors(&gr_w, &ideal).0,
+        gradient_progress: progress,
+        least_squares_ms: ls_ms,
+        gradient_ms: gr_ms,
+    })
+}
+
+/// Learn, then fly the four policies from the same post-learning state
+/// with the same fresh initial error.
+pub fn run_compare(
+    cfg: &ControllerConfig,
+    scenario: &Scenario,
+    opts: &CompareOptions,
+) -> Result<CompareReport, CompareError> {
+    if !(opts.state_rate_hz > 0.0 && opts.eval_duration_s > 0.0 && opts.max_learning_s > 0.0) {
+        return Err(CompareError::Options(
+            "rates and durations must be positive".into(),
+        ));
+    }
+    let run = learn(cfg, scenario, opts)?;
+    let sup = run.ctl.supervisor();
+    let kappa = cfg.cost.kappa_n;
+    let learned_w = sup
+        .learned()
+        .copied()
+        .or_else(|| sup.last_solution().map(|s| s.weights))
+        .unwrap_or(Weights {
+            critic: [0.0; 9],
+            actor: sup.behaviour().as_actor(kappa),
+        });
+    let m = run.ctl.mass_estimate_kg();
+    let (qp, qv, r) = (cfg.cost.q_position, cfg.cost.q_velocity, cfg.cost.r);
+    let ideal = lqr::ideal_weights(m, qp, qv, r, kappa);
+    let opt = lqr::axis_optimum(m, qp, qv, r);
+    let (a_rel, quad, c_rel) = actor_errors(&learned_w, &ideal);
+    let last = sup.last_solution();
+    let learned = LearnedSummary {
+        actor: learned_w.actor,
+        critic: learned_w.critic,
+        converged_at_s: sup.converged_at_s(),
+        switched_at_s: sup.switched_at_s(),
+        iterations: last.map(|s| s.iterations).unwrap_or(0),
+        solves: sup.solves(),
+        residual: last
+            .map(|s| s.residual_rel.iter().cloned().fold(0.0, f64::max))
+            .unwrap_or(f64::NAN),
+        actor_max_rel_error: a_rel,
+        actor_max_quadratic: quad,
+        critic_max_rel_error: c_rel,
+    };
+    let e = opts.initial_error_m;
+    let err = [e, e, -e];
+    let behaviour = BehaviourPolicy::Linear {
+        k_position: cfg.behaviour.k_position_n_per_m,
+        k_velocity: cfg.behaviour.k_velocity_n_per_mps,
+    };
+    let ev_b = evaluate(&run.sim, &run.ctl, EvalPolicy::Fixed(behaviour), err, opts);
+    let ev_l = evaluate(
+        &run.sim,
+        &run.ctl,
+        EvalPolicy::Fixed(BehaviourPolicy::Actor {
+            weights: learned_w.actor,
+        }),
+        err,
+        opts,
+    );
+    let ev_o = evaluate(
+        &run.sim,
+        &run.ctl,
+        EvalPolicy::Fixed(BehaviourPolicy::Linear {
+            k_position: opt.k_position,
+            k_velocity: opt.k_velocity,
+        }),
+        err,
+        opts,
+    );
+    let ev_p = evaluate(
+        &run.sim,
+        &run.ctl,
+        EvalPolicy::Px4(Px4Gains::default()),
+        err,
+        opts,
+    );
+    let cost = Costs {
+        behaviour: ev_b.cost,
+        learned: ev_l.cost,
+        optimal: ev_o.cost,
+        px4_default: ev_p.cost,
+    };
+    let ratio = Costs {
+        behaviour: ev_b.cost / ev_o.cost,
+        learned: ev_l.cost / ev_o.cost,
+        optimal: 1.0,
+        px4_default: ev_p.cost / ev_o.cost,
+    };
+    let rmse_m = Costs {
+        behaviour: ev_b.rmse_m,
+        learned: ev_l.rmse_m,
+        optimal: ev_o.rmse_m,
+        px4_default: ev_p.rmse_m,
+    };
+    let gradient_vs_least_squares = match opts.gradient_window_s {
+        Some(w) => Some(gradient_comparison(cfg, scenario, opts, w)?),
+        None => None,
+    };
+    Ok(CompareReport {
+        scenario: scenario.name.clone(),
+        options: opts.clone(),
+        learned,
+        optimal: OptimalSummary {
+            actor: ideal.actor,
+            critic: ideal.critic,
+            gains: [opt.k_position, opt.k_velocity],
+        },
+        cost,
+        ratio,
+        rmse_m,
+        gradient_vs_least_squares,
+    })
+}
+
+/// The human-readable table.
+pub fn format_table(r: &CompareReport) -> String {
+    let mut s = String::new();
+    let l = &r.learned;
+    s.push_str(&format!("scenario: {}\n", r.scenario));
+    s.push_str(&format!(
+        "learning: converged at {} s, switched at {} s, {} solves, {} policy iterations, residual {:.2e}\n",
+        l.converged_at_s.map(|x| format!("{x:.2}")).unwrap_or("-".into()),
+        l.switched_at_s.map(|x| format!("{x:.2}")).unwrap_or("-".into()),
+        l.solves,
+        l.iterations,
+        l.residual
+    ));
+    for i in 0..3 {
+        let a = l.actor[i];
+        let o = r.optimal.actor[i];
+        s.push_str(&format!(
+            "  actor {}: [{:.6}, {:.6}, {:.1e}, {:.1e}, {:.1e}]  optimum [{:.6}, {:.6}, 0, 0, 0]\n",
+            ["x", "y", "z"][i],
+            a[0],
+            a[1],
+            a[2],
+            a[3],
+            a[4],
+            o[0],
+            o[1]
+        ));
+    }
+    s.push_str(&format!(
+        "  critic: {:?}\n  optimum: {:?}\n",
+        l.critic.map(|x| (x * 1e4).round() / 1e4),
+        r.optimal.critic.map(|x| (x * 1e4).round() / 1e4)
+    ));
+    s.push_str(&format!(
+        "  max error vs optimum: actor {:.3}%, critic {:.3}%, quadratic actor terms {:.1e}\n",
+        100.0 * l.actor_max_rel_error,
+        100.0 * l.critic_max_rel_error,
+        l.actor_max_quadratic
+    ));
+    s.push_str(&format!(
+        "\nfrom a fresh {} m error per axis, {} s each:\n",
+        r.options.initial_error_m, r.options.eval_duration_s
+    ));
+    s.push_str("  policy        cost (14)   ratio   RMSE [m]\n");
+    for (name, c, q, e) in [
+        (
+            "behaviour",
+            r.cost.behaviour,
+            r.ratio.behaviour,
+            r.rmse_m.behaviour,
+        ),
+        ("learned", r.cost.learned, r.ratio.learned, r.rmse_m.learned),
+        ("optimal", r.cost.optimal, r.ratio.optimal, r.rmse_m.optimal),
+        (
+            "px4_default",
+            r.cost.px4_default,
+            r.ratio.px4_default,
+            r.rmse_m.px4_default,
+        ),
+    ] {
+        s.push_str(&format!("  {name:<12} {c:>10.4}  {q:>6.4}  {e:>8.4}\n"));
+    }
+    if let Some(g) = &r.gradient_vs_least_squares {
+        s.push_str(&format!(
+            "\nsame {} s of behaviour + probing data:\n  least squares: actor error {:.3}% ({:.2} ms)\n  gradient law (39): actor error {:.2}%, moved {:.2}% of the way to the optimum ({:.2} ms)\n",
+            g.window_s,
+            100.0 * g.least_squares_actor_max_rel_error,
+            g.least_squares_ms,
+            100.0 * g.gradient_actor_max_rel_error,
+            100.0 * g.gradient_progress,
+            g.gradient_ms
+        ));
+    }
+    s
+}
+
+/// Write `summary.json` into `dir` (created if missing).
+pub fn write_summary(r: &CompareReport, dir: &Path) -> Result<std::path::PathBuf, CompareError> {
+    let io = |e: std::io::Error, p: &Path| CompareError::Io {
+        path: p.display().to_string(),
+        source: e,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io(e, dir))?;
+    let path = dir.join("summary.json");
+    let text = serde_json::to_string_pretty(r).expect("report serialises");
+    std::fs::write(&path, text).map_err(|e| io(e, &path))?;
+    Ok(path)
+}
+
+/// The whole `irl-pilot compare` command: load the files, run, print the
+/// table (returned), write `out/summary.json`.
+pub fn run_files(
+    config: &Path,
+    scenario: &Path,
+    out: &Path,
+    opts: &CompareOptions,
+) -> Result<(CompareReport, String), CompareError> {
+    let cfg = crate::config::Config::from_file(config)?;
+    let sc = Scenario::from_file(scenario)
+        .map_err(|e| CompareError::Scenario(format!("{}: {e}", scenario.display())))?;
+    let report = run_compare(&cfg.controller, &sc, opts)?;
+    let path = write_summary(&report, out)?;
+    let mut table = format_table(&report);
+    table.push_str(&format!("\nwrote {}\n", path.display()));
+    Ok((report, table))
+}
