@@ -1,0 +1,737 @@
+//! The PX4 onboard-link protocol, sans-IO: decoded messages in, messages to
+//! send out, per-link message streams scheduled on simulation time.
+//! [`crate::server`] wraps it with sockets and a clock.
+
+// SET_MODE, GET_MESSAGE_INTERVAL and REQUEST_AUTOPILOT_CAPABILITIES are
+// deprecated in the XML but PX4 still answers them and companions still send them.
+#![allow(deprecated)]
+
+use crate::params::{self, ParamValue};
+use crate::scenario::Scenario;
+use crate::sim::{AttitudeTarget, Measurement, Sim};
+use crate::vehicle::{CmdResult, Mode, Vehicle};
+use mavlink::dialects::common::*;
+use mavlink::{MavHeader, Message};
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+/// Our component id (autopilot).
+pub const COMPONENT_ID: u8 = 1;
+
+/// Message ids the vehicle can stream, with PX4's onboard-mode default rate (Hz, 0 = off).
+pub const STREAMS: [(u32, f64); 10] = [
+    (0, 1.0),    // HEARTBEAT
+    (1, 5.0),    // SYS_STATUS
+    (30, 0.0),   // ATTITUDE (off on the onboard link)
+    (31, 50.0),  // ATTITUDE_QUATERNION
+    (32, 30.0),  // LOCAL_POSITION_NED
+    (83, 10.0),  // ATTITUDE_TARGET
+    (105, 50.0), // HIGHRES_IMU
+    (111, 10.0), // TIMESYNC (our requests)
+    (245, 5.0),  // EXTENDED_SYS_STATE
+    (331, 30.0), // ODOMETRY
+];
+
+/// The lockstep state message.
+pub const ODOMETRY_ID: u32 = 331;
+
+#[derive(Debug, Clone)]
+struct Stream {
+    id: u32,
+    default_us: Option<u64>,
+    interval_us: Option<u64>,
+    next_due_us: u64,
+}
+
+#[derive(Debug, Clone)]
+struct LinkProto {
+    streams: Vec<Stream>,
+    /// Time of the last ODOMETRY published here, us.
+    last_odometry_us: Option<u64>,
+}
+
+/// Protocol counters.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ProtoStats {
+    /// Messages addressed to another system or component, ignored.
+    pub wrong_target: u64,
+    /// SET_ATTITUDE_TARGETs accepted.
+    pub setpoints: u64,
+    /// SET_ATTITUDE_TARGETs refused (NaN, non-unit quaternion, thrust out of range).
+    pub rejected_setpoints: u64,
+    /// Commands received (COMMAND_LONG, COMMAND_INT, SET_MODE).
+    pub commands: u64,
+    /// Messages understood but not acted on.
+    pub ignored: u64,
+}
+
+/// The vehicle's MAVLink personality.
+pub struct Endpoint {
+    sim: Sim,
+    vehicle: Vehicle,
+    links: Vec<LinkProto>,
+    out: Vec<(usize, MavMessage)>,
+    /// The published sample at the current step, shared by all streams.
+    sample: Option<Measurement>,
+    stats: ProtoStats,
+    system_id: u8,
+    next_due_any_us: u64,
+}
+
+fn interval_of(hz: f64) -> Option<u64> {
+    (hz > 0.0).then(|| (1e6 / hz).round() as u64)
+}
+
+impl Endpoint {
+    pub fn new(scenario: &Scenario, seed: u64, n_links: usize) -> Endpoint {
+        let sim = Sim::new(scenario, seed);
+        let vehicle = Vehicle::new(scenario, &sim);
+        let streams: Vec<Stream> = STREAMS
+            .iter()
+            .map(|&(id, hz)| Stream {
+                id,
+                default_us: interval_of(hz),
+                interval_us: interval_of(hz),
+                next_due_us: 0,
+            })
+            .collect();
+        Endpoint {
+            sim,
+            vehicle,
+            links: vec![
+                LinkProto {
+                    streams,
+                    last_odometry_us: None,
+                };
+                n_links
+            ],
+            out: Vec::new(),
+            sample: None,
+            stats: ProtoStats::default(),
+            system_id: scenario.px4.system_id,
+            next_due_any_us: 0,
+        }
+    }
+
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    pub fn stats(&self) -> &ProtoStats {
+        &self.stats
+    }
+
+    pub fn system_id(&self) -> u8 {
+        self.system_id
+    }
+
+    /// Messages to send, each with its link index.
+    pub fn take_out(&mut self) -> std::vec::Drain<'_, (usize, MavMessage)> {
+        self.out.drain(..)
+    }
+
+    /// Time of the last ODOMETRY sent on `link`.
+    pub fn last_odometry_us(&self, link: usize) -> Option<u64> {
+        self.links[link].last_odometry_us
+    }
+
+    /// The ODOMETRY stream of `link` is on and due at the current time.
+    pub fn odometry_due(&self, link: usize) -> bool {
+        self.links[link].streams.iter().any(|s| {
+            s.id == ODOMETRY_ID && s.interval_us.is_some() && s.next_due_us <= self.sim.time_us()
+        })
+    }
+
+    /// The ODOMETRY stream of `link` is on.
+    pub fn odometry_enabled(&self, link: usize) -> bool {
+        self.links[link]
+            .streams
+            .iter()
+            .any(|s| s.id == ODOMETRY_ID && s.interval_us.is_some())
+    }
+
+    /// Advance the vehicle one physics step (PX4 logic, then the plant).
+    pub fn advance(&mut self) {
+        let now = self.sim.time_us();
+        self.vehicle.tick(now, &mut self.sim);
+        self.sim.step();
+        self.sample = None;
+        for t in self.vehicle.take_texts() {
+            self.statustext(t.severity, &t.text);
+        }
+    }
+
+    /// Link-fault switches from scenario events that fell due.
+    pub fn take_link_fault_changes(&mut self) -> Vec<crate::sim::LinkFaultChange> {
+        self.sim.take_link_fault_changes()
+    }
+
+    /// Queue every stream message due at the current simulation time.
+    pub fn publish_due(&mut self) {
+        let now = self.sim.time_us();
+        if now < self.next_due_any_us {
+            return;
+        }
+        let mut next_any = u64::MAX;
+        for li in 0..self.links.len() {
+            for si in 0..self.links[li].streams.len() {
+                let s = &self.links[li].streams[si];
+                let Some(iv) = s.interval_us else { continue };
+                if s.next_due_us <= now {
+                    let id = s.id;
+                    let mut next = s.next_due_us + iv;
+                    if next <= now {
+                        next = now + iv;
+                    }
+                    self.links[li].streams[si].next_due_us = next;
+                    if let Some(m) = self.build(id) {
+                        if id == ODOMETRY_ID {
+                            self.links[li].last_odometry_us = Some(now);
+                        }
+                        self.out.push((li, m));
+                    }
+                }
+                next_any = next_any.min(self.links[li].streams[si].next_due_us);
+            }
+        }
+        self.next_due_any_us = next_any;
+    }
+
+    fn sample(&mut self) -> Measurement {
+        if let Some(s) = self.sample {
+            return s;
+        }
+        let s = self.sim.measure();
+        self.sample = Some(s);
+        s
+    }
+
+    fn statustext(&mut self, severity: u8, text: &str) {
+        let sev = match severity {
+            0 => MavSeverity::MAV_SEVERITY_EMERGENCY,
+            1 => MavSeverity::MAV_SEVERITY_ALERT,
+            2 => MavSeverity::MAV_SEVERITY_CRITICAL,
+            3 => MavSeverity::MAV_SEVERITY_ERROR,
+            4 => MavSeverity::MAV_SEVERITY_WARNING,
+            5 => MavSeverity::MAV_SEVERITY_NOTICE,
+            6 => MavSeverity::MAV_SEVERITY_INFO,
+            _ => MavSeverity::MAV_SEVERITY_DEBUG,
+        };
+        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity: sev,
+            text: text.into(),
+            id: 0,
+            chunk_seq: 0,
+        });
+        for li in 0..self.links.len() {
+            self.out.push((li, msg.clone()));
+        }
+    }
+
+    fn heartbeat(&self) -> MavMessage {
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        if self.sim.armed() {
+            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        let status = if self.vehicle.failsafe() {
+            MavState::MAV_STATE_CRITICAL
+        } else if self.sim.armed() {
+            MavState::MAV_STATE_ACTIVE
+        } else {
+            MavState::MAV_STATE_STANDBY
+        };
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: self.vehicle.mode().custom_mode(),
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: base,
+            system_status: status,
+            mavlink_version: 3,
+        })
+    }
+
+    /// Build message `id` from the current state, if this vehicle sends it.
+    pub fn build(&mut self, id: u32) -> Option<MavMessage> {
+        let now = self.sim.time_us();
+        let ms = (now / 1000) as u32;
+        Some(match id {
+            0 => self.heartbeat(),
+            1 => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+                onboard_control_sensors_present: MavSysStatusSensor::empty(),
+                onboard_control_sensors_enabled: MavSysStatusSensor::empty(),
+                onboard_control_sensors_health: MavSysStatusSensor::empty(),
+                load: 100,
+                voltage_battery: 16_200,
+                current_battery: -1,
+                drop_rate_comm: 0,
+                errors_comm: 0,
+                errors_count1: 0,
+                errors_count2: 0,
+                errors_count3: 0,
+                errors_count4: 0,
+                battery_remaining: 100,
+                onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+                onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+                onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
+            }),
+            30 => {
+                let m = self.sample();
+                let (r, p, y) = unit(m.q_ned_frd).euler_angles();
+                MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: ms,
+                    roll: r as f32,
+                    pitch: p as f32,
+                    yaw: y as f32,
+                    rollspeed: m.omega_frd_radps[0] as f32,
+                    pitchspeed: m.omega_frd_radps[1] as f32,
+                    yawspeed: m.omega_frd_radps[2] as f32,
+                })
+            }
+            31 => {
+                let m = self.sample();
+                MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                    time_boot_ms: ms,
+                    q1: m.q_ned_frd[0] as f32,
+                    q2: m.q_ned_frd[1] as f32,
+                    q3: m.q_ned_frd[2] as f32,
+                    q4: m.q_ned_frd[3] as f32,
+                    rollspeed: m.omega_frd_radps[0] as f32,
+                    pitchspeed: m.omega_frd_radps[1] as f32,
+                    yawspeed: m.omega_frd_radps[2] as f32,
+                    repr_offset_q: [0.0; 4],
+                })
+            }
+            32 => {
+                let m = self.sample();
+                MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: ms,
+                    x: m.pos_ned_m[0] as f32,
+                    y: m.pos_ned_m[1] as f32,
+                    z: m.pos_ned_m[2] as f32,
+                    vx: m.vel_ned_mps[0] as f32,
+                    vy: m.vel_ned_mps[1] as f32,
+                    vz: m.vel_ned_mps[2] as f32,
+                })
+            }
+            83 => {
+                let t = self.sim.attitude_target();
+                let rates = t.body_rates_frd_radps.unwrap_or([0.0; 3]);
+                let mask = if t.body_rates_frd_radps.is_some() {
+                    AttitudeTargetTypemask::empty()
+                } else {
+                    AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                        | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                        | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+                };
+                MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
+                    time_boot_ms: ms,
+                    q: t.q_ned_frd.map(|x| x as f32),
+                    body_roll_rate: rates[0] as f32,
+                    body_pitch_rate: rates[1] as f32,
+                    body_yaw_rate: rates[2] as f32,
+                    thrust: t.thrust_norm as f32,
+                    type_mask: mask,
+                })
+            }
+            105 => {
+                let m = self.sample();
+                let alt = -m.pos_ned_m[2];
+                MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
+                    time_usec: now,
+                    xacc: m.specific_force_frd_mps2[0] as f32,
+                    yacc: m.specific_force_frd_mps2[1] as f32,
+                    zacc: m.specific_force_frd_mps2[2] as f32,
+                    xgyro: m.omega_frd_radps[0] as f32,
+                    ygyro: m.omega_frd_radps[1] as f32,
+                    zgyro: m.omega_frd_radps[2] as f32,
+                    xmag: 0.21,
+                    ymag: 0.0,
+                    zmag: 0.43,
+                    // standard atmosphere near sea level: -12 Pa per metre
+                    abs_pressure: (1013.25 - 0.12 * alt) as f32,
+                    diff_pressure: 0.0,
+                    pressure_alt: alt as f32,
+                    temperature: 20.0,
+                    fields_updated: HighresImuUpdatedFlags::from_bits_retain(0x1FFF & !0x400),
+                    id: 0,
+                })
+            }
+            111 => MavMessage::TIMESYNC(TIMESYNC_DATA {
+                tc1: 0,
+                ts1: (now * 1000) as i64,
+                target_system: 0,
+                target_component: 0,
+            }),
+            148 => MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+                capabilities: MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+                uid: 0x1215_1121,
+                // PX4 v1.15.0 release (major 1, minor 15, patch 0, type 255 = official)
+                flight_sw_version: 0x010F_00FF,
+                middleware_sw_version: 0,
+                os_sw_version: 0,
+                board_version: 0,
+                vendor_id: 0,
+                product_id: 0,
+                flight_custom_version: *b"irlsitl\0",
+                middleware_custom_version: [0; 8],
+                os_custom_version: [0; 8],
+                uid2: [0; 18],
+            }),
+            245 => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_MC,
+                landed_state: match self.vehicle.landed_state(&self.sim) {
+                    1 => MavLandedState::MAV_LANDED_STATE_ON_GROUND,
+                    3 => MavLandedState::MAV_LANDED_STATE_TAKEOFF,
+                    4 => MavLandedState::MAV_LANDED_STATE_LANDING,
+                    _ => MavLandedState::MAV_LANDED_STATE_IN_AIR,
+                },
+            }),
+            331 => {
+                let m = self.sample();
+                let q = unit(m.q_ned_frd);
+                // PX4 sends ODOMETRY velocity in the body frame (child BODY_FRD).
+                let v_frd = q.inverse() * Vector3::from(m.vel_ned_mps);
+                let mut pose_cov = [0.0f32; 21];
+                let mut vel_cov = [0.0f32; 21];
+                pose_cov[0] = f32::NAN;
+                vel_cov[0] = f32::NAN;
+                MavMessage::ODOMETRY(ODOMETRY_DATA {
+                    time_usec: now,
+                    x: m.pos_ned_m[0] as f32,
+                    y: m.pos_ned_m[1] as f32,
+                    z: m.pos_ned_m[2] as f32,
+                    q: m.q_ned_frd.map(|x| x as f32),
+                    vx: v_frd.x as f32,
+                    vy: v_frd.y as f32,
+                    vz: v_frd.z as f32,
+                    rollspeed: m.omega_frd_radps[0] as f32,
+                    pitchspeed: m.omega_frd_radps[1] as f32,
+                    yawspeed: m.omega_frd_radps[2] as f32,
+                    pose_covariance: pose_cov,
+                    velocity_covariance: vel_cov,
+                    frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+                    child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+                    reset_counter: 0,
+                    estimator_type: MavEstimatorType::MAV_ESTIMATOR_TYPE_AUTOPILOT,
+                    quality: 100,
+                })
+            }
+            _ => return None,
+        })
+    }
+
+    fn ack(&mut self, link: usize, h: &MavHeader, command: MavCmd, r: CmdResult) {
+        let result = match r {
+            CmdResult::Accepted => MavResult::MAV_RESULT_ACCEPTED,
+            CmdResult::TemporarilyRejected => MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+            CmdResult::Denied => MavResult::MAV_RESULT_DENIED,
+            CmdResult::Unsupported => MavResult::MAV_RESULT_UNSUPPORTED,
+            CmdResult::Failed => MavResult::MAV_RESULT_FAILED,
+        };
+        self.out.push((
+            link,
+            MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command,
+                result,
+                progress: 0,
+                result_param2: 0,
+                target_system: h.system_id as u8,
+                target_component: h.component_id,
+            }),
+        ));
+    }
+
+    fn param_value(&mut self, link: usize, i: usize) {
+        let Some(v) = params::get(i, &self.vehicle, &self.sim) else {
+            return;
+        };
+        let param_type = match v {
+            ParamValue::Int32(_) => MavParamType::MAV_PARAM_TYPE_INT32,
+            ParamValue::Real32(_) => MavParamType::MAV_PARAM_TYPE_REAL32,
+        };
+        self.out.push((
+            link,
+            MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+                param_value: v.wire(),
+                param_count: params::NAMES.len() as u16,
+                param_index: i as u16,
+                param_id: params::NAMES[i].into(),
+                param_type,
+            }),
+        ));
+    }
+
+    /// Decode a SET_ATTITUDE_TARGET into a validated target.
+    pub fn decode_setpoint(
+        &self,
+        d: &SET_ATTITUDE_TARGET_DATA,
+    ) -> Result<AttitudeTarget, &'static str> {
+        let mask = d.type_mask;
+        let prev = self.sim.attitude_target();
+        let q = if mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE) {
+            self.sim.truth().q_ned_frd
+        } else {
+            d.q.map(|x| x as f64)
+        };
+        let ignore = [
+            AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
+            AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
+            AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+        ];
+        let given = [d.body_roll_rate, d.body_pitch_rate, d.body_yaw_rate];
+        let rates = if ignore.iter().all(|b| mask.contains(*b)) {
+            None
+        } else {
+            let mut r = [0.0; 3];
+            for i in 0..3 {
+                if !mask.contains(ignore[i]) {
+                    r[i] = given[i] as f64;
+                }
+            }
+            Some(r)
+        };
+        let thrust_norm = if mask
+            .contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE)
+        {
+            prev.thrust_norm
+        } else if mask.contains(AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THRUST_BODY_SET) {
+            // multicopter: collective thrust is -z of the body thrust vector
+            -d.thrust_body[2] as f64
+        } else {
+            d.thrust as f64
+        };
+        let t = AttitudeTarget {
+            q_ned_frd: q,
+            body_rates_frd_radps: rates,
+            thrust_norm,
+        };
+        t.validate().map(|_| t)
+    }
+
+    /// Act on one decoded message from `link` at the current simulation time.
+    pub fn handle(&mut self, link: usize, h: &MavHeader, msg: &MavMessage) {
+        if let Some(ts) = msg.target_system_id() {
+            if ts != 0 && ts != self.system_id {
+                self.stats.wrong_target += 1;
+                return;
+            }
+        }
+        if let Some(tc) = msg.target_component_id() {
+            if tc != 0 && tc != COMPONENT_ID {
+                self.stats.wrong_target += 1;
+                return;
+            }
+        }
+        let now = self.sim.time_us();
+        match msg {
+            MavMessage::SET_ATTITUDE_TARGET(d) => match self.decode_setpoint(d) {
+                Ok(t) => {
+                    self.stats.setpoints += 1;
+                    self.vehicle.on_setpoint(now, t, &mut self.sim);
+                }
+                Err(why) => {
+                    self.stats.rejected_setpoints += 1;
+                    tracing::debug!(why, "setpoint refused");
+                }
+            },
+            MavMessage::COMMAND_LONG(c) => {
+                self.stats.commands += 1;
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                self.command(link, h, c.command, p);
+            }
+            MavMessage::COMMAND_INT(c) => {
+                self.stats.commands += 1;
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                self.command(link, h, c.command, p);
+            }
+            MavMessage::SET_MODE(m) => {
+                self.stats.commands += 1;
+                let r = if m
+                    .base_mode
+                    .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+                {
+                    let main = ((m.custom_mode >> 16) & 0xFF) as u8;
+                    let sub = ((m.custom_mode >> 24) & 0xFF) as u8;
+                    self.vehicle.command_mode(now, main, sub, &mut self.sim)
+                } else {
+                    CmdResult::Unsupported
+                };
+                self.ack(link, h, MavCmd::MAV_CMD_DO_SET_MODE, r);
+            }
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                for i in 0..params::NAMES.len() {
+                    self.param_value(link, i);
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let i = if r.param_index >= 0 {
+                    Some(r.param_index as usize)
+                } else {
+                    params::index_of(r.param_id.to_str().unwrap_or(""))
+                };
+                if let Some(i) = i {
+                    self.param_value(link, i);
+                }
+            }
+            MavMessage::PARAM_SET(s) => {
+                let name = s.param_id.to_str().unwrap_or("").to_string();
+                match params::set(&name, s.param_value, &mut self.vehicle, &mut self.sim) {
+                    Ok(i) => self.param_value(link, i),
+                    Err(e) => {
+                        self.statustext(4, &format!("param set: {e}"));
+                        if let Some(i) = params::index_of(&name) {
+                            self.param_value(link, i);
+                        }
+                    }
+                }
+            }
+            MavMessage::TIMESYNC(t) => {
+                if t.tc1 == 0 {
+                    self.out.push((
+                        link,
+                        MavMessage::TIMESYNC(TIMESYNC_DATA {
+                            tc1: (now * 1000) as i64,
+                            ts1: t.ts1,
+                            target_system: h.system_id as u8,
+                            target_component: h.component_id,
+                        }),
+                    ));
+                }
+            }
+            MavMessage::MISSION_REQUEST_LIST(r) => {
+                self.out.push((
+                    link,
+                    MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                        count: 0,
+                        target_system: h.system_id as u8,
+                        target_component: h.component_id,
+                        mission_type: r.mission_type,
+                        opaque_id: 0,
+                    }),
+                ));
+            }
+            MavMessage::HEARTBEAT(_) => {}
+            _ => self.stats.ignored += 1,
+        }
+    }
+
+    fn command(&mut self, link: usize, h: &MavHeader, cmd: MavCmd, p: [f32; 7]) {
+        let now = self.sim.time_us();
+        let r = match cmd {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let force = (p[1] - 21196.0).abs() < 0.5;
+                if p[0] == 1.0 {
+                    self.vehicle.command_arm(now, true, force, &mut self.sim)
+                } else if p[0] == 0.0 {
+                    self.vehicle.command_arm(now, false, force, &mut self.sim)
+                } else {
+                    CmdResult::Denied
+                }
+            }
+            MavCmd::MAV_CMD_DO_SET_MODE => {
+                if (p[0] as u32) & 1 == 1 {
+                    self.vehicle
+                        .command_mode(now, p[1] as u8, p[2] as u8, &mut self.sim)
+                } else {
+                    CmdResult::Unsupported
+                }
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                self.vehicle
+                    .command_takeoff(now, p[6] as f64, &mut self.sim)
+            }
+            MavCmd::MAV_CMD_NAV_LAND => self.vehicle.command_land(now, &mut self.sim),
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(link, p[0], p[1]),
+            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
+                let id = p[0] as u32;
+                match self.links[link].streams.iter().find(|s| s.id == id) {
+                    Some(s) => {
+                        let iv = s.interval_us.map(|x| x as i32).unwrap_or(-1);
+                        self.out.push((
+                            link,
+                            MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                                interval_us: iv,
+                                message_id: id as u16,
+                            }),
+                        ));
+                        CmdResult::Accepted
+                    }
+                    None => CmdResult::Denied,
+                }
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                let id = p[0] as u32;
+                let msg = match id {
+                    22 => {
+                        // PARAM_VALUE: param2 = index
+                        let i = p[1] as usize;
+                        if i < params::NAMES.len() {
+                            self.param_value(link, i);
+                            None
+                        } else {
+                            Some(None)
+                        }
+                    }
+                    _ => Some(self.build(id)),
+                };
+                match msg {
+                    None => CmdResult::Accepted,
+                    Some(Some(m)) => {
+                        self.ack(link, h, cmd, CmdResult::Accepted);
+                        self.out.push((link, m));
+                        return;
+                    }
+                    Some(None) => CmdResult::Denied,
+                }
+            }
+            MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                let m = self.build(148).expect("AUTOPILOT_VERSION");
+                self.ack(link, h, cmd, CmdResult::Accepted);
+                self.out.push((link, m));
+                return;
+            }
+            _ => CmdResult::Unsupported,
+        };
+        self.ack(link, h, cmd, r);
+    }
+
+    fn set_interval(&mut self, link: usize, id: f32, interval: f32) -> CmdResult {
+        let id = id as u32;
+        let dt = self.sim.dt_us();
+        let now = self.sim.time_us();
+        let Some(s) = self.links[link].streams.iter_mut().find(|s| s.id == id) else {
+            return CmdResult::Denied;
+        };
+        s.interval_us = if interval < -0.5 {
+            None
+        } else if interval < 0.5 {
+            s.default_us
+        } else {
+            // at most one message per physics step
+            Some((interval.round() as u64).max(dt))
+        };
+        s.next_due_us = now;
+        self.next_due_any_us = now;
+        CmdResult::Accepted
+    }
+
+    /// Vehicle mode for status reports.
+    pub fn mode(&self) -> Mode {
+        self.vehicle.mode()
+    }
+}
+
+fn unit(q: [f64; 4]) -> UnitQuaternion<f64> {
+    UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3]))
+}

@@ -1,0 +1,635 @@
+//! The MAVLink server: UDP sockets per link, the clock (free-running at a
+//! speed factor, or lockstep with the companion), fault injection, and the
+//! [`ServerHandle`] through which an embedding program watches the vehicle.
+//!
+//! One task owns the vehicle ([`Endpoint`]) and the clock; one small task per
+//! link receives datagrams, splits them into frames and forwards them.
+//!
+//! **Lockstep.** The state message is ODOMETRY. While a SET_ATTITUDE_TARGET
+//! stream is active on a link, the vehicle publishes ODOMETRY stamped `t` and
+//! does not advance past the next ODOMETRY time until a SET_ATTITUDE_TARGET
+//! with `time_boot_ms >= t / 1000` arrives on that link (or the wall-clock
+//! timeout passes). Everything that link sends is acted on at the next
+//! ODOMETRY instant, so a setpoint takes effect exactly one state period
+//! after the state it answers, independent of wall-clock jitter: same seed +
+//! lockstep + a deterministic companion = the same flight, bit for bit (a
+//! companion that also sends commands must send them *before* the answering
+//! setpoint: what arrives after the answer acts one state period later). Two
+//! timeouts in a row end lockstep until the next setpoint; meanwhile the
+//! clock runs at `idle_speed`.
+
+use crate::endpoint::{Endpoint, ProtoStats, COMPONENT_ID};
+use crate::link::{self, Decoded, LinkMode, LinkUrl};
+use crate::scenario::{LinkFaults, Scenario};
+use crate::sim::Measurement;
+use crate::vehicle::Mode;
+use mavlink::dialects::common::MavMessage;
+use mavlink::MavHeader;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::VecDeque;
+use std::net::SocketAddr;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use tokio::net::UdpSocket;
+use tokio::sync::{mpsc, oneshot};
+use tokio::time::Instant;
+
+/// How simulation time relates to wall-clock time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ClockMode {
+    /// Free-running at this multiple of real time (1.0 = real time).
+    Speed(f64),
+    /// Advance with the companion's answers (see the module doc).
+    Lockstep { timeout: Duration },
+}
+
+/// Server configuration.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServerOptions {
+    /// PX4-like URLs, `udpin:IP:PORT` (port 0 = pick one) or `udpout:IP:PORT`.
+    pub links: Vec<String>,
+    pub clock: ClockMode,
+    /// Seed of the gusts, the sensor noise and the link faults.
+    pub seed: u64,
+    /// Speed while lockstep is not engaged (no setpoint stream yet).
+    pub idle_speed: f64,
+}
+
+impl Default for ServerOptions {
+    /// PX4 SITL's defaults: the companion at udpout 127.0.0.1:14540, a ground
+    /// station at udpout 127.0.0.1:14550, real time.
+    fn default() -> Self {
+        ServerOptions {
+            links: vec![
+                "udpout:127.0.0.1:14540".into(),
+                "udpout:127.0.0.1:14550".into(),
+            ],
+            clock: ClockMode::Speed(1.0),
+            seed: 0,
+            idle_speed: 1.0,
+        }
+    }
+}
+
+/// Why the server did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum ServerError {
+    #[error(transparent)]
+    Link(#[from] link::LinkError),
+    #[error("no links given")]
+    NoLinks,
+    #[error("bad clock: {0}")]
+    Clock(String),
+}
+
+/// Counters over all links.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct ServerStats {
+    /// Datagrams received.
+    pub rx_datagrams: u64,
+    /// Frames decoded.
+    pub rx_frames: u64,
+    /// Bad bytes, truncated frames, bad CRCs, undecodable payloads (dropped).
+    pub rx_malformed: u64,
+    /// CRC-valid frames of an unknown message id (dropped).
+    pub rx_unknown: u64,
+    /// MAVLink 1 frames (dropped: this vehicle speaks MAVLink 2).
+    pub rx_v1: u64,
+    /// Datagrams dropped by injected loss.
+    pub rx_fault_dropped: u64,
+    /// Frames sent.
+    pub tx_frames: u64,
+    /// Frames dropped by injected loss.
+    pub tx_fault_dropped: u64,
+    /// Frames sent twice by injected duplication.
+    pub tx_duplicated: u64,
+    /// Frames delayed by injected delay or jitter.
+    pub tx_delayed: u64,
+    /// Send errors (socket full or unreachable).
+    pub tx_errors: u64,
+    /// Lockstep: ODOMETRY answered in time.
+    pub lockstep_answers: u64,
+    /// Lockstep: wall-clock timeouts waiting for an answer.
+    pub lockstep_timeouts: u64,
+    /// The vehicle's protocol counters.
+    pub proto: ProtoStats,
+}
+
+/// What the vehicle is doing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleStatus {
+    pub armed: bool,
+    pub mode: Mode,
+    pub failsafe: bool,
+    pub landed: bool,
+}
+
+#[derive(Debug, Clone)]
+struct Shared {
+    time_us: u64,
+    truth: Measurement,
+    mass_kg: f64,
+    stats: ServerStats,
+    status: VehicleStatus,
+}
+
+/// A running server.
+pub struct ServerHandle {
+    addrs: Vec<SocketAddr>,
+    shared: Arc<Mutex<Shared>>,
+    stop: Option<oneshot::Sender<()>>,
+    task: Option<tokio::task::JoinHandle<()>>,
+}
+
+impl ServerHandle {
+    /// Local address of each link, in the order given.
+    pub fn local_addrs(&self) -> Vec<SocketAddr> {
+        self.addrs.clone()
+    }
+
+    fn read<T>(&self, f: impl FnOnce(&Shared) -> T) -> T {
+        f(&self.shared.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// Simulation time since boot, us.
+    pub fn sim_time_us(&self) -> u64 {
+        self.read(|s| s.time_us)
+    }
+
+    /// Noise-free vehicle state.
+    pub fn truth(&self) -> Measurement {
+        self.read(|s| s.truth)
+    }
+
+    /// True current mass, kg.
+    pub fn mass_kg(&self) -> f64 {
+        self.read(|s| s.mass_kg)
+    }
+
+    pub fn stats(&self) -> ServerStats {
+        self.read(|s| s.stats.clone())
+    }
+
+    pub fn status(&self) -> VehicleStatus {
+        self.read(|s| s.status)
+    }
+
+    /// Stop the server and wait for it.
+    pub async fn shutdown(mut self) {
+        if let Some(stop) = self.stop.take() {
+            let _ = stop.send(());
+        }
+        if let Some(task) = self.task.take() {
+            let _ = task.await;
+        }
+    }
+}
+
+impl Drop for ServerHandle {
+    fn drop(&mut self) {
+        if let Some(task) = &self.task {
+            task.abort();
+        }
+    }
+}
+
+struct Inbound {
+    link: usize,
+    from: SocketAddr,
+    decoded: Decoded,
+}
+
+struct LinkIo {
+    socket: Arc<UdpSocket>,
+    peer: Option<SocketAddr>,
+    mode: LinkMode,
+    seq: u8,
+    faults: LinkFaults,
+    rng: ChaCha8Rng,
+}
+
+/// Bind every link and start the vehicle on the caller's tokio runtime.
+pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHandle, ServerError> {
+    if opts.links.is_empty() {
+        return Err(ServerError::NoLinks);
+    }
+    match opts.clock {
+        ClockMode::Speed(x) if !(x.is_finite() && x > 0.0) => {
+            return Err(ServerError::Clock(format!("speed must be > 0, got {x}")))
+        }
+        ClockMode::Lockstep { timeout } if timeout.is_zero() => {
+            return Err(ServerError::Clock("lockstep timeout must be > 0".into()))
+        }
+        _ => {}
+    }
+    if !(opts.idle_speed.is_finite() && opts.idle_speed > 0.0) {
+        return Err(ServerError::Clock(format!(
+            "idle speed must be > 0, got {}",
+            opts.idle_speed
+        )));
+    }
+    let mut links = Vec::new();
+    let mut addrs = Vec::new();
+    for (i, url) in opts.links.iter().enumerate() {
+        let parsed = LinkUrl::parse(url)?;
+        let bind_addr: SocketAddr = match parsed.mode {
+            LinkMode::UdpIn => parsed.addr,
+            LinkMode::UdpOut if parsed.addr.is_ipv4() => "0.0.0.0:0".parse().expect("addr"),
+            LinkMode::UdpOut => "[::]:0".parse().expect("addr"),
+        };
+        let bind_addr = if parsed.mode == LinkMode::UdpOut && parsed.addr.ip().is_loopback() {
+            SocketAddr::new(parsed.addr.ip(), 0)
+        } else {
+            bind_addr
+        };
+        let socket = UdpSocket::bind(bind_addr)
+            .await
+            .map_err(|source| link::LinkError::Bind {
+                url: url.clone(),
+                source,
+            })?;
+        addrs.push(
+            socket
+                .local_addr()
+                .map_err(|source| link::LinkError::Bind {
+                    url: url.clone(),
+                    source,
+                })?,
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
+        rng.set_stream(100 + i as u64);
+        links.push(LinkIo {
+            socket: Arc::new(socket),
+            peer: (parsed.mode == LinkMode::UdpOut).then_some(parsed.addr),
+            mode: parsed.mode,
+            seq: 0,
+            faults: scenario.link_faults,
+            rng,
+        });
+    }
+    let (tx, rx) = mpsc::unbounded_channel();
+    let mut receivers = Vec::new();
+    for (i, l) in links.iter().enumerate() {
+        let socket = l.socket.clone();
+        let tx = tx.clone();
+        receivers.push(tokio::spawn(async move {
+            let mut buf = vec![0u8; 65_536];
+            loop {
+                match socket.recv_from(&mut buf).await {
+                    Ok((n, from)) => {
+                        let decoded = link::decode_datagram(&buf[..n]);
+                        if tx
+                            .send(Inbound {
+                                link: i,
+                                from,
+                                decoded,
+                            })
+                            .is_err()
+                        {
+                            return;
+                        }
+                    }
+                    // ICMP port unreachable from a silent udpout peer: keep going.
+                    Err(e) => {
+                        tracing::trace!(link = i, error = %e, "recv error");
+                        tokio::time::sleep(Duration::from_millis(1)).await;
+                    }
+                }
+            }
+        }));
+    }
+    let endpoint = Endpoint::new(&scenario, opts.seed, links.len());
+    let shared = Arc::new(Mutex::new(Shared {
+        time_us: 0,
+        truth: endpoint.sim().truth(),
+        mass_kg: endpoint.sim().mass_kg(),
+        stats: ServerStats::default(),
+        status: status_of(&endpoint),
+    }));
+    let (stop_tx, stop_rx) = oneshot::channel();
+    let mut server = Server {
+        endpoint,
+        links,
+        rx,
+        stop: stop_rx,
+        stopped: false,
+        clock: opts.clock,
+        idle_speed: opts.idle_speed,
+        shared: shared.clone(),
+        stats: ServerStats::default(),
+        lockstep_link: None,
+        consecutive_timeouts: 0,
+        answered: true,
+        queued: VecDeque::new(),
+        anchor: None,
+        buf: Vec::with_capacity(300),
+    };
+    tracing::info!(scenario = %scenario.name, links = ?opts.links, bound = ?addrs, clock = ?opts.clock, "irl-sitl up");
+    let task = tokio::spawn(async move {
+        server.run().await;
+        for r in receivers {
+            r.abort();
+        }
+    });
+    Ok(ServerHandle {
+        addrs,
+        shared,
+        stop: Some(stop_tx),
+        task: Some(task),
+    })
+}
+
+fn status_of(e: &Endpoint) -> VehicleStatus {
+    VehicleStatus {
+        armed: e.sim().armed(),
+        mode: e.mode(),
+        failsafe: e.vehicle().failsafe(),
+        landed: e.sim().landed(),
+    }
+}
+
+struct Server {
+    endpoint: Endpoint,
+    links: Vec<LinkIo>,
+    rx: mpsc::UnboundedReceiver<Inbound>,
+    stop: oneshot::Receiver<()>,
+    stopped: bool,
+    clock: ClockMode,
+    idle_speed: f64,
+    shared: Arc<Mutex<Shared>>,
+    stats: ServerStats,
+    /// Lockstep: the link whose setpoint stream paces the clock.
+    lockstep_link: Option<usize>,
+    consecutive_timeouts: u32,
+    /// Lockstep: the last ODOMETRY on the lockstep link has been answered.
+    answered: bool,
+    /// Lockstep: messages from the lockstep link, acted on at the next ODOMETRY instant.
+    queued: VecDeque<(MavHeader, MavMessage)>,
+    /// Free-run anchor: (wall time, sim time) at which the current speed began.
+    anchor: Option<(Instant, u64)>,
+    buf: Vec<u8>,
+}
+
+impl Server {
+    fn gated(&self) -> bool {
+        match (self.clock, self.lockstep_link) {
+            (ClockMode::Lockstep { .. }, Some(l)) => self.endpoint.odometry_enabled(l),
+            _ => false,
+        }
+    }
+
+    fn speed(&self) -> f64 {
+        match self.clock {
+            ClockMode::Speed(x) => x,
+            ClockMode::Lockstep { .. } => self.idle_speed,
+        }
+    }
+
+    fn check_stop(&mut self) -> bool {
+        if !self.stopped {
+            match self.stop.try_recv() {
+                Err(oneshot::error::TryRecvError::Empty) => {}
+                _ => self.stopped = true,
+            }
+        }
+        self.stopped
+    }
+
+    async fn run(&mut self) {
+        // Speak first on udpout links (PX4 sends its heartbeat right away).
+        self.endpoint.publish_due();
+        self.flush();
+        let mut steps_since_yield = 0u32;
+        loop {
+            while let Ok(ib) = self.rx.try_recv() {
+                self.on_inbound(ib);
+            }
+            if self.check_stop() {
+                break;
+            }
+            if self.gated() {
+                self.anchor = None;
+                self.endpoint.advance();
+                self.after_advance();
+                if self.endpoint.odometry_due(self.lockstep_link.unwrap_or(0)) {
+                    if !self.answered && !self.wait_for_answer().await {
+                        break;
+                    }
+                    self.drain_queue();
+                }
+                self.endpoint.publish_due();
+                self.note_odometry();
+                self.flush();
+                self.publish_shared();
+                steps_since_yield += 1;
+                if steps_since_yield >= 50 {
+                    steps_since_yield = 0;
+                    tokio::task::yield_now().await;
+                }
+                continue;
+            }
+            self.drain_queue();
+            let speed = self.speed();
+            let now_wall = Instant::now();
+            let (w0, s0) = *self
+                .anchor
+                .get_or_insert((now_wall, self.endpoint.sim().time_us()));
+            let target_us = s0 + ((now_wall - w0).as_secs_f64() * speed * 1e6) as u64;
+            let dt = self.endpoint.sim().dt_us();
+            if self.endpoint.sim().time_us() + dt <= target_us {
+                self.endpoint.advance();
+                self.after_advance();
+                self.endpoint.publish_due();
+                self.note_odometry();
+                self.flush();
+                self.publish_shared();
+                steps_since_yield += 1;
+                if steps_since_yield >= 200 {
+                    steps_since_yield = 0;
+                    tokio::task::yield_now().await;
+                }
+                continue;
+            }
+            steps_since_yield = 0;
+            let next_sim = self.endpoint.sim().time_us() + dt;
+            let wake = w0 + Duration::from_secs_f64((next_sim - s0) as f64 / speed * 1e-6);
+            tokio::select! {
+                ib = self.rx.recv() => match ib {
+                    Some(ib) => self.on_inbound(ib),
+                    None => break,
+                },
+                _ = tokio::time::sleep_until(wake) => {}
+                _ = &mut self.stop => { self.stopped = true; break; }
+            }
+        }
+        tracing::info!(time_us = self.endpoint.sim().time_us(), "irl-sitl stopped");
+    }
+
+    /// Lockstep: wait until the last ODOMETRY is answered. False = stop requested.
+    async fn wait_for_answer(&mut self) -> bool {
+        let ClockMode::Lockstep { timeout } = self.clock else {
+            return true;
+        };
+        let deadline = Instant::now() + timeout;
+        while !self.answered {
+            tokio::select! {
+                ib = self.rx.recv() => match ib {
+                    Some(ib) => self.on_inbound(ib),
+                    None => return false,
+                },
+                _ = tokio::time::sleep_until(deadline) => {
+                    self.stats.lockstep_timeouts += 1;
+                    self.consecutive_timeouts += 1;
+                    tracing::debug!(time_us = self.endpoint.sim().time_us(), "lockstep timeout");
+                    if self.consecutive_timeouts >= 2 {
+                        tracing::info!("lockstep released: companion silent");
+                        self.lockstep_link = None;
+                    }
+                    self.answered = true;
+                    return true;
+                }
+                _ = &mut self.stop => { self.stopped = true; return false; }
+            }
+        }
+        true
+    }
+
+    fn after_advance(&mut self) {
+        for c in self.endpoint.take_link_fault_changes() {
+            for (i, l) in self.links.iter_mut().enumerate() {
+                if c.link.is_none() || c.link == Some(i) {
+                    l.faults = c.faults;
+                    tracing::info!(link = i, faults = ?c.faults, "link faults switched");
+                }
+            }
+        }
+    }
+
+    /// After publishing: a fresh ODOMETRY on the lockstep link awaits its answer.
+    fn note_odometry(&mut self) {
+        if let Some(l) = self.lockstep_link {
+            if self.endpoint.last_odometry_us(l) == Some(self.endpoint.sim().time_us()) {
+                self.answered = false;
+            }
+        }
+    }
+
+    fn drain_queue(&mut self) {
+        let link = self.lockstep_link.unwrap_or(0);
+        while let Some((h, m)) = self.queued.pop_front() {
+            self.endpoint.handle(link, &h, &m);
+        }
+    }
+
+    fn on_inbound(&mut self, ib: Inbound) {
+        let l = &mut self.links[ib.link];
+        if link::incoming_lost(&l.faults, &mut l.rng) {
+            self.stats.rx_fault_dropped += 1;
+            return;
+        }
+        if l.mode == LinkMode::UdpIn {
+            l.peer = Some(ib.from);
+        }
+        self.stats.rx_datagrams += 1;
+        self.stats.rx_malformed += ib.decoded.malformed;
+        self.stats.rx_unknown += ib.decoded.unknown;
+        self.stats.rx_v1 += ib.decoded.v1;
+        let lockstep = matches!(self.clock, ClockMode::Lockstep { .. });
+        for (h, m) in ib.decoded.messages {
+            self.stats.rx_frames += 1;
+            if lockstep {
+                if let MavMessage::SET_ATTITUDE_TARGET(d) = &m {
+                    let for_us = (d.target_system == 0
+                        || d.target_system == self.endpoint.system_id())
+                        && (d.target_component == 0 || d.target_component == COMPONENT_ID);
+                    if for_us {
+                        if self.lockstep_link != Some(ib.link) {
+                            tracing::info!(link = ib.link, "lockstep engaged");
+                            self.lockstep_link = Some(ib.link);
+                            self.answered = true;
+                            self.queued.clear();
+                        }
+                        self.consecutive_timeouts = 0;
+                        let t = self.endpoint.last_odometry_us(ib.link).unwrap_or(0);
+                        if !self.answered && d.time_boot_ms as u64 >= t / 1000 {
+                            self.answered = true;
+                            self.stats.lockstep_answers += 1;
+                        }
+                    }
+                }
+                if self.lockstep_link == Some(ib.link) && self.gated() {
+                    self.queued.push_back((h, m));
+                    continue;
+                }
+            }
+            self.endpoint.handle(ib.link, &h, &m);
+        }
+        // replies (acks, params) go out at once
+        self.flush();
+        self.publish_shared();
+    }
+
+    fn flush(&mut self) {
+        let sys = self.endpoint.system_id() as u32;
+        let gated = self.gated();
+        let speed = self.speed();
+        let out: Vec<(usize, MavMessage)> = self.endpoint.take_out().collect();
+        for (li, msg) in out {
+            let l = &mut self.links[li];
+            let Some(peer) = l.peer else { continue };
+            let header = MavHeader {
+                system_id: sys,
+                component_id: COMPONENT_ID,
+                sequence: l.seq,
+            };
+            l.seq = l.seq.wrapping_add(1);
+            link::encode(header, &msg, &mut self.buf);
+            let fate = link::outgoing_fate(&l.faults, &mut l.rng);
+            if fate.copies == 0 {
+                self.stats.tx_fault_dropped += 1;
+                continue;
+            }
+            if fate.copies > 1 {
+                self.stats.tx_duplicated += 1;
+            }
+            if fate.delay_ms > 0.0 {
+                self.stats.tx_delayed += 1;
+                // Delays are simulation time; the wall clock runs `speed` times slower.
+                let wall_ms = if gated {
+                    fate.delay_ms
+                } else {
+                    fate.delay_ms / speed
+                };
+                let due = Instant::now() + Duration::from_secs_f64(wall_ms * 1e-3);
+                let socket = l.socket.clone();
+                let bytes = self.buf.clone();
+                let copies = fate.copies;
+                tokio::spawn(async move {
+                    tokio::time::sleep_until(due).await;
+                    for _ in 0..copies {
+                        let _ = socket.send_to(&bytes, peer).await;
+                    }
+                });
+                self.stats.tx_frames += copies as u64;
+                continue;
+            }
+            for _ in 0..fate.copies {
+                match l.socket.try_send_to(&self.buf, peer) {
+                    Ok(_) => self.stats.tx_frames += 1,
+                    Err(_) => self.stats.tx_errors += 1,
+                }
+            }
+        }
+    }
+
+    fn publish_shared(&mut self) {
+        let mut s = self.shared.lock().unwrap_or_else(|e| e.into_inner());
+        s.time_us = self.endpoint.sim().time_us();
+        s.truth = self.endpoint.sim().truth();
+        s.mass_kg = self.endpoint.sim().mass_kg();
+        s.stats = self.stats.clone();
+        s.stats.proto = self.endpoint.stats().clone();
+        s.status = status_of(&self.endpoint);
+    }
+}
