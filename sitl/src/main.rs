@@ -75,11 +75,27 @@ async fn main() -> anyhow::Result<()> {
         tracing::info!(%url, local = %addr, "link bound");
         println!("link {url} bound at {addr}");
     }
-    tokio::signal::ctrl_c()
-        .await
-        .context("waiting for Ctrl-C")?;
+    wait_for_signal().await?;
     let stats = handle.stats();
     handle.shutdown().await;
     tracing::info!(?stats, "shut down");
     Ok(())
+}
+
+/// Ctrl-C or (on Unix) SIGTERM.
+async fn wait_for_signal() -> anyhow::Result<()> {
+    #[cfg(unix)]
+    {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("installing the SIGTERM handler")?;
+        tokio::select! {
+            r = tokio::signal::ctrl_c() => r.context("waiting for Ctrl-C")?,
+            _ = term.recv() => {}
+        }
+        Ok(())
+    }
+    #[cfg(not(unix))]
+    {
+        tokio::signal::ctrl_c().await.context("waiting for Ctrl-C")
+    }
 }
