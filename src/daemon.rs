@@ -538,8 +538,10 @@ struct ControlTask {
     latency_us: Vec<f32>,
     checkpoint_path: PathBuf,
     learning_stopped: bool,
-    /// A copy of the reference, anchored like the controller's, for the log.
-    reference: crate::reference::Reference,
+    /// Latest interval between two states, us (vehicle clock).
+    period_us: Option<u64>,
+    /// The last two normalised thrusts sent (older, newer).
+    thrust_sent: [f64; 2],
     /// Integral of the cost rate and time, per phase (for summary.json).
     cost_by_phase: std::collections::BTreeMap<String, (f64, f64)>,
     last_fly_us: Option<u64>,
@@ -547,8 +549,7 @@ struct ControlTask {
 
 impl ControlTask {
     fn reference_ned_m(&self, s: &VehicleState) -> [f64; 3] {
-        let t = self.ctl.time_s(s.time_us);
-        crate::frames::ned_from_enu(&self.reference.sample(t).pos_enu_m).into()
+        crate::frames::ned_from_enu(&self.ctl.reference_at(s.time_us).pos_enu_m).into()
     }
 
     fn now_s(&self) -> f64 {
@@ -607,11 +608,18 @@ impl ControlTask {
         for a in t.actions(self.failsafe.config()) {
             match a {
                 Action::StopLearning => self.learning_stopped = true,
-                // The core's supervisor already falls back to the behaviour
-                // policy at `controller.supervisor.fallback_error_m` (below
-                // our bound); with learning stopped no new policy can be
-                // switched in. The core has no API to force a fallback.
-                Action::FallBackToBehaviour => self.learning_stopped = true,
+                Action::FallBackToBehaviour => {
+                    // The configured behaviour policy, no probing, no learning.
+                    let b = &self.cfg.controller.behaviour;
+                    let now_us = self.st.last_state.map(|s| s.time_us).unwrap_or(0);
+                    self.ctl.set_fixed_policy(
+                        crate::supervisor::BehaviourPolicy::Linear {
+                            k_position: b.k_position_n_per_m,
+                            k_velocity: b.k_velocity_n_per_mps,
+                        },
+                        now_us,
+                    );
+                }
                 Action::HandBack(_) | Action::StopSetpoints => {
                     // The mission commands the hand-back mode; no setpoint
                     // leaves from here any more.
@@ -752,6 +760,12 @@ impl ControlTask {
                 return;
             }
         }
+        if let Some(prev) = self.st.last_state {
+            let dt = s.time_us.saturating_sub(prev.time_us);
+            if dt > 0 && dt <= 50_000 {
+                self.period_us = Some(dt);
+            }
+        }
         self.rate.record(s.time_us);
         self.st.last_state = Some(s);
         self.st.state_rate_hz = self.rate.rate_hz();
@@ -768,13 +782,27 @@ impl ControlTask {
                 ))
             }
             ControlMode::Fly => {
-                if self.st.fly_since_us.is_none() {
-                    self.reference
-                        .anchor_at(&crate::frames::enu_from_ned(&s.pos_ned_m));
-                }
                 let t0 = *self.st.fly_since_us.get_or_insert(s.time_us);
                 self.st.flight_time_s = (s.time_us.saturating_sub(t0)) as f64 * 1e-6;
-                Some(self.ctl.update(&s))
+                // The setpoint acts from the next state on (one state period
+                // of transport + the vehicle's scheduling): the controller
+                // sees the state predicted to that instant, so the thrust it
+                // commands and the thrust it learns from line up. The stamp
+                // stays the measured state's, as the lockstep rule wants.
+                let s_ctl = match (self.cfg.link.predict_state, self.period_us) {
+                    (true, Some(dt)) => predict_state(
+                        &s,
+                        dt,
+                        self.cfg.controller.vehicle.gravity_mps2,
+                        (self.thrust_sent[1] - self.thrust_sent[0])
+                            * self.cfg.controller.vehicle.gravity_mps2
+                            / self.ctl.hover_thrust_norm(),
+                    ),
+                    _ => s,
+                };
+                let mut sp = self.ctl.update(&s_ctl);
+                sp.time_boot_ms = (s.time_us / 1000) as u32;
+                Some(sp)
             }
         };
         if let Some(sp) = sp {
@@ -782,6 +810,7 @@ impl ControlTask {
             if self.link.send(target.0, &msg).await {
                 self.st.setpoints_sent += 1;
             }
+            self.thrust_sent = [self.thrust_sent[1], sp.thrust_norm];
             self.latency_us
                 .push(t_recv.elapsed().as_secs_f64() as f32 * 1e6);
             if self.mode == ControlMode::Fly {
@@ -916,6 +945,34 @@ impl ControlTask {
         let _ = self.status.send(self.st.clone());
         let lat = latency_stats(&mut self.latency_us);
         (self.ctl, lat, self.cost_by_phase)
+    }
+}
+
+/// The state `dt_us` later, by constant acceleration and constant body
+/// rate. The acceleration is the measured specific force (NED: a = R f + g)
+/// plus `thrust_step_mps2`, the change of thrust per unit mass between the
+/// setpoint the measurement reflects and the one acting over the next
+/// period (FRD, along -z). Without a specific force the velocity is held.
+pub fn predict_state(
+    s: &VehicleState,
+    dt_us: u64,
+    gravity_mps2: f64,
+    thrust_step_mps2: f64,
+) -> VehicleState {
+    let dt = dt_us as f64 * 1e-6;
+    let a_ned = match s.specific_force_frd_mps2 {
+        Some(f) => {
+            let f = f + nalgebra::Vector3::new(0.0, 0.0, -thrust_step_mps2);
+            s.q_ned_frd.transform_vector(&f) + nalgebra::Vector3::new(0.0, 0.0, gravity_mps2)
+        }
+        None => nalgebra::Vector3::zeros(),
+    };
+    VehicleState {
+        time_us: s.time_us + dt_us,
+        pos_ned_m: s.pos_ned_m + s.vel_ned_mps * dt + a_ned * (0.5 * dt * dt),
+        vel_ned_mps: s.vel_ned_mps + a_ned * dt,
+        q_ned_frd: s.q_ned_frd * nalgebra::UnitQuaternion::from_scaled_axis(s.omega_frd_radps * dt),
+        ..*s
     }
 }
 
@@ -1109,18 +1166,45 @@ impl Mission {
                 }
             }
         }
-        // 3. Hover thrust.
-        if cfg.mission.hover_thrust == HoverThrustSource::Vehicle && ap == Autopilot::Px4 {
-            if let Some(x) = self.read_param("MPC_THR_HOVER").await? {
-                if x > 0.05 && x < 0.95 {
+        // 3. ArduPilot must take thrust as thrust (GUID_OPTIONS bit 3),
+        //    or the outer loop's thrust would be read as a climb-rate stick.
+        if ap == Autopilot::Ardupilot {
+            let bit = profile::ardupilot::GUID_OPTIONS_THRUST_AS_THRUST;
+            match self.read_param("GUID_OPTIONS").await? {
+                Some(v) if (v as u32) & bit != 0 => {}
+                Some(v) => {
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_ERROR,
+                        "IRL: set GUID_OPTIONS bit 3 (8): thrust as thrust",
+                    );
+                    return Ok(Outcome::Aborted {
+                        reason: format!("GUID_OPTIONS = {v}: bit 3 (value 8) must be set"),
+                    });
+                }
+                None => {
+                    return Ok(Outcome::Aborted {
+                        reason: "GUID_OPTIONS could not be read".into(),
+                    })
+                }
+            }
+        }
+        // 4. Hover thrust: PX4 MPC_THR_HOVER, ArduPilot MOT_THST_HOVER.
+        if cfg.mission.hover_thrust == HoverThrustSource::Vehicle {
+            let name = match ap {
+                Autopilot::Px4 => "MPC_THR_HOVER",
+                Autopilot::Ardupilot => "MOT_THST_HOVER",
+            };
+            match self.read_param(name).await? {
+                Some(x) if x > 0.05 && x < 0.95 => {
                     let _ = self.cmds.send(ControlCmd::HoverThrust(x as f64));
                     self.say(
                         MavSeverity::MAV_SEVERITY_INFO,
-                        format!("IRL: MPC_THR_HOVER {x:.3}"),
+                        format!("IRL: {name} {x:.3}"),
                     );
                 }
-            } else {
-                tracing::warn!("MPC_THR_HOVER not read; using the configured hover thrust");
+                r => {
+                    tracing::warn!(param = name, value = ?r, "hover thrust not usable; using the configured value")
+                }
             }
         }
         // 4. State flowing at the rate we asked for.
@@ -1403,7 +1487,15 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         source,
     })?;
     let checkpoint_path = cfg.records.checkpoint_path();
-    let ctl = if opts.resume {
+    let resume = opts.resume
+        && {
+            let exists = checkpoint_path.exists();
+            if !exists {
+                tracing::warn!(path = %checkpoint_path.display(), "--resume: no checkpoint, starting fresh");
+            }
+            exists
+        };
+    let ctl = if resume {
         let ck: CheckpointFile<core_api::Checkpoint> = record::load_checkpoint(&checkpoint_path)?;
         tracing::info!(reason = %ck.reason, t_s = ck.vehicle_time_s, "resuming from checkpoint");
         Controller::resume(&cfg.controller, &ck.controller)
@@ -1423,7 +1515,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             "irl-pilot {} on {}{}",
             env!("CARGO_PKG_VERSION"),
             cfg.link.url,
-            if opts.resume { " (resume)" } else { "" }
+            if resume { " (resume)" } else { "" }
         ),
     }));
 
@@ -1472,7 +1564,8 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         latency_us: Vec::with_capacity(1 << 16),
         checkpoint_path: checkpoint_path.clone(),
         learning_stopped: false,
-        reference: crate::reference::Reference::new(&cfg.controller.reference),
+        period_us: None,
+        thrust_sent: [hover; 2],
         cost_by_phase: Default::default(),
         last_fly_us: None,
     };
@@ -1507,7 +1600,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         texts: text_tx.clone(),
         shutdown: opts.shutdown.clone(),
         last_hb: None,
-        resumed: opts.resume,
+        resumed: resume,
     };
     let outcome = mission.run().await;
     tracing::info!(?outcome, "mission ended");

@@ -27,8 +27,10 @@ pub mod supervisor;
 // The daemon shell (MAVLink, tasks, records).
 pub mod bench;
 pub mod daemon;
+pub mod demo;
 pub mod failsafe;
 pub mod link;
+pub mod plots;
 pub mod record;
 pub mod compare;
 pub mod px4_cascade;

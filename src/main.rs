@@ -64,6 +64,31 @@ enum Command {
         #[arg(long)]
         resume: bool,
     },
+    /// Fly the whole mission against the bundled SITL on loopback UDP:
+    /// progress bar, summary, DIR/summary.json, DIR/flight.jsonl, figures.
+    Demo {
+        /// SITL scenario (YAML).
+        #[arg(long, default_value = "sitl/scenarios/paper.yaml")]
+        scenario: PathBuf,
+        /// Daemon configuration (YAML).
+        #[arg(long, default_value = "config/paper.yaml")]
+        config: PathBuf,
+        /// Output directory.
+        #[arg(long, default_value = "irl-out")]
+        out: PathBuf,
+        /// Lockstep clock (the default): the SITL advances with the daemon.
+        #[arg(long, conflicts_with = "speed")]
+        lockstep: bool,
+        /// Free-running SITL at this multiple of real time.
+        #[arg(long)]
+        speed: Option<f64>,
+        /// Ground-station link for the daemon's telemetry (e.g. udpout:127.0.0.1:14550).
+        #[arg(long)]
+        gcs: Option<String>,
+        /// Mission length, s of flight (default: the config's mission.duration_s).
+        #[arg(long)]
+        duration: Option<f64>,
+    },
     /// Check a configuration file; prints the refused key and the reason.
     CheckConfig {
         /// Configuration (YAML).
@@ -122,6 +147,33 @@ fn main() -> Result<()> {
             gcs,
             resume,
         } => run_daemon(config, link, gcs, resume),
+        Command::Demo {
+            scenario,
+            config,
+            out,
+            lockstep: _,
+            speed,
+            gcs,
+            duration,
+        } => {
+            let opts = irl_pilot::demo::DemoOptions {
+                scenario,
+                config,
+                out: out.clone(),
+                clock: match speed {
+                    Some(x) => irl_pilot::demo::DemoClock::Speed(x),
+                    None => irl_pilot::demo::DemoClock::Lockstep,
+                },
+                gcs,
+                progress: true,
+                duration_s: duration,
+                ..Default::default()
+            };
+            let rt = tokio::runtime::Runtime::new()?;
+            let r = rt.block_on(irl_pilot::demo::run(&opts))?;
+            print!("{}", irl_pilot::demo::format_report(&r, &out));
+            Ok(())
+        }
         Command::CheckConfig { file } => {
             let cfg = irl_pilot::config::Config::from_file(&file)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;

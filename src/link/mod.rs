@@ -46,6 +46,12 @@ pub struct LinkConfig {
     pub telemetry_rate_hz: f64,
     /// The vehicle is lost when no heartbeat arrives for this long (s, wall clock).
     pub heartbeat_timeout_s: f64,
+    /// Give the controller the state predicted one state period ahead (when
+    /// the setpoint takes effect), from the measured velocity, specific force
+    /// and body rate. A setpoint always acts a sample after the state it
+    /// answers; without this the vertical regression pairs each state with
+    /// the thrust of the previous sample.
+    pub predict_state: bool,
 }
 
 impl Default for LinkConfig {
@@ -59,6 +65,7 @@ impl Default for LinkConfig {
             min_rate_fraction: 0.8,
             telemetry_rate_hz: 4.0,
             heartbeat_timeout_s: 3.0,
+            predict_state: true,
         }
     }
 }

@@ -1,0 +1,518 @@
+//! The demo's figures (the paper's Figures 1-5 and the mass estimate), as
+//! PNG and SVG, from the JSONL flight log and `summary.json`.
+//!
+//! PNG text needs a font: DejaVu Sans (assets/, with its license) is
+//! compiled in and registered with plotters' ab_glyph backend.
+
+use std::path::{Path, PathBuf};
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::record::FlightRecord;
+
+static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+/// Errors drawing a figure.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The drawing backend failed (file system, font).
+    #[error("plot {file}: {reason}")]
+    Draw {
+        /// The output file.
+        file: String,
+        /// What failed.
+        reason: String,
+    },
+}
+
+fn register_font() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let _ = plotters::style::register_font(FAMILY, FontStyle::Normal, FONT);
+    });
+}
+
+/// Flight data arranged for plotting.
+#[derive(Debug, Default, Clone)]
+pub struct Series {
+    /// State samples: t, pos NED, vel NED, reference NED.
+    pub t_s: Vec<f64>,
+    /// Positions, NED m.
+    pub pos: Vec<[f64; 3]>,
+    /// Velocities, NED m/s.
+    pub vel: Vec<[f64; 3]>,
+    /// Reference positions, NED m.
+    pub reference: Vec<Option<[f64; 3]>>,
+    /// Learning samples: time, s.
+    pub learn_t_s: Vec<f64>,
+    /// Weights (24) over time.
+    pub weights: Vec<Vec<f64>>,
+    /// Mass estimate, kg.
+    pub mass_kg: Vec<f64>,
+    /// True mass, kg.
+    pub true_mass_kg: Vec<Option<f64>>,
+    /// Switch times (s).
+    pub switches_s: Vec<f64>,
+}
+
+impl Series {
+    /// From flight-log records.
+    pub fn from_records(recs: &[FlightRecord]) -> Self {
+        let mut s = Series::default();
+        for r in recs {
+            match r {
+                FlightRecord::State {
+                    t_s,
+                    pos_ned_m,
+                    vel_ned_mps,
+                    ref_ned_m,
+                    ..
+                } => {
+                    s.t_s.push(*t_s);
+                    s.pos.push(*pos_ned_m);
+                    s.vel.push(*vel_ned_mps);
+                    s.reference.push(*ref_ned_m);
+                }
+                FlightRecord::Learning {
+                    t_s,
+                    weights,
+                    mass_kg,
+                    true_mass_kg,
+                    ..
+                } => {
+                    s.learn_t_s.push(*t_s);
+                    s.weights.push(weights.clone());
+                    s.mass_kg.push(*mass_kg);
+                    s.true_mass_kg.push(*true_mass_kg);
+                }
+                FlightRecord::Event { t_s, kind, .. } if kind == "switch" => {
+                    s.switches_s.push(*t_s)
+                }
+                _ => {}
+            }
+        }
+        s
+    }
+}
+
+fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for v in vals.filter(|v| v.is_finite()) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.08).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+type DrawResult = Result<(), Box<dyn std::error::Error>>;
+
+const AXIS_COLORS: [RGBColor; 3] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+];
+
+fn top_view<DB: DrawingBackend>(a: &DrawingArea<DB, Shift>, s: &Series) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    a.fill(&WHITE)?;
+    // East on x, north on y (a map view).
+    let (x0, x1) = range(
+        s.pos
+            .iter()
+            .map(|p| p[1])
+            .chain(s.reference.iter().flatten().map(|p| p[1])),
+    );
+    let (y0, y1) = range(
+        s.pos
+            .iter()
+            .map(|p| p[0])
+            .chain(s.reference.iter().flatten().map(|p| p[0])),
+    );
+    let mut c = ChartBuilder::on(a)
+        .caption("Trajectory, top view", (FAMILY, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(x0..x1, y0..y1)?;
+    c.configure_mesh()
+        .x_desc("east (m)")
+        .y_desc("north (m)")
+        .label_style((FAMILY, 14))
+        .draw()?;
+    c.draw_series(LineSeries::new(
+        s.reference.iter().flatten().map(|p| (p[1], p[0])),
+        BLACK.stroke_width(1),
+    ))?
+    .label("reference")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    c.draw_series(LineSeries::new(
+        s.pos.iter().map(|p| (p[1], p[0])),
+        AXIS_COLORS[0].stroke_width(2),
+    ))?
+    .label("vehicle")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], AXIS_COLORS[0]));
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FAMILY, 14))
+        .draw()?;
+    Ok(())
+}
+
+fn three_d<DB: DrawingBackend>(a: &DrawingArea<DB, Shift>, s: &Series) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    a.fill(&WHITE)?;
+    let (x0, x1) = range(s.pos.iter().map(|p| p[1]));
+    let (y0, y1) = range(s.pos.iter().map(|p| -p[2]));
+    let (z0, z1) = range(s.pos.iter().map(|p| p[0]));
+    let mut c = ChartBuilder::on(a)
+        .caption("Trajectory, 3-D (east, up, north)", (FAMILY, 22))
+        .margin(12)
+        .build_cartesian_3d(x0..x1, y0..y1, z0..z1)?;
+    c.configure_axes().label_style((FAMILY, 12)).draw()?;
+    c.draw_series(LineSeries::new(
+        s.reference.iter().flatten().map(|p| (p[1], -p[2], p[0])),
+        BLACK.stroke_width(1),
+    ))?;
+    c.draw_series(LineSeries::new(
+        s.pos.iter().map(|p| (p[1], -p[2], p[0])),
+        AXIS_COLORS[0].stroke_width(2),
+    ))?;
+    Ok(())
+}
+
+fn vs_time<DB: DrawingBackend>(
+    a: &DrawingArea<DB, Shift>,
+    s: &Series,
+    title: &str,
+    unit: &str,
+    data: &[[f64; 3]],
+    reference: Option<&[Option<[f64; 3]>]>,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    a.fill(&WHITE)?;
+    let rows = a.split_evenly((3, 1));
+    let names = ["north", "east", "down"];
+    let (t0, t1) = range(s.t_s.iter().copied());
+    for (i, r) in rows.iter().enumerate() {
+        let (y0, y1) = range(
+            data.iter()
+                .map(|p| p[i])
+                .chain(reference.into_iter().flatten().flatten().map(|p| p[i])),
+        );
+        let mut c = ChartBuilder::on(r)
+            .caption(if i == 0 { title } else { "" }, (FAMILY, 20))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(t0..t1, y0..y1)?;
+        c.configure_mesh()
+            .x_desc(if i == 2 { "time since boot (s)" } else { "" })
+            .y_desc(format!("{} ({unit})", names[i]))
+            .label_style((FAMILY, 13))
+            .draw()?;
+        if let Some(rf) = reference {
+            c.draw_series(LineSeries::new(
+                s.t_s
+                    .iter()
+                    .zip(rf)
+                    .filter_map(|(t, p)| p.map(|p| (*t, p[i]))),
+                BLACK.stroke_width(1),
+            ))?;
+        }
+        c.draw_series(LineSeries::new(
+            s.t_s.iter().zip(data).map(|(t, p)| (*t, p[i])),
+            AXIS_COLORS[i].stroke_width(2),
+        ))?;
+        for sw in &s.switches_s {
+            c.draw_series(LineSeries::new(
+                [(*sw, y0), (*sw, y1)],
+                RGBColor(120, 120, 120),
+            ))?;
+        }
+    }
+    Ok(())
+}
+
+fn weights_plot<DB: DrawingBackend>(
+    a: &DrawingArea<DB, Shift>,
+    s: &Series,
+    optimal: &[f64],
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    a.fill(&WHITE)?;
+    let halves = a.split_evenly((2, 1));
+    let (t0, t1) = range(s.learn_t_s.iter().copied());
+    // Actor: the linear weights per axis (index 9 + 5 i, 10 + 5 i).
+    let actor_idx: Vec<usize> = (0..3).flat_map(|i| [9 + 5 * i, 10 + 5 * i]).collect();
+    let critic_idx: Vec<usize> = vec![0, 3, 6];
+    for (h, (title, idx)) in halves.iter().zip([
+        (
+            "Actor weights (linear terms, x/y/z) and the closed-form optimum (dashed)",
+            &actor_idx,
+        ),
+        (
+            "Critic weights p11, p22, 2 p12 (x axis) and the optimum (dashed)",
+            &critic_idx,
+        ),
+    ]) {
+        let (y0, y1) = range(
+            s.weights
+                .iter()
+                .flat_map(|w| idx.iter().map(move |&k| w[k]))
+                .chain(idx.iter().filter_map(|&k| optimal.get(k).copied())),
+        );
+        let mut c = ChartBuilder::on(h)
+            .caption(title, (FAMILY, 17))
+            .margin(8)
+            .x_label_area_size(30)
+            .y_label_area_size(60)
+            .build_cartesian_2d(t0..t1, y0..y1)?;
+        c.configure_mesh()
+            .x_desc("time since boot (s)")
+            .label_style((FAMILY, 13))
+            .draw()?;
+        for (n, &k) in idx.iter().enumerate() {
+            let col = Palette99::pick(n).to_rgba();
+            c.draw_series(LineSeries::new(
+                s.learn_t_s.iter().zip(&s.weights).map(|(t, w)| (*t, w[k])),
+                col.stroke_width(2),
+            ))?;
+            if let Some(&o) = optimal.get(k) {
+                c.draw_series(DashedLineSeries::new(
+                    [(t0, o), (t1, o)],
+                    6,
+                    4,
+                    col.stroke_width(1),
+                ))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+fn cost_plot<DB: DrawingBackend>(
+    a: &DrawingArea<DB, Shift>,
+    costs: &[(String, f64)],
+    unit: &str,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    a.fill(&WHITE)?;
+    let max = costs.iter().map(|c| c.1).fold(0.0f64, f64::max).max(1e-9) * 1.15;
+    let n = costs.len().max(1);
+    let mut c = ChartBuilder::on(a)
+        .caption(format!("Cost comparison ({unit})"), (FAMILY, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d((0..n).into_segmented(), 0.0..max)?;
+    let labels: Vec<String> = costs.iter().map(|c| c.0.clone()).collect();
+    c.configure_mesh()
+        .disable_x_mesh()
+        .x_label_formatter(&|v| match v {
+            SegmentValue::CenterOf(i) => labels.get(*i).cloned().unwrap_or_default(),
+            _ => String::new(),
+        })
+        .label_style((FAMILY, 14))
+        .draw()?;
+    c.draw_series(costs.iter().enumerate().map(|(i, (_, v))| {
+        let col = Palette99::pick(i).to_rgba();
+        Rectangle::new(
+            [
+                (SegmentValue::Exact(i), 0.0),
+                (SegmentValue::Exact(i + 1), *v),
+            ],
+            col.filled(),
+        )
+    }))?;
+    Ok(())
+}
+
+fn mass_plot<DB: DrawingBackend>(a: &DrawingArea<DB, Shift>, s: &Series) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    a.fill(&WHITE)?;
+    let (t0, t1) = range(s.learn_t_s.iter().copied());
+    let (y0, y1) = range(
+        s.mass_kg
+            .iter()
+            .copied()
+            .chain(s.true_mass_kg.iter().flatten().copied()),
+    );
+    let mut c = ChartBuilder::on(a)
+        .caption("Mass estimate and truth", (FAMILY, 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(t0..t1, y0..y1)?;
+    c.configure_mesh()
+        .x_desc("time since boot (s)")
+        .y_desc("mass (kg)")
+        .label_style((FAMILY, 14))
+        .draw()?;
+    c.draw_series(LineSeries::new(
+        s.learn_t_s
+            .iter()
+            .zip(&s.true_mass_kg)
+            .filter_map(|(t, m)| m.map(|m| (*t, m))),
+        BLACK.stroke_width(1),
+    ))?
+    .label("truth")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    c.draw_series(LineSeries::new(
+        s.learn_t_s.iter().zip(&s.mass_kg).map(|(t, m)| (*t, *m)),
+        AXIS_COLORS[1].stroke_width(2),
+    ))?
+    .label("estimate")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], AXIS_COLORS[1]));
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FAMILY, 14))
+        .draw()?;
+    Ok(())
+}
+
+/// Draws one figure as `<dir>/<name>.png` and `<dir>/<name>.svg`.
+fn both(
+    dir: &Path,
+    name: &str,
+    size: (u32, u32),
+    draw: &dyn Fn(&DrawingArea<BitMapBackend, Shift>) -> DrawResult,
+    draw_svg: &dyn Fn(&DrawingArea<SVGBackend, Shift>) -> DrawResult,
+) -> Result<Vec<PathBuf>, PlotError> {
+    let png = dir.join(format!("{name}.png"));
+    let svg = dir.join(format!("{name}.svg"));
+    let err = |f: &Path, e: Box<dyn std::error::Error>| PlotError::Draw {
+        file: f.display().to_string(),
+        reason: e.to_string(),
+    };
+    {
+        let a = BitMapBackend::new(&png, size).into_drawing_area();
+        draw(&a).map_err(|e| err(&png, e))?;
+        a.present().map_err(|e| err(&png, Box::new(e)))?;
+    }
+    {
+        let a = SVGBackend::new(&svg, size).into_drawing_area();
+        draw_svg(&a).map_err(|e| err(&svg, e))?;
+        a.present().map_err(|e| err(&svg, Box::new(e)))?;
+    }
+    Ok(vec![png, svg])
+}
+
+/// Writes every figure into `dir`; returns the files written.
+/// `optimal_w24` is the closed-form optimum in the paper's order, `costs`
+/// the bars of the cost comparison.
+pub fn write_all(
+    dir: &Path,
+    s: &Series,
+    optimal_w24: &[f64],
+    costs: &[(String, f64)],
+    cost_unit: &str,
+) -> Result<Vec<PathBuf>, PlotError> {
+    register_font();
+    std::fs::create_dir_all(dir).map_err(|e| PlotError::Draw {
+        file: dir.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    let mut out = Vec::new();
+    macro_rules! fig {
+        ($name:expr, $size:expr, $f:expr) => {
+            out.extend(both(dir, $name, $size, &|a| $f(a), &|a| $f(a))?);
+        };
+    }
+    fig!("trajectory_top", (800, 700), |a| top_view(a, s));
+    fig!("trajectory_3d", (800, 700), |a| three_d(a, s));
+    fig!("position", (1000, 800), |a| vs_time(
+        a,
+        s,
+        "Position (NED) and reference",
+        "m",
+        &s.pos,
+        Some(&s.reference)
+    ));
+    fig!("velocity", (1000, 800), |a| vs_time(
+        a,
+        s,
+        "Velocity (NED)",
+        "m/s",
+        &s.vel,
+        None
+    ));
+    fig!("weights", (1000, 800), |a| weights_plot(a, s, optimal_w24));
+    if !costs.is_empty() {
+        fig!("cost", (800, 600), |a| cost_plot(a, costs, cost_unit));
+    }
+    if s.true_mass_kg.iter().any(|m| m.is_some()) {
+        fig!("mass", (1000, 500), |a| mass_plot(a, s));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn writes_png_and_svg_with_text() {
+        let mut recs = Vec::new();
+        for i in 0..200 {
+            let t = i as f64 * 0.1;
+            recs.push(FlightRecord::State {
+                t_s: t,
+                pos_ned_m: [t.sin(), (2.0 * t).sin(), -0.5],
+                vel_ned_mps: [t.cos(), 2.0 * (2.0 * t).cos(), 0.0],
+                ref_ned_m: Some([t.sin(), (2.0 * t).sin(), -0.5]),
+                thrust_norm: 0.5,
+                phase: "learning".into(),
+            });
+            recs.push(FlightRecord::Learning {
+                t_s: t,
+                phase: "learning".into(),
+                iteration: 1,
+                bellman_residual: 0.0,
+                cost_rate: 1.0,
+                mass_kg: 1.1,
+                true_mass_kg: Some(1.121),
+                weights: vec![0.1; 24],
+            });
+        }
+        let s = Series::from_records(&recs);
+        let dir = tempfile::tempdir().unwrap();
+        let files = write_all(
+            dir.path(),
+            &s,
+            &[0.2; 24],
+            &[("behaviour".into(), 1.2), ("learned".into(), 1.0)],
+            "test",
+        )
+        .unwrap();
+        assert_eq!(files.len(), 14);
+        for f in &files {
+            assert!(
+                std::fs::metadata(f).unwrap().len() > 1000,
+                "{}",
+                f.display()
+            );
+        }
+        let svg = std::fs::read_to_string(dir.path().join("trajectory_top.svg")).unwrap();
+        assert!(svg.contains("north (m)"));
+    }
+}
