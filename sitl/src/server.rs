@@ -412,17 +412,23 @@ impl Server {
                 self.anchor = None;
                 self.endpoint.advance();
                 self.after_advance();
-                if self.endpoint.odometry_due(self.lockstep_link.unwrap_or(0)) {
-                    if !self.answered && !self.wait_for_answer().await {
-                        break;
+                let boundary = self.endpoint.odometry_due(self.lockstep_link.unwrap_or(0));
+                if boundary {
+                    if !self.answered {
+                        self.publish_shared();
+                        if !self.wait_for_answer().await {
+                            break;
+                        }
                     }
                     self.drain_queue();
                 }
                 self.endpoint.publish_due();
                 self.note_odometry();
                 self.flush();
-                self.publish_shared();
                 steps_since_yield += 1;
+                if boundary || steps_since_yield % 10 == 0 {
+                    self.publish_shared();
+                }
                 if steps_since_yield >= 50 {
                     steps_since_yield = 0;
                     tokio::task::yield_now().await;
@@ -443,8 +449,10 @@ impl Server {
                 self.endpoint.publish_due();
                 self.note_odometry();
                 self.flush();
-                self.publish_shared();
                 steps_since_yield += 1;
+                if steps_since_yield % 10 == 0 {
+                    self.publish_shared();
+                }
                 if steps_since_yield >= 200 {
                     steps_since_yield = 0;
                     tokio::task::yield_now().await;
@@ -452,6 +460,7 @@ impl Server {
                 continue;
             }
             steps_since_yield = 0;
+            self.publish_shared();
             let next_sim = self.endpoint.sim().time_us() + dt;
             let wake = w0 + Duration::from_secs_f64((next_sim - s0) as f64 / speed * 1e-6);
             tokio::select! {
