@@ -333,8 +333,10 @@ pub fn evaluate(
             None => ctl.update(&s),
         };
         sim.set_attitude_target(setpoint_to_target(&sp));
-        // Cost on the true state with the commanded virtual control.
-        let u = ctl.telemetry().u_c_enu_n;
+        // Cost on the true state with the total commanded virtual control
+        // (disturbance cancellation included, so that every policy pays for
+        // holding against the wind).
+        let u = ctl.telemetry().u_cmd_enu_n;
         let r = ctl.reference_at(truth.time_us);
         let pos = frames::enu_from_ned(&Vector3::from(truth.pos_ned_m));
         let vel = frames::enu_from_ned(&Vector3::from(truth.vel_ned_mps));

@@ -434,6 +434,30 @@ pub struct OuterLoopConfig {
     pub observer: ObserverConfig,
     /// Send the observer's rate estimate as body-rate feed-forward.
     pub body_rate_feed_forward: bool,
+    /// External-force observer whose estimate (12) cancels (not in the paper).
+    pub disturbance_observer: DisturbanceObserverConfig,
+}
+
+/// External-force (drag, wind, mass error) observer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DisturbanceObserverConfig {
+    /// Estimate the external force and cancel it in (12).
+    pub enabled: bool,
+    /// Observer bandwidth (double pole), rad/s.
+    pub bandwidth_radps: f64,
+    /// Largest force estimate applied, N.
+    pub max_force_n: f64,
+}
+
+impl Default for DisturbanceObserverConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            bandwidth_radps: 5.0,
+            max_force_n: 3.0,
+        }
+    }
 }
 
 impl Default for OuterLoopConfig {
@@ -442,6 +466,7 @@ impl Default for OuterLoopConfig {
             yaw: YawConfig::default(),
             observer: ObserverConfig::default(),
             body_rate_feed_forward: true,
+            disturbance_observer: DisturbanceObserverConfig::default(),
         }
     }
 }
@@ -461,7 +486,15 @@ impl OuterLoopConfig {
                 ),
             ));
         }
-        positive(&format!("{p}.observer.lambda1"), self.observer.lambda1)
+        positive(&format!("{p}.observer.lambda1"), self.observer.lambda1)?;
+        positive(
+            &format!("{p}.disturbance_observer.bandwidth_radps"),
+            self.disturbance_observer.bandwidth_radps,
+        )?;
+        non_negative(
+            &format!("{p}.disturbance_observer.max_force_n"),
+            self.disturbance_observer.max_force_n,
+        )
     }
 }
 
@@ -557,6 +590,11 @@ pub enum AppliedControl {
     /// The commanded u_c itself (the paper read literally; fails on the
     /// horizontal axes when the attitude loop cannot follow the probing).
     Commanded,
+    /// The total force m v~' acting on the error dynamics, from the measured
+    /// position and velocity by integration by parts (no derivative, no
+    /// thrust model): drag, wind, gusts and motor lag are all "applied
+    /// control", so the regression sees exactly (10).
+    TotalForce,
 }
 
 /// The paper's gradient law (39): W' = -Gamma Phi (W^T Phi - Y) / (1 + Phi^T Phi)^2.
@@ -609,8 +647,39 @@ pub struct LearnerConfig {
     pub convergence_tolerance: f64,
     /// ... for this many consecutive solves.
     pub convergence_consecutive: usize,
+    /// Add an intercept column to each per-axis regression: absorbs the
+    /// constant offsets that white sensor noise puts into products of the
+    /// same sample (e.g. E[v^2] = v^2 + sigma^2).
+    pub intercept: bool,
     /// Gains of the gradient law (39).
     pub gradient: GradientConfig,
+    /// Offline smoothing of the stored error state before each solve.
+    pub smoother: SmootherConfig,
+}
+
+/// Rauch-Tung-Striebel smoothing of the stored p~, v~ (inside the solve).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SmootherConfig {
+    /// Smooth before solving (for noisy state estimates).
+    pub enabled: bool,
+    /// Position noise of the state estimate (1 sigma), m.
+    pub position_noise_m: f64,
+    /// Velocity noise of the state estimate (1 sigma), m/s.
+    pub velocity_noise_mps: f64,
+    /// Spectral density of the unmodelled acceleration's rate, (m/s^3)^2 s.
+    pub residual_accel_psd: f64,
+}
+
+impl Default for SmootherConfig {
+    fn default() -> Self {
+        Self {
+            enabled: false,
+            position_noise_m: 0.01,
+            velocity_noise_mps: 0.02,
+            residual_accel_psd: 1.0,
+        }
+    }
 }
 
 impl Default for LearnerConfig {
@@ -627,7 +696,9 @@ impl Default for LearnerConfig {
             policy_tolerance: 1e-6,
             convergence_tolerance: 0.005,
             convergence_consecutive: 2,
+            intercept: true,
             gradient: GradientConfig::default(),
+            smoother: SmootherConfig::default(),
         }
     }
 }
@@ -676,6 +747,19 @@ impl LearnerConfig {
                 "must be at least 1",
             ));
         }
+        let sm = &self.smoother;
+        positive(
+            &format!("{p}.smoother.position_noise_m"),
+            sm.position_noise_m,
+        )?;
+        positive(
+            &format!("{p}.smoother.velocity_noise_mps"),
+            sm.velocity_noise_mps,
+        )?;
+        positive(
+            &format!("{p}.smoother.residual_accel_psd"),
+            sm.residual_accel_psd,
+        )?;
         positive(
             &format!("{p}.gradient.gamma_critic"),
             self.gradient.gamma_critic,

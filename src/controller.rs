@@ -12,9 +12,11 @@ use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{AppliedControl, ControllerConfig, LearnerMethod, YawConfig};
+use crate::disturbance::DisturbanceObserver;
 use crate::frames;
 use crate::irl::cost::stage_cost;
 use crate::irl::policy::{actor_axis, ActorWeights, Weights};
+use crate::irl::smoother::{smooth, SmootherParams};
 use crate::irl::{gradient, regression, LearnError, LearnParams, Sample, SampleBuffer, Solution};
 use crate::outer_loop::{self, OuterLoop};
 use crate::reference::{RefSample, Reference};
@@ -61,6 +63,8 @@ pub struct SolveRequest {
     pub initial_actor: ActorWeights,
     /// The raw samples of this learning episode.
     pub samples: Vec<Sample>,
+    /// Smooth the samples before solving (None = use them raw).
+    pub smoother: Option<SmootherParams>,
 }
 
 /// The result of a [`SolveRequest`].
@@ -78,7 +82,10 @@ pub struct SolveResult {
 
 impl SolveRequest {
     /// Run Algorithm 1 on the request's data. Pure.
-    pub fn solve(self) -> SolveResult {
+    pub fn solve(mut self) -> SolveResult {
+        if let Some(sp) = &self.smoother {
+            smooth(&mut self.samples, sp);
+        }
         let data_s = match (self.samples.first(), self.samples.last()) {
             (Some(a), Some(b)) => b.t_s - a.t_s,
             _ => 0.0,
@@ -127,8 +134,11 @@ pub struct Telemetry {
     pub data_s: f64,
     /// Position error norm, m.
     pub position_error_m: f64,
-    /// Virtual control u_c (ENU), N.
+    /// Virtual control u_c of the policy (ENU), N.
     pub u_c_enu_n: [f64; 3],
+    /// Virtual control sent to (12): u_c minus the cancelled external-force
+    /// estimate, saturated (ENU), N.
+    pub u_cmd_enu_n: [f64; 3],
     /// Learning generation (bumped by re-learning).
     pub generation: u64,
 }
@@ -161,6 +171,11 @@ struct LastStep {
     /// Estimated actual thrust (with the configured lag), N.
     thrust_est_n: f64,
     u_c: Vector3<f64>,
+    u_cmd: Vector3<f64>,
+    /// External-force estimate cancelled over the step from this sample, N.
+    d_hat_n: Vector3<f64>,
+    /// Known net force (thrust - weight) just after this sample, N.
+    f_net_right_n: Vector3<f64>,
     recorded: bool,
     setpoint: AttitudeSetpoint,
 }
@@ -197,6 +212,7 @@ pub struct Controller {
     cost_rate: f64,
     position_error_m: f64,
     monitor: Monitor,
+    dob: DisturbanceObserver,
 }
 
 impl Controller {
@@ -238,6 +254,10 @@ impl Controller {
             cost_rate: 0.0,
             position_error_m: 0.0,
             monitor: Monitor::default(),
+            dob: DisturbanceObserver::new(
+                cfg.outer_loop.disturbance_observer.bandwidth_radps,
+                cfg.outer_loop.disturbance_observer.max_force_n,
+            ),
             cfg: cfg.clone(),
         })
     }
@@ -396,6 +416,8 @@ impl Controller {
                 .max(8),
             gamma_critic: l.gradient.gamma_critic,
             gamma_actor: l.gradient.gamma_actor,
+            total_force: l.applied_control == AppliedControl::TotalForce,
+            intercept: l.intercept,
         }
     }
 
@@ -415,6 +437,11 @@ impl Controller {
             params: self.learn_params(),
             initial_actor: self.sup.behaviour().as_actor(self.cfg.cost.kappa_n),
             samples: self.buffer.samples().to_vec(),
+            smoother: self.cfg.learner.smoother.enabled.then_some(SmootherParams {
+                position_noise_m: self.cfg.learner.smoother.position_noise_m,
+                velocity_noise_mps: self.cfg.learner.smoother.velocity_noise_mps,
+                residual_accel_psd: self.cfg.learner.smoother.residual_accel_psd,
+            }),
         })
     }
 
@@ -469,6 +496,10 @@ impl Controller {
             u_c_enu_n: self
                 .last
                 .map(|l| [l.u_c.x, l.u_c.y, l.u_c.z])
+                .unwrap_or([0.0; 3]),
+            u_cmd_enu_n: self
+                .last
+                .map(|l| [l.u_cmd.x, l.u_cmd.y, l.u_cmd.z])
                 .unwrap_or([0.0; 3]),
             generation: self.sup.generation(),
         }
@@ -564,10 +595,6 @@ impl Controller {
             None => m * g,
         };
         let mode = self.cfg.learner.applied_control;
-        let recon = |thrust: f64| {
-            let u = outer_loop::applied_control(thrust, &b3, &r.acc_enu_mps2, m, g);
-            [u.x, u.y, u.z]
-        };
 
         // Policy.
         let probe = if s.airborne {
@@ -580,15 +607,44 @@ impl Controller {
             None => self.sup.control(&xi, &probe, t, s.time_us),
         };
         let u = outer_loop::saturate(&u, kappa);
+        // External-force estimate over the step that just ended, then the
+        // command that cancels it (the sum stays within kappa).
+        let d_prev = self.last.map(|l| l.d_hat_n).unwrap_or_else(Vector3::zeros);
+        let f_left = b3 * thrust_before - Vector3::new(0.0, 0.0, m * g);
+        let d_hat = if self.cfg.outer_loop.disturbance_observer.enabled {
+            let f_right = self.last.map(|l| l.f_net_right_n).unwrap_or(f_left);
+            self.dob.step(&vel, &(0.5 * (f_left + f_right)), m, dt);
+            if external.is_some() {
+                Vector3::zeros()
+            } else {
+                self.dob.estimate_n()
+            }
+        } else {
+            Vector3::zeros()
+        };
+        let u_cmd = outer_loop::saturate(&(u - d_hat), kappa);
         let out = self
             .outer
-            .compute(&u, &r.acc_enu_mps2, self.psi_d, m, g, dt);
+            .compute(&u_cmd, &r.acc_enu_mps2, self.psi_d, m, g, dt);
+        let thrust_after = if lag > 0.0 {
+            thrust_before
+        } else {
+            out.thrust_n
+        };
+        // The virtual control credited to the policy: what the thrust did,
+        // plus the disturbance estimate that was cancelled over that step.
+        let recon = |thrust: f64, d: &Vector3<f64>| {
+            let u = outer_loop::applied_control(thrust, &b3, &r.acc_enu_mps2, m, g) + d;
+            [u.x, u.y, u.z]
+        };
+        let u_left_applied = recon(thrust_before, &d_prev);
+        let u_right_applied = recon(thrust_after, &d_hat);
 
         // Learning data.
         let recorded = self.sup.collecting() && s.airborne && external.is_none();
         if recorded {
             let (u_left, u_right, du_left, du_right) = match mode {
-                AppliedControl::MeasuredAttitude => {
+                AppliedControl::MeasuredAttitude | AppliedControl::TotalForce => {
                     let after = if lag > 0.0 {
                         thrust_before
                     } else {
@@ -606,8 +662,8 @@ impl Controller {
                     let dl = b3 * fdot_l + b3_dot * thrust_before;
                     let dr = b3 * fdot_r + b3_dot * after;
                     (
-                        recon(thrust_before),
-                        recon(after),
+                        u_left_applied,
+                        u_right_applied,
                         [dl.x, dl.y, dl.z],
                         [dr.x, dr.y, dr.z],
                     )
@@ -666,16 +722,7 @@ impl Controller {
             kappa,
             cfgc.r,
         );
-        self.monitor_step(
-            &xi,
-            &recon(thrust_before),
-            &recon(if lag > 0.0 {
-                thrust_before
-            } else {
-                out.thrust_n
-            }),
-            t,
-        );
+        self.monitor_step(&xi, &u_left_applied, &u_right_applied, t);
 
         let sp = AttitudeSetpoint {
             time_boot_ms: (s.time_us / 1000) as u32,
@@ -689,6 +736,9 @@ impl Controller {
             thrust_cmd_n: out.thrust_n,
             thrust_est_n: thrust_before,
             u_c: u,
+            d_hat_n: d_hat,
+            u_cmd,
+            f_net_right_n: b3 * thrust_after - Vector3::new(0.0, 0.0, m * g),
             recorded,
             setpoint: sp,
         });

@@ -15,6 +15,7 @@ pub mod mass;
 
 pub mod config;
 pub mod controller;
+pub mod disturbance;
 pub mod frames;
 pub mod irl;
 pub mod lqr;

@@ -13,7 +13,8 @@ use super::bases;
 use super::buffer::Sample;
 use super::policy::{ActorWeights, Weights};
 use super::regression::{
-    bellman_residual, intervals, node, step_midpoint, LearnError, LearnParams, Solution,
+    applied_integral, bellman_residual, intervals, node, step_midpoint, LearnError, LearnParams,
+    Solution,
 };
 
 /// Run (39) through the samples. Returns the final weights; `iterations`
@@ -75,23 +76,24 @@ pub fn gradient_law(
             phi[c] = f0[c] - f1[c];
         }
         let mut y = 0.0;
-        for j in k..b {
-            let (sl, sr) = (&samples[j], &samples[j + 1]);
-            let h6 = (sr.t_s - sl.t_s) / 6.0;
-            for axis in 0..3 {
-                let w = &policy[axis];
+        for axis in 0..3 {
+            let applied = applied_integral(samples, k, b, axis, prm.total_force);
+            let w = &policy[axis];
+            let mut acc = [0.0; 5];
+            for j in k..b {
+                let (sl, sr) = (&samples[j], &samples[j + 1]);
+                let h6 = (sr.t_s - sl.t_s) / 6.0;
                 let (fl, ujl, cl) = node(sl.xi[axis], sl.xi[3 + axis], w, prm);
                 let (fr, ujr, cr) = node(sr.xi[axis], sr.xi[3 + axis], w, prm);
-                let (pm, vm, um) = step_midpoint(sl, sr, axis);
+                let (pm, vm, _) = step_midpoint(sl, sr, axis);
                 let (fm, ujm, cm) = node(pm, vm, w, prm);
-                let dl = sl.u_right_n[axis] - ujl;
-                let dm = um - ujm;
-                let dr = sr.u_left_n[axis] - ujr;
                 for c in 0..5 {
-                    phi[9 + 5 * axis + c] +=
-                        2.0 * kappa * r * h6 * (fl[c] * dl + 4.0 * fm[c] * dm + fr[c] * dr);
+                    acc[c] += h6 * (fl[c] * ujl + 4.0 * fm[c] * ujm + fr[c] * ujr);
                 }
                 y += h6 * (cl + 4.0 * cm + cr);
+            }
+            for c in 0..5 {
+                phi[9 + 5 * axis + c] = 2.0 * kappa * r * (applied[c] - acc[c]);
             }
         }
         let e: f64 = w.iter().zip(phi.iter()).map(|(a, b)| a * b).sum::<f64>() - y;
@@ -152,6 +154,8 @@ mod tests {
             min_rows: 1,
             gamma_critic: 50.0,
             gamma_actor: 5.0,
+            total_force: false,
+            intercept: false,
         };
         let a0 = actor_from_gains(1.0, 1.0, 10.0);
         let sol = gradient_law(&s, &a0, &prm).unwrap();

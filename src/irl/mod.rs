@@ -14,6 +14,7 @@ pub mod cost;
 pub mod gradient;
 pub mod policy;
 pub mod regression;
+pub mod smoother;
 
 pub use buffer::{Sample, SampleBuffer};
 pub use policy::{ActorWeights, Weights};

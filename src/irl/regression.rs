@@ -45,6 +45,11 @@ pub struct LearnParams {
     pub gamma_critic: f64,
     /// Gradient law (39): learning rate on actor weights.
     pub gamma_actor: f64,
+    /// Regress on the total force m v~' (integration by parts from the
+    /// measured velocity) instead of the reconstructed control.
+    pub total_force: bool,
+    /// Add an intercept column to each per-axis regression.
+    pub intercept: bool,
 }
 
 /// Why a solve produced no weights.
@@ -154,14 +159,82 @@ pub fn step_midpoint(sl: &Sample, sr: &Sample, axis: usize) -> (f64, f64, f64) {
     (pm, vm, um)
 }
 
-/// One axis's regression (Phi rows x 8, Y) for policy `w_j` (actor weights
-/// of this axis). Columns: [w_pp, w_vv, w_pv, actor 5].
+/// int_a^b phi_2(xi) u dtau on one axis over samples a..b: the part of the
+/// actor columns that does not depend on the policy u^j.
+///
+/// With `total_force` the applied control is the total force m v~' (drag,
+/// wind and actuator lag included), integrated by parts from the measured
+/// p~, v~ only (p~' = v~):
+///   int p m v' = m [p v] - m int v^2,       int v m v' = m/2 [v^2],
+///   int p^2 m v' = m [p^2 v] - 2 m int p v^2,
+///   int p v m v' = m/2 [p v^2] - m/2 int v^3,   int v^2 m v' = m/3 [v^3].
+/// Otherwise it is the reconstructed control stored in the samples.
+pub fn applied_integral(
+    samples: &[Sample],
+    a: usize,
+    b: usize,
+    axis: usize,
+    total_force: bool,
+) -> [f64; 5] {
+    let mut acc = [0.0; 5];
+    if total_force {
+        let (mut iv2, mut ipv2, mut iv3) = (0.0, 0.0, 0.0);
+        for k in a..b {
+            let (sl, sr) = (&samples[k], &samples[k + 1]);
+            let h6 = (sr.t_s - sl.t_s) / 6.0;
+            let (pl, vl) = (sl.xi[axis], sl.xi[3 + axis]);
+            let (pr, vr) = (sr.xi[axis], sr.xi[3 + axis]);
+            let (pm, vm, _) = step_midpoint(sl, sr, axis);
+            iv2 += h6 * (vl * vl + 4.0 * vm * vm + vr * vr);
+            ipv2 += h6 * (pl * vl * vl + 4.0 * pm * vm * vm + pr * vr * vr);
+            iv3 += h6 * (vl * vl * vl + 4.0 * vm * vm * vm + vr * vr * vr);
+        }
+        let m = samples[a].mass_kg;
+        let (pa, va) = (samples[a].xi[axis], samples[a].xi[3 + axis]);
+        let (pb, vb) = (samples[b].xi[axis], samples[b].xi[3 + axis]);
+        acc[0] = m * (pb * vb - pa * va) - m * iv2;
+        acc[1] = 0.5 * m * (vb * vb - va * va);
+        acc[2] = m * (pb * pb * vb - pa * pa * va) - 2.0 * m * ipv2;
+        acc[3] = 0.5 * m * (pb * vb * vb - pa * va * va) - 0.5 * m * iv3;
+        acc[4] = m / 3.0 * (vb * vb * vb - va * va * va);
+    } else {
+        for k in a..b {
+            let (sl, sr) = (&samples[k], &samples[k + 1]);
+            let h6 = (sr.t_s - sl.t_s) / 6.0;
+            let fl = bases::actor_axis(sl.xi[axis], sl.xi[3 + axis]);
+            let fr = bases::actor_axis(sr.xi[axis], sr.xi[3 + axis]);
+            let (pm, vm, um) = step_midpoint(sl, sr, axis);
+            let fm = bases::actor_axis(pm, vm);
+            let (ul, ur) = (sl.u_right_n[axis], sr.u_left_n[axis]);
+            for c in 0..5 {
+                acc[c] += h6 * (fl[c] * ul + 4.0 * fm[c] * um + fr[c] * ur);
+            }
+        }
+    }
+    acc
+}
+
+/// Columns of the regression: 3 critic + 5 actor weights, then (optionally)
+/// an intercept that absorbs constant per-interval offsets (sensor-noise
+/// variance terms).
+pub fn columns(prm: &LearnParams) -> usize {
+    if prm.intercept {
+        9
+    } else {
+        8
+    }
+}
+
+/// One axis's regression (Phi rows x 8 or 9, Y) for policy `w_j` (actor
+/// weights of this axis). Columns: [w_pp, w_vv, w_pv, actor 5, (intercept)].
+/// `applied` holds [`applied_integral`] per interval.
 pub fn axis_regression(
     samples: &[Sample],
     ivals: &[(usize, usize)],
     axis: usize,
     w_j: &[f64; 5],
     prm: &LearnParams,
+    applied: &[[f64; 5]],
 ) -> (DMatrix<f64>, DVector<f64>) {
     let (kappa, r) = (prm.kappa_n, prm.r);
     // Basis, u^j and stage cost at every sample, once per iteration.
@@ -169,7 +242,8 @@ pub fn axis_regression(
         .iter()
         .map(|s| node(s.xi[axis], s.xi[3 + axis], w_j, prm))
         .collect();
-    let mut a = DMatrix::<f64>::zeros(ivals.len(), 8);
+    let ncol = columns(prm);
+    let mut a = DMatrix::<f64>::zeros(ivals.len(), ncol);
     let mut y = DVector::<f64>::zeros(ivals.len());
     let scale = 2.0 * kappa * r;
     for (row, &(i0, i1)) in ivals.iter().enumerate() {
@@ -187,18 +261,18 @@ pub fn axis_regression(
             let h6 = (sr.t_s - sl.t_s) / 6.0;
             let (fl, ujl, cl) = nodes[k];
             let (fr, ujr, cr) = nodes[k + 1];
-            let (pm, vm, um) = step_midpoint(sl, sr, axis);
+            let (pm, vm, _) = step_midpoint(sl, sr, axis);
             let (fm, ujm, cm) = node(pm, vm, w_j, prm);
-            let dl = sl.u_right_n[axis] - ujl;
-            let dm = um - ujm;
-            let dr = sr.u_left_n[axis] - ujr;
             for c in 0..5 {
-                acc[c] += h6 * (fl[c] * dl + 4.0 * fm[c] * dm + fr[c] * dr);
+                acc[c] += h6 * (fl[c] * ujl + 4.0 * fm[c] * ujm + fr[c] * ujr);
             }
             yy += h6 * (cl + 4.0 * cm + cr);
         }
         for c in 0..5 {
-            a[(row, 3 + c)] = scale * acc[c];
+            a[(row, 3 + c)] = scale * (applied[row][c] - acc[c]);
+        }
+        if prm.intercept {
+            a[(row, 8)] = s1.t_s - s0.t_s;
         }
         y[row] = yy;
     }
@@ -300,12 +374,16 @@ pub fn policy_iteration(
         let mut converged = false;
         let mut it = 0;
         let mut last = [0.0; 8];
+        let applied: Vec<[f64; 5]> = ivals
+            .iter()
+            .map(|&(i0, i1)| applied_integral(samples, i0, i1, axis, prm.total_force))
+            .collect();
         while it < prm.max_policy_iterations {
-            let (a, y) = axis_regression(samples, &ivals, axis, &w_j, prm);
+            let (a, y) = axis_regression(samples, &ivals, axis, &w_j, prm, &applied);
             let (x, cond, rel) = solve_least_squares(&a, &y, axis, prm.max_condition)?;
             it += 1;
             let mut w = [0.0; 8];
-            w.copy_from_slice(x.as_slice());
+            w.copy_from_slice(&x.as_slice()[..8]);
             residual_rel[axis] = rel;
             condition[axis] = cond;
             last = w;
@@ -344,7 +422,22 @@ pub fn bellman_residual(samples: &[Sample], weights: &Weights, prm: &LearnParams
         return out;
     }
     for (axis, o) in out.iter_mut().enumerate() {
-        let (a, y) = axis_regression(samples, &ivals, axis, &weights.actor[axis], prm);
+        let applied: Vec<[f64; 5]> = ivals
+            .iter()
+            .map(|&(i0, i1)| applied_integral(samples, i0, i1, axis, prm.total_force))
+            .collect();
+        let no_intercept = LearnParams {
+            intercept: false,
+            ..*prm
+        };
+        let (a, y) = axis_regression(
+            samples,
+            &ivals,
+            axis,
+            &weights.actor[axis],
+            &no_intercept,
+            &applied,
+        );
         let w = DVector::from_row_slice(&weights.axis(axis));
         let e = &a * w - &y;
         let yn = y.norm();
@@ -417,6 +510,8 @@ mod tests {
             min_rows: 20,
             gamma_critic: 50.0,
             gamma_actor: 5.0,
+            total_force: false,
+            intercept: false,
         }
     }
 

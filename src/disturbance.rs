@@ -1,0 +1,118 @@
+//! External-force observer: estimates the force on the vehicle that the
+//! thrust model does not explain (drag, wind, a mass error) so that (12) can
+//! cancel it and the outer loop keeps the paper's error dynamics (10),
+//! m v~' = u_c. Not in the paper; off by default (`config/paper.yaml`), on in
+//! `config/realistic.yaml`.
+//!
+//! Per ENU axis, a second-order observer on the measured velocity:
+//!   v^' = (F_known + d^) / m + 2 w (v - v^),   d^' = m w^2 (v - v^)
+//! (double pole at -w), advanced one sample step at a time with the known
+//! net force F_known = u_f Omega(q) e3 - m g e3 averaged over the step.
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// Observer state.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DisturbanceObserver {
+    bandwidth_radps: f64,
+    max_force_n: f64,
+    v_hat_mps: Vector3<f64>,
+    d_hat_n: Vector3<f64>,
+    initialised: bool,
+}
+
+impl DisturbanceObserver {
+    /// An observer with bandwidth `bandwidth_radps` and |d^| clamped at `max_force_n`.
+    pub fn new(bandwidth_radps: f64, max_force_n: f64) -> Self {
+        Self {
+            bandwidth_radps,
+            max_force_n,
+            v_hat_mps: Vector3::zeros(),
+            d_hat_n: Vector3::zeros(),
+            initialised: false,
+        }
+    }
+
+    /// The current estimate d^, ENU, N.
+    pub fn estimate_n(&self) -> Vector3<f64> {
+        self.d_hat_n
+    }
+
+    /// Advance over a step of `dt_s` during which the known net force
+    /// `f_known_n` (ENU, N, gravity included) acted, then correct with the
+    /// velocity `v_meas_mps` measured at the end of the step.
+    pub fn step(
+        &mut self,
+        v_meas_mps: &Vector3<f64>,
+        f_known_n: &Vector3<f64>,
+        mass_kg: f64,
+        dt_s: f64,
+    ) {
+        if !self.initialised || !(dt_s > 0.0) || dt_s > 0.25 {
+            self.v_hat_mps = *v_meas_mps;
+            self.initialised = true;
+            return;
+        }
+        let w = self.bandwidth_radps;
+        // Keep the discrete loop stable at low sample rates.
+        let wd = w.min(0.5 / dt_s);
+        let pred = self.v_hat_mps + (f_known_n + self.d_hat_n) * (dt_s / mass_kg);
+        let e = v_meas_mps - pred;
+        self.v_hat_mps = pred + e * (2.0 * wd * dt_s);
+        self.d_hat_n += e * (mass_kg * wd * wd * dt_s);
+        let n = self.d_hat_n.norm();
+        if n > self.max_force_n {
+            self.d_hat_n *= self.max_force_n / n;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn converges_to_a_constant_force_and_rejects_noise_free_drift() {
+        // Point mass with an unknown constant force (0.6, -0.3, 0.2) N.
+        let (m, dt) = (1.121, 0.02);
+        let d = Vector3::new(0.6, -0.3, 0.2);
+        let f_known = Vector3::new(0.1, 0.0, -0.05);
+        let mut v = Vector3::zeros();
+        let mut o = DisturbanceObserver::new(5.0, 3.0);
+        o.step(&v, &f_known, m, dt);
+        for _ in 0..300 {
+            v += (f_known + d) * (dt / m);
+            o.step(&v, &f_known, m, dt);
+        }
+        assert!((o.estimate_n() - d).norm() < 1e-6, "{}", o.estimate_n());
+    }
+
+    #[test]
+    fn follows_linear_drag_and_clamps() {
+        let (m, dt, drag) = (1.0, 0.02, 1.1);
+        let mut v = Vector3::new(1.0, 0.0, 0.0);
+        let mut o = DisturbanceObserver::new(8.0, 3.0);
+        o.step(&v, &Vector3::zeros(), m, dt);
+        for _ in 0..100 {
+            let d = -v * drag;
+            v += d * (dt / m);
+            o.step(&v, &Vector3::zeros(), m, dt);
+        }
+        // Estimate close to the current drag force (lags the slow decay a little).
+        assert!(
+            (o.estimate_n() + v * drag).norm() < 0.05 * (v.norm() * drag),
+            "{} vs {}",
+            o.estimate_n(),
+            -v * drag
+        );
+        let mut c = DisturbanceObserver::new(5.0, 0.5);
+        let mut v = Vector3::zeros();
+        c.step(&v, &Vector3::zeros(), 1.0, dt);
+        for _ in 0..300 {
+            v += Vector3::new(2.0, 0.0, 0.0) * dt;
+            c.step(&v, &Vector3::zeros(), 1.0, dt);
+        }
+        assert!((c.estimate_n().norm() - 0.5).abs() < 1e-12);
+    }
+}
