@@ -1,5 +1,6 @@
 # Realistic vehicle in gusty air: 2 m/s mean wind from the south-west
-# (blowing north-east) with 1.5 m/s gusts, a 4 m/s squall from 60 s to 90 s.
+# (blowing north-east) with 1.5 m/s gusts, a 4 m/s squall blowing north from
+# 60 s to 90 s.
 name: gusts
 vehicle:
   mass_kg: 1.121
