@@ -90,21 +90,22 @@ mod tests {
 
     #[test]
     fn follows_linear_drag_and_clamps() {
+        // Cruise at 1 m/s against linear drag 1.1 N/(m/s), the thrust
+        // balancing it: the observer must report the drag force -1.1 N.
         let (m, dt, drag) = (1.0, 0.02, 1.1);
         let mut v = Vector3::new(1.0, 0.0, 0.0);
+        let thrust = Vector3::new(1.1, 0.0, 0.0);
         let mut o = DisturbanceObserver::new(8.0, 3.0);
-        o.step(&v, &Vector3::zeros(), m, dt);
-        for _ in 0..100 {
+        o.step(&v, &thrust, m, dt);
+        for _ in 0..200 {
             let d = -v * drag;
-            v += d * (dt / m);
-            o.step(&v, &Vector3::zeros(), m, dt);
+            v += (thrust + d) * (dt / m);
+            o.step(&v, &thrust, m, dt);
         }
-        // Estimate close to the current drag force (lags the slow decay a little).
         assert!(
-            (o.estimate_n() + v * drag).norm() < 0.05 * (v.norm() * drag),
-            "{} vs {}",
-            o.estimate_n(),
-            -v * drag
+            (o.estimate_n() - Vector3::new(-1.1, 0.0, 0.0)).norm() < 1e-6,
+            "{}",
+            o.estimate_n()
         );
         let mut c = DisturbanceObserver::new(5.0, 0.5);
         let mut v = Vector3::zeros();
