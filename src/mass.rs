@@ -427,6 +427,8 @@ pub struct MassEstimatorStats {
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 struct Sample {
     time_us: u64,
+    /// Start of the interval the measurement covers (a velocity window).
+    start_us: u64,
     h: f64,
     y: f64,
     r: f64,
@@ -769,6 +771,7 @@ impl MassEstimator {
                 MeasurementSource::Imu,
                 g * cos_tilt * motor_now,
                 f_up + c * v_up,
+                dt_s,
             )
         });
         let vel = if imu.is_none() || self.cfg.fuse_velocity {
@@ -792,13 +795,14 @@ impl MassEstimator {
                     } else {
                         let y = (v_up - w.v_up_start_mps) / w.dt_s + g + c * w.v_up_int / w.dt_s;
                         let h = w.h_int / w.dt_s;
+                        let span_s = w.dt_s;
                         *w = VelocityWindow {
                             v_up_start_mps: v_up,
                             dt_s: 0.0,
                             h_int: 0.0,
                             v_up_int: 0.0,
                         };
-                        Some((MeasurementSource::Velocity, h, y))
+                        Some((MeasurementSource::Velocity, h, y, span_s))
                     }
                 }
             }
@@ -812,8 +816,8 @@ impl MassEstimator {
         } else {
             1
         };
-        for (source, h, y) in [imu, vel].into_iter().flatten() {
-            let u = self.measurement_update(time_us, dt_s, source, h, y, n_sources);
+        for (source, h, y, span_s) in [imu, vel].into_iter().flatten() {
+            let u = self.measurement_update(time_us, span_s, source, h, y, n_sources);
             out = Some(match out {
                 // Report the IMU sample, but keep a step seen by either.
                 Some(first) => MassUpdate {
@@ -838,10 +842,45 @@ impl MassEstimator {
         }
     }
 
+    /// Sums (sum h y / r, sum h^2 / r) over the samples after the most
+    /// likely change time: the generalised-likelihood-ratio split of the
+    /// history into "old state" before and one unknown new state after,
+    /// `argmax_tau (sum_{k > tau} h nu / r)^2 / sum_{k > tau} h^2 / r` with
+    /// innovations `nu` against the current estimate. The CUSUM's last-zero
+    /// time (`since_us`) tends to be early for large steps, and each
+    /// pre-step sample left in would bias the new estimate.
+    fn post_change_sums(&self, since_us: u64) -> (f64, f64) {
+        // Candidate change times: every sample time in the history, and the
+        // CUSUM's. A sample is "after" a change at tau only if the interval it
+        // covers starts at or after tau (a velocity window straddling the
+        // step would bias the new estimate). O(n^2) on a few hundred samples,
+        // only when the CUSUM fires.
+        let sums = |tau_us: u64| {
+            let (mut a, mut b, mut shy, mut shh) = (0.0, 0.0, 0.0, 0.0);
+            for smp in self.history.iter().filter(|s| s.start_us >= tau_us) {
+                let nu = smp.y - smp.h * self.x;
+                a += smp.h * nu / smp.r;
+                b += smp.h * smp.h / smp.r;
+                shy += smp.h * smp.y / smp.r;
+                shh += smp.h * smp.h / smp.r;
+            }
+            let j = if b > 0.0 { a * a / b } else { 0.0 };
+            (j, shy, shh)
+        };
+        let (mut best_j, mut shy, mut shh) = sums(since_us);
+        for smp in &self.history {
+            let (j, y, h) = sums(smp.time_us);
+            if j > best_j {
+                (best_j, shy, shh) = (j, y, h);
+            }
+        }
+        (shy, shh)
+    }
+
     fn measurement_update(
         &mut self,
         time_us: u64,
-        dt_s: f64,
+        span_s: f64,
         source: MeasurementSource,
         h: f64,
         y: f64,
@@ -851,10 +890,10 @@ impl MassEstimator {
             MeasurementSource::Imu => self.r_imu,
             MeasurementSource::Velocity => self.r_vel,
         };
-        // The span of time this measurement covers.
-        let span_s = match source {
-            MeasurementSource::Imu => dt_s,
-            MeasurementSource::Velocity => self.cfg.velocity_window_s.max(dt_s),
+        // `span_s`: the span of time this measurement covers.
+        let start_us = match source {
+            MeasurementSource::Imu => time_us,
+            MeasurementSource::Velocity => time_us.saturating_sub((span_s * 1e6).round() as u64),
         };
         // Gusts: a correlated disturbance of variance sd2 and correlation
         // time tau looks, to a filter averaging samples of span dt, like white
@@ -887,6 +926,7 @@ impl MassEstimator {
         }
         self.history.push_back(Sample {
             time_us,
+            start_us,
             h,
             y,
             r: r + r_dist,
@@ -909,12 +949,15 @@ impl MassEstimator {
             None
         };
         if let Some(since_us) = alarm {
-            // Least squares on the samples since the CUSUM last left zero.
-            let (mut shy, mut shh) = (0.0, 0.0);
-            for smp in self.history.iter().filter(|s| s.time_us > since_us) {
-                shy += smp.h * smp.y / smp.r;
-                shh += smp.h * smp.h / smp.r;
-            }
+            let (shy, shh) = self.post_change_sums(since_us);
+            eprintln!(
+                "DBG alarm t {:.3} since {:.3} x {:.4} -> {:.4} n_hist {}",
+                time_us as f64 * 1e-6,
+                since_us as f64 * 1e-6,
+                1.0 / self.x,
+                shh / shy,
+                self.history.len()
+            );
             if shh > 0.0 {
                 let x_ls = (shy / shh).clamp(self.x_min(), self.x_max());
                 let tmax_us = (self.cfg.transient_max_s * 1e6) as u64;
