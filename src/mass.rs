@@ -1152,6 +1152,46 @@ mod tests {
         assert!(((u.mass_kg - m0) / m0).abs() < 0.002, "{u:?}");
     }
 
+    /// A checkpoint (serde) restores the estimator: the restored copy gives
+    /// the same estimates as the original on the same data.
+    #[test]
+    fn checkpoint_round_trip_continues_identically() {
+        let cfg = MassEstimatorConfig::default();
+        let mut est = MassEstimator::new(&cfg, 1.0, 0.5, 9.81).unwrap();
+        let sample = |k: u64| {
+            let thrust = 0.6 + 0.05 * (k as f64 * 0.1).sin();
+            let f = Vector3::new(
+                0.0,
+                0.0,
+                -9.81 * thrust / 0.6 + 0.3 * (k as f64 * 1.7).sin(),
+            );
+            (
+                k * 20_000,
+                thrust,
+                f,
+                Vector3::new(0.0, 0.0, 0.01 * (k as f64 * 0.3).cos()),
+            )
+        };
+        for k in 0..300 {
+            let (t, th, f, v) = sample(k);
+            est.update(t, th, level(), Some(f), v, true);
+        }
+        let json = serde_json::to_string(&est).unwrap();
+        let mut restored: MassEstimator = serde_json::from_str(&json).unwrap();
+        for k in 300..600 {
+            let (t, th, f, v) = sample(k);
+            let a = est.update(t, th, level(), Some(f), v, true);
+            let b = restored.update(t, th, level(), Some(f), v, true);
+            assert!(
+                (a.mass_kg - b.mass_kg).abs() < 1e-9 * a.mass_kg,
+                "{a:?} {b:?}"
+            );
+            assert_eq!(a.status, b.status);
+        }
+        // The data says hover thrust 0.6 for a nominal 0.5: 1.2 kg.
+        assert!((est.last().mass_kg - 1.2).abs() < 0.02, "{:?}", est.last());
+    }
+
     #[test]
     fn nothing_is_estimated_on_the_ground_and_nan_is_dropped() {
         let cfg = MassEstimatorConfig::default();

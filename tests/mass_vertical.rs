@@ -46,6 +46,8 @@ struct Scenario {
     tilt_wobble_deg: f64,
     use_imu: bool,
     estimate_in_loop: bool,
+    /// Landed over [t0, t1): held still, motors idle, `airborne = false`.
+    ground: Option<(f64, f64)>,
 }
 
 impl Default for Scenario {
@@ -68,6 +70,7 @@ impl Default for Scenario {
             tilt_wobble_deg: 5.0,
             use_imu: true,
             estimate_in_loop: true,
+            ground: None,
         }
     }
 }
@@ -119,6 +122,7 @@ fn run(sc: &Scenario, est_cfg: &MassEstimatorConfig, det_cfg: &MassChangeConfig)
             }
         }
         let q = tilt(t);
+        let on_ground = sc.ground.is_some_and(|(a, b)| t >= a && t < b);
         let cos_tilt = q.transform_vector(&Vector3::z()).z;
         let burst =
             if sc.burst_n != 0.0 && (t % sc.burst_period_s) > sc.burst_period_s - sc.burst_len_s {
@@ -153,7 +157,7 @@ fn run(sc: &Scenario, est_cfg: &MassEstimatorConfig, det_cfg: &MassChangeConfig)
                 q,
                 if sc.use_imu { Some(f_meas) } else { None },
                 vel_ned,
-                true,
+                !on_ground,
             );
             if let Some(e) = det.update(&u) {
                 tr.events.push(e);
@@ -169,6 +173,14 @@ fn run(sc: &Scenario, est_cfg: &MassEstimatorConfig, det_cfg: &MassChangeConfig)
             };
             let a_cmd = 4.0 * (10.0 - alt_meas) - 3.2 * v_meas;
             cmd = (ht * (1.0 + a_cmd / G) / cos_tilt).clamp(0.05, 0.95);
+            if on_ground {
+                cmd = 0.0;
+            }
+        }
+        if on_ground {
+            (alt, v_up) = (10.0, 0.0);
+            motor += (cmd - motor) * (1.0 - (-dt / sc.motor_tau_true_s).exp());
+            continue;
         }
 
         // Physics step (semi-implicit Euler at 1 kHz is ample for this 1-D plant).
@@ -413,5 +425,46 @@ fn no_false_alarms_over_long_noisy_gusty_flights() {
         // Gust forces are forces: the estimate follows strong ones for a while
         // (which is what the gravity feed-forward wants); on average it must not.
         assert!(rms < 0.025, "{label}: rms error {:.2} %", rms * 100.0);
+    }
+}
+
+/// A payload loaded on the ground: nothing is estimated while landed, the
+/// covariance re-opens on take-off, the new mass is found within 5 s of it
+/// and reported once.
+#[test]
+fn payload_loaded_on_the_ground_is_found_after_takeoff() {
+    let cfg = MassEstimatorConfig::default();
+    for seed in 1..=3 {
+        let sc = Scenario {
+            seed,
+            duration_s: 60.0,
+            mass_steps: vec![(0.0, M_NOM), (22.0, 1.3 * M_NOM)],
+            ground: Some((20.0, 25.0)),
+            ..Default::default()
+        };
+        let tr = run(&sc, &cfg, &MassChangeConfig::default());
+        let rel = |j: usize| (tr.mass_est[j] - tr.mass_true[j]).abs() / tr.mass_true[j];
+        // While landed the estimate is held at the pre-landing value.
+        let landed: Vec<usize> = (0..tr.t_s.len())
+            .filter(|&j| tr.t_s[j] >= 20.0 && tr.t_s[j] < 25.0)
+            .collect();
+        let held = tr.mass_est[landed[0]];
+        assert!(landed.iter().all(|&j| tr.mass_est[j] == held));
+        let last_bad = (0..tr.t_s.len())
+            .filter(|&j| tr.t_s[j] >= 25.0 && rel(j) > 0.02)
+            .map(|j| tr.t_s[j])
+            .fold(25.0, f64::max);
+        eprintln!(
+            "ground loading seed {seed}: within 2 % {:.2} s after take-off, events {:?}",
+            last_bad - 25.0,
+            tr.events
+                .iter()
+                .map(|e| (e.time_us as f64 * 1e-6, e.rel_change))
+                .collect::<Vec<_>>()
+        );
+        assert!(last_bad - 25.0 < 5.0);
+        assert_eq!(tr.events.len(), 1, "{:?}", tr.events);
+        let t_ev = tr.events[0].time_us as f64 * 1e-6;
+        assert!(t_ev > 25.0 && t_ev < 30.0 && (tr.events[0].rel_change - 0.3).abs() < 0.05);
     }
 }
