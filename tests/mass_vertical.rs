@@ -298,7 +298,7 @@ fn check_distribution(label: &str, res: &[(f64, f64)], min_fraction: f64, settle
 fn imu_path_tracks_30pct_steps_up_and_down_within_5s() {
     let cfg = MassEstimatorConfig::default();
     let mut all = vec![];
-    for &rate_hz in &[50.0, 100.0] {
+    for &rate_hz in &[30.0, 50.0, 100.0] {
         for &imu_noise_mps2 in &[0.5, 1.7] {
             for seed in 1..=4 {
                 for up in [true, false] {
@@ -315,7 +315,7 @@ fn imu_path_tracks_30pct_steps_up_and_down_within_5s() {
         }
     }
     check_distribution(
-        "IMU + velocity, 50/100 Hz, IMU noise 0.5/1.7, gusts 0.1 N",
+        "IMU + velocity, 30/50/100 Hz, IMU noise 0.5/1.7, gusts 0.1 N",
         &all,
         0.9,
         0.03,
