@@ -387,7 +387,7 @@ impl Vehicle {
             3 | 4 => (Mode::AutoLand, "Land"),
             5 => (Mode::AutoLoiter, "Hold"),
             6 | 7 => {
-                self.say(2, "Failsafe: offboard signal lost, disarming");
+                self.say(2, "Failsafe: offboard lost, disarming");
                 self.disarm(sim, "Disarmed by failsafe");
                 self.failsafe = true;
                 self.mode = Mode::Position;
@@ -395,10 +395,7 @@ impl Vehicle {
             }
             _ => (Mode::Position, "Position"),
         };
-        self.say(
-            2,
-            format!("Failsafe: offboard signal lost, switching to {name}"),
-        );
+        self.say(2, format!("Failsafe: offboard lost, {name} mode"));
         self.hold_here(sim);
         if mode == Mode::AutoLand {
             self.hold.descend_mps = Some(self.params.mpc_land_speed_mps);

@@ -1,0 +1,369 @@
+//! PX4 behaviour, sans-IO and on exact simulation time: the offboard entry
+//! rule, the loss failsafe per COM_OBL_RC_ACT, auto-disarm, parameters.
+
+#![allow(deprecated)]
+
+use irl_sitl::endpoint::Endpoint;
+use irl_sitl::params;
+use irl_sitl::vehicle::Mode;
+use irl_sitl::Scenario;
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+
+const H: MavHeader = MavHeader {
+    system_id: 1,
+    component_id: 191,
+    sequence: 0,
+};
+
+fn endpoint(yaml: &str) -> Endpoint {
+    Endpoint::new(&Scenario::from_yaml_str(yaml).unwrap(), 0, 1)
+}
+
+fn airborne() -> Endpoint {
+    endpoint("initial: {airborne: true, position_ned_m: [0, 0, -5]}\n")
+}
+
+fn run_ms(e: &mut Endpoint, ms: u64) {
+    for _ in 0..ms {
+        e.advance();
+        e.publish_due();
+    }
+}
+
+fn setpoint(e: &mut Endpoint, thrust: f32) {
+    let t = (e.sim().time_us() / 1000) as u32;
+    e.handle(
+        0,
+        &H,
+        &MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            time_boot_ms: t,
+            q: [1.0, 0.0, 0.0, 0.0],
+            thrust,
+            type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+            ..Default::default()
+        }),
+    );
+}
+
+/// Stream setpoints every `period_ms` for `ms`.
+fn stream(e: &mut Endpoint, ms: u64, period_ms: u64, thrust: f32) {
+    for k in 0..ms {
+        if k % period_ms == 0 {
+            setpoint(e, thrust);
+        }
+        e.advance();
+        e.publish_due();
+    }
+}
+
+/// Send a command, return the ACK result.
+fn command(e: &mut Endpoint, command: MavCmd, p: [f32; 7]) -> MavResult {
+    let _ = e.take_out().count();
+    e.handle(
+        0,
+        &H,
+        &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param7: p[6],
+            command,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    e.take_out()
+        .find_map(|(_, m)| match m {
+            MavMessage::COMMAND_ACK(a) if a.command == command => Some(a.result),
+            _ => None,
+        })
+        .expect("ack")
+}
+
+fn offboard(e: &mut Endpoint) -> MavResult {
+    command(
+        e,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+}
+
+fn texts(e: &mut Endpoint) -> Vec<String> {
+    e.take_out()
+        .filter_map(|(_, m)| match m {
+            MavMessage::STATUSTEXT(s) => Some(s.text.to_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn offboard_needs_one_second_of_a_stream_above_2_hz() {
+    let mut e = airborne();
+    let hover = e.sim().hover_thrust_norm() as f32;
+    assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    stream(&mut e, 900, 100, hover);
+    assert_eq!(
+        offboard(&mut e),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "0.9 s is too short"
+    );
+    stream(&mut e, 200, 100, hover);
+    setpoint(&mut e, hover);
+    assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(e.mode(), Mode::Offboard);
+
+    // a 2 Hz stream with 600 ms gaps never qualifies
+    let mut e = airborne();
+    stream(&mut e, 3000, 600, hover);
+    setpoint(&mut e, hover);
+    assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    // a 4 Hz one does
+    stream(&mut e, 1200, 250, hover);
+    setpoint(&mut e, hover);
+    assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_ACCEPTED);
+}
+
+fn into_offboard(e: &mut Endpoint) {
+    let hover = e.sim().hover_thrust_norm() as f32;
+    stream(e, 1100, 20, hover);
+    setpoint(e, hover);
+    assert_eq!(offboard(e), MavResult::MAV_RESULT_ACCEPTED);
+}
+
+#[test]
+fn offboard_loss_after_com_of_loss_t_holds_position_by_default() {
+    let mut e = airborne();
+    into_offboard(&mut e);
+    let t_last = e.sim().time_us();
+    let _ = texts(&mut e);
+    run_ms(&mut e, 999);
+    assert_eq!(e.mode(), Mode::Offboard, "before COM_OF_LOSS_T");
+    run_ms(&mut e, 3);
+    assert_eq!(e.mode(), Mode::Position);
+    assert!(e.vehicle().failsafe());
+    let t = texts(&mut e);
+    assert!(
+        t.iter()
+            .any(|s| s.contains("offboard lost") && s.contains("Position")),
+        "{t:?}"
+    );
+    assert!(e.sim().time_us() - t_last <= 1_002_000);
+    // the hold keeps it up
+    run_ms(&mut e, 3000);
+    assert!((e.sim().truth().pos_ned_m[2] + 5.0).abs() < 0.3);
+    // commanding a mode clears the failsafe
+    assert_eq!(
+        command(
+            &mut e,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(e.mode(), Mode::AutoLoiter);
+    assert!(!e.vehicle().failsafe());
+}
+
+#[test]
+fn com_obl_rc_act_land_lands_and_auto_disarms() {
+    let mut e = endpoint("initial: {airborne: true, position_ned_m: [0, 0, -1]}\npx4: {com_obl_rc_act: 4, com_of_loss_t_s: 0.5}\n");
+    into_offboard(&mut e);
+    run_ms(&mut e, 600);
+    assert_eq!(e.mode(), Mode::AutoLand);
+    // 1 m at 0.7 m/s, then COM_DISARM_LAND 2 s
+    let mut landed_at = None;
+    for ms in 0..8000u64 {
+        run_ms(&mut e, 1);
+        if e.sim().landed() && landed_at.is_none() {
+            landed_at = Some(ms);
+        }
+        if !e.sim().armed() {
+            let l = landed_at.expect("disarmed before landing");
+            assert!(
+                (1900..=2100).contains(&(ms - l)),
+                "disarmed {} ms after touchdown",
+                ms - l
+            );
+            return;
+        }
+    }
+    panic!("never disarmed");
+}
+
+#[test]
+fn com_obl_rc_act_hold_loiters() {
+    let mut e = endpoint(
+        "initial: {airborne: true, position_ned_m: [0, 0, -3]}\npx4: {com_obl_rc_act: 5}\n",
+    );
+    into_offboard(&mut e);
+    run_ms(&mut e, 1100);
+    assert_eq!(e.mode(), Mode::AutoLoiter);
+}
+
+#[test]
+fn armed_on_the_ground_without_takeoff_disarms_after_com_disarm_prflt() {
+    let mut e = endpoint("px4: {com_disarm_prflt_s: 3}\n");
+    assert_eq!(
+        command(
+            &mut e,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    run_ms(&mut e, 2990);
+    assert!(e.sim().armed());
+    run_ms(&mut e, 20);
+    assert!(!e.sim().armed());
+}
+
+#[test]
+fn heartbeat_encodes_px4_custom_modes() {
+    let mut e = airborne();
+    let hb = |e: &mut Endpoint| match e.build(0).unwrap() {
+        MavMessage::HEARTBEAT(h) => h,
+        _ => unreachable!(),
+    };
+    let h = hb(&mut e);
+    assert_eq!(h.custom_mode, 196_608, "POSCTL = 3 << 16");
+    assert!(h
+        .base_mode
+        .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    assert_eq!(h.system_status, MavState::MAV_STATE_ACTIVE);
+    command(
+        &mut e,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(hb(&mut e).custom_mode, 4 << 16 | 3 << 24, "AUTO.LOITER");
+    into_offboard(&mut e);
+    assert_eq!(hb(&mut e).custom_mode, 393_216, "OFFBOARD");
+    // SET_MODE (#11) works too
+    e.handle(
+        0,
+        &H,
+        &MavMessage::SET_MODE(SET_MODE_DATA {
+            custom_mode: 4 << 16 | 6 << 24,
+            target_system: 1,
+            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        }),
+    );
+    assert_eq!(e.mode(), Mode::AutoLand);
+    assert_eq!(hb(&mut e).custom_mode, 4 << 16 | 6 << 24);
+}
+
+#[test]
+fn parameters_read_set_and_encode_integers_bytewise() {
+    let mut e = airborne();
+    let get = |e: &mut Endpoint, name: &str| {
+        let _ = e.take_out().count();
+        e.handle(
+            0,
+            &H,
+            &MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: name.into(),
+            }),
+        );
+        e.take_out()
+            .find_map(|(_, m)| match m {
+                MavMessage::PARAM_VALUE(p) => Some(p),
+                _ => None,
+            })
+            .expect("PARAM_VALUE")
+    };
+    let set = |e: &mut Endpoint, name: &str, value: f32, t: MavParamType| {
+        e.handle(
+            0,
+            &H,
+            &MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: value,
+                target_system: 1,
+                target_component: 1,
+                param_id: name.into(),
+                param_type: t,
+            }),
+        );
+    };
+    let p = get(&mut e, "MPC_THR_HOVER");
+    assert!((p.param_value as f64 - 1.121 * 9.8 / 22.0).abs() < 1e-6);
+    assert_eq!(p.param_type, MavParamType::MAV_PARAM_TYPE_REAL32);
+    assert_eq!(p.param_count as usize, params::NAMES.len());
+    let p = get(&mut e, "MAV_SYS_ID");
+    assert_eq!(p.param_type, MavParamType::MAV_PARAM_TYPE_INT32);
+    assert_eq!(p.param_value.to_bits(), 1, "bytewise integer");
+    // COM_OBL_RC_ACT set bytewise (QGC) and as a cast float (pymavlink default)
+    set(
+        &mut e,
+        "COM_OBL_RC_ACT",
+        f32::from_bits(4),
+        MavParamType::MAV_PARAM_TYPE_INT32,
+    );
+    assert_eq!(e.vehicle().params.com_obl_rc_act, 4);
+    set(
+        &mut e,
+        "COM_OBL_RC_ACT",
+        5.0,
+        MavParamType::MAV_PARAM_TYPE_INT32,
+    );
+    assert_eq!(e.vehicle().params.com_obl_rc_act, 5);
+    set(
+        &mut e,
+        "COM_OF_LOSS_T",
+        2.5,
+        MavParamType::MAV_PARAM_TYPE_REAL32,
+    );
+    assert_eq!(e.vehicle().params.com_of_loss_t_s, 2.5);
+    // SIM_MASS is the true mass, and setting it changes the plant
+    assert!((get(&mut e, "SIM_MASS").param_value - 1.121).abs() < 1e-6);
+    set(&mut e, "SIM_MASS", 1.4, MavParamType::MAV_PARAM_TYPE_REAL32);
+    assert!((e.sim().mass_kg() - 1.4).abs() < 1e-6);
+    // out of range and read-only are refused, with a STATUSTEXT
+    let _ = e.take_out().count();
+    set(
+        &mut e,
+        "SIM_MASS",
+        50.0,
+        MavParamType::MAV_PARAM_TYPE_REAL32,
+    );
+    set(
+        &mut e,
+        "SIM_THRUST_MAX",
+        50.0,
+        MavParamType::MAV_PARAM_TYPE_REAL32,
+    );
+    assert_eq!(texts(&mut e).len(), 2);
+    assert!((e.sim().mass_kg() - 1.4).abs() < 1e-6);
+    assert_eq!(e.sim().max_thrust_n(), 22.0);
+}
+
+#[test]
+fn attitude_ignored_and_throttle_ignored_masks() {
+    let mut e = airborne();
+    into_offboard(&mut e);
+    let before = e.sim().attitude_target();
+    e.handle(
+        0,
+        &H,
+        &MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+            q: [f32::NAN; 4], // ignored by the mask
+            body_yaw_rate: 0.5,
+            thrust: 0.9,
+            type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+                | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE,
+            ..Default::default()
+        }),
+    );
+    let t = e.sim().attitude_target();
+    assert_eq!(e.stats().rejected_setpoints, 0);
+    assert_eq!(t.thrust_norm, before.thrust_norm, "throttle ignored");
+    assert_eq!(t.body_rates_frd_radps, Some([0.0, 0.0, 0.5]));
+    assert!(t.q_ned_frd.iter().all(|x| x.is_finite()));
+}
