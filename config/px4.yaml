@@ -19,6 +19,10 @@ link:
   min_rate_fraction: 0.8
   telemetry_rate_hz: 4
   heartbeat_timeout_s: 3
+  # Predict the state one state period ahead (the bundled lockstep SITL's
+  # actuation delay). On a real link the delay is a few ms and unknown:
+  # off. See docs/daemon.md, "Actuation delay".
+  predict_state: false
 mission:
   arm_and_takeoff: false           # the pilot arms and takes off; the daemon takes over when airborne
   takeoff_altitude_m: 2.0
