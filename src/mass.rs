@@ -33,15 +33,26 @@
 //! model (exact zero-order-hold discretisation), so commanded thrust and
 //! measured acceleration are aligned in time.
 //!
-//! Beyond the anchor: adaptive measurement noise per source (innovation
-//! variance, clipped so that a step cannot inflate it), a sigma gate on
-//! outliers, and a two-sided CUSUM (log-likelihood ratio for a relative
-//! hover-thrust step of `step_min_rel`) on the innovations. When it fires,
-//! the change time is taken where the CUSUM last left zero and the state is
-//! re-estimated by least squares on the samples since then (kept in a short
-//! buffer), so re-convergence uses all post-step data instead of waiting for
-//! an inflated covariance to shrink. Nothing is estimated on the ground; on
-//! take-off the covariance is re-opened (payload changes happen on the ground).
+//! Beyond the anchor:
+//!
+//! * gusts are modelled: a correlated vertical disturbance (std
+//!   `disturbance_accel_std_mps2`, correlation `disturbance_time_s`) enters
+//!   each sample's variance as its white equivalent `sigma^2 2 tau / dt`, so
+//!   neither the gain nor the step detector grows arbitrarily eager at high
+//!   rates with a quiet IMU (an accelerometer cannot tell a gust from mass);
+//! * adaptive white measurement noise per source (innovation variance, each
+//!   sample clipped at the gate so that a step cannot inflate it);
+//! * a sigma gate on outliers;
+//! * a two-sided CUSUM (log-likelihood ratio for a relative hover-thrust
+//!   step of `step_min_rel`) on the innovations; when it fires, a
+//!   generalised-likelihood-ratio split of a short history finds the change
+//!   time and the state is re-estimated by least squares on the samples after
+//!   it, so re-convergence uses all post-step data and no pre-step sample;
+//! * a step undone within `transient_max_s` was a gust: the estimate before
+//!   it is restored.
+//!
+//! Nothing is estimated on the ground; on take-off the covariance is
+//! re-opened (payloads are usually changed on the ground).
 //!
 //! Pure and clock-free: time is the `time_us` argument.
 
