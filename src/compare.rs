@@ -397,20 +397,19 @@ pub fn gradient_comparison(
     for _ in 0..n {
         step_closed_loop(&mut sim, &mut ctl, steps, opts.truth_measurements, false);
     }
-    let req = ctl.take_solve_request();
-    let samples = ctl.buffer().samples().to_vec();
-    let prm = match req {
-        Some(r) => r.params,
-        None => {
-            let mut cc = c.clone();
-            cc.learner.solve_every_s = 1.0;
-            // Parameters only; build through a throwaway request path.
-            let _ = cc;
-            return Err(CompareError::Options(
-                "gradient window produced no solve request".into(),
-            ));
-        }
-    };
+    let prm = ctl.learn_params();
+    let mut samples = ctl.buffer().samples().to_vec();
+    let sm = &c.learner.smoother;
+    if sm.enabled {
+        crate::irl::smoother::smooth(
+            &mut samples,
+            &crate::irl::smoother::SmootherParams {
+                position_noise_m: sm.position_noise_m,
+                velocity_noise_mps: sm.velocity_noise_mps,
+                residual_accel_psd: sm.residual_accel_psd,
+            },
+        );
+    }
     let initial = ctl.supervisor().behaviour().as_actor(cfg.cost.kappa_n);
     let ideal = lqr::ideal_weights(
         cfg.vehicle.mass_kg,

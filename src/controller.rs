@@ -400,7 +400,8 @@ impl Controller {
         self.sup.drain_events()
     }
 
-    fn learn_params(&self) -> LearnParams {
+    /// The regression parameters this controller's solves use.
+    pub fn learn_params(&self) -> LearnParams {
         let l = &self.cfg.learner;
         LearnParams {
             kappa_n: self.cfg.cost.kappa_n,

@@ -1,0 +1,29 @@
+//! The paper's gradient law (39) measured against batch least squares on the
+//! same 100 s behaviour + probing flight (the paper's learning window).
+
+use irl_pilot::compare::{gradient_comparison, CompareOptions};
+use irl_pilot::config::Config;
+
+#[test]
+fn least_squares_and_gradient_law_on_the_same_flight() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let cfg = Config::from_file(format!("{root}/config/paper.yaml"))
+        .unwrap()
+        .controller;
+    let sc = irl_sitl::Scenario::from_file(format!("{root}/sitl/scenarios/paper.yaml")).unwrap();
+    let g = gradient_comparison(&cfg, &sc, &CompareOptions::default(), 100.0).unwrap();
+    println!(
+        "least squares actor error {:.4}% in {:.2} ms; gradient law actor error {:.2}%, progress {:.3}% in {:.2} ms",
+        100.0 * g.least_squares_actor_max_rel_error,
+        g.least_squares_ms,
+        100.0 * g.gradient_actor_max_rel_error,
+        100.0 * g.gradient_progress,
+        g.gradient_ms
+    );
+    assert!(g.least_squares_actor_max_rel_error < 0.01);
+    assert!(g.gradient.iter().all(|w| w.is_finite()));
+    // paper-notes finding 2: (39) with Gamma = diag(50 I9, 5 I15) barely moves
+    // in 100 s; least squares is at the optimum.
+    assert!(g.gradient_actor_max_rel_error > g.least_squares_actor_max_rel_error);
+    assert!(g.gradient_progress.abs() < 0.5, "{}", g.gradient_progress);
+}

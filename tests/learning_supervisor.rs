@@ -1,0 +1,237 @@
+//! Closed-loop behaviour of the supervisor and the Controller API against
+//! the bundled SITL: re-learning after a mass change, fallback, bumpless
+//! switch, airborne-only data, stale solves, checkpoints, bad states.
+
+use irl_pilot::compare::{
+    learn, measurement_to_state, plant_steps_per_update, setpoint_to_target, step_closed_loop,
+    CompareOptions,
+};
+use irl_pilot::config::{Config, ControllerConfig};
+use irl_pilot::controller::{Controller, ControllerEvent, Phase};
+use irl_pilot::supervisor::BehaviourPolicy;
+use nalgebra::Vector3;
+
+fn paper() -> (ControllerConfig, irl_sitl::Scenario) {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let cfg = Config::from_file(format!("{root}/config/paper.yaml")).unwrap();
+    let sc = irl_sitl::Scenario::from_file(format!("{root}/sitl/scenarios/paper.yaml")).unwrap();
+    (cfg.controller, sc)
+}
+
+#[test]
+fn behaviour_policy_flies_back_from_an_offset() {
+    // A sign error in any frame conversion makes this diverge.
+    let (mut cfg, sc) = paper();
+    cfg.probing.enabled = false;
+    let mut sim = irl_sitl::Sim::new(&sc, 1);
+    let mut ctl = Controller::new(&cfg).unwrap();
+    ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
+    let steps = plant_steps_per_update(&sim, 50.0);
+    step_closed_loop(&mut sim, &mut ctl, steps, true, false);
+    sim.displace([0.5, -0.4, -0.3]);
+    for _ in 0..(15 * 50) {
+        step_closed_loop(&mut sim, &mut ctl, steps, true, false);
+    }
+    let tel = ctl.telemetry();
+    assert!(
+        tel.position_error_m < 0.03,
+        "error {} m",
+        tel.position_error_m
+    );
+}
+
+#[test]
+fn relearning_after_a_mass_change_finds_the_new_optimum() {
+    let (cfg, sc) = paper();
+    let opts = CompareOptions::default();
+    let mut run = learn(&cfg, &sc, &opts).unwrap();
+    assert_eq!(run.ctl.phase(), Phase::Learned);
+    let first = run.ctl.supervisor().learned().copied().unwrap();
+    // Payload: 1.121 -> 1.457 kg; the mass estimator's output feeds (12).
+    run.sim.set_mass_kg(1.457);
+    run.ctl.set_mass_estimate_kg(1.457);
+    let now = run.sim.time_us();
+    run.ctl.request_relearn("payload", now);
+    let ev = run.ctl.drain_events();
+    assert!(ev
+        .iter()
+        .any(|e| matches!(e, ControllerEvent::Relearn { reason, .. } if reason == "payload")));
+    assert_eq!(run.ctl.phase(), Phase::Learning);
+    assert!(run.ctl.buffer().is_empty());
+    // The previous learned policy is now the behaviour policy.
+    match run.ctl.supervisor().behaviour() {
+        BehaviourPolicy::Actor { weights } => assert_eq!(*weights, first.actor),
+        other => panic!("behaviour is {other:?}"),
+    }
+    let steps = plant_steps_per_update(&run.sim, 50.0);
+    let t0 = run.sim.time_us();
+    while run.ctl.phase() != Phase::Learned {
+        step_closed_loop(&mut run.sim, &mut run.ctl, steps, false, true);
+        assert!(
+            run.sim.time_us() - t0 < 30_000_000,
+            "no re-learned switch within 30 s"
+        );
+    }
+    let w = run.ctl.supervisor().learned().copied().unwrap();
+    let k2 = (2.0f64 * 1.457 + 1.0).sqrt() / 10.0;
+    for i in 0..3 {
+        assert!((w.actor[i][0] / 0.1 - 1.0).abs() < 0.02, "{:?}", w.actor[i]);
+        assert!(
+            (w.actor[i][1] / k2 - 1.0).abs() < 0.02,
+            "{} vs {k2}",
+            w.actor[i][1]
+        );
+    }
+}
+
+#[test]
+fn tracking_error_bound_falls_back_to_the_behaviour_policy() {
+    let (cfg, sc) = paper();
+    let mut run = learn(&cfg, &sc, &CompareOptions::default()).unwrap();
+    assert_eq!(run.ctl.phase(), Phase::Learned);
+    run.ctl.drain_events();
+    run.sim.displace([2.5, 0.0, 0.0]);
+    let steps = plant_steps_per_update(&run.sim, 50.0);
+    step_closed_loop(&mut run.sim, &mut run.ctl, steps, true, true);
+    assert_eq!(run.ctl.phase(), Phase::Fallback);
+    let ev = run.ctl.drain_events();
+    assert!(ev
+        .iter()
+        .any(|e| matches!(e, ControllerEvent::Fallback { error_m, .. } if *error_m > 2.0)));
+    // It keeps flying (behaviour policy) back toward the reference.
+    for _ in 0..(15 * 50) {
+        step_closed_loop(&mut run.sim, &mut run.ctl, steps, true, true);
+    }
+    assert!(run.ctl.telemetry().position_error_m < 0.1);
+}
+
+#[test]
+fn switch_is_bumpless() {
+    let (cfg, sc) = paper();
+    let mut sim = irl_sitl::Sim::new(&sc, 1);
+    let mut ctl = Controller::new(&cfg).unwrap();
+    ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
+    let steps = plant_steps_per_update(&sim, 50.0);
+    let mut prev: Option<irl_pilot::state::AttitudeSetpoint> = None;
+    let (mut max_learning, mut max_switch) = (0.0f64, 0.0f64);
+    for _ in 0..(20 * 50) {
+        let m = sim.measure();
+        let s = measurement_to_state(&m);
+        let phase_before = ctl.phase();
+        let sp = ctl.update(&s);
+        sim.set_attitude_target(setpoint_to_target(&sp));
+        if let Some(req) = ctl.take_solve_request() {
+            ctl.apply_solve(req.solve());
+        }
+        if let Some(p) = prev {
+            let jump = (sp.thrust_norm - p.thrust_norm).abs() / sp.thrust_norm
+                + sp.q_ned_frd.angle_to(&p.q_ned_frd);
+            match phase_before {
+                Phase::Learning => max_learning = max_learning.max(jump),
+                Phase::Switching => max_switch = max_switch.max(jump),
+                _ => {}
+            }
+        }
+        prev = Some(sp);
+        for _ in 0..steps {
+            sim.step();
+        }
+    }
+    assert!(max_switch > 0.0, "no switch happened");
+    assert!(
+        max_switch <= 1.2 * max_learning,
+        "switch step {max_switch} vs learning step {max_learning}"
+    );
+}
+
+fn hover_state(t_us: u64, airborne: bool) -> irl_pilot::state::VehicleState {
+    irl_pilot::state::VehicleState {
+        time_us: t_us,
+        pos_ned_m: Vector3::new(0.0, 1.0, -0.5),
+        vel_ned_mps: Vector3::zeros(),
+        q_ned_frd: nalgebra::UnitQuaternion::identity(),
+        omega_frd_radps: Vector3::zeros(),
+        specific_force_frd_mps2: None,
+        airborne,
+    }
+}
+
+#[test]
+fn no_learning_data_on_the_ground() {
+    let (cfg, _) = paper();
+    let mut ctl = Controller::new(&cfg).unwrap();
+    for k in 0..(10 * 50) {
+        ctl.update(&hover_state(1_000_000 + k * 20_000, false));
+        assert!(ctl.take_solve_request().is_none());
+    }
+    assert!(ctl.buffer().is_empty());
+    ctl.update(&hover_state(20_000_000, true));
+    assert_eq!(ctl.buffer().len(), 1);
+}
+
+#[test]
+fn nan_state_is_refused_and_the_last_setpoint_held() {
+    let (cfg, _) = paper();
+    let mut ctl = Controller::new(&cfg).unwrap();
+    let good = ctl.update(&hover_state(1_000_000, true));
+    let mut bad = hover_state(1_020_000, true);
+    bad.pos_ned_m.x = f64::NAN;
+    let held = ctl.update(&bad);
+    assert_eq!(held.q_ned_frd, good.q_ned_frd);
+    assert_eq!(held.thrust_norm, good.thrust_norm);
+    assert_eq!(held.time_boot_ms, 1020);
+    assert!(ctl
+        .drain_events()
+        .iter()
+        .any(|e| matches!(e, ControllerEvent::InvalidState { .. })));
+    assert_eq!(ctl.buffer().len(), 1);
+}
+
+#[test]
+fn stale_solve_after_relearn_is_ignored() {
+    let (cfg, sc) = paper();
+    let mut sim = irl_sitl::Sim::new(&sc, 1);
+    let mut ctl = Controller::new(&cfg).unwrap();
+    ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
+    let steps = plant_steps_per_update(&sim, 50.0);
+    let req = loop {
+        step_closed_loop(&mut sim, &mut ctl, steps, true, false);
+        if let Some(r) = ctl.take_solve_request() {
+            break r;
+        }
+    };
+    ctl.request_relearn("test", sim.time_us());
+    let res = std::thread::spawn(move || req.solve()).join().unwrap();
+    assert!(res.outcome.is_ok());
+    ctl.apply_solve(res);
+    assert_eq!(ctl.supervisor().solves(), 0);
+    assert!(ctl.supervisor().last_solution().is_none());
+}
+
+#[test]
+fn checkpoint_resume_keeps_the_learned_policy() {
+    let (cfg, sc) = paper();
+    let run = learn(&cfg, &sc, &CompareOptions::default()).unwrap();
+    let cp = run.ctl.checkpoint();
+    let text = serde_json::to_string(&cp).unwrap();
+    let back: irl_pilot::controller::Checkpoint = serde_json::from_str(&text).unwrap();
+    let resumed = Controller::resume(&cfg, &back).unwrap();
+    assert_eq!(resumed.phase(), Phase::Learned);
+    // serde_json without `float_roundtrip` may differ in the last ulp.
+    let (a, b) = (resumed.telemetry().weights, run.ctl.telemetry().weights);
+    for k in 0..24 {
+        assert!(
+            (a[k] - b[k]).abs() <= 1e-15 * b[k].abs().max(1e-3),
+            "weight {k}: {} vs {}",
+            a[k],
+            b[k]
+        );
+    }
+    assert!((resumed.hover_thrust_norm() - run.ctl.hover_thrust_norm()).abs() < 1e-12);
+    let mut broken = back.clone();
+    broken.mass_estimate_kg = f64::NAN;
+    assert!(Controller::resume(&cfg, &broken).is_err());
+    broken = back;
+    broken.version = 99;
+    assert!(Controller::resume(&cfg, &broken).is_err());
+}
