@@ -599,3 +599,50 @@ async fn lockstep_waits_for_the_answer_then_times_out() {
     assert!(h.sim_time_us() > t + 100_000);
     h.shutdown().await;
 }
+
+#[tokio::test]
+async fn several_links_have_their_own_streams() {
+    let h = server::spawn(
+        scenario("paper"),
+        ServerOptions {
+            links: vec!["udpin:127.0.0.1:0".into(), "udpin:127.0.0.1:0".into()],
+            clock: ClockMode::Speed(5.0),
+            seed: 0,
+            ..Default::default()
+        },
+    )
+    .await
+    .unwrap();
+    let addrs = h.local_addrs();
+    assert_eq!(addrs.len(), 2);
+    assert_ne!(addrs[0], addrs[1]);
+    let mut a = Client::new(addrs[0]).await;
+    let mut b = Client::new(addrs[1]).await;
+    a.heartbeat().await;
+    b.heartbeat().await;
+    assert_eq!(
+        a.command(
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            [32.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        )
+        .await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let (na, nb) = (count_local_pos(&mut a).await, count_local_pos(&mut b).await);
+    assert_eq!(na, 0, "link 0 turned LOCAL_POSITION_NED off");
+    // 30 Hz sim at 5x for 0.4 s wall ~ 60
+    assert!(nb > 40, "link 1 keeps the default rate: {nb}");
+    h.shutdown().await;
+}
+
+async fn count_local_pos(c: &mut Client) -> usize {
+    let mut n = 0;
+    c.until(Duration::from_millis(400), |_, m| {
+        if matches!(m, MavMessage::LOCAL_POSITION_NED(_)) {
+            n += 1;
+        }
+        None::<()>
+    })
+    .await;
+    n
+}
