@@ -1534,8 +1534,10 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     let (solve_tx, solve_rx) = mpsc::unbounded_channel();
     let (status_tx, status_rx) = watch::channel(ControlStatus::default());
 
-    let mut st = ControlStatus::default();
-    st.learn = core_api::status(&ctl);
+    let st = ControlStatus {
+        learn: core_api::status(&ctl),
+        ..Default::default()
+    };
     let hover = cfg.controller.vehicle.hover_thrust_norm;
     let control = ControlTask {
         cfg: cfg.clone(),

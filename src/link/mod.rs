@@ -224,7 +224,9 @@ pub enum LinkError {
     },
 }
 
-/// What a receive produced.
+/// What a receive produced. Not boxed: one message at a time moves
+/// through the control path and a heap allocation per frame would cost more.
+#[allow(clippy::large_enum_variant)]
 pub enum Received {
     /// A decoded message.
     Message(MavHeader, MavMessage),
