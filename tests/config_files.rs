@@ -86,5 +86,9 @@ fn check_config_cli_names_the_key_and_fails() {
         .arg(root().join("config/px4.yaml"))
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
