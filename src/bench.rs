@@ -435,6 +435,11 @@ pub struct BenchReport {
     pub rtt_p99_us: f64,
     /// Same, maximum, us.
     pub rtt_max_us: f64,
+    /// Inside the daemon: frame decoded -> setpoint handed to the socket,
+    /// median over the whole run, us.
+    pub daemon_p50_us: f64,
+    /// Same, 99th percentile, us.
+    pub daemon_p99_us: f64,
     /// Daemon CPU time / wall time, percent of one core.
     pub cpu_percent: f64,
     /// Daemon peak resident set (VmHWM), MB.
@@ -447,6 +452,7 @@ impl BenchReport {
         format!(
             "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered)\n\
              state -> setpoint round trip (upper bound of daemon latency): p50 {:.0} us, p99 {:.0} us, max {:.0} us   (target p99 <= 200 us)\n\
+             inside the daemon (frame decoded -> setpoint sent): p50 {:.1} us, p99 {:.1} us\n\
              daemon CPU: {:.2}% of one core   (target <= 2%)\n\
              daemon peak RSS: {:.1} MB   (target 20 MB)",
             self.rate_hz,
@@ -456,6 +462,8 @@ impl BenchReport {
             self.rtt_p50_us,
             self.rtt_p99_us,
             self.rtt_max_us,
+            self.daemon_p50_us,
+            self.daemon_p99_us,
             self.cpu_percent,
             self.peak_rss_mb
         )
@@ -524,6 +532,11 @@ pub async fn run_bench(seconds: f64, rate_hz: f64) -> Result<BenchReport, BenchE
         .args(["-TERM", &pid.to_string()])
         .status();
     let _ = child.wait();
+    let inner = std::fs::read(dir.join("summary.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .map(|v| v["flight"]["control_latency_us"].clone())
+        .unwrap_or_default();
     let _ = std::fs::remove_dir_all(&dir);
     let rtt: Vec<f64> = after.rtt_us[before.rtt_us.len()..].to_vec();
     let sent = (after.odometry_sent - before.odometry_sent).max(1);
@@ -535,6 +548,8 @@ pub async fn run_bench(seconds: f64, rate_hz: f64) -> Result<BenchReport, BenchE
         rtt_p50_us: percentile(&rtt, 0.5),
         rtt_p99_us: percentile(&rtt, 0.99),
         rtt_max_us: percentile(&rtt, 1.0),
+        daemon_p50_us: inner["p50_us"].as_f64().unwrap_or(f64::NAN),
+        daemon_p99_us: inner["p99_us"].as_f64().unwrap_or(f64::NAN),
         cpu_percent: (cpu1 - cpu0) / wall * 100.0,
         peak_rss_mb: hwm_kb as f64 / 1024.0,
     })

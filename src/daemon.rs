@@ -1631,7 +1631,8 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     tele.abort();
 
     let st = status_rx.borrow().clone();
-    let summary = summary_json(&cfg, &ctl, &st, &outcome, &cost_by_phase);
+    let mut summary = summary_json(&cfg, &ctl, &st, &outcome, &cost_by_phase);
+    summary["flight"]["control_latency_us"] = serde_json::to_value(latency).unwrap_or_default();
     record::write_atomic(
         &cfg.records.summary_path(),
         serde_json::to_string_pretty(&summary)
