@@ -385,7 +385,7 @@ impl ReferenceConfig {
 }
 
 /// How the desired yaw psi_d (free in (13)) is chosen.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 #[serde(tag = "mode", rename_all = "snake_case", deny_unknown_fields)]
 pub enum YawConfig {
     /// A fixed psi_d of the paper's x-y-z Euler angles, rad (ENU, 0 = nose
@@ -395,13 +395,8 @@ pub enum YawConfig {
         psi_enu_rad: f64,
     },
     /// Hold the heading measured at the first update.
+    #[default]
     HoldInitial,
-}
-
-impl Default for YawConfig {
-    fn default() -> Self {
-        YawConfig::HoldInitial
-    }
 }
 
 /// The high-gain observer (42): delta pi1' = pi2, delta pi2' = -lambda1 pi2 - pi1 + gamma_d.

@@ -49,7 +49,7 @@ impl DisturbanceObserver {
         mass_kg: f64,
         dt_s: f64,
     ) {
-        if !self.initialised || !(dt_s > 0.0) || dt_s > 0.25 {
+        if !self.initialised || dt_s.is_nan() || dt_s <= 0.0 || dt_s > 0.25 {
             self.v_hat_mps = *v_meas_mps;
             self.initialised = true;
             return;

@@ -9,7 +9,7 @@ use nalgebra::{Matrix2, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::config::{ProbingConfig, SupervisorConfig};
-use crate::irl::policy::{actor, actor_argument, actor_from_gains, ActorWeights, Weights};
+use crate::irl::policy::{actor, actor_from_gains, ActorWeights, Weights};
 use crate::irl::Solution;
 
 /// Supervisor phase.
@@ -92,13 +92,13 @@ pub fn probing_noise(cfg: &ProbingConfig, t_s: f64) -> [f64; 3] {
         return out;
     }
     let common = wave(t_s);
-    for i in 0..3 {
+    for (i, o) in out.iter_mut().enumerate() {
         let w = if cfg.independent_axes {
             wave(t_s + cfg.axis_time_offset_s[i])
         } else {
             common
         };
-        out[i] = cfg.amplitude_n[i] * w;
+        *o = cfg.amplitude_n[i] * w;
     }
     out
 }
@@ -195,8 +195,8 @@ pub fn safety_gate(
                 return Err(GateFailure::NotMonotone { axis });
             }
         }
-        let _ = actor_argument;
-        if !(sol.residual_rel[axis] <= cfg.residual_max) {
+        let res = sol.residual_rel[axis];
+        if res.is_nan() || res > cfg.residual_max {
             return Err(GateFailure::Residual {
                 axis,
                 residual: sol.residual_rel[axis],

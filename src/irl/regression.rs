@@ -313,7 +313,8 @@ pub fn solve_least_squares(
     } else {
         f64::INFINITY
     };
-    if !(condition <= max_condition) {
+    // NaN condition numbers are refused too.
+    if condition.is_nan() || condition > max_condition {
         return Err(LearnError::IllConditioned {
             axis,
             condition,
@@ -629,8 +630,8 @@ mod tests {
                     e[c]
                 );
             }
-            for c in 5..8 {
-                assert!(w[c].abs() < 5e-3, "quadratic actor term {c}: {}", w[c]);
+            for (c, wc) in w.iter().enumerate().skip(5) {
+                assert!(wc.abs() < 5e-3, "quadratic actor term {c}: {wc}");
             }
         }
         assert!(sol.iterations <= 10, "{}", sol.iterations);
