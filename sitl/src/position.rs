@@ -1,6 +1,6 @@
 //! The SITL's own simple position controller, used by the hold, take-off and
 //! land modes and by the offboard-loss failsafe. A cascaded P (position) ->
-//! PI-in-z (velocity) loop producing an attitude + thrust target for the inner
+//! PI (velocity) loop producing an attitude + thrust target for the inner
 //! loop, with the thrust scaled by MPC_THR_HOVER as PX4 does.
 
 use crate::scenario::PositionControlConfig;
@@ -19,16 +19,18 @@ pub struct PositionSetpoint {
     pub descend_mps: Option<f64>,
 }
 
-/// Controller memory (the vertical velocity integrator).
+/// Controller memory (the velocity integrators).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PositionController {
     vel_z_integral_mps: f64,
+    vel_xy_integral_mps: [f64; 2],
 }
 
 impl PositionController {
     /// Forget the integrator (on disarm).
     pub fn reset(&mut self) {
         self.vel_z_integral_mps = 0.0;
+        self.vel_xy_integral_mps = [0.0; 2];
     }
 
     /// One control update over `dt_s`, from the vehicle's own (true) state.
@@ -60,6 +62,14 @@ impl PositionController {
         self.vel_z_integral_mps = (self.vel_z_integral_mps + e_v.z * dt_s).clamp(-limit, limit);
         let mut a = e_v * cfg.vel_gain_per_s;
         a.z += self.vel_z_integral_mps * cfg.vel_z_integral_per_s2;
+        if cfg.vel_xy_integral_per_s2 > 0.0 {
+            let lim = 0.3 * gravity_mps2 / cfg.vel_xy_integral_per_s2;
+            for i in 0..2 {
+                let v = &mut self.vel_xy_integral_mps[i];
+                *v = (*v + e_v[i] * dt_s).clamp(-lim, lim);
+                a[i] += *v * cfg.vel_xy_integral_per_s2;
+            }
+        }
         // Specific thrust wanted (NED, pointing up): a - g e3. Keep it upward and
         // within the tilt limit.
         let mut f = a - Vector3::new(0.0, 0.0, gravity_mps2);

@@ -207,6 +207,8 @@ pub struct PositionControlConfig {
     pub vel_gain_per_s: f64,
     /// Integral of the vertical velocity error -> acceleration, 1/s^2.
     pub vel_z_integral_per_s2: f64,
+    /// Integral of the horizontal velocity error -> acceleration, 1/s^2 (rejects steady wind).
+    pub vel_xy_integral_per_s2: f64,
     /// Horizontal speed limit, m/s.
     pub max_speed_xy_mps: f64,
     /// Climb rate limit, m/s (PX4 MPC_Z_VEL_MAX_UP).
@@ -227,6 +229,7 @@ impl Default for PositionControlConfig {
             pos_gain_per_s: 1.0,
             vel_gain_per_s: 2.0,
             vel_z_integral_per_s2: 0.5,
+            vel_xy_integral_per_s2: 0.4,
             max_speed_xy_mps: 5.0,
             max_climb_mps: 3.0,
             max_descent_mps: 1.5,
@@ -406,6 +409,10 @@ impl Scenario {
         non_negative(
             "position_control.vel_z_integral_per_s2",
             p.vel_z_integral_per_s2,
+        )?;
+        non_negative(
+            "position_control.vel_xy_integral_per_s2",
+            p.vel_xy_integral_per_s2,
         )?;
         positive("position_control.max_speed_xy_mps", p.max_speed_xy_mps)?;
         positive("position_control.max_climb_mps", p.max_climb_mps)?;

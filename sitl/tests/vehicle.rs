@@ -367,3 +367,48 @@ fn attitude_ignored_and_throttle_ignored_masks() {
     assert_eq!(t.body_rates_frd_radps, Some([0.0, 0.0, 0.5]));
     assert!(t.q_ned_frd.iter().all(|x| x.is_finite()));
 }
+
+#[test]
+fn position_hold_rides_out_gusts_lag_noise_and_a_payload() {
+    for name in ["realistic", "gusts", "payload"] {
+        let mut sc = Scenario::from_file(format!(
+            "{}/scenarios/{name}.yaml",
+            env!("CARGO_MANIFEST_DIR")
+        ))
+        .unwrap();
+        for ev in &mut sc.events {
+            ev.at_s /= 10.0; // payload at 15 s, squall at 6-9 s
+        }
+        sc.initial.position_ned_m[2] = -5.0;
+        let mut e = Endpoint::new(&sc, 2, 1);
+        let start = e.sim().truth().pos_ned_m;
+        let mut worst = 0.0f64;
+        for k in 0..70_000u64 {
+            e.advance();
+            e.publish_due();
+            let _ = e.take_out().count();
+            if k > 2000 {
+                let p = e.sim().truth().pos_ned_m;
+                let err = ((p[0] - start[0]).powi(2)
+                    + (p[1] - start[1]).powi(2)
+                    + (p[2] - start[2]).powi(2))
+                .sqrt();
+                worst = worst.max(err);
+            }
+        }
+        assert_eq!(e.mode(), Mode::Position);
+        assert!(!e.sim().landed(), "{name}: fell");
+        // transients: the squall, the 30% payload step (a 2.9 m/s^2 sag before the integrator)
+        let limit = if name == "realistic" { 0.5 } else { 2.0 };
+        println!("{name}: worst hold error {worst:.3} m");
+        assert!(worst < limit, "{name}: hold error up to {worst:.2} m");
+        if name == "payload" {
+            // the vertical integrator has absorbed the 30% heavier vehicle
+            let dz = e.sim().truth().pos_ned_m[2] - start[2];
+            assert!(
+                dz.abs() < 0.05,
+                "payload: {dz:.3} m below the hold altitude at the end"
+            );
+        }
+    }
+}
