@@ -194,6 +194,16 @@ impl Drop for ServerHandle {
     }
 }
 
+struct AbortOnDrop(Vec<tokio::task::JoinHandle<()>>);
+
+impl Drop for AbortOnDrop {
+    fn drop(&mut self) {
+        for t in &self.0 {
+            t.abort();
+        }
+    }
+}
+
 struct Inbound {
     link: usize,
     from: SocketAddr,
@@ -327,10 +337,9 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
     };
     tracing::info!(scenario = %scenario.name, links = ?opts.links, bound = ?addrs, clock = ?opts.clock, "irl-sitl up");
     let task = tokio::spawn(async move {
+        // The receivers end with the server, also when it is aborted.
+        let _receivers = AbortOnDrop(receivers);
         server.run().await;
-        for r in receivers {
-            r.abort();
-        }
     });
     Ok(ServerHandle {
         addrs,
