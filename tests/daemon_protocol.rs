@@ -268,6 +268,37 @@ async fn nan_states_are_dropped_then_hand_back() {
     }
 }
 
+/// HEARTBEAT from (1, 1) whose autopilot byte is 200 (no such MAV_AUTOPILOT),
+/// with a correct CRC.
+fn bad_enum_heartbeat() -> Vec<u8> {
+    use mavlink::dialects::common::*;
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0x0006_0000,
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    });
+    let mut b = Vec::new();
+    mavlink::write_v2_msg(
+        &mut b,
+        mavlink::MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 9,
+        },
+        &hb,
+    )
+    .unwrap();
+    let len = b[1] as usize;
+    assert_eq!(len, 9);
+    b[10 + 5] = 200; // payload: custom_mode(4) type(1) autopilot(1) ...
+    let crc = mavlink::calculate_crc(&b[1..10 + len], 50); // HEARTBEAT CRC_EXTRA
+    b[10 + len..12 + len].copy_from_slice(&crc.to_le_bytes());
+    b
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn malformed_frames_and_other_systems_are_ignored() {
     let fake = FakeVehicle::start(100.0).await.unwrap();
@@ -301,6 +332,9 @@ async fn malformed_frames_and_other_systems_are_ignored() {
         fake.send_raw(&corrupt).await;
         fake.send_raw(&bytes[..bytes.len() / 2]).await;
         fake.send_raw(b"hello, this is not mavlink at all").await;
+        // A CRC-valid frame that does not decode: HEARTBEAT with an
+        // autopilot value outside the enum (counted as malformed).
+        fake.send_raw(&bad_enum_heartbeat()).await;
         // Valid frames from another system and from a VIO companion.
         fake.send_as(2, 1, &far).await;
         fake.send_as(1, 197, &far).await;
@@ -312,9 +346,94 @@ async fn malformed_frames_and_other_systems_are_ignored() {
     assert_eq!(report.outcome, Outcome::Shutdown, "no failsafe fired");
     assert!(report.failsafes.is_empty(), "{:?}", report.failsafes);
     assert!(report.link.wrong_sysid >= 50, "{:?}", report.link);
+    assert!(report.link.malformed >= 50, "{:?}", report.link);
     assert_setpoints_answer_states(&fake, &injected);
     // Still flying level at hover: no setpoint chasing the fake state.
     for (_, sp) in &fake.log().setpoints {
         assert!(sp.q[0] > 0.99, "tilted setpoint {:?}", sp.q);
     }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn telemetry_reaches_the_gcs_link_with_the_vehicle_sysid() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&fake, dir.path());
+    cfg.link.gcs_url = Some(format!("udpout:{}", gcs.local_addr().unwrap()));
+    let (stop, h) = start_daemon(cfg).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    let mut seen = std::collections::BTreeSet::new();
+    let mut buf = vec![0u8; 2048];
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) && seen.len() < 4 {
+        let Ok(Ok(n)) = tokio::time::timeout(Duration::from_millis(500), gcs.recv(&mut buf)).await
+        else {
+            continue;
+        };
+        let mut r = mavlink::MavlinkReader::new(&buf[..n]);
+        while let Ok((hdr, m)) =
+            r.read_message::<mavlink::dialects::common::MavMessage>(mavlink::MavlinkVersion::V2)
+        {
+            assert_eq!((hdr.system_id, hdr.component_id), (1, 191));
+            use mavlink::dialects::common::MavMessage as M;
+            let name = match m {
+                M::HEARTBEAT(_) => "heartbeat".to_string(),
+                M::NAMED_VALUE_FLOAT(v) => irl_pilot::link::telemetry::char_array_str(&v.name[..]),
+                M::DEBUG_FLOAT_ARRAY(a) => {
+                    // Weights in the paper's order: actor x starts at index 9
+                    // with the behaviour policy's K1/kappa = 0.1 before any solve.
+                    assert!(a.data[9] > 0.0 && a.data[9] < 1.0, "{:?}", &a.data[..24]);
+                    irl_pilot::link::telemetry::char_array_str(&a.name[..])
+                }
+                M::STATUSTEXT(_) => "statustext".to_string(),
+                _ => continue,
+            };
+            if ["heartbeat", "irl_phase", "irl_w", "statustext"].contains(&name.as_str()) {
+                seen.insert(name);
+            }
+        }
+    }
+    stop.send(true).unwrap();
+    h.await.unwrap().unwrap();
+    assert_eq!(seen.len(), 4, "GCS saw {seen:?}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tracking_error_beyond_the_bound_hands_back() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // The vehicle is suddenly 6 m from its (hover) reference.
+    fake.control(|c| c.pos_ned_m = [6.0, 0.0, -1.5]);
+    let t_jump = fake.elapsed();
+    let report = tokio::time::timeout(Duration::from_secs(5), h)
+        .await
+        .expect("daemon ends after the tracking failsafe")
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "tracking_error_severe".into()
+        }
+    );
+    let log = fake.log();
+    assert!(log.commands.iter().any(|c| c.0 > t_jump
+        && c.1 == MavCmd::MAV_CMD_DO_SET_MODE
+        && c.2 == px4::MAIN_AUTO as f32));
+    assert!(
+        log.texts.iter().any(|t| t.contains("track err")),
+        "{:?}",
+        log.texts
+    );
+    // At most the setpoint of the state that tripped it followed the jump.
+    let after = log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > t_jump + Duration::from_millis(100))
+        .count();
+    assert_eq!(after, 0);
 }
