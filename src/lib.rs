@@ -9,6 +9,25 @@
 //! attitude + thrust setpoint; the shell owns sockets, clocks and files.
 //! The module list and the data flow are documented in `docs/interfaces.md`
 //! and kept current below as modules land.
+//!
+//! Core, state in -> setpoint out (see `docs/learning.md`):
+//! - [`state`]: `VehicleState` (NED/FRD in) and `AttitudeSetpoint` (NED/FRD out).
+//! - [`config`]: the typed, validated YAML tree.
+//! - [`frames`]: ENU/FLU <-> NED/FRD, quaternion helpers (the only place).
+//! - [`reference`]: p_d, p_d', p_d'' (figure-8 (52), hover, circle, waypoints).
+//! - [`outer_loop`], [`observer`], [`disturbance`]: u_c -> thrust (12) and
+//!   attitude (13)/(41), the high-gain observer (42)-(45), the external-force
+//!   observer.
+//! - [`irl`]: bases (54)-(57), cost (15), sample buffer, per-axis least-squares
+//!   policy iteration, the gradient law (39), the offline smoother.
+//! - [`lqr`]: the closed-form optimum (test oracle).
+//! - [`supervisor`]: behaviour+probing -> gate -> learned -> fallback / re-learning.
+//! - [`controller`]: composes the above; the API of `docs/interfaces.md` section 3.
+//! - [`compare`], [`px4_cascade`]: the `irl-pilot compare` evaluation (uses the SITL).
+//!
+//! Data flow: VehicleState -> frames -> error state vs reference -> supervisor
+//! policy -> outer loop -> frames -> AttitudeSetpoint; samples -> buffer ->
+//! SolveRequest (off the control path) -> SolveResult -> supervisor.
 
 pub mod change_detect;
 pub mod mass;
