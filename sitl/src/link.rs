@@ -254,6 +254,31 @@ mod tests {
     }
 
     #[test]
+    fn random_bytes_never_panic_and_are_counted() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let hb = heartbeat_frame();
+        let mut total_bad = 0;
+        for k in 0..20_000 {
+            let n = rng.random_range(0..300);
+            let mut d: Vec<u8> = (0..n).map(|_| rng.random()).collect();
+            if k % 3 == 0 {
+                // a valid frame with random bytes flipped
+                d = hb.clone();
+                let i = rng.random_range(0..d.len());
+                d[i] ^= rng.random_range(1..=255u8);
+            }
+            let r = decode_datagram(&d);
+            total_bad += r.malformed + r.unknown + r.v1;
+            // CRC-16 catches every single-byte error: a damaged frame is never accepted
+            if k % 3 == 0 {
+                assert!(r.messages.is_empty(), "accepted a damaged frame: {d:?}");
+            }
+        }
+        assert!(total_bad > 19_000);
+    }
+
+    #[test]
     fn fault_rates_are_what_was_asked() {
         use rand::SeedableRng;
         let f = LinkFaults {
