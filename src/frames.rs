@@ -3,7 +3,7 @@
 //! quaternion helpers the outer loop needs. Every conversion in the daemon
 //! lives here, so one sign convention is tested in one place.
 //!
-//! T = [[0,1,0],[1,0,0],[0,0,-1]] maps ENU <-> NED (its own inverse, a proper
+//! `T = [[0,1,0],[1,0,0],[0,0,-1]]` maps ENU <-> NED (its own inverse, a proper
 //! rotation: 180 deg about (1,1,0)/sqrt2); F = diag(1,-1,-1) maps FLU <-> FRD
 //! (180 deg about x). R_ned<-frd = T R_enu<-flu F.
 

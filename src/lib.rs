@@ -14,7 +14,7 @@
 //! - [`state`]: `VehicleState` (NED/FRD in) and `AttitudeSetpoint` (NED/FRD out).
 //! - [`config`]: the typed, validated YAML tree.
 //! - [`frames`]: ENU/FLU <-> NED/FRD, quaternion helpers (the only place).
-//! - [`reference`]: p_d, p_d', p_d'' (figure-8 (52), hover, circle, waypoints).
+//! - [`mod@reference`]: p_d, p_d', p_d'' (figure-8 (52), hover, circle, waypoints).
 //! - [`outer_loop`], [`observer`], [`disturbance`]: u_c -> thrust (12) and
 //!   attitude (13)/(41), the high-gain observer (42)-(45), the external-force
 //!   observer.

@@ -56,7 +56,7 @@ pub fn tilt_from_axis(nu: &Vector3<f64>) -> (f64, f64) {
 }
 
 /// The paper's psi of an attitude FLU -> ENU in x-y-z Euler angles
-/// (Omega = Rx Ry Rz: Omega[0][1] = -cos th sin psi, Omega[0][0] = cos th cos psi).
+/// (Omega = Rx Ry Rz: `Omega[0][1] = -cos th sin psi`, `Omega[0][0] = cos th cos psi`).
 pub fn psi_xyz(q_enu_flu: &UnitQuaternion<f64>) -> f64 {
     let m = q_enu_flu.to_rotation_matrix();
     (-m[(0, 1)]).atan2(m[(0, 0)])
