@@ -28,6 +28,22 @@
 //! Data flow: VehicleState -> frames -> error state vs reference -> supervisor
 //! policy -> outer loop -> frames -> AttitudeSetpoint; samples -> buffer ->
 //! SolveRequest (off the control path) -> SolveResult -> supervisor.
+//!
+//! Shell, MAVLink in -> MAVLink out (see `docs/daemon.md`):
+//! - [`link`]: connections (any `mavlink` URL), identity heartbeat, autopilot
+//!   profiles (PX4 OFFBOARD, ArduPilot GUIDED_NOGPS), state assembly from
+//!   ODOMETRY / HIGHRES_IMU / EXTENDED_SYS_STATE, SET_ATTITUDE_TARGET, telemetry.
+//! - [`failsafe`]: stale / invalid state, tracking error, learner divergence ->
+//!   ordered actions (pure, wall time passed in).
+//! - [`daemon`]: tokio tasks (control path, mission, telemetry, writer), the
+//!   offboard handshake, hand-back, SIGTERM, sd_notify watchdog.
+//! - [`record`]: JSONL flight log, `summary.json`, atomic checkpoint.
+//! - [`demo`], [`plots`]: `irl-pilot demo` (SITL in-process over loopback UDP) and its figures.
+//! - [`bench`]: scripted PX4 stand-in, `irl-pilot bench`.
+//!
+//! Control path: UDP frame -> `link::state` (body-frame velocity rotated to
+//! NED) -> `failsafe` -> `Controller::update` -> `link::setpoint` -> UDP frame,
+//! in one task, one setpoint per state, stamped with the state's time.
 
 pub mod change_detect;
 pub mod mass;
