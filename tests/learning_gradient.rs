@@ -27,3 +27,33 @@ fn least_squares_and_gradient_law_on_the_same_flight() {
     assert!(g.gradient_actor_max_rel_error > g.least_squares_actor_max_rel_error);
     assert!(g.gradient_progress.abs() < 0.5, "{}", g.gradient_progress);
 }
+
+#[test]
+fn gradient_method_never_passes_the_gate_and_keeps_the_behaviour_policy() {
+    use irl_pilot::compare::learn;
+    use irl_pilot::config::LearnerMethod;
+    use irl_pilot::controller::{ControllerEvent, Phase};
+    let root = env!("CARGO_MANIFEST_DIR");
+    let mut cfg = Config::from_file(format!("{root}/config/paper.yaml"))
+        .unwrap()
+        .controller;
+    cfg.learner.method = LearnerMethod::Gradient;
+    cfg.learner.max_window_s = 20.0;
+    let sc = irl_sitl::Scenario::from_file(format!("{root}/sitl/scenarios/paper.yaml")).unwrap();
+    let opts = CompareOptions {
+        max_learning_s: 25.0,
+        ..Default::default()
+    };
+    let mut run = learn(&cfg, &sc, &opts).unwrap();
+    assert_eq!(run.ctl.phase(), Phase::Behaviour);
+    let ev = run.ctl.drain_events();
+    assert!(ev
+        .iter()
+        .any(|e| matches!(e, ControllerEvent::LearningWindowExhausted { .. })));
+    assert!(!ev
+        .iter()
+        .any(|e| matches!(e, ControllerEvent::Switched { .. })));
+    // Solves did run (the gradient law itself worked), the gate refused them.
+    assert!(run.ctl.supervisor().solves() >= 10);
+    assert!(run.ctl.telemetry().position_error_m < 0.2);
+}
