@@ -24,7 +24,7 @@ impl ParamValue {
 }
 
 /// Parameter names, in index order.
-pub const NAMES: [&str; 10] = [
+pub const NAMES: [&str; 11] = [
     "MAV_SYS_ID",
     "MPC_THR_HOVER",
     "COM_OF_LOSS_T",
@@ -35,6 +35,7 @@ pub const NAMES: [&str; 10] = [
     "MPC_LAND_SPEED",
     "SIM_MASS",
     "SIM_THRUST_MAX",
+    "THR_MDL_FAC",
 ];
 
 /// Why a PARAM_SET was not applied.
@@ -67,6 +68,7 @@ pub fn get(i: usize, v: &Vehicle, sim: &Sim) -> Option<ParamValue> {
         "MPC_LAND_SPEED" => ParamValue::Real32(p.mpc_land_speed_mps as f32),
         "SIM_MASS" => ParamValue::Real32(sim.mass_kg() as f32),
         "SIM_THRUST_MAX" => ParamValue::Real32(sim.max_thrust_n() as f32),
+        "THR_MDL_FAC" => ParamValue::Real32(sim.scenario().vehicle.thrust_curve_factor as f32),
         _ => return None,
     })
 }
@@ -124,6 +126,8 @@ pub fn set(name: &str, wire: f32, v: &mut Vehicle, sim: &mut Sim) -> Result<usiz
             sim.set_mass_kg(m);
         }
         "SIM_THRUST_MAX" => return Err(ParamError::ReadOnly("SIM_THRUST_MAX")),
+        // the plant's thrust curve is physics, not a tuning knob here
+        "THR_MDL_FAC" => return Err(ParamError::ReadOnly("THR_MDL_FAC")),
         _ => return Err(ParamError::Unknown(name.to_string())),
     }
     Ok(i)

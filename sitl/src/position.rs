@@ -1,7 +1,7 @@
 //! The SITL's own simple position controller, used by the hold, take-off and
 //! land modes and by the offboard-loss failsafe. A cascaded P (position) ->
 //! PI (velocity) loop producing an attitude + thrust target for the inner
-//! loop, with the thrust scaled by MPC_THR_HOVER as PX4 does.
+//! loop, with the thrust anchored at MPC_THR_HOVER as PX4 does.
 
 use crate::scenario::PositionControlConfig;
 use crate::sim::{AttitudeTarget, Measurement};
@@ -34,10 +34,11 @@ impl PositionController {
     }
 
     /// One control update over `dt_s`, from the vehicle's own (true) state.
+    /// `thrust_norm_of(r)` is the normalised command for `r` times hover thrust.
     pub fn update(
         &mut self,
         cfg: &PositionControlConfig,
-        hover_thrust_norm: f64,
+        thrust_norm_of: &dyn Fn(f64) -> f64,
         gravity_mps2: f64,
         state: &Measurement,
         sp: &PositionSetpoint,
@@ -80,7 +81,7 @@ impl PositionController {
             f.x *= max_xy / fxy;
             f.y *= max_xy / fxy;
         }
-        let thrust_norm = (f.norm() / gravity_mps2 * hover_thrust_norm).clamp(0.0, 1.0);
+        let thrust_norm = thrust_norm_of(f.norm() / gravity_mps2).clamp(0.0, 1.0);
         let q = attitude_for_thrust(&f, sp.yaw_rad);
         AttitudeTarget {
             q_ned_frd: [q.w, q.i, q.j, q.k],

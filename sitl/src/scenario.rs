@@ -82,8 +82,11 @@ pub struct VehicleConfig {
     /// Principal moments of inertia J = diag(Jxx, Jyy, Jzz) in the FRD body frame, kg m^2.
     pub inertia_diag_kgm2: [f64; 3],
     /// Total thrust of all rotors at full command, N. Thrust model:
-    /// `thrust_n = thrust_norm * max_thrust_n` (linear, as PX4 SIH).
+    /// `thrust_n = max_thrust_n * ((1 - f) u + f u^2)` with `u = thrust_norm`
+    /// and `f = thrust_curve_factor` (linear by default, as PX4 SIH).
     pub max_thrust_n: f64,
+    /// f above, 0..1, like PX4's THR_MDL_FAC (0 = linear, 1 = quadratic).
+    pub thrust_curve_factor: f64,
     /// Gravity g, m/s^2 (the paper uses 9.8).
     pub gravity_mps2: f64,
 }
@@ -94,8 +97,30 @@ impl Default for VehicleConfig {
             mass_kg: 1.121,
             inertia_diag_kgm2: [0.01, 0.0082, 0.0148],
             max_thrust_n: 22.0,
+            thrust_curve_factor: 0.0,
             gravity_mps2: 9.8,
         }
+    }
+}
+
+impl VehicleConfig {
+    /// The thrust model: normalised command (0..1) -> newtons.
+    pub fn thrust_n(&self, thrust_norm: f64) -> f64 {
+        let u = thrust_norm.clamp(0.0, 1.0);
+        let f = self.thrust_curve_factor;
+        self.max_thrust_n * ((1.0 - f) * u + f * u * u)
+    }
+
+    /// Its inverse: the normalised command that produces `thrust_n`.
+    pub fn thrust_norm_for(&self, thrust_n: f64) -> f64 {
+        let y = (thrust_n / self.max_thrust_n).clamp(0.0, 1.0);
+        let f = self.thrust_curve_factor;
+        if f < 1e-12 {
+            return y;
+        }
+        // f u^2 + (1 - f) u - y = 0, positive root
+        let b = 1.0 - f;
+        ((-b + (b * b + 4.0 * f * y).sqrt()) / (2.0 * f)).clamp(0.0, 1.0)
     }
 }
 
@@ -355,7 +380,8 @@ impl Scenario {
 
     /// Normalised thrust that balances the nominal weight: PX4's MPC_THR_HOVER.
     pub fn hover_thrust_norm(&self) -> f64 {
-        self.vehicle.mass_kg * self.vehicle.gravity_mps2 / self.vehicle.max_thrust_n
+        self.vehicle
+            .thrust_norm_for(self.vehicle.mass_kg * self.vehicle.gravity_mps2)
     }
 
     /// Check every number; the error names the key.
@@ -374,14 +400,20 @@ impl Scenario {
         }
         positive("vehicle.max_thrust_n", v.max_thrust_n)?;
         positive("vehicle.gravity_mps2", v.gravity_mps2)?;
-        if self.hover_thrust_norm() >= 1.0 {
+        if !(0.0..=1.0).contains(&v.thrust_curve_factor) {
+            return Err(invalid(
+                "vehicle.thrust_curve_factor",
+                format!("must be in 0..=1, got {}", v.thrust_curve_factor),
+            ));
+        }
+        if v.mass_kg * v.gravity_mps2 >= v.max_thrust_n {
             return Err(invalid(
                 "vehicle.max_thrust_n",
                 format!(
-                    "{} N cannot lift {} kg (hover thrust would be {:.3} of full)",
+                    "{} N cannot lift {} kg (weight {:.2} N)",
                     v.max_thrust_n,
                     v.mass_kg,
-                    self.hover_thrust_norm()
+                    v.mass_kg * v.gravity_mps2
                 ),
             ));
         }

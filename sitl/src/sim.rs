@@ -19,7 +19,8 @@ pub struct AttitudeTarget {
     pub q_ned_frd: [f64; 4],
     /// Body-rate feed-forward, FRD, rad/s; `None` = no feed-forward.
     pub body_rates_frd_radps: Option<[f64; 3]>,
-    /// Collective thrust, normalised 0..1 (`thrust_n = thrust_norm * max_thrust_n`).
+    /// Collective thrust, normalised 0..1 (`thrust_n = thrust_norm * max_thrust_n`
+    /// with the default linear thrust model; see [`crate::scenario::VehicleConfig::thrust_n`]).
     pub thrust_norm: f64,
 }
 
@@ -139,11 +140,7 @@ impl Sim {
         let init = &scenario.initial;
         let hover = scenario.hover_thrust_norm();
         let airborne = init.airborne;
-        let thrust_n = if airborne {
-            hover * v.max_thrust_n
-        } else {
-            0.0
-        };
+        let thrust_n = if airborne { v.thrust_n(hover) } else { 0.0 };
         let state = BodyState::at_rest(Vector3::from(init.position_ned_m), init.yaw_rad, thrust_n);
         let target = AttitudeTarget::level(init.yaw_rad, if airborne { hover } else { 0.0 });
         let mut process_rng = ChaCha8Rng::seed_from_u64(seed);
@@ -254,10 +251,7 @@ impl Sim {
                 &self.target_q,
                 &self.target_rates,
             );
-            (
-                self.target.thrust_norm.clamp(0.0, 1.0) * self.scenario.vehicle.max_thrust_n,
-                tau,
-            )
+            (self.scenario.vehicle.thrust_n(self.target.thrust_norm), tau)
         } else {
             (0.0, Vector3::zeros())
         };

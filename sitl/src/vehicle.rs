@@ -111,6 +111,7 @@ pub struct Vehicle {
     landed_since_us: Option<u64>,
     texts: Vec<StatusText>,
     cfg: crate::scenario::PositionControlConfig,
+    vehicle_cfg: crate::scenario::VehicleConfig,
     gravity_mps2: f64,
 }
 
@@ -148,6 +149,7 @@ impl Vehicle {
             landed_since_us: None,
             texts: Vec::new(),
             cfg: pc.clone(),
+            vehicle_cfg: scenario.vehicle.clone(),
             gravity_mps2: scenario.vehicle.gravity_mps2,
         }
     }
@@ -343,9 +345,12 @@ impl Vehicle {
             self.pos_ctl.reset();
             return;
         }
+        let vc = &self.vehicle_cfg;
+        let hover_n = vc.thrust_n(self.params.mpc_thr_hover);
+        let thrust_norm_of = |ratio: f64| vc.thrust_norm_for(ratio * hover_n);
         let target = self.pos_ctl.update(
             &self.cfg,
-            self.params.mpc_thr_hover,
+            &thrust_norm_of,
             self.gravity_mps2,
             &truth,
             &self.hold,

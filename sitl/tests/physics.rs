@@ -327,3 +327,28 @@ fn clone_flies_identically_and_displace_moves_only_position() {
     assert_eq!(ta.vel_ned_mps, tb.vel_ned_mps);
     assert_eq!(ta.q_ned_frd, tb.q_ned_frd);
 }
+
+#[test]
+fn thrust_curve_factor_bends_the_thrust_model_and_moves_mpc_thr_hover() {
+    let yaml = "vehicle: {thrust_curve_factor: 0.6}\ninitial: {airborne: true, position_ned_m: [0, 0, -10]}\n";
+    let sc = Scenario::from_yaml_str(yaml).unwrap();
+    let v = &sc.vehicle;
+    // (1 - f) u + f u^2 at u = 0.5: 0.2 + 0.15
+    assert!((v.thrust_n(0.5) - 0.35 * 22.0).abs() < 1e-12);
+    assert!((v.thrust_n(1.0) - 22.0).abs() < 1e-12);
+    assert!((v.thrust_norm_for(v.thrust_n(0.37)) - 0.37).abs() < 1e-12);
+    let hover = sc.hover_thrust_norm();
+    assert!((v.thrust_n(hover) - 1.121 * 9.8).abs() < 1e-9);
+    assert!(
+        hover > 1.121 * 9.8 / 22.0,
+        "a bent curve needs more command to hover"
+    );
+    let mut sim = Sim::new(&sc, 0);
+    for _ in 0..3000 {
+        sim.step();
+    }
+    assert!(
+        (sim.truth().pos_ned_m[2] + 10.0).abs() < 1e-9,
+        "hover at MPC_THR_HOVER holds"
+    );
+}
