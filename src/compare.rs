@@ -601,6 +601,9 @@ pub fn format_table(r: &CompareReport) -> String {
         100.0 * l.critic_max_rel_error,
         l.actor_max_quadratic
     ));
+    if l.switched_at_s.is_none() {
+        s.push_str("  WARNING: learning did not switch; 'learned' below flies the latest solve\n");
+    }
     s.push_str(&format!(
         "\nfrom a fresh {} m error per axis, {} s each:\n",
         r.options.initial_error_m, r.options.eval_duration_s

@@ -643,6 +643,37 @@ mod tests {
     }
 
     #[test]
+    fn total_force_by_parts_equals_the_direct_integral() {
+        // On exact double-integrator data the applied control is m v~', so
+        // the integration by parts must reproduce int phi_2 u.
+        let m = 1.3;
+        let s = fly(
+            m,
+            1.0,
+            1.0,
+            0.3,
+            0.002,
+            2.0,
+            [0.2, -0.1, 0.05, 0.1, 0.0, -0.2],
+        );
+        for (a, b) in intervals(&s, 0.1) {
+            for axis in 0..3 {
+                let direct = applied_integral(&s, a, b, axis, false);
+                let parts = applied_integral(&s, a, b, axis, true);
+                for c in 0..5 {
+                    let scale = direct.iter().map(|x| x.abs()).fold(1e-9, f64::max);
+                    assert!(
+                        (direct[c] - parts[c]).abs() < 1e-6 * scale,
+                        "axis {axis} col {c}: {} vs {}",
+                        direct[c],
+                        parts[c]
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn no_excitation_is_refused_as_ill_conditioned() {
         let s = fly(1.121, 1.0, 1.0, 0.0, 0.02, 10.0, [0.0; 6]);
         let prm = params(10.0, 1.0, 1.0, 1.0);
