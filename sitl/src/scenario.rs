@@ -87,6 +87,8 @@ pub struct VehicleConfig {
     pub max_thrust_n: f64,
     /// f above, 0..1, like PX4's THR_MDL_FAC (0 = linear, 1 = quadratic).
     pub thrust_curve_factor: f64,
+    /// Per-axis limit of the body torque the rotors can make, FRD, N m (none = unlimited).
+    pub max_torque_nm: Option<[f64; 3]>,
     /// Gravity g, m/s^2 (the paper uses 9.8).
     pub gravity_mps2: f64,
 }
@@ -98,6 +100,7 @@ impl Default for VehicleConfig {
             inertia_diag_kgm2: [0.01, 0.0082, 0.0148],
             max_thrust_n: 22.0,
             thrust_curve_factor: 0.0,
+            max_torque_nm: None,
             gravity_mps2: 9.8,
         }
     }
@@ -405,6 +408,11 @@ impl Scenario {
                 "vehicle.thrust_curve_factor",
                 format!("must be in 0..=1, got {}", v.thrust_curve_factor),
             ));
+        }
+        if let Some(t) = v.max_torque_nm {
+            for (i, x) in t.iter().enumerate() {
+                positive(&format!("vehicle.max_torque_nm[{i}]"), *x)?;
+            }
         }
         if v.mass_kg * v.gravity_mps2 >= v.max_thrust_n {
             return Err(invalid(

@@ -245,12 +245,17 @@ impl Sim {
         }
         let (thrust_cmd_n, torque_cmd) = if self.armed {
             let q = self.state.attitude();
-            let tau = self.ctl.torque_frd_nm(
+            let mut tau = self.ctl.torque_frd_nm(
                 &q,
                 &self.state.omega_frd_radps,
                 &self.target_q,
                 &self.target_rates,
             );
+            if let Some(lim) = self.scenario.vehicle.max_torque_nm {
+                for i in 0..3 {
+                    tau[i] = tau[i].clamp(-lim[i], lim[i]);
+                }
+            }
             (self.scenario.vehicle.thrust_n(self.target.thrust_norm), tau)
         } else {
             (0.0, Vector3::zeros())

@@ -265,3 +265,27 @@ fn all_bundled_scenarios_hover_stably_on_the_inner_loop() {
         );
     }
 }
+
+#[test]
+fn torque_limit_caps_the_angular_acceleration() {
+    let sc = airborne("vehicle: {max_torque_nm: [0.05, 0.05, 0.02]}\n");
+    let mut limited = Sim::new(&sc, 0);
+    let mut free = Sim::new(&airborne(""), 0);
+    let hover = limited.hover_thrust_norm();
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.5, 0.0, 0.0);
+    let t = AttitudeTarget {
+        q_ned_frd: [q.w, q.i, q.j, q.k],
+        body_rates_frd_radps: None,
+        thrust_norm: hover,
+    };
+    limited.set_attitude_target(t);
+    free.set_attitude_target(t);
+    for _ in 0..20 {
+        limited.step();
+        free.step();
+    }
+    // 20 ms at the limit: omega = tau/J t = 0.05 / 0.01 * 0.02
+    let w = limited.truth().omega_frd_radps[0];
+    assert!((w - 0.1).abs() < 1e-9, "limited roll rate {w}");
+    assert!(free.truth().omega_frd_radps[0] > 3.0 * w);
+}
