@@ -23,8 +23,8 @@ controller:
     anchor: absolute
   outer_loop:
     yaw:
-      mode: fixed
-      psi_enu_rad: 0.0
+      # psi_d is free in (13); hold the heading the vehicle starts with.
+      mode: hold_initial
     observer:
       delta_s: 0.05
       lambda1: 2.0
