@@ -93,6 +93,8 @@ struct SetpointStream {
 
 /// Gap that breaks a "> 2 Hz" stream, us.
 const STREAM_GAP_US: u64 = 500_000;
+/// Period of the SITL's position controller, us (250 Hz).
+const POS_CTL_PERIOD_US: u64 = 4_000;
 /// How long the stream must have run before OFFBOARD is allowed, us.
 const STREAM_PROOF_US: u64 = 1_000_000;
 
@@ -322,13 +324,19 @@ impl Vehicle {
     /// Run before each physics step: failsafes, auto-disarm, and the mode's
     /// own controller (every mode but OFFBOARD flies the position controller).
     pub fn tick(&mut self, now_us: u64, sim: &mut Sim) {
-        let truth = sim.truth();
         if sim.armed() {
-            self.supervise(now_us, &truth, sim);
+            self.supervise(now_us, sim.landed(), sim);
         }
         if !sim.armed() || self.mode == Mode::Offboard {
             return;
         }
+        // The position loop runs at POS_CTL_PERIOD_US (like PX4's, at the rate of
+        // its local position estimate); the attitude loop at every physics step.
+        let period = POS_CTL_PERIOD_US.max(sim.dt_us());
+        if now_us % period >= sim.dt_us() {
+            return;
+        }
+        let truth = sim.truth();
         if self.mode == Mode::AutoTakeoff
             && (truth.pos_ned_m[2] - self.hold.pos_ned_m.z).abs() < 0.1
         {
@@ -354,12 +362,12 @@ impl Vehicle {
             self.gravity_mps2,
             &truth,
             &self.hold,
-            sim.dt_us() as f64 * 1e-6,
+            period as f64 * 1e-6,
         );
         sim.set_attitude_target(target);
     }
 
-    fn supervise(&mut self, now_us: u64, truth: &crate::sim::Measurement, sim: &mut Sim) {
+    fn supervise(&mut self, now_us: u64, landed: bool, sim: &mut Sim) {
         // Offboard loss.
         if self.mode == Mode::Offboard {
             let last = self.stream.last_us.unwrap_or(0);
@@ -369,7 +377,7 @@ impl Vehicle {
             }
         }
         // Land detector and auto-disarm.
-        if truth.landed {
+        if landed {
             let since = *self.landed_since_us.get_or_insert(now_us);
             let landed_for = now_us.saturating_sub(since) as f64 * 1e-6;
             let armed_for = now_us.saturating_sub(self.armed_at_us) as f64 * 1e-6;
