@@ -44,6 +44,9 @@ use crate::link::{
 use crate::record::{self, CheckpointFile, FlightLog, FlightRecord, RecordError};
 use crate::state::{AttitudeSetpoint, VehicleState};
 
+/// Relative mass change that reaches (12) before the change detector confirms it.
+const MASS_DEAD_BAND: f64 = 0.05;
+
 /// `mission:` section of the daemon configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -69,6 +72,9 @@ pub struct MissionConfig {
     /// Hover thrust: `vehicle` reads MPC_THR_HOVER (PX4), `config` uses the
     /// controller's configured value.
     pub hover_thrust: HoverThrustSource,
+    /// Estimate the mass online (`mass::MassEstimator`, default tuning) and
+    /// feed it to (12); re-learn when `change_detect` confirms a change.
+    pub estimate_mass: bool,
 }
 
 /// Where the hover thrust (the thrust model's anchor) comes from.
@@ -93,6 +99,7 @@ impl Default for MissionConfig {
             duration_s: 200.0,
             hand_back: HandBack::Hold,
             hover_thrust: HoverThrustSource::Vehicle,
+            estimate_mass: true,
         }
     }
 }
@@ -542,6 +549,10 @@ struct ControlTask {
     period_us: Option<u64>,
     /// The last two normalised thrusts sent (older, newer).
     thrust_sent: [f64; 2],
+    /// Online mass (hover-thrust) estimator feeding (12), and the change
+    /// detector that triggers re-learning (Remark 4).
+    mass: Option<crate::mass::MassEstimator>,
+    change: Option<crate::change_detect::MassChangeDetector>,
     /// Integral of the cost rate and time, per phase (for summary.json).
     cost_by_phase: std::collections::BTreeMap<String, (f64, f64)>,
     last_fly_us: Option<u64>,
@@ -644,6 +655,9 @@ impl ControlTask {
                 self.mode = m;
             }
             ControlCmd::HoverThrust(x) => {
+                if let Some(m) = self.mass.as_mut() {
+                    m.set_nominal_hover_thrust_norm(x);
+                }
                 self.hover_thrust_norm = x;
                 self.ctl.set_hover_thrust_norm(x);
             }
@@ -800,6 +814,7 @@ impl ControlTask {
                     ),
                     _ => s,
                 };
+                self.update_mass(&s);
                 let mut sp = self.ctl.update(&s_ctl);
                 sp.time_boot_ms = (s.time_us / 1000) as u32;
                 Some(sp)
@@ -819,6 +834,56 @@ impl ControlTask {
         }
         self.feed_watchdog();
         let _ = self.status.send(self.st.clone());
+    }
+
+    /// Mass estimate from the thrust that acted over the last period (one
+    /// period late with `predict_state`, the lockstep delay) and the IMU;
+    /// a confirmed change starts re-learning.
+    fn update_mass(&mut self, s: &VehicleState) {
+        let Some(m) = self.mass.as_mut() else {
+            return;
+        };
+        let applied = if self.cfg.link.predict_state {
+            self.thrust_sent[0]
+        } else {
+            self.thrust_sent[1]
+        };
+        let u = m.update(
+            s.time_us,
+            applied,
+            s.q_ned_frd,
+            s.specific_force_frd_mps2,
+            s.vel_ned_mps,
+            s.airborne,
+        );
+        // The mass in (12) follows the estimate only outside a 5% dead band
+        // (and on a confirmed change): a mass that follows every wiggle of
+        // the estimate (probing excites it) corrupts the regression of the
+        // flight it is learning from, while a payload step must reach (12)
+        // at once or the vehicle sags.
+        let used = self.ctl.mass_estimate_kg();
+        if u.mass_kg.is_finite()
+            && (u.mass_kg - used).abs() > MASS_DEAD_BAND * used
+            && u.std_kg < MASS_DEAD_BAND * u.mass_kg
+        {
+            self.ctl.set_mass_estimate_kg(u.mass_kg);
+        }
+        let Some(ev) = self.change.as_mut().and_then(|c| c.update(&u)) else {
+            return;
+        };
+        self.ctl.set_mass_estimate_kg(ev.mass_kg);
+        let text = format!(
+            "mass {:.3} kg ({:+.0}%), re-learning",
+            ev.mass_kg,
+            ev.rel_change * 100.0
+        );
+        self.ctl.request_relearn(&text, s.time_us);
+        let _ = self.writer.send(WriterMsg::Record(FlightRecord::Event {
+            t_s: s.time_us as f64 * 1e-6,
+            kind: "mass_change".into(),
+            text: text.clone(),
+        }));
+        self.announce(MavSeverity::MAV_SEVERITY_NOTICE, format!("IRL: {text}"));
     }
 
     /// Learning bookkeeping after a control update: solve hand-off, events,
@@ -844,6 +909,10 @@ impl ControlTask {
             }
             if e.is_switch {
                 self.st.switched_at_s.get_or_insert(e.t_s);
+                // The policy now flying was learned for the current estimate.
+                if let Some(c) = self.change.as_mut() {
+                    c.set_reference(self.ctl.mass_estimate_kg());
+                }
                 self.st.learn = core_api::status(&self.ctl);
                 self.save_checkpoint("switch");
             }
@@ -1568,6 +1637,24 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         learning_stopped: false,
         period_us: None,
         thrust_sent: [hover; 2],
+        mass: cfg
+            .mission
+            .estimate_mass
+            .then(|| {
+                crate::mass::MassEstimator::new(
+                    &Default::default(),
+                    cfg.controller.vehicle.mass_kg,
+                    hover,
+                    cfg.controller.vehicle.gravity_mps2,
+                )
+                .ok()
+            })
+            .flatten(),
+        change: cfg
+            .mission
+            .estimate_mass
+            .then(|| crate::change_detect::MassChangeDetector::new(&Default::default()).ok())
+            .flatten(),
         cost_by_phase: Default::default(),
         last_fly_us: None,
     };
