@@ -437,3 +437,86 @@ async fn tracking_error_beyond_the_bound_hands_back() {
         .count();
     assert_eq!(after, 0);
 }
+
+/// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
+/// feeds WATCHDOG=1 from its control loop well within the period, and says
+/// STOPPING=1 on SIGTERM before exiting 0.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sd_notify_ready_watchdog_stopping() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let sock_path = dir.path().join("notify.sock");
+    let sock = std::os::unix::net::UnixDatagram::bind(&sock_path).unwrap();
+    sock.set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let cfg_path = dir.path().join("d.yaml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "controller:\n  reference: {{kind: hover, position_enu_m: [0, 0, 0], anchor: start}}\n\
+             link: {{url: \"{}\"}}\nmission: {{duration_s: 1000}}\nrecords: {{dir: \"{}\"}}\n",
+            fake.url(),
+            dir.path().display()
+        ),
+    )
+    .unwrap();
+    // WATCHDOG_PID must be the daemon's pid: exec from a shell keeps it.
+    let mut child = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "WATCHDOG_PID=$$ exec '{}' run --config '{}'",
+            env!("CARGO_BIN_EXE_irl-pilot"),
+            cfg_path.display()
+        ))
+        .env("NOTIFY_SOCKET", &sock_path)
+        .env("WATCHDOG_USEC", "300000")
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut msgs: Vec<(std::time::Instant, String)> = Vec::new();
+    let t0 = std::time::Instant::now();
+    let mut buf = [0u8; 512];
+    while t0.elapsed() < Duration::from_secs(4) {
+        if let Ok(n) = sock.recv(&mut buf) {
+            msgs.push((
+                std::time::Instant::now(),
+                String::from_utf8_lossy(&buf[..n]).into(),
+            ));
+        }
+    }
+    assert!(offboard(&fake), "the daemon flies");
+    let st = std::process::Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let t_term = std::time::Instant::now();
+    while t_term.elapsed() < Duration::from_secs(3) {
+        if let Ok(n) = sock.recv(&mut buf) {
+            msgs.push((
+                std::time::Instant::now(),
+                String::from_utf8_lossy(&buf[..n]).into(),
+            ));
+        }
+        if msgs.iter().any(|m| m.1.contains("STOPPING=1")) {
+            break;
+        }
+    }
+    assert!(child.wait().unwrap().success());
+    assert!(msgs.iter().any(|m| m.1.contains("READY=1")), "{msgs:?}");
+    assert!(msgs.iter().any(|m| m.1.contains("STOPPING=1")), "{msgs:?}");
+    let dogs: Vec<_> = msgs
+        .iter()
+        .filter(|m| m.1.contains("WATCHDOG=1") && m.0 < t_term)
+        .map(|m| m.0)
+        .collect();
+    assert!(dogs.len() >= 20, "{} watchdog pings in 4 s", dogs.len());
+    for w in dogs.windows(2) {
+        assert!(
+            w[1] - w[0] < Duration::from_millis(300),
+            "gap {:?}",
+            w[1] - w[0]
+        );
+    }
+}
