@@ -787,6 +787,9 @@ pub struct SupervisorConfig {
     /// Fall back to the behaviour policy when the position error exceeds this
     /// while flying the learned policy, m.
     pub fallback_error_m: f64,
+    /// Rolling window of learned-phase data on which the learned policy's
+    /// Bellman residual is evaluated (telemetry `bellman_residual`), s.
+    pub monitor_window_s: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -798,6 +801,7 @@ impl Default for SupervisorConfig {
             residual_max: 0.2,
             switch_blend_s: 0.5,
             fallback_error_m: 2.0,
+            monitor_window_s: 5.0,
         }
     }
 }
@@ -814,7 +818,8 @@ impl SupervisorConfig {
         positive(&format!("{p}.monotone_range_mps"), self.monotone_range_mps)?;
         positive(&format!("{p}.residual_max"), self.residual_max)?;
         non_negative(&format!("{p}.switch_blend_s"), self.switch_blend_s)?;
-        positive(&format!("{p}.fallback_error_m"), self.fallback_error_m)
+        positive(&format!("{p}.fallback_error_m"), self.fallback_error_m)?;
+        positive(&format!("{p}.monitor_window_s"), self.monitor_window_s)
     }
 }
 

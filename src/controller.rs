@@ -15,7 +15,7 @@ use crate::config::{AppliedControl, ControllerConfig, LearnerMethod, YawConfig};
 use crate::disturbance::DisturbanceObserver;
 use crate::frames;
 use crate::irl::cost::stage_cost;
-use crate::irl::policy::{actor_axis, ActorWeights, Weights};
+use crate::irl::policy::{ActorWeights, Weights};
 use crate::irl::smoother::{smooth, SmootherParams};
 use crate::irl::{gradient, regression, LearnError, LearnParams, Sample, SampleBuffer, Solution};
 use crate::outer_loop::{self, OuterLoop};
@@ -65,6 +65,9 @@ pub struct SolveRequest {
     pub samples: Vec<Sample>,
     /// Smooth the samples before solving (None = use them raw).
     pub smoother: Option<SmootherParams>,
+    /// Monitoring instead of learning: only evaluate the Bellman residual of
+    /// these (learned) weights on the samples.
+    pub evaluate: Option<Weights>,
 }
 
 /// The result of a [`SolveRequest`].
@@ -78,6 +81,8 @@ pub struct SolveResult {
     pub data_s: f64,
     /// Weights, or why none.
     pub outcome: Result<Solution, LearnError>,
+    /// True for a monitoring evaluation (no learning).
+    pub evaluation: bool,
 }
 
 impl SolveRequest {
@@ -90,11 +95,27 @@ impl SolveRequest {
             (Some(a), Some(b)) => b.t_s - a.t_s,
             _ => 0.0,
         };
-        let outcome = match self.method {
-            LearnerMethod::LeastSquares => {
+        let evaluation = self.evaluate.is_some();
+        let outcome = match (self.evaluate, self.method) {
+            (Some(w), _) => {
+                let rows = regression::intervals(&self.samples, self.params.interval_s).len();
+                if rows < 8 {
+                    Err(LearnError::NotEnoughData { rows, needed: 8 })
+                } else {
+                    Ok(Solution {
+                        weights: w,
+                        iterations: 0,
+                        policy_converged: true,
+                        residual_rel: regression::bellman_residual(&self.samples, &w, &self.params),
+                        condition: [f64::NAN; 3],
+                        rows,
+                    })
+                }
+            }
+            (None, LearnerMethod::LeastSquares) => {
                 regression::policy_iteration(&self.samples, &self.initial_actor, &self.params)
             }
-            LearnerMethod::Gradient => {
+            (None, LearnerMethod::Gradient) => {
                 gradient::gradient_law(&self.samples, &self.initial_actor, &self.params)
             }
         };
@@ -103,6 +124,7 @@ impl SolveRequest {
             time_us: self.time_us,
             data_s,
             outcome,
+            evaluation,
         }
     }
 }
@@ -180,16 +202,6 @@ struct LastStep {
     setpoint: AttitudeSetpoint,
 }
 
-#[derive(Debug, Clone, Copy, Default)]
-struct Monitor {
-    start: Option<([f64; 6], f64)>,
-    prev: Option<([f64; 6], [f64; 3], f64)>,
-    actor_int: f64,
-    stage_int: f64,
-    e2: f64,
-    y2: f64,
-}
-
 /// The learning outer-loop controller.
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -211,7 +223,11 @@ pub struct Controller {
     in_flight_since_s: Option<f64>,
     cost_rate: f64,
     position_error_m: f64,
-    monitor: Monitor,
+    /// Relative Bellman residual of the learned policy on recent data.
+    monitor_residual: f64,
+    /// Samples of the learned phase are being collected for monitoring.
+    monitoring: bool,
+    last_monitor_request_s: f64,
     dob: DisturbanceObserver,
 }
 
@@ -253,7 +269,9 @@ impl Controller {
             in_flight_since_s: None,
             cost_rate: 0.0,
             position_error_m: 0.0,
-            monitor: Monitor::default(),
+            monitor_residual: f64::NAN,
+            monitoring: false,
+            last_monitor_request_s: 0.0,
             dob: DisturbanceObserver::new(
                 cfg.outer_loop.disturbance_observer.bandwidth_radps,
                 cfg.outer_loop.disturbance_observer.max_force_n,
@@ -388,7 +406,8 @@ impl Controller {
         self.data_at_last_request_s = 0.0;
         self.solve_due = false;
         self.in_flight_since_s = None;
-        self.monitor = Monitor::default();
+        self.monitor_residual = f64::NAN;
+        self.monitoring = false;
         if let Some(l) = self.last.as_mut() {
             l.recorded = false;
         }
@@ -424,8 +443,16 @@ impl Controller {
 
     /// A solve job when one is due (at most one in flight).
     pub fn take_solve_request(&mut self) -> Option<SolveRequest> {
-        if !self.solve_due || self.in_flight_since_s.is_some() || !self.sup.collecting() {
+        let evaluate = match self.sup.phase() {
+            Phase::Learning => None,
+            Phase::Learned if self.monitoring => self.sup.learned().copied(),
+            _ => return None,
+        };
+        if !self.solve_due || self.in_flight_since_s.is_some() {
             return None;
+        }
+        if evaluate.is_some() {
+            self.last_monitor_request_s = self.last.map(|l| l.t_s).unwrap_or(0.0);
         }
         let last = self.last?;
         self.solve_due = false;
@@ -443,6 +470,7 @@ impl Controller {
                 velocity_noise_mps: self.cfg.learner.smoother.velocity_noise_mps,
                 residual_accel_psd: self.cfg.learner.smoother.residual_accel_psd,
             }),
+            evaluate,
         })
     }
 
@@ -450,6 +478,14 @@ impl Controller {
     pub fn apply_solve(&mut self, result: SolveResult) {
         if result.generation == self.sup.generation() {
             self.in_flight_since_s = None;
+        }
+        if result.evaluation {
+            if result.generation == self.sup.generation() && self.sup.phase() == Phase::Learned {
+                if let Ok(sol) = &result.outcome {
+                    self.monitor_residual = sol.residual_rel.iter().cloned().fold(0.0, f64::max);
+                }
+            }
+            return;
         }
         let (now_us, now_s) = self
             .last
@@ -475,7 +511,7 @@ impl Controller {
             },
         };
         let residual = match self.sup.phase() {
-            Phase::Learned if self.monitor.y2 > 0.0 => (self.monitor.e2 / self.monitor.y2).sqrt(),
+            Phase::Learned => self.monitor_residual,
             _ => self
                 .sup
                 .last_solution()
@@ -642,7 +678,15 @@ impl Controller {
         let u_right_applied = recon(thrust_after, &d_hat);
 
         // Learning data.
-        let recorded = self.sup.collecting() && s.airborne && external.is_none();
+        // Monitoring (Remark 4): once the learned policy flies, keep a rolling
+        // window of samples for the Bellman-residual evaluation.
+        if self.sup.phase() == Phase::Learned && !self.monitoring && external.is_none() {
+            self.buffer.clear();
+            self.monitoring = true;
+            self.last_monitor_request_s = t;
+        }
+        let monitor = self.monitoring && self.sup.phase() == Phase::Learned;
+        let recorded = (self.sup.collecting() || monitor) && s.airborne && external.is_none();
         if recorded {
             let (u_left, u_right, du_left, du_right) = match mode {
                 AppliedControl::MeasuredAttitude | AppliedControl::TotalForce => {
@@ -694,7 +738,15 @@ impl Controller {
             });
             let span = self.buffer.span_s();
             let l = &self.cfg.learner;
-            if span >= l.max_window_s || self.buffer.len() >= self.buffer_capacity() {
+            if monitor {
+                let w = self.cfg.supervisor.monitor_window_s;
+                self.buffer.keep_last_s(w);
+                if self.buffer.span_s() >= 0.8 * w
+                    && t - self.last_monitor_request_s >= l.solve_every_s - 1e-9
+                {
+                    self.solve_due = true;
+                }
+            } else if span >= l.max_window_s || self.buffer.len() >= self.buffer_capacity() {
                 self.sup.window_exhausted(s.time_us);
             } else if span >= l.min_data_s
                 && span - self.data_at_last_request_s >= l.solve_every_s - 1e-9
@@ -723,7 +775,6 @@ impl Controller {
             kappa,
             cfgc.r,
         );
-        self.monitor_step(&xi, &u_left_applied, &u_right_applied, t);
 
         let sp = AttitudeSetpoint {
             time_boot_ms: (s.time_us / 1000) as u32,
@@ -748,57 +799,5 @@ impl Controller {
 
     fn buffer_capacity(&self) -> usize {
         (self.cfg.learner.max_window_s * 250.0).ceil() as usize + 16
-    }
-
-    /// On-policy Bellman residual of the learned critic while it flies
-    /// (Remark 4 monitoring), exponentially weighted over about 10 s.
-    fn monitor_step(&mut self, xi: &[f64; 6], u_left: &[f64; 3], u_right: &[f64; 3], t: f64) {
-        let w = match (self.sup.phase(), self.sup.learned()) {
-            (Phase::Learned, Some(w)) => *w,
-            _ => {
-                self.monitor = Monitor::default();
-                return;
-            }
-        };
-        let c = &self.cfg.cost;
-        let kappa = c.kappa_n;
-        let terms = |x: &[f64; 6], u: &[f64; 3]| {
-            let mut actor_term = 0.0;
-            let mut stage = 0.0;
-            for i in 0..3 {
-                let (p, v) = (x[i], x[3 + i]);
-                let a = w.actor[i];
-                let d = crate::irl::policy::actor_argument(&a, p, v);
-                let uj = actor_axis(&a, p, v, kappa);
-                actor_term += 2.0 * kappa * c.r * d * (u[i] - uj);
-                stage += c.q_position * p * p
-                    + c.q_velocity * v * v
-                    + crate::irl::cost::u_cost_axis(uj, kappa, c.r);
-            }
-            (actor_term, stage)
-        };
-        let mon = &mut self.monitor;
-        if let Some((px, pu, pt)) = mon.prev {
-            let h = 0.5 * (t - pt);
-            let (a0, s0) = terms(&px, &pu);
-            let (a1, s1) = terms(xi, u_left);
-            mon.actor_int += h * (a0 + a1);
-            mon.stage_int += h * (s0 + s1);
-        }
-        if mon.start.is_none() {
-            mon.start = Some((*xi, t));
-        }
-        let (x0, t0) = mon.start.expect("set above");
-        if t - t0 >= self.cfg.learner.interval_s - 1e-9 {
-            let v = |x: &[f64; 6]| crate::irl::policy::critic_value(&w.critic, x);
-            let e = v(&x0) - v(xi) + mon.actor_int - mon.stage_int;
-            let decay = (-(t - t0) / 10.0).exp();
-            mon.e2 = mon.e2 * decay + e * e;
-            mon.y2 = mon.y2 * decay + mon.stage_int * mon.stage_int;
-            mon.start = Some((*xi, t));
-            mon.actor_int = 0.0;
-            mon.stage_int = 0.0;
-        }
-        mon.prev = Some((*xi, *u_right, t));
     }
 }

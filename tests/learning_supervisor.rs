@@ -235,3 +235,31 @@ fn checkpoint_resume_keeps_the_learned_policy() {
     broken.version = 99;
     assert!(Controller::resume(&cfg, &broken).is_err());
 }
+
+#[test]
+fn monitoring_residual_is_small_on_policy_and_rises_after_a_mass_step() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let cfg = Config::from_file(format!("{root}/config/realistic.yaml"))
+        .unwrap()
+        .controller;
+    let sc =
+        irl_sitl::Scenario::from_file(format!("{root}/sitl/scenarios/realistic.yaml")).unwrap();
+    let mut run = learn(&cfg, &sc, &CompareOptions::default()).unwrap();
+    assert_eq!(run.ctl.phase(), Phase::Learned);
+    let steps = plant_steps_per_update(&run.sim, 50.0);
+    for _ in 0..(15 * 50) {
+        step_closed_loop(&mut run.sim, &mut run.ctl, steps, false, true);
+    }
+    let before = run.ctl.telemetry().bellman_residual;
+    assert!(
+        before.is_finite() && before < 0.01,
+        "on-policy residual {before}"
+    );
+    run.sim.set_mass_kg(1.457);
+    for _ in 0..(10 * 50) {
+        step_closed_loop(&mut run.sim, &mut run.ctl, steps, false, true);
+    }
+    let after = run.ctl.telemetry().bellman_residual;
+    assert!(after > 2.5 * before, "residual {before} -> {after}");
+    assert_eq!(run.ctl.phase(), Phase::Learned);
+}

@@ -68,6 +68,27 @@ impl SampleBuffer {
         true
     }
 
+    /// Keep only the samples of the last `window_s` seconds (a rolling
+    /// window for monitoring); the oldest kept sample starts a new segment.
+    pub fn keep_last_s(&mut self, window_s: f64) {
+        let Some(last) = self.samples.last() else {
+            return;
+        };
+        let t_end = last.t_s;
+        let first = self.samples.partition_point(|s| t_end - s.t_s > window_s);
+        if first == 0 {
+            return;
+        }
+        self.samples.drain(..first);
+        self.samples[0].contiguous = false;
+        self.span_s = self
+            .samples
+            .windows(2)
+            .filter(|w| w[1].contiguous)
+            .map(|w| (w[1].t_s - w[0].t_s).max(0.0))
+            .sum();
+    }
+
     /// Drop all samples (a new learning episode).
     pub fn clear(&mut self) {
         self.samples.clear();
@@ -123,5 +144,17 @@ mod tests {
         assert!((b.span_s() - 0.04).abs() < 1e-12);
         b.clear();
         assert!(b.is_empty() && b.span_s() == 0.0);
+    }
+
+    #[test]
+    fn rolling_window_keeps_the_last_seconds() {
+        let mut b = SampleBuffer::new(1000);
+        for k in 0..500 {
+            b.push(s(k as f64 * 0.02, k > 0));
+        }
+        b.keep_last_s(2.0);
+        assert_eq!(b.len(), 101);
+        assert!(!b.samples()[0].contiguous);
+        assert!((b.span_s() - 2.0).abs() < 1e-9, "{}", b.span_s());
     }
 }
