@@ -412,3 +412,62 @@ fn position_hold_rides_out_gusts_lag_noise_and_a_payload() {
         }
     }
 }
+
+#[test]
+fn odometry_velocity_is_body_frd_and_local_position_is_ned() {
+    // heading east, nose down: flies east; forward (body x) in ODOMETRY, east (y) in LOCAL_POSITION_NED
+    let mut e = endpoint(
+        "initial: {airborne: true, position_ned_m: [0, 0, -20], yaw_rad: 1.5707963267948966}\n",
+    );
+    into_offboard(&mut e);
+    let hover = e.sim().hover_thrust_norm();
+    let q = nalgebra::UnitQuaternion::from_euler_angles(0.0, -0.1, std::f64::consts::FRAC_PI_2);
+    for _ in 0..2000 {
+        let t = (e.sim().time_us() / 1000) as u32;
+        e.handle(
+            0,
+            &H,
+            &MavMessage::SET_ATTITUDE_TARGET(SET_ATTITUDE_TARGET_DATA {
+                time_boot_ms: t,
+                q: [q.w as f32, q.i as f32, q.j as f32, q.k as f32],
+                thrust: (hover / 0.1f64.cos()) as f32,
+                type_mask: AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                    | AttitudeTargetTypemask::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+                ..Default::default()
+            }),
+        );
+        e.advance();
+    }
+    let Some(MavMessage::ODOMETRY(o)) = e.build(331) else {
+        panic!()
+    };
+    let Some(MavMessage::LOCAL_POSITION_NED(l)) = e.build(32) else {
+        panic!()
+    };
+    assert!(
+        l.vy > 1.0 && l.vx.abs() < 0.05,
+        "NED velocity {} {} {}",
+        l.vx,
+        l.vy,
+        l.vz
+    );
+    assert!(l.y > 0.5 && l.x.abs() < 0.05);
+    // body FRD: forward = |v| cos(pitch); nose down tilts body z backwards, so the
+    // level velocity has a body-z component of -|v| sin(0.1)
+    let speed = (l.vx * l.vx + l.vy * l.vy + l.vz * l.vz).sqrt();
+    assert!(
+        (o.vx - speed * 0.1f32.cos()).abs() < 0.02,
+        "body vx {}",
+        o.vx
+    );
+    assert!(o.vy.abs() < 0.02, "body vy {}", o.vy);
+    assert!(
+        (o.vz + speed * 0.1f32.sin()).abs() < 0.02,
+        "body vz {}",
+        o.vz
+    );
+    assert_eq!((o.x, o.y, o.z), (l.x, l.y, l.z));
+    assert_eq!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_NED);
+    assert_eq!(o.child_frame_id, MavFrame::MAV_FRAME_BODY_FRD);
+}
