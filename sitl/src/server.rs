@@ -374,7 +374,7 @@ struct Server {
     /// Lockstep: the last ODOMETRY on the lockstep link has been answered.
     answered: bool,
     /// Lockstep: messages from the lockstep link, acted on at the next ODOMETRY instant.
-    queued: VecDeque<(MavHeader, MavMessage)>,
+    queued: VecDeque<(usize, MavHeader, MavMessage)>,
     /// Free-run anchor: (wall time, sim time) at which the current speed began.
     anchor: Option<(Instant, u64)>,
     buf: Vec<u8>,
@@ -534,8 +534,7 @@ impl Server {
     }
 
     fn drain_queue(&mut self) {
-        let link = self.lockstep_link.unwrap_or(0);
-        while let Some((h, m)) = self.queued.pop_front() {
+        while let Some((link, h, m)) = self.queued.pop_front() {
             self.endpoint.handle(link, &h, &m);
         }
     }
@@ -566,7 +565,7 @@ impl Server {
                             tracing::info!(link = ib.link, "lockstep engaged");
                             self.lockstep_link = Some(ib.link);
                             self.answered = true;
-                            self.queued.clear();
+                            self.drain_queue();
                         }
                         self.consecutive_timeouts = 0;
                         let t = self.endpoint.last_odometry_us(ib.link).unwrap_or(0);
@@ -577,7 +576,7 @@ impl Server {
                     }
                 }
                 if self.lockstep_link == Some(ib.link) && self.gated() {
-                    self.queued.push_back((h, m));
+                    self.queued.push_back((ib.link, h, m));
                     continue;
                 }
             }
