@@ -646,3 +646,39 @@ async fn count_local_pos(c: &mut Client) -> usize {
     .await;
     n
 }
+
+#[tokio::test]
+async fn link_delay_holds_frames_back_by_the_configured_time() {
+    // 80 ms of simulation time at 2x = 40 ms wall
+    let sc = Scenario::from_yaml_str("link_faults: {delay_ms: 80}\n").unwrap();
+    let (h, mut c) = start(sc, ClockMode::Speed(2.0)).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let t0 = Instant::now();
+    let r = c
+        .command(
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        )
+        .await;
+    let dt = t0.elapsed();
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert!(
+        dt >= Duration::from_millis(39) && dt < Duration::from_millis(150),
+        "ack after {dt:?}"
+    );
+    assert!(h.stats().tx_delayed > 0);
+    h.shutdown().await;
+    let (h, mut c) = start(scenario("paper"), ClockMode::Speed(2.0)).await;
+    let t0 = Instant::now();
+    c.command(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    )
+    .await;
+    assert!(
+        t0.elapsed() < Duration::from_millis(30),
+        "clean link ack after {:?}",
+        t0.elapsed()
+    );
+    h.shutdown().await;
+}
