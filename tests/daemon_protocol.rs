@@ -520,3 +520,91 @@ async fn sd_notify_ready_watchdog_stopping() {
         );
     }
 }
+
+/// pymavlink (an independent MAVLink implementation) plays PX4 and decodes
+/// everything the daemon sends: identity, setpoints stamped with the state
+/// they answer, telemetry names, the `irl_w` array, the offboard handshake.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_decodes_the_daemon() {
+    use std::io::{BufRead, BufReader};
+    let script = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/pymavlink/fake_px4_for_daemon.py"
+    );
+    let mut py = match std::process::Command::new("python3")
+        .args([script, "4"])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+    {
+        Ok(p) => p,
+        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
+    };
+    let mut out = BufReader::new(py.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    let port: u16 = line
+        .trim()
+        .strip_prefix("PORT ")
+        .unwrap_or_else(|| panic!("pymavlink not usable: {line:?}"))
+        .parse()
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Config::default();
+    c.controller.reference = ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 0.0],
+        anchor: Anchor::Start,
+    };
+    c.link.url = format!("udpout:127.0.0.1:{port}");
+    c.link.stream_rate_hz = 50.0;
+    c.link.telemetry_rate_hz = 10.0;
+    c.records.dir = dir.path().to_path_buf();
+    let (stop, rx) = watch::channel(false);
+    let h = tokio::spawn(daemon::run(c, RunOptions::new(rx)));
+    let report = tokio::task::spawn_blocking(move || {
+        let mut l = String::new();
+        out.read_line(&mut l).unwrap();
+        let _ = py.wait();
+        l
+    })
+    .await
+    .unwrap();
+    stop.send(true).unwrap();
+    let _ = tokio::time::timeout(Duration::from_secs(5), h).await;
+    let r: serde_json::Value =
+        serde_json::from_str(&report).unwrap_or_else(|e| panic!("{e}: {report}"));
+    assert_eq!(r["bad"], 0, "{r}");
+    let hb = &r["heartbeats"][0];
+    // sysid 1, comp 191, ONBOARD_CONTROLLER (18), autopilot INVALID (8), base_mode 0, ACTIVE (4)
+    assert_eq!(hb, &serde_json::json!([1, 191, 18, 8, 0, 4]), "{r}");
+    assert_eq!(r["offboard"], true, "{r}");
+    let n = r["setpoints"].as_u64().unwrap();
+    assert!(n > 50, "{r}");
+    assert_eq!(
+        r["setpoint_stamps_matched"], n,
+        "every setpoint carries a state's stamp"
+    );
+    assert_eq!(r["type_masks"], serde_json::json!([0]));
+    assert!(r["max_q_norm_err"].as_f64().unwrap() < 1e-6);
+    let cmds = r["commands"].as_array().unwrap();
+    assert!(
+        cmds.iter()
+            .any(|c| c[0] == 511 && c[1] == 331.0 && c[2] == 20000.0),
+        "{r}"
+    );
+    for name in ["irl_phase", "irl_iter", "irl_resid", "irl_cost", "irl_mass"] {
+        assert!(
+            r["named"].as_array().unwrap().iter().any(|v| v == name),
+            "{name}: {r}"
+        );
+    }
+    let a = &r["arrays"][0];
+    assert_eq!(
+        (a[0].as_str(), a[1].as_u64(), a[2].as_u64()),
+        (Some("irl_w"), Some(24), Some(58))
+    );
+    assert!(r["statustexts"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|t| t.as_str().unwrap().contains("OFFBOARD accepted")));
+}
