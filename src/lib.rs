@@ -48,6 +48,7 @@
 pub mod change_detect;
 pub mod mass;
 
+pub mod compare;
 pub mod config;
 pub mod controller;
 pub mod disturbance;
@@ -56,6 +57,7 @@ pub mod irl;
 pub mod lqr;
 pub mod observer;
 pub mod outer_loop;
+pub mod px4_cascade;
 pub mod reference;
 pub mod state;
 pub mod supervisor;
@@ -68,5 +70,3 @@ pub mod failsafe;
 pub mod link;
 pub mod plots;
 pub mod record;
-pub mod compare;
-pub mod px4_cascade;
