@@ -211,48 +211,33 @@ async fn offboard_entry_rule_climb_and_loss_failsafe() {
         MavResult::MAV_RESULT_ACCEPTED
     );
     assert!(h.status().armed);
-    // stream at 100 Hz sim (10 ms wall at 10x = 100 ms sim... use 1 ms wall = 10 ms sim)
+    // setpoints every 2 ms wall (20 ms sim); the loops are timed in simulation time
     let level = [1.0, 0.0, 0.0, 0.0];
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(50) {
-        c.setpoint((h.sim_time_us() / 1000) as u32, level, 0.0)
-            .await;
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
+    stream_for(&h, &mut c, 500, |_| 0.0).await;
     // 0.5 s of sim stream: still too short
     assert_eq!(
         c.command(MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD).await,
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED
     );
-    while t0.elapsed() < Duration::from_millis(200) {
-        c.setpoint((h.sim_time_us() / 1000) as u32, level, 0.0)
-            .await;
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
+    stream_for(&h, &mut c, 700, |_| 0.0).await;
+    c.setpoint((h.sim_time_us() / 1000) as u32, level, 0.0)
+        .await;
     assert_eq!(
         c.command(MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD).await,
         MavResult::MAV_RESULT_ACCEPTED
     );
     assert_eq!(h.status().mode, Mode::Offboard);
-    // climb at 1.2 x hover for ~1 s sim, then hover
-    let t1 = Instant::now();
-    while t1.elapsed() < Duration::from_millis(100) {
-        c.setpoint((h.sim_time_us() / 1000) as u32, level, 1.2 * hover)
-            .await;
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
+    // climb at 1.2 x hover for 1 s sim, then hover
+    stream_for(&h, &mut c, 1000, |_| 1.2 * hover).await;
     let z_climb = h.truth().pos_ned_m[2];
     assert!(z_climb < -0.3, "did not climb: {z_climb}");
     let vz = h.truth().vel_ned_mps[2];
     // brake then hover: thrust below hover until vertical speed is ~0
-    let t2 = Instant::now();
-    while t2.elapsed() < Duration::from_millis(300) {
+    stream_for(&h, &mut c, 3000, |h| {
         let v = h.truth().vel_ned_mps[2];
-        let thrust = hover * (1.0 + (v as f32) * 0.3).clamp(0.5, 1.5);
-        c.setpoint((h.sim_time_us() / 1000) as u32, level, thrust)
-            .await;
-        tokio::time::sleep(Duration::from_millis(2)).await;
-    }
+        hover * (1.0 + (v as f32) * 0.3).clamp(0.5, 1.5)
+    })
+    .await;
     let m = h.truth();
     assert!(
         vz < -0.5 && m.vel_ned_mps[2].abs() < 0.3,
@@ -681,4 +666,25 @@ async fn link_delay_holds_frames_back_by_the_configured_time() {
         t0.elapsed()
     );
     h.shutdown().await;
+}
+
+/// Stream level setpoints every 2 ms wall for `sim_ms` of simulation time.
+async fn stream_for(
+    h: &ServerHandle,
+    c: &mut Client,
+    sim_ms: u64,
+    thrust: impl Fn(&ServerHandle) -> f32,
+) {
+    let end = h.sim_time_us() + sim_ms * 1000;
+    let wall_limit = Instant::now() + Duration::from_secs(10);
+    while h.sim_time_us() < end {
+        assert!(Instant::now() < wall_limit, "the SITL clock stalled");
+        c.setpoint(
+            (h.sim_time_us() / 1000) as u32,
+            [1.0, 0.0, 0.0, 0.0],
+            thrust(h),
+        )
+        .await;
+        tokio::time::sleep(Duration::from_millis(2)).await;
+    }
 }
