@@ -18,12 +18,13 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 pub const COMPONENT_ID: u8 = 1;
 
 /// Message ids the vehicle can stream, with PX4's onboard-mode default rate (Hz, 0 = off).
-pub const STREAMS: [(u32, f64); 10] = [
+pub const STREAMS: [(u32, f64); 11] = [
     (0, 1.0),    // HEARTBEAT
     (1, 5.0),    // SYS_STATUS
     (30, 0.0),   // ATTITUDE (off on the onboard link)
     (31, 50.0),  // ATTITUDE_QUATERNION
     (32, 30.0),  // LOCAL_POSITION_NED
+    (33, 5.0),   // GLOBAL_POSITION_INT (flat-earth from `home`, for ground stations)
     (83, 10.0),  // ATTITUDE_TARGET
     (105, 50.0), // HIGHRES_IMU
     (111, 10.0), // TIMESYNC (our requests)
@@ -75,6 +76,7 @@ pub struct Endpoint {
     stats: ProtoStats,
     system_id: u8,
     next_due_any_us: u64,
+    home: crate::scenario::HomeConfig,
 }
 
 fn interval_of(hz: f64) -> Option<u64> {
@@ -109,6 +111,7 @@ impl Endpoint {
             stats: ProtoStats::default(),
             system_id: scenario.px4.system_id,
             next_due_any_us: 0,
+            home: scenario.home.clone(),
         }
     }
 
@@ -316,6 +319,39 @@ impl Endpoint {
                     vz: m.vel_ned_mps[2] as f32,
                 })
             }
+            33 => {
+                let m = self.sample();
+                let (lat, lon) = self.lat_lon_deg(m.pos_ned_m);
+                let yaw = unit(m.q_ned_frd)
+                    .euler_angles()
+                    .2
+                    .to_degrees()
+                    .rem_euclid(360.0);
+                MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: ms,
+                    lat: (lat * 1e7).round() as i32,
+                    lon: (lon * 1e7).round() as i32,
+                    alt: ((self.home.alt_m - m.pos_ned_m[2]) * 1000.0).round() as i32,
+                    relative_alt: (-m.pos_ned_m[2] * 1000.0).round() as i32,
+                    vx: (m.vel_ned_mps[0] * 100.0).round() as i16,
+                    vy: (m.vel_ned_mps[1] * 100.0).round() as i16,
+                    vz: (m.vel_ned_mps[2] * 100.0).round() as i16,
+                    hdg: (yaw * 100.0).round() as u16 % 36000,
+                })
+            }
+            242 => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+                latitude: (self.home.lat_deg * 1e7).round() as i32,
+                longitude: (self.home.lon_deg * 1e7).round() as i32,
+                altitude: (self.home.alt_m * 1000.0).round() as i32,
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                q: [1.0, 0.0, 0.0, 0.0],
+                approach_x: 0.0,
+                approach_y: 0.0,
+                approach_z: 0.0,
+                time_usec: now,
+            }),
             83 => {
                 let t = self.sim.attitude_target();
                 let rates = t.body_rates_frd_radps.unwrap_or([0.0; 3]);
@@ -425,6 +461,15 @@ impl Endpoint {
             }
             _ => return None,
         })
+    }
+
+    /// Flat-earth (equirectangular) latitude and longitude of a local NED position.
+    fn lat_lon_deg(&self, pos_ned_m: [f64; 3]) -> (f64, f64) {
+        const EARTH_RADIUS_M: f64 = 6_371_000.0;
+        let lat0 = self.home.lat_deg.to_radians();
+        let lat = self.home.lat_deg + (pos_ned_m[0] / EARTH_RADIUS_M).to_degrees();
+        let lon = self.home.lon_deg + (pos_ned_m[1] / (EARTH_RADIUS_M * lat0.cos())).to_degrees();
+        (lat, lon)
     }
 
     fn ack(&mut self, link: usize, h: &MavHeader, command: MavCmd, r: CmdResult) {

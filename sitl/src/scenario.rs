@@ -47,6 +47,8 @@ pub struct Scenario {
     pub physics: PhysicsConfig,
     pub initial: InitialConfig,
     pub px4: Px4Config,
+    /// Geodetic origin of the local NED frame (for GLOBAL_POSITION_INT / HOME_POSITION).
+    pub home: HomeConfig,
     /// Faults applied to every link from the start.
     pub link_faults: LinkFaults,
     /// Changes at given simulation times.
@@ -67,6 +69,7 @@ impl Default for Scenario {
             physics: PhysicsConfig::default(),
             initial: InitialConfig::default(),
             px4: Px4Config::default(),
+            home: HomeConfig::default(),
             link_faults: LinkFaults::default(),
             events: Vec::new(),
         }
@@ -322,6 +325,28 @@ impl Default for Px4Config {
     }
 }
 
+/// Where local NED (0, 0, 0) is on the earth (PX4 SITL's default: Zurich).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct HomeConfig {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Altitude above mean sea level, m.
+    pub alt_m: f64,
+}
+
+impl Default for HomeConfig {
+    fn default() -> Self {
+        HomeConfig {
+            lat_deg: 47.397742,
+            lon_deg: 8.545594,
+            alt_m: 488.0,
+        }
+    }
+}
+
 /// Link impairments, applied to frames the SITL sends (loss also to frames it receives).
 #[derive(Debug, Clone, Copy, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields, default)]
@@ -507,6 +532,15 @@ impl Scenario {
         }
         positive("px4.com_disarm_land_s", x.com_disarm_land_s)?;
         positive("px4.com_disarm_prflt_s", x.com_disarm_prflt_s)?;
+        if !self.home.lat_deg.is_finite() || self.home.lat_deg.abs() >= 85.0 {
+            return Err(invalid("home.lat_deg", "must be within +-85 degrees"));
+        }
+        if !self.home.lon_deg.is_finite() || self.home.lon_deg.abs() > 180.0 {
+            return Err(invalid("home.lon_deg", "must be within +-180 degrees"));
+        }
+        if !self.home.alt_m.is_finite() {
+            return Err(invalid("home.alt_m", "must be finite"));
+        }
         check_faults("link_faults", &self.link_faults)?;
         for (i, e) in self.events.iter().enumerate() {
             let k = format!("events[{i}]");

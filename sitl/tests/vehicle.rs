@@ -471,3 +471,36 @@ fn odometry_velocity_is_body_frd_and_local_position_is_ned() {
     assert_eq!(o.frame_id, MavFrame::MAV_FRAME_LOCAL_NED);
     assert_eq!(o.child_frame_id, MavFrame::MAV_FRAME_BODY_FRD);
 }
+
+#[test]
+fn global_position_is_home_plus_the_local_offset() {
+    // 1/1000 degree of latitude north of home = 111.19 m on a 6371 km sphere
+    let north_m = 6_371_000.0f64 * 1e-3f64.to_radians();
+    let yaml = format!(
+        "home: {{lat_deg: 47.0, lon_deg: 8.0, alt_m: 400}}\ninitial: {{airborne: true, position_ned_m: [{north_m}, 0, -10]}}\n"
+    );
+    let mut e = endpoint(&yaml);
+    let Some(MavMessage::GLOBAL_POSITION_INT(g)) = e.build(33) else {
+        panic!()
+    };
+    assert_eq!(g.lat, 470_010_000);
+    assert_eq!(g.lon, 80_000_000);
+    assert_eq!(g.alt, 410_000, "mm AMSL");
+    assert_eq!(g.relative_alt, 10_000, "mm above home");
+    assert_eq!(
+        command(
+            &mut e,
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(
+        command(
+            &mut e,
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [9999.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        ),
+        MavResult::MAV_RESULT_DENIED
+    );
+}
