@@ -60,6 +60,8 @@ pub struct FakeControl {
     pub pos_ned_m: [f32; 3],
     /// Publish NaN velocity.
     pub nan_state: bool,
+    /// Publish HEARTBEAT.
+    pub heartbeat: bool,
 }
 
 struct Shared {
@@ -106,6 +108,7 @@ impl FakeVehicle {
                 armed: true,
                 pos_ned_m: [0.0, 0.0, -1.5],
                 nan_state: false,
+                heartbeat: true,
             },
             peer: None,
             stream_start: None,
@@ -226,7 +229,7 @@ impl FakeVehicle {
                 {
                     s.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, px4::SUB_LOITER);
                 }
-                if n % hb_every == 0 {
+                if n % hb_every == 0 && s.ctl.heartbeat {
                     msgs.push(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                         custom_mode: s.ctl.custom_mode,
                         mavtype: MavType::MAV_TYPE_QUADROTOR,

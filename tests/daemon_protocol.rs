@@ -608,3 +608,38 @@ async fn pymavlink_decodes_the_daemon() {
         .iter()
         .any(|t| t.as_str().unwrap().contains("OFFBOARD accepted")));
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vehicle_heartbeat_loss_stops_setpoints() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&fake, dir.path());
+    cfg.link.heartbeat_timeout_s = 0.6;
+    let (_stop, h) = start_daemon(cfg).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    fake.control(|c| c.heartbeat = false);
+    let t_off = fake.elapsed();
+    let report = tokio::time::timeout(Duration::from_secs(5), h)
+        .await
+        .expect("daemon ends after heartbeat loss")
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "vehicle_lost".into()
+        }
+    );
+    let log = fake.log();
+    let last_sp = log.setpoints.last().unwrap().0;
+    assert!(
+        last_sp < t_off + Duration::from_millis(1200),
+        "{last_sp:?} vs {t_off:?}"
+    );
+    assert!(
+        log.texts.iter().any(|t| t.contains("heartbeat lost")),
+        "{:?}",
+        log.texts
+    );
+}
