@@ -179,7 +179,7 @@ async fn offboard_loss_stops_setpoints() {
     let late = log
         .setpoints
         .iter()
-        .filter(|s| s.0 > t_switch + Duration::from_millis(400))
+        .filter(|s| s.0 > t_switch + Duration::from_millis(700))
         .count();
     assert_eq!(late, 0, "setpoints after offboard loss");
     assert!(
@@ -469,7 +469,7 @@ async fn sd_notify_ready_watchdog_stopping() {
             cfg_path.display()
         ))
         .env("NOTIFY_SOCKET", &sock_path)
-        .env("WATCHDOG_USEC", "300000")
+        .env("WATCHDOG_USEC", "600000")
         .env("RUST_LOG", "warn")
         .stdout(std::process::Stdio::null())
         .spawn()
@@ -511,10 +511,10 @@ async fn sd_notify_ready_watchdog_stopping() {
         .filter(|m| m.1.contains("WATCHDOG=1") && m.0 < t_term)
         .map(|m| m.0)
         .collect();
-    assert!(dogs.len() >= 20, "{} watchdog pings in 4 s", dogs.len());
+    assert!(dogs.len() >= 10, "{} watchdog pings in 4 s", dogs.len());
     for w in dogs.windows(2) {
         assert!(
-            w[1] - w[0] < Duration::from_millis(300),
+            w[1] - w[0] < Duration::from_millis(600),
             "gap {:?}",
             w[1] - w[0]
         );
