@@ -39,7 +39,7 @@ controller:
     axis_time_offset_s: [0.0, 1.7, 3.1]
   learner:
     method: least_squares
-    applied_control: measured_attitude
+    applied_control: total_force
     interval_s: 0.1
     min_data_s: 3.0
     solve_every_s: 1.0

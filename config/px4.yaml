@@ -19,10 +19,6 @@ link:
   min_rate_fraction: 0.8
   telemetry_rate_hz: 4
   heartbeat_timeout_s: 3
-  # Predict the state one state period ahead (the bundled lockstep SITL's
-  # actuation delay). On a real link the delay is a few ms and unknown:
-  # off. See docs/daemon.md, "Actuation delay".
-  predict_state: false
 mission:
   arm_and_takeoff: false           # the pilot arms and takes off; the daemon takes over when airborne
   takeoff_altitude_m: 2.0
@@ -84,7 +80,7 @@ controller:
     axis_time_offset_s: [0.0, 1.7, 3.1]
   learner:
     method: least_squares
-    applied_control: measured_attitude
+    applied_control: total_force
     interval_s: 0.1
     min_data_s: 3.0
     solve_every_s: 1.0

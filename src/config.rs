@@ -580,7 +580,9 @@ pub enum LearnerMethod {
 #[serde(rename_all = "snake_case")]
 pub enum AppliedControl {
     /// u_f Omega(q_measured) e3 - m g e3 - m pdd_d: commanded thrust along the
-    /// measured thrust axis (default; what the attitude loop really achieved).
+    /// measured thrust axis (what the attitude loop really achieved
+    /// horizontally; vertically it takes the command as applied, so any
+    /// actuation delay biases the z regression: 1 ms costs ~4 %, 2 ms fail).
     MeasuredAttitude,
     /// The commanded u_c itself (the paper read literally; fails on the
     /// horizontal axes when the attitude loop cannot follow the probing).
@@ -588,7 +590,8 @@ pub enum AppliedControl {
     /// The total force m v~' acting on the error dynamics, from the measured
     /// position and velocity by integration by parts (no derivative, no
     /// thrust model): drag, wind, gusts and motor lag are all "applied
-    /// control", so the regression sees exactly (10).
+    /// control", so the regression sees exactly (10). Default: immune to the
+    /// delay between a state and the setpoint answering it taking effect.
     TotalForce,
 }
 
@@ -681,7 +684,7 @@ impl Default for LearnerConfig {
     fn default() -> Self {
         Self {
             method: LearnerMethod::LeastSquares,
-            applied_control: AppliedControl::MeasuredAttitude,
+            applied_control: AppliedControl::TotalForce,
             interval_s: 0.1,
             min_data_s: 3.0,
             solve_every_s: 1.0,

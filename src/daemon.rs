@@ -798,24 +798,8 @@ impl ControlTask {
             ControlMode::Fly => {
                 let t0 = *self.st.fly_since_us.get_or_insert(s.time_us);
                 self.st.flight_time_s = (s.time_us.saturating_sub(t0)) as f64 * 1e-6;
-                // The setpoint acts from the next state on (one state period
-                // of transport + the vehicle's scheduling): the controller
-                // sees the state predicted to that instant, so the thrust it
-                // commands and the thrust it learns from line up. The stamp
-                // stays the measured state's, as the lockstep rule wants.
-                let s_ctl = match (self.cfg.link.predict_state, self.period_us) {
-                    (true, Some(dt)) => predict_state(
-                        &s,
-                        dt,
-                        self.cfg.controller.vehicle.gravity_mps2,
-                        (self.thrust_sent[1] - self.thrust_sent[0])
-                            * self.cfg.controller.vehicle.gravity_mps2
-                            / self.ctl.hover_thrust_norm(),
-                    ),
-                    _ => s,
-                };
                 self.update_mass(&s);
-                let mut sp = self.ctl.update(&s_ctl);
+                let mut sp = self.ctl.update(&s);
                 sp.time_boot_ms = (s.time_us / 1000) as u32;
                 Some(sp)
             }
@@ -836,18 +820,14 @@ impl ControlTask {
         let _ = self.status.send(self.st.clone());
     }
 
-    /// Mass estimate from the thrust that acted over the last period (one
-    /// period late with `predict_state`, the lockstep delay) and the IMU;
+    /// Mass estimate from the last thrust sent (the estimator's motor model
+    /// absorbs a short actuation delay) and the IMU;
     /// a confirmed change starts re-learning.
     fn update_mass(&mut self, s: &VehicleState) {
         let Some(m) = self.mass.as_mut() else {
             return;
         };
-        let applied = if self.cfg.link.predict_state {
-            self.thrust_sent[0]
-        } else {
-            self.thrust_sent[1]
-        };
+        let applied = self.thrust_sent[1];
         let u = m.update(
             s.time_us,
             applied,
@@ -1014,34 +994,6 @@ impl ControlTask {
         let _ = self.status.send(self.st.clone());
         let lat = latency_stats(&mut self.latency_us);
         (self.ctl, lat, self.cost_by_phase)
-    }
-}
-
-/// The state `dt_us` later, by constant acceleration and constant body
-/// rate. The acceleration is the measured specific force (NED: a = R f + g)
-/// plus `thrust_step_mps2`, the change of thrust per unit mass between the
-/// setpoint the measurement reflects and the one acting over the next
-/// period (FRD, along -z). Without a specific force the velocity is held.
-pub fn predict_state(
-    s: &VehicleState,
-    dt_us: u64,
-    gravity_mps2: f64,
-    thrust_step_mps2: f64,
-) -> VehicleState {
-    let dt = dt_us as f64 * 1e-6;
-    let a_ned = match s.specific_force_frd_mps2 {
-        Some(f) => {
-            let f = f + nalgebra::Vector3::new(0.0, 0.0, -thrust_step_mps2);
-            s.q_ned_frd.transform_vector(&f) + nalgebra::Vector3::new(0.0, 0.0, gravity_mps2)
-        }
-        None => nalgebra::Vector3::zeros(),
-    };
-    VehicleState {
-        time_us: s.time_us + dt_us,
-        pos_ned_m: s.pos_ned_m + s.vel_ned_mps * dt + a_ned * (0.5 * dt * dt),
-        vel_ned_mps: s.vel_ned_mps + a_ned * dt,
-        q_ned_frd: s.q_ned_frd * nalgebra::UnitQuaternion::from_scaled_axis(s.omega_frd_radps * dt),
-        ..*s
     }
 }
 

@@ -179,10 +179,6 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         cfg.link.gcs_url = opts.gcs.clone();
     }
     cfg.mission.arm_and_takeoff = true;
-    // In lockstep a setpoint acts exactly one state period after its state:
-    // predict over it. Free-running, the delay is the wall-clock latency
-    // times the speed factor, not a period: no prediction.
-    cfg.link.predict_state = opts.clock == DemoClock::Lockstep;
     if let Some(d) = opts.duration_s {
         cfg.mission.duration_s = d;
     }

@@ -190,14 +190,14 @@ async fn against_the_sitl_binary_at_speed_10() {
     assert!(t0.elapsed() < Duration::from_secs(20));
     assert!(r.flight_time_s >= 25.0);
     // Free-running, a setpoint acts 1-3 ms of vehicle time after its state
-    // (wall latency x 10) with jitter. The horizontal axes learn through
-    // that; the core's vertical regression does not yet (it takes the
-    // commanded thrust as applied: 1 ms of delay costs 3.6%, 2 ms make it
-    // fail - see docs/daemon.md). Asserted here: x and y.
-    for axis in 0..2 {
+    // (wall latency x 10) with jitter. The core's total-force regression
+    // (m v~' from measured p, v) is immune to that delay: all three axes
+    // within the core's tolerances (actor 1%, critic 2%).
+    for axis in 0..3 {
         let e = actor_axis_error(&r.summary, axis);
         assert!(e <= 0.01, "axis {axis}: actor {:.3}% off", e * 100.0);
     }
+    assert_learned_within_tolerance(&r.summary);
     assert!(r.failsafes.is_empty(), "{:?}", r.failsafes);
     // Free-running: every state is answered; the link counted nothing bad.
     assert!(r.setpoints_sent as f64 >= 0.95 * 100.0 * r.flight_time_s);

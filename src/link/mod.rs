@@ -46,14 +46,6 @@ pub struct LinkConfig {
     pub telemetry_rate_hz: f64,
     /// The vehicle is lost when no heartbeat arrives for this long (s, wall clock).
     pub heartbeat_timeout_s: f64,
-    /// Give the controller the state predicted one state period ahead, from
-    /// the measured velocity, specific force (plus the last thrust change)
-    /// and body rate. For links where a setpoint acts exactly one state
-    /// period after the state it answers (the bundled SITL in lockstep):
-    /// without it the core's vertical regression pairs each state with the
-    /// thrust of the previous sample and fails. Off on real links, whose
-    /// delay is a few ms and unknown (docs/daemon.md, "Actuation delay").
-    pub predict_state: bool,
 }
 
 impl Default for LinkConfig {
@@ -67,7 +59,6 @@ impl Default for LinkConfig {
             min_rate_fraction: 0.8,
             telemetry_rate_hz: 4.0,
             heartbeat_timeout_s: 3.0,
-            predict_state: true,
         }
     }
 }
