@@ -37,14 +37,28 @@ pub fn saturate(u: &Vector3<f64>, kappa: f64) -> Vector3<f64> {
     }
 }
 
+/// Smallest upward component of the thrust vector, as a fraction of m g.
+///
+/// `cost.kappa_n < m g` is checked for the configured mass only; the mass
+/// estimate (or a descending reference's p_d'') can bring m (g + p_d''_z)
+/// below kappa in flight, and then a downward u_c would make f_z <= 0: a
+/// thrust axis pointing down, i.e. an inverted attitude target (phi ~ 180
+/// deg). A quadrotor's thrust cannot point down, so (12)-(13) keep at least
+/// this much of m g upward and the applied control differs from u_c there
+/// (the learner measures the applied control, it does not assume u_c).
+pub const MIN_UPWARD_THRUST_FRACTION: f64 = 0.2;
+
 /// Thrust (12) and desired thrust axis (13). Returns (u_f in N, nu unit vector).
+/// The vertical component of the thrust vector is kept at or above
+/// [`MIN_UPWARD_THRUST_FRACTION`] m g, so nu_z > 0 (upright) for any u_c.
 pub fn thrust_and_axis(
     u_c: &Vector3<f64>,
     acc_d: &Vector3<f64>,
     mass_kg: f64,
     g: f64,
 ) -> (f64, Vector3<f64>) {
-    let f = mass_kg * (Vector3::new(0.0, 0.0, g) + acc_d) + u_c;
+    let mut f = mass_kg * (Vector3::new(0.0, 0.0, g) + acc_d) + u_c;
+    f.z = f.z.max(MIN_UPWARD_THRUST_FRACTION * mass_kg * g);
     let uf = f.norm();
     (uf, f / uf)
 }
@@ -180,6 +194,38 @@ mod tests {
             let back = applied_control(uf, &body_z_in_world(&out.q_enu_flu), &acc, 1.121, 9.8);
             assert!((back - u).norm() < 1e-12);
         }
+    }
+
+    /// Review finding 3: the mass estimate at 0.7 x nominal puts m g below
+    /// kappa = 10 N; a full downward u_c must still give an upright thrust
+    /// axis and a positive thrust, not an inverted attitude target.
+    #[test]
+    fn light_mass_estimate_keeps_the_attitude_upright() {
+        let m = 0.7 * 1.121;
+        let g = 9.8;
+        let u = saturate(&Vector3::new(0.0, 0.0, -30.0), 10.0);
+        assert!(m * g < 10.0, "the case under test: m g < kappa");
+        let mut ol = OuterLoop::new(0.05, 2.0, true);
+        for u in [
+            u,
+            Vector3::new(3.0, -4.0, -8.0),
+            Vector3::new(0.0, 0.0, -10.0),
+        ] {
+            for acc in [Vector3::zeros(), Vector3::new(0.0, 0.0, -2.0)] {
+                let (uf, nu) = thrust_and_axis(&u, &acc, m, g);
+                assert!(uf > 0.0 && nu.z > 0.0, "u {u:?}: uf {uf}, nu {nu:?}");
+                assert!(nu.z * uf >= MIN_UPWARD_THRUST_FRACTION * m * g - 1e-12);
+                let out = ol.compute(&u, &acc, 0.3, m, g, 0.01);
+                let b3 = body_z_in_world(&out.q_enu_flu);
+                let tilt_deg = b3.z.clamp(-1.0, 1.0).acos().to_degrees();
+                assert!(tilt_deg < 90.0, "tilt {tilt_deg} deg for u {u:?}");
+                assert!(out.gamma_d_rad.x.abs() < std::f64::consts::FRAC_PI_2);
+                assert!(out.thrust_n > 0.0);
+            }
+        }
+        // Above the floor nothing changes: (12) exactly.
+        let (uf, nu) = thrust_and_axis(&Vector3::new(0.0, 0.0, -5.0), &Vector3::zeros(), 1.121, g);
+        assert!((uf - (1.121 * g - 5.0)).abs() < 1e-12 && nu == Vector3::z());
     }
 
     #[test]
