@@ -235,6 +235,10 @@ pub enum StateVerdict {
 pub struct Failsafe {
     cfg: FailsafeConfig,
     last_valid_s: Option<f64>,
+    /// Control has started (`arm_stale_check`): before it, bad states are
+    /// only dropped (PX4 sends NaN positions before its EKF aligns) and do
+    /// not use up the latch of the invalid-state trigger.
+    active: bool,
     invalid_run: u32,
     fired: Vec<&'static str>,
     /// Number of states dropped as invalid.
@@ -247,6 +251,7 @@ impl Failsafe {
         Self {
             cfg,
             last_valid_s: None,
+            active: false,
             invalid_run: 0,
             fired: Vec::new(),
             dropped_states: 0,
@@ -308,7 +313,7 @@ impl Failsafe {
             Some(reason) => {
                 self.dropped_states += 1;
                 self.invalid_run += 1;
-                if self.invalid_run >= self.cfg.max_invalid_states {
+                if self.active && self.invalid_run >= self.cfg.max_invalid_states {
                     if let Some(t) = self.fire(Trigger::InvalidState {
                         reason: reason.clone(),
                     }) {
@@ -320,9 +325,15 @@ impl Failsafe {
         }
     }
 
-    /// Starts the stale-state clock (call when setpoints start flowing).
+    /// Starts the stale-state clock and the invalid-state trigger (call
+    /// when setpoints start flowing). A run of bad states before it counts
+    /// from here.
     pub fn arm_stale_check(&mut self, now_s: f64) {
         self.last_valid_s = Some(now_s);
+        if !self.active {
+            self.invalid_run = 0;
+        }
+        self.active = true;
     }
 
     /// Checks for a silent state stream at wall time `now_s`.
@@ -396,9 +407,36 @@ mod tests {
         assert_eq!(f.check_stale(11.0), None, "latched");
     }
 
+    /// Review finding 8: NaN states before control starts (PX4 before EKF
+    /// alignment) are dropped but must not use up the latch.
+    #[test]
+    fn invalid_states_before_control_do_not_use_up_the_latch() {
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        let mut s = state();
+        s.pos_ned_m.x = f64::NAN;
+        for i in 0..20 {
+            assert!(matches!(
+                f.check_state(&s, i as f64 * 0.01),
+                StateVerdict::Drop(_)
+            ));
+        }
+        f.arm_stale_check(1.0);
+        for i in 0..4 {
+            assert!(matches!(
+                f.check_state(&s, 1.0 + i as f64 * 0.01),
+                StateVerdict::Drop(_)
+            ));
+        }
+        let StateVerdict::Trigger(t) = f.check_state(&s, 1.1) else {
+            panic!("a run of 5 in flight must trigger")
+        };
+        assert_eq!(t.name(), "invalid_state");
+    }
+
     #[test]
     fn nan_is_dropped_and_a_run_of_them_hands_back() {
         let mut f = Failsafe::new(FailsafeConfig::default());
+        f.arm_stale_check(0.0);
         let mut s = state();
         s.vel_ned_mps.y = f64::NAN;
         for i in 0..4 {
