@@ -8,6 +8,8 @@
 //! | state silent > `state_timeout_s` (wall) | stop learning, hand back |
 //! | `max_invalid_states` NaN / out-of-range states in a row | stop learning, hand back |
 //! | one NaN / out-of-range state | drop it: no setpoint, no learning from it |
+//! | a state not newer than the last one (reordered, duplicate) | drop it |
+//! | vehicle clock jumps back > `CLOCK_RESET_S` (autopilot reboot) | stop learning, hand back |
 //! | tracking error > `tracking_fallback_m` | stop learning, fall back to the behaviour policy |
 //! | tracking error > `tracking_hand_back_m` | stop learning, hand back |
 //! | learner divergence (non-finite or huge weights) | stop learning, fall back to the behaviour policy |
@@ -112,6 +114,10 @@ impl FailsafeConfig {
     }
 }
 
+/// A vehicle clock that jumps back by more than this (s) is a reset (the
+/// autopilot rebooted), not a reordered frame.
+pub const CLOCK_RESET_S: f64 = 1.0;
+
 /// What went wrong.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "trigger", rename_all = "snake_case")]
@@ -140,6 +146,11 @@ pub enum Trigger {
     LearnerDivergence {
         /// What was seen.
         reason: String,
+    },
+    /// The vehicle's clock jumped back (autopilot reboot in the air).
+    ClockReset {
+        /// How far back, s.
+        back_s: f64,
     },
     /// The vehicle left the offboard mode (pilot, or its own failsafe).
     OffboardLost,
@@ -170,6 +181,7 @@ impl Trigger {
             Self::TrackingError { .. } => "tracking_error",
             Self::TrackingErrorSevere { .. } => "tracking_error_severe",
             Self::LearnerDivergence { .. } => "learner_divergence",
+            Self::ClockReset { .. } => "clock_reset",
             Self::OffboardLost => "offboard_lost",
             Self::VehicleLost => "vehicle_lost",
         }
@@ -180,6 +192,7 @@ impl Trigger {
         match self {
             Self::StateStale { .. }
             | Self::InvalidState { .. }
+            | Self::ClockReset { .. }
             | Self::TrackingErrorSevere { .. } => {
                 vec![Action::StopLearning, Action::HandBack(cfg.hand_back)]
             }
@@ -213,6 +226,9 @@ impl Trigger {
                 format!("IRL failsafe: track err {error_m:.2}m, hand back")
             }
             Self::LearnerDivergence { .. } => "IRL failsafe: learner diverged, behaviour".into(),
+            Self::ClockReset { back_s } => {
+                format!("IRL failsafe: clock {back_s:.1}s back, hand back")
+            }
             Self::OffboardLost => "IRL failsafe: offboard lost, stopped".into(),
             Self::VehicleLost => "IRL failsafe: vehicle heartbeat lost".into(),
         }
@@ -235,6 +251,8 @@ pub enum StateVerdict {
 pub struct Failsafe {
     cfg: FailsafeConfig,
     last_valid_s: Option<f64>,
+    /// Vehicle time of the last valid state, us.
+    last_time_us: Option<u64>,
     /// Control has started (`arm_stale_check`): before it, bad states are
     /// only dropped (PX4 sends NaN positions before its EKF aligns) and do
     /// not use up the latch of the invalid-state trigger.
@@ -251,6 +269,7 @@ impl Failsafe {
         Self {
             cfg,
             last_valid_s: None,
+            last_time_us: None,
             active: false,
             invalid_run: 0,
             fired: Vec::new(),
@@ -302,10 +321,32 @@ impl Failsafe {
         None
     }
 
-    /// Checks one received state at wall time `now_s`.
+    /// Checks one received state at wall time `now_s`. A valid state must
+    /// also be newer than the last valid one (vehicle clock): a reordered or
+    /// duplicated frame is dropped and does not hold off the stale-state
+    /// failsafe; a jump back by more than [`CLOCK_RESET_S`] (autopilot
+    /// reboot) fires [`Trigger::ClockReset`] once control has started, and
+    /// before that restarts the ordering from the new clock.
     pub fn check_state(&mut self, s: &VehicleState, now_s: f64) -> StateVerdict {
         match self.invalid_reason(s) {
             None => {
+                if let Some(last) = self.last_time_us.filter(|&l| s.time_us <= l) {
+                    let back_s = (last - s.time_us) as f64 * 1e-6;
+                    if back_s <= CLOCK_RESET_S {
+                        self.dropped_states += 1;
+                        return StateVerdict::Drop(format!(
+                            "time not increasing ({back_s:.3} s back)"
+                        ));
+                    }
+                    if self.active {
+                        self.dropped_states += 1;
+                        return match self.fire(Trigger::ClockReset { back_s }) {
+                            Some(t) => StateVerdict::Trigger(t),
+                            None => StateVerdict::Drop("vehicle clock reset".into()),
+                        };
+                    }
+                }
+                self.last_time_us = Some(s.time_us);
                 self.invalid_run = 0;
                 self.last_valid_s = Some(now_s);
                 StateVerdict::Valid
@@ -460,6 +501,48 @@ mod tests {
         assert_eq!(f.dropped_states, 9);
     }
 
+    /// Review finding 5: states not newer than the last valid one are
+    /// dropped and do not refresh the stale clock; a reboot-sized jump back
+    /// fires once control runs, and only restarts the clock before.
+    #[test]
+    fn time_must_increase() {
+        let at = |t_us: u64| VehicleState {
+            time_us: t_us,
+            ..state()
+        };
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        assert_eq!(f.check_state(&at(10_000_000), 0.0), StateVerdict::Valid);
+        // Before control: a reboot restarts the ordering.
+        assert_eq!(f.check_state(&at(2_000_000), 0.01), StateVerdict::Valid);
+        f.arm_stale_check(0.02);
+        assert_eq!(f.check_state(&at(2_010_000), 0.03), StateVerdict::Valid);
+        for (i, t) in [2_010_000, 2_000_000, 1_500_000].into_iter().enumerate() {
+            assert!(
+                matches!(
+                    f.check_state(&at(t), 0.1 + 0.1 * i as f64),
+                    StateVerdict::Drop(_)
+                ),
+                "{t}"
+            );
+        }
+        // Only dropped states since 0.03 s: the stale-state failsafe fires.
+        assert_eq!(f.check_stale(0.5), None);
+        assert_eq!(f.check_stale(0.6).map(|t| t.name()), Some("state_stale"));
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        f.arm_stale_check(0.0);
+        assert_eq!(f.check_state(&at(10_000_000), 0.0), StateVerdict::Valid);
+        let StateVerdict::Trigger(t) = f.check_state(&at(3_000_000), 0.01) else {
+            panic!("a 7 s jump back in flight is a reset")
+        };
+        assert_eq!(t, Trigger::ClockReset { back_s: 7.0 });
+        assert!(t.ends_control(f.config()));
+        assert!(matches!(
+            f.check_state(&at(3_010_000), 0.02),
+            StateVerdict::Drop(_)
+        ));
+        assert_eq!(f.check_state(&at(10_010_000), 0.03), StateVerdict::Valid);
+    }
+
     #[test]
     fn out_of_range_values_are_invalid() {
         let f = Failsafe::new(FailsafeConfig::default());
@@ -513,6 +596,7 @@ mod tests {
             Trigger::TrackingError { error_m: 12.34 },
             Trigger::TrackingErrorSevere { error_m: 123.4 },
             Trigger::LearnerDivergence { reason: "x".into() },
+            Trigger::ClockReset { back_s: 12345.6 },
             Trigger::OffboardLost,
             Trigger::VehicleLost,
         ];

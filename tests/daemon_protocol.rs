@@ -438,6 +438,102 @@ async fn tracking_error_beyond_the_bound_hands_back() {
     assert_eq!(after, 0);
 }
 
+/// Review finding 5: states that are not newer than the last one (reordered
+/// or replayed frames) are dropped: they get no setpoint and do not hold off
+/// the stale-state failsafe.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    fake.control(|c| c.odometry = false);
+    let t_stop = fake.elapsed();
+    // The fake stamps its states with 1 s + its wall time.
+    let base_us = t_stop.as_micros() as u64 + 1_000_000 - 400_000;
+    for i in 0..150u64 {
+        let m = FakeVehicle::odometry(base_us + i * 1000, [0.0, 0.0, -1.5], [0.0; 3]);
+        fake.send_as(1, 1, &m).await;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let report = tokio::time::timeout(Duration::from_secs(5), h)
+        .await
+        .expect("daemon ends after stale state")
+        .unwrap()
+        .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "state_stale".into()
+        }
+    );
+    let log = fake.log();
+    let hand_back = log
+        .commands
+        .iter()
+        .find(|c| c.0 > t_stop && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
+        .expect("hand-back command");
+    assert!(
+        hand_back.0 - t_stop < Duration::from_millis(1200),
+        "old states held the stale failsafe off: {:?}",
+        hand_back.0 - t_stop
+    );
+    let late = log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > t_stop + Duration::from_millis(100))
+        .count();
+    assert_eq!(late, 0, "setpoints answered old states");
+    assert!(report.states_dropped >= 20, "{}", report.states_dropped);
+}
+
+/// Review finding 5: the vehicle clock starting again near zero in flight
+/// (autopilot reboot) is a failsafe that hands back, not a stream of
+/// "invalid" states answered with the last setpoint.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn vehicle_clock_reset_hands_back() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    fake.control(|c| c.odometry = false);
+    let t_reset = fake.elapsed();
+    let pump = async {
+        for i in 0..300u64 {
+            let m = FakeVehicle::odometry(100_000 + i * 10_000, [0.0, 0.0, -1.5], [0.0; 3]);
+            fake.send_as(1, 1, &m).await;
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    };
+    let report = tokio::select! {
+        r = tokio::time::timeout(Duration::from_secs(3), h) => r.expect("daemon ends after a clock reset"),
+        _ = pump => panic!("daemon still flying after 3 s of a reset clock"),
+    }
+    .unwrap()
+    .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "clock_reset".into()
+        }
+    );
+    let log = fake.log();
+    assert!(log.commands.iter().any(|c| c.0 > t_reset
+        && c.1 == MavCmd::MAV_CMD_DO_SET_MODE
+        && c.2 == px4::MAIN_AUTO as f32));
+    assert!(
+        log.setpoints.iter().all(|s| s.1.time_boot_ms >= 1000),
+        "answered a state of the reset clock"
+    );
+    assert!(
+        log.texts.iter().any(|t| t.contains("clock")),
+        "{:?}",
+        log.texts
+    );
+}
+
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
 /// STOPPING=1 on SIGTERM before exiting 0.
