@@ -198,6 +198,12 @@ fn main() -> Result<()> {
     }
 }
 
+/// Exit status of `irl-pilot run` when the mission was aborted (no vehicle,
+/// offboard or take-off refused...): distinct from a crash (1), so systemd
+/// (`RestartPreventExitStatus=2`) does not retry a refused take-off every
+/// `RestartSec`; a crash or a watchdog kill is still restarted.
+const EXIT_MISSION_ABORTED: i32 = 2;
+
 /// `irl-pilot run`: the daemon until the mission ends or SIGTERM/SIGINT.
 fn run_daemon(
     config: PathBuf,
@@ -227,7 +233,10 @@ fn run_daemon(
     println!("{}", serde_json::to_string_pretty(&report.summary)?);
     match report.outcome {
         irl_pilot::daemon::Outcome::Aborted { reason } => {
-            anyhow::bail!("mission aborted: {reason}")
+            // Everything is written and flushed by now.
+            eprintln!("Error: mission aborted: {reason}");
+            drop(rt);
+            std::process::exit(EXIT_MISSION_ABORTED)
         }
         _ => Ok(()),
     }

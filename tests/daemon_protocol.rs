@@ -534,6 +534,43 @@ async fn vehicle_clock_reset_hands_back() {
     );
 }
 
+/// Review finding 13: an aborted mission (here: no vehicle) exits with its
+/// own status, 2, which the systemd unit does not restart
+/// (RestartPreventExitStatus=2); a crash stays 1 and is restarted.
+#[test]
+fn aborted_mission_exits_2_and_systemd_does_not_restart_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = dir.path().join("d.yaml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "link: {{url: \"udpin:127.0.0.1:0\"}}\nmission: {{vehicle_timeout_s: 0.3}}\n\
+             records: {{dir: \"{}\"}}\n",
+            dir.path().display()
+        ),
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
+        .args(["run", "--config", cfg_path.to_str().unwrap()])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("mission aborted: no autopilot heartbeat"),
+        "{err}"
+    );
+    let unit = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/systemd/irl-pilot.service"
+    ))
+    .unwrap();
+    let lines: Vec<&str> = unit.lines().map(str::trim).collect();
+    assert!(lines.contains(&"Restart=on-failure"));
+    assert!(lines.contains(&"RestartPreventExitStatus=2"));
+}
+
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
 /// STOPPING=1 on SIGTERM before exiting 0.
