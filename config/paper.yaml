@@ -59,3 +59,17 @@ controller:
     residual_max: 0.2
     switch_blend_s: 0.5
     fallback_error_m: 2.0
+  # Online mass estimation (src/mass.rs, docs/payload.md). The paper vehicle
+  # has ideal motors; the only lag is the link's (one 10 ms state period in
+  # lockstep), modelled as a first-order lag. No gusts: a small disturbance
+  # term, so that a payload step is found within a few samples.
+  mass_estimator:
+    enabled: true
+    motor_time_constant_s: 0.01
+    disturbance_accel_std_mps2: 0.05
+    disturbance_time_s: 1.0
+  # Mass-change detection, which starts re-learning (src/change_detect.rs).
+  mass_change:
+    enabled: true
+    rel_threshold: 0.10
+    confirm_s: 2.0

@@ -147,6 +147,10 @@ pub struct ControllerConfig {
     pub learner: LearnerConfig,
     /// Safety gate, switching and fallback.
     pub supervisor: SupervisorConfig,
+    /// Online mass (hover-thrust) estimator feeding (12) (`mass.rs`).
+    pub mass_estimator: crate::mass::MassEstimatorConfig,
+    /// Mass-change detector that starts re-learning (`change_detect.rs`).
+    pub mass_change: crate::change_detect::MassChangeConfig,
 }
 
 impl ControllerConfig {
@@ -170,6 +174,12 @@ impl ControllerConfig {
         self.probing.validate(&format!("{path}.probing"))?;
         self.learner.validate(&format!("{path}.learner"))?;
         self.supervisor.validate(&format!("{path}.supervisor"))?;
+        self.mass_estimator
+            .validate()
+            .map_err(|e| invalid(&format!("{path}.mass_estimator.{}", e.key), e.reason))?;
+        self.mass_change
+            .validate()
+            .map_err(|e| invalid(&format!("{path}.mass_change.{}", e.key), e.reason))?;
         Ok(())
     }
 }

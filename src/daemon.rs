@@ -44,9 +44,6 @@ use crate::link::{
 use crate::record::{self, CheckpointFile, FlightLog, FlightRecord, RecordError};
 use crate::state::{AttitudeSetpoint, VehicleState};
 
-/// Relative mass change that reaches (12) before the change detector confirms it.
-const MASS_DEAD_BAND: f64 = 0.05;
-
 /// `mission:` section of the daemon configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -72,9 +69,6 @@ pub struct MissionConfig {
     /// Hover thrust: `vehicle` reads MPC_THR_HOVER (PX4), `config` uses the
     /// controller's configured value.
     pub hover_thrust: HoverThrustSource,
-    /// Estimate the mass online (`mass::MassEstimator`, default tuning) and
-    /// feed it to (12); re-learn when `change_detect` confirms a change.
-    pub estimate_mass: bool,
 }
 
 /// Where the hover thrust (the thrust model's anchor) comes from.
@@ -99,7 +93,6 @@ impl Default for MissionConfig {
             duration_s: 200.0,
             hand_back: HandBack::Hold,
             hover_thrust: HoverThrustSource::Vehicle,
-            estimate_mass: true,
         }
     }
 }
@@ -549,10 +542,8 @@ struct ControlTask {
     period_us: Option<u64>,
     /// The last two normalised thrusts sent (older, newer).
     thrust_sent: [f64; 2],
-    /// Online mass (hover-thrust) estimator feeding (12), and the change
-    /// detector that triggers re-learning (Remark 4).
-    mass: Option<crate::mass::MassEstimator>,
-    change: Option<crate::change_detect::MassChangeDetector>,
+    /// Online mass estimation, change detection and re-learning (Remark 4).
+    payload: Option<crate::payload::PayloadMonitor>,
     /// Integral of the cost rate and time, per phase (for summary.json).
     cost_by_phase: std::collections::BTreeMap<String, (f64, f64)>,
     last_fly_us: Option<u64>,
@@ -655,7 +646,7 @@ impl ControlTask {
                 self.mode = m;
             }
             ControlCmd::HoverThrust(x) => {
-                if let Some(m) = self.mass.as_mut() {
+                if let Some(m) = self.payload.as_mut() {
                     m.set_nominal_hover_thrust_norm(x);
                 }
                 self.hover_thrust_norm = x;
@@ -821,46 +812,22 @@ impl ControlTask {
     }
 
     /// Mass estimate from the last thrust sent (the estimator's motor model
-    /// absorbs a short actuation delay) and the IMU;
-    /// a confirmed change starts re-learning.
+    /// absorbs a short actuation delay) and the IMU; the mass in (12) and
+    /// re-learning follow it (`payload.rs`).
     fn update_mass(&mut self, s: &VehicleState) {
-        let Some(m) = self.mass.as_mut() else {
+        let Some(p) = self.payload.as_mut() else {
             return;
         };
-        let applied = self.thrust_sent[1];
-        let u = m.update(
-            s.time_us,
-            applied,
-            s.q_ned_frd,
-            s.specific_force_frd_mps2,
-            s.vel_ned_mps,
-            s.airborne,
-        );
-        // The mass in (12) follows the estimate only outside a 5% dead band
-        // (and on a confirmed change): a mass that follows every wiggle of
-        // the estimate (probing excites it) corrupts the regression of the
-        // flight it is learning from, while a payload step must reach (12)
-        // at once or the vehicle sags.
-        let used = self.ctl.mass_estimate_kg();
-        if u.mass_kg.is_finite()
-            && (u.mass_kg - used).abs() > MASS_DEAD_BAND * used
-            && u.std_kg < MASS_DEAD_BAND * u.mass_kg
-        {
-            self.ctl.set_mass_estimate_kg(u.mass_kg);
+        for ev in p.update(&mut self.ctl, s, self.thrust_sent[1]) {
+            self.payload_event(s.time_us, &ev);
         }
-        let Some(ev) = self.change.as_mut().and_then(|c| c.update(&u)) else {
-            return;
-        };
-        self.ctl.set_mass_estimate_kg(ev.mass_kg);
-        let text = format!(
-            "mass {:.3} kg ({:+.0}%), re-learning",
-            ev.mass_kg,
-            ev.rel_change * 100.0
-        );
-        self.ctl.request_relearn(&text, s.time_us);
+    }
+
+    fn payload_event(&mut self, time_us: u64, ev: &crate::payload::PayloadEvent) {
+        let text = ev.text();
         let _ = self.writer.send(WriterMsg::Record(FlightRecord::Event {
-            t_s: s.time_us as f64 * 1e-6,
-            kind: "mass_change".into(),
+            t_s: time_us as f64 * 1e-6,
+            kind: ev.kind().into(),
             text: text.clone(),
         }));
         self.announce(MavSeverity::MAV_SEVERITY_NOTICE, format!("IRL: {text}"));
@@ -890,8 +857,13 @@ impl ControlTask {
             if e.is_switch {
                 self.st.switched_at_s.get_or_insert(e.t_s);
                 // The policy now flying was learned for the current estimate.
-                if let Some(c) = self.change.as_mut() {
-                    c.set_reference(self.ctl.mass_estimate_kg());
+                let t_us = (e.t_s * 1e6).round() as u64;
+                if let Some(ev) = self
+                    .payload
+                    .as_mut()
+                    .and_then(|p| p.on_switch(&self.ctl, t_us))
+                {
+                    self.payload_event(t_us, &ev);
                 }
                 self.st.learn = core_api::status(&self.ctl);
                 self.save_checkpoint("switch");
@@ -939,6 +911,11 @@ impl ControlTask {
                 bellman_residual: l.bellman_residual,
                 cost_rate: l.cost_rate,
                 mass_kg: l.mass_kg,
+                estimated_mass_kg: self
+                    .payload
+                    .as_ref()
+                    .and_then(|p| p.last_update())
+                    .map(|u| u.mass_kg),
                 true_mass_kg: self.truth_mass_kg.as_ref().map(|f| f()),
                 weights: l.weights.to_vec(),
             }));
@@ -953,6 +930,7 @@ impl ControlTask {
         Controller,
         LatencyStats,
         std::collections::BTreeMap<String, (f64, f64)>,
+        Vec<crate::payload::RelearnRecord>,
     ) {
         let mut tick = tokio::time::interval(Duration::from_millis(20));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -993,7 +971,12 @@ impl ControlTask {
         self.st.states_dropped += 0;
         let _ = self.status.send(self.st.clone());
         let lat = latency_stats(&mut self.latency_us);
-        (self.ctl, lat, self.cost_by_phase)
+        let relearn = self
+            .payload
+            .as_ref()
+            .map(|p| p.relearn_records())
+            .unwrap_or_default();
+        (self.ctl, lat, self.cost_by_phase, relearn)
     }
 }
 
@@ -1589,24 +1572,14 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         learning_stopped: false,
         period_us: None,
         thrust_sent: [hover; 2],
-        mass: cfg
-            .mission
-            .estimate_mass
-            .then(|| {
-                crate::mass::MassEstimator::new(
-                    &Default::default(),
-                    cfg.controller.vehicle.mass_kg,
-                    hover,
-                    cfg.controller.vehicle.gravity_mps2,
-                )
-                .ok()
-            })
-            .flatten(),
-        change: cfg
-            .mission
-            .estimate_mass
-            .then(|| crate::change_detect::MassChangeDetector::new(&Default::default()).ok())
-            .flatten(),
+        payload: crate::payload::PayloadMonitor::new(
+            &cfg.controller.mass_estimator,
+            &cfg.controller.mass_change,
+            cfg.controller.vehicle.mass_kg,
+            hover,
+            cfg.controller.vehicle.gravity_mps2,
+        )
+        .map_err(DaemonError::Controller)?,
         cost_by_phase: Default::default(),
         last_fly_us: None,
     };
@@ -1663,7 +1636,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     tokio::time::sleep(Duration::from_millis(50)).await;
     drop(cmd_tx);
     drop(mission);
-    let (ctl, latency, cost_by_phase) = control
+    let (ctl, latency, cost_by_phase, relearn) = control
         .await
         .map_err(|e| DaemonError::Controller(format!("control task: {e}")))?;
     drop(text_tx);
@@ -1672,6 +1645,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     let st = status_rx.borrow().clone();
     let mut summary = summary_json(&cfg, &ctl, &st, &outcome, &cost_by_phase);
     summary["flight"]["control_latency_us"] = serde_json::to_value(latency).unwrap_or_default();
+    summary["relearn"] = relearn_json(&relearn);
     record::write_atomic(
         &cfg.records.summary_path(),
         serde_json::to_string_pretty(&summary)
@@ -1770,6 +1744,28 @@ fn summary_json(
             "failsafes": st.failsafes,
         },
     })
+}
+
+/// `summary.json` `relearn[]`: one entry per confirmed mass change (vehicle
+/// time, s since boot), with the weights at the switch and the closed-form
+/// optimum for the estimated mass.
+fn relearn_json(recs: &[crate::payload::RelearnRecord]) -> serde_json::Value {
+    recs.iter()
+        .map(|r| {
+            let done = r.switched_at_s.is_some();
+            serde_json::json!({
+                "detected_at_s": r.detected_at_s,
+                "switched_at_s": r.switched_at_s,
+                "mass_kg": r.mass_kg,
+                "rel_change": r.rel_change,
+                "actor": r.actor,
+                "critic": r.critic,
+                "optimal": {"actor": r.optimal_actor, "critic": r.optimal_critic},
+                "actor_max_rel_error": done.then(|| r.actor_max_rel_error()),
+                "critic_max_rel_error": done.then(|| r.critic_max_rel_error()),
+            })
+        })
+        .collect()
 }
 
 /// Runs the daemon with SIGTERM/SIGINT wired to a clean shutdown.

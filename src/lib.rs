@@ -47,6 +47,7 @@
 
 pub mod change_detect;
 pub mod mass;
+pub mod payload;
 
 pub mod compare;
 pub mod config;

@@ -961,14 +961,6 @@ impl MassEstimator {
         };
         if let Some(since_us) = alarm {
             let (shy, shh) = self.post_change_sums(since_us);
-            eprintln!(
-                "DBG alarm t {:.3} since {:.3} x {:.4} -> {:.4} n_hist {}",
-                time_us as f64 * 1e-6,
-                since_us as f64 * 1e-6,
-                1.0 / self.x,
-                shh / shy,
-                self.history.len()
-            );
             if shh > 0.0 {
                 let x_ls = (shy / shh).clamp(self.x_min(), self.x_max());
                 let tmax_us = (self.cfg.transient_max_s * 1e6) as u64;

@@ -53,8 +53,12 @@ pub struct Series {
     pub mass_kg: Vec<f64>,
     /// True mass, kg.
     pub true_mass_kg: Vec<Option<f64>>,
+    /// Mass estimator output, kg (None: estimator off).
+    pub estimated_mass_kg: Vec<Option<f64>>,
     /// Switch times (s).
     pub switches_s: Vec<f64>,
+    /// Confirmed mass changes (re-learning starts), s.
+    pub mass_changes_s: Vec<f64>,
 }
 
 impl Series {
@@ -79,16 +83,21 @@ impl Series {
                     t_s,
                     weights,
                     mass_kg,
+                    estimated_mass_kg,
                     true_mass_kg,
                     ..
                 } => {
                     s.learn_t_s.push(*t_s);
                     s.weights.push(weights.clone());
                     s.mass_kg.push(*mass_kg);
+                    s.estimated_mass_kg.push(*estimated_mass_kg);
                     s.true_mass_kg.push(*true_mass_kg);
                 }
                 FlightRecord::Event { t_s, kind, .. } if kind == "switch" => {
                     s.switches_s.push(*t_s)
+                }
+                FlightRecord::Event { t_s, kind, .. } if kind == "mass_change" => {
+                    s.mass_changes_s.push(*t_s)
                 }
                 _ => {}
             }
@@ -286,6 +295,15 @@ where
             .x_desc("time since boot (s)")
             .label_style((FAMILY, 13))
             .draw()?;
+        // Events: switches (grey), confirmed mass changes (red).
+        for (ts, col) in [
+            (&s.switches_s, RGBColor(150, 150, 150)),
+            (&s.mass_changes_s, RGBColor(200, 40, 40)),
+        ] {
+            for t in ts.iter() {
+                c.draw_series(LineSeries::new([(*t, y0), (*t, y1)], col))?;
+            }
+        }
         for (n, &k) in idx.iter().enumerate() {
             let col = Palette99::pick(n).to_rgba();
             c.draw_series(LineSeries::new(
@@ -490,6 +508,7 @@ mod tests {
                 bellman_residual: 0.0,
                 cost_rate: 1.0,
                 mass_kg: 1.1,
+                estimated_mass_kg: Some(1.11),
                 true_mass_kg: Some(1.121),
                 weights: vec![0.1; 24],
             });

@@ -198,8 +198,11 @@ pub enum FlightRecord {
         bellman_residual: f64,
         /// Cost rate (integrand of (14)).
         cost_rate: f64,
-        /// Mass estimate, kg.
+        /// Mass used in (12), kg.
         mass_kg: f64,
+        /// The mass estimator's current estimate, kg (None: estimator off).
+        #[serde(default)]
+        estimated_mass_kg: Option<f64>,
         /// True mass (when the SITL is in-process), kg.
         true_mass_kg: Option<f64>,
         /// The 24 weights in the paper's order.

@@ -1,0 +1,273 @@
+//! Payload changes (Remark 4): the glue between the mass estimator
+//! (`mass.rs`), the change detector (`change_detect.rs`) and the learning
+//! core. Pure and clock-free: time is in the vehicle state.
+//!
+//! When the mass used in (12) changes:
+//! - a step found by the estimator (larger than `STEP_APPLY_REL`) reaches
+//!   (12) at once (announced), or the vehicle sags;
+//! - otherwise the mass follows the estimate (outside `FOLLOW_BAND_REL`)
+//!   in every phase, learning included, so that no gravity bias is left for
+//!   the position loop to hold: 1% of mass is ~10 cm of altitude offset at
+//!   the learned gain of 1 N/m. The total-force regression (m v~' from the
+//!   measured state) takes the mass of each sample, so a settling estimate
+//!   does not corrupt it (measured: re-learned actor within 0.003%).
+//!
+//! A change confirmed by the detector sets the mass to the settled estimate
+//! and starts re-learning (`Controller::request_relearn`: the learned policy
+//! becomes the behaviour policy, data cleared, probing on). The data of the
+//! re-learning start after the confirmation (`confirm_s` after the step),
+//! when the estimate has settled, so no pre-change or transient sample
+//! reaches the regression. At the next switch the record of that
+//! re-learning is completed with the new weights and the closed-form
+//! optimum for the estimated mass.
+
+use serde::{Deserialize, Serialize};
+
+use crate::change_detect::{MassChangeConfig, MassChangeDetector};
+use crate::controller::Controller;
+use crate::mass::{MassEstimator, MassEstimatorConfig, MassUpdate};
+use crate::state::VehicleState;
+
+/// A step of the estimate at least this large (relative to the mass in
+/// (12)) reaches (12) at once, even while learning.
+pub const STEP_APPLY_REL: f64 = 0.05;
+/// Outside learning, the mass in (12) follows the estimate when they differ
+/// by more than this (relative): below it the estimate's own noise.
+pub const FOLLOW_BAND_REL: f64 = 0.001;
+/// The estimate must be this certain (std / mass) to be used at all.
+pub const USE_MAX_STD_REL: f64 = 0.05;
+
+/// Something the shell should announce (STATUSTEXT) and log.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum PayloadEvent {
+    /// The estimator found a step; the new mass is in (12) now.
+    MassStep { time_us: u64, mass_kg: f64 },
+    /// The detector confirmed a change; re-learning started.
+    ChangeDetected {
+        time_us: u64,
+        mass_kg: f64,
+        rel_change: f64,
+    },
+    /// A re-learned policy was switched in.
+    Relearned(RelearnRecord),
+}
+
+impl PayloadEvent {
+    /// One line for STATUSTEXT (without the `IRL: ` prefix).
+    pub fn text(&self) -> String {
+        match self {
+            PayloadEvent::MassStep { mass_kg, .. } => {
+                format!("mass step, {mass_kg:.3} kg in use")
+            }
+            PayloadEvent::ChangeDetected {
+                mass_kg,
+                rel_change,
+                ..
+            } => format!(
+                "mass change {:+.0}%: {mass_kg:.3} kg, re-learning",
+                rel_change * 100.0
+            ),
+            PayloadEvent::Relearned(r) => format!(
+                "re-learned for {:.3} kg, actor {:.2}% from optimum",
+                r.mass_kg,
+                r.actor_max_rel_error() * 100.0
+            ),
+        }
+    }
+
+    /// Event kind as the flight log spells it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            PayloadEvent::MassStep { .. } => "mass_step",
+            PayloadEvent::ChangeDetected { .. } => "mass_change",
+            PayloadEvent::Relearned(_) => "relearned",
+        }
+    }
+}
+
+/// One re-learning, as `summary.json` `relearn[]` records it. Times are
+/// vehicle time (s since boot, as in `flight.jsonl`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelearnRecord {
+    /// When the change was confirmed and re-learning started.
+    pub detected_at_s: f64,
+    /// When the re-learned policy was switched in (None: not yet).
+    pub switched_at_s: Option<f64>,
+    /// The mass estimate the policy was learned for, kg.
+    pub mass_kg: f64,
+    /// Relative change against the previous reference mass.
+    pub rel_change: f64,
+    /// Learned actor per ENU axis (5 weights each), at the switch.
+    pub actor: Vec<[f64; 5]>,
+    /// Learned critic (9), at the switch.
+    pub critic: Vec<f64>,
+    /// Closed-form optimum for `mass_kg` (`lqr.rs`).
+    pub optimal_actor: Vec<[f64; 5]>,
+    /// Closed-form optimal critic for `mass_kg`.
+    pub optimal_critic: Vec<f64>,
+}
+
+impl RelearnRecord {
+    /// Largest relative error of the linear actor weights (0 before the switch).
+    pub fn actor_max_rel_error(&self) -> f64 {
+        let mut e = 0.0f64;
+        for (a, o) in self.actor.iter().zip(&self.optimal_actor) {
+            for k in 0..2 {
+                e = e.max((a[k] / o[k] - 1.0).abs());
+            }
+        }
+        e
+    }
+
+    /// Largest relative error of the critic weights.
+    pub fn critic_max_rel_error(&self) -> f64 {
+        self.critic
+            .iter()
+            .zip(&self.optimal_critic)
+            .map(|(c, o)| (c / o - 1.0).abs())
+            .fold(0.0, f64::max)
+    }
+}
+
+/// Estimator + detector + the re-learning bookkeeping.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PayloadMonitor {
+    est: MassEstimator,
+    det: Option<MassChangeDetector>,
+    last: Option<MassUpdate>,
+    pending: Option<RelearnRecord>,
+    records: Vec<RelearnRecord>,
+}
+
+impl PayloadMonitor {
+    /// `None` when `est_cfg.enabled` is false (nominal mass throughout).
+    pub fn new(
+        est_cfg: &MassEstimatorConfig,
+        change_cfg: &MassChangeConfig,
+        nominal_mass_kg: f64,
+        hover_thrust_norm: f64,
+        gravity_mps2: f64,
+    ) -> Result<Option<Self>, String> {
+        if !est_cfg.enabled {
+            return Ok(None);
+        }
+        let est = MassEstimator::new(est_cfg, nominal_mass_kg, hover_thrust_norm, gravity_mps2)
+            .map_err(|e| e.to_string())?;
+        let det = if change_cfg.enabled {
+            Some(MassChangeDetector::new(change_cfg).map_err(|e| e.to_string())?)
+        } else {
+            None
+        };
+        Ok(Some(Self {
+            est,
+            det,
+            last: None,
+            pending: None,
+            records: Vec::new(),
+        }))
+    }
+
+    /// The vehicle reported its hover thrust (MPC_THR_HOVER) at nominal mass.
+    pub fn set_nominal_hover_thrust_norm(&mut self, x: f64) {
+        self.est.set_nominal_hover_thrust_norm(x);
+    }
+
+    /// The last estimator output.
+    pub fn last_update(&self) -> Option<&MassUpdate> {
+        self.last.as_ref()
+    }
+
+    /// Completed re-learnings, then the one in progress (if any).
+    pub fn relearn_records(&self) -> Vec<RelearnRecord> {
+        self.records
+            .iter()
+            .cloned()
+            .chain(self.pending.clone())
+            .collect()
+    }
+
+    /// One vehicle state, before `ctl.update(s)`; `thrust_norm_applied` is
+    /// the thrust acting since the previous state (the last one sent).
+    pub fn update(
+        &mut self,
+        ctl: &mut Controller,
+        s: &VehicleState,
+        thrust_norm_applied: f64,
+    ) -> Vec<PayloadEvent> {
+        let mut out = Vec::new();
+        let u = self.est.update(
+            s.time_us,
+            thrust_norm_applied,
+            s.q_ned_frd,
+            s.specific_force_frd_mps2,
+            s.vel_ned_mps,
+            s.airborne,
+        );
+        self.last = Some(u);
+        let usable =
+            u.mass_kg.is_finite() && u.mass_kg > 0.0 && u.std_kg < USE_MAX_STD_REL * u.mass_kg;
+        let used = ctl.mass_estimate_kg();
+        if usable {
+            let rel = (u.mass_kg - used).abs() / used;
+            if rel > STEP_APPLY_REL {
+                ctl.set_mass_estimate_kg(u.mass_kg);
+                out.push(PayloadEvent::MassStep {
+                    time_us: s.time_us,
+                    mass_kg: u.mass_kg,
+                });
+            } else if rel > FOLLOW_BAND_REL {
+                ctl.set_mass_estimate_kg(u.mass_kg);
+            }
+        }
+        if let Some(ev) = self.det.as_mut().and_then(|d| d.update(&u)) {
+            ctl.set_mass_estimate_kg(ev.mass_kg);
+            let reason = format!("mass {:.3} kg ({:+.0}%)", ev.mass_kg, ev.rel_change * 100.0);
+            ctl.request_relearn(&reason, s.time_us);
+            self.pending = Some(RelearnRecord {
+                detected_at_s: s.time_us as f64 * 1e-6,
+                switched_at_s: None,
+                mass_kg: ev.mass_kg,
+                rel_change: ev.rel_change,
+                actor: Vec::new(),
+                critic: Vec::new(),
+                optimal_actor: Vec::new(),
+                optimal_critic: Vec::new(),
+            });
+            out.push(PayloadEvent::ChangeDetected {
+                time_us: s.time_us,
+                mass_kg: ev.mass_kg,
+                rel_change: ev.rel_change,
+            });
+        }
+        out
+    }
+
+    /// The controller switched to a learned policy at `time_us`: that
+    /// policy was learned for the current mass, which becomes the
+    /// detector's reference; a pending re-learning is completed.
+    pub fn on_switch(&mut self, ctl: &Controller, time_us: u64) -> Option<PayloadEvent> {
+        let m = ctl.mass_estimate_kg();
+        if let Some(d) = self.det.as_mut() {
+            d.set_reference(m);
+        }
+        let mut r = self.pending.take()?;
+        let w = ctl.telemetry().weights;
+        let c = &ctl.config().cost;
+        let opt = crate::lqr::ideal_weights(m, c.q_position, c.q_velocity, c.r, c.kappa_n);
+        r.switched_at_s = Some(time_us as f64 * 1e-6);
+        r.mass_kg = m;
+        r.critic = w[..9].to_vec();
+        r.actor = (0..3)
+            .map(|i| {
+                let mut a = [0.0; 5];
+                a.copy_from_slice(&w[9 + 5 * i..14 + 5 * i]);
+                a
+            })
+            .collect();
+        r.optimal_actor = opt.actor.to_vec();
+        r.optimal_critic = opt.critic.to_vec();
+        self.records.push(r.clone());
+        Some(PayloadEvent::Relearned(r))
+    }
+}
