@@ -1080,7 +1080,16 @@ impl Mission {
                     self.last_hb = Some((Instant::now(), hb.clone()));
                     Ok(Some(VehicleEvent::Heartbeat(hb)))
                 }
-                Some(VehicleEvent::Failsafe(t)) => Err(Outcome::Failsafe { trigger: t.name().into() }),
+                // Only a trigger that ends control ends the mission; a
+                // fallback (tracking error, learner divergence) keeps flying
+                // the behaviour policy.
+                Some(VehicleEvent::Failsafe(t)) if t.ends_control(&self.cfg.failsafe) => {
+                    Err(Outcome::Failsafe { trigger: t.name().into() })
+                }
+                Some(VehicleEvent::Failsafe(t)) => {
+                    tracing::warn!(trigger = t.name(), "failsafe: flying on with the behaviour policy");
+                    Ok(Some(VehicleEvent::Failsafe(t)))
+                }
                 Some(VehicleEvent::LinkClosed(r)) => Err(Outcome::Aborted { reason: r }),
                 Some(e) => Ok(Some(e)),
                 None => Err(Outcome::Aborted { reason: "control task ended".into() }),

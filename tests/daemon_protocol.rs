@@ -571,6 +571,50 @@ fn aborted_mission_exits_2_and_systemd_does_not_restart_it() {
     assert!(lines.contains(&"RestartPreventExitStatus=2"));
 }
 
+/// A tracking error between the fallback and the hand-back bounds (3 m, with
+/// 2.5 m / 5 m) falls back to the behaviour policy and keeps flying: the
+/// setpoints keep coming, no mode command goes out, the mission goes on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tracking_error_fallback_keeps_flying() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    fake.control(|c| c.pos_ned_m = [3.0, 0.0, -1.5]);
+    let t_jump = fake.elapsed();
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    assert!(!h.is_finished(), "the mission must go on after a fallback");
+    let t_stop = fake.elapsed();
+    stop.send(true).unwrap();
+    let report = h.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert_eq!(report.failsafes, vec!["tracking_error".to_string()]);
+    let log = fake.log();
+    let flowing = log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > t_jump + Duration::from_millis(500) && s.0 < t_stop)
+        .count();
+    assert!(
+        flowing > 20,
+        "{flowing} setpoints in the 0.5 s after the fallback"
+    );
+    assert!(
+        log.commands
+            .iter()
+            .all(|c| c.0 <= t_jump || c.0 >= t_stop || c.1 != MavCmd::MAV_CMD_DO_SET_MODE),
+        "no mode command before the shutdown: {:?}",
+        log.commands
+    );
+    assert!(
+        log.texts.iter().any(|t| t.contains("behaviour")),
+        "{:?}",
+        log.texts
+    );
+    assert_eq!(report.summary["learned"]["phase"], "behaviour");
+}
+
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
 /// STOPPING=1 on SIGTERM before exiting 0.
