@@ -383,6 +383,10 @@ enum ControlMode {
     Hold,
     /// The learning controller flies.
     Fly,
+    /// A hand-back mode command is on its way: level hold setpoints keep
+    /// the stream alive until the autopilot confirms the mode (or a
+    /// timeout), so its own offboard-loss failsafe never decides first.
+    HandingBack,
     /// No setpoints ever again (handed back or lost).
     Stopped,
 }
@@ -622,9 +626,16 @@ impl ControlTask {
                         now_us,
                     );
                 }
+                Action::HandBack(_) if matches!(t, Trigger::TrackingErrorSevere { .. }) => {
+                    // States are valid: keep the stream (level hold) while
+                    // the mission commands the hand-back mode; it stops the
+                    // stream once the mode is confirmed.
+                    self.mode = ControlMode::HandingBack;
+                }
                 Action::HandBack(_) | Action::StopSetpoints => {
-                    // The mission commands the hand-back mode; no setpoint
-                    // leaves from here any more.
+                    // No valid state to answer (stale / invalid) or the
+                    // vehicle is no longer ours: no setpoint leaves from
+                    // here any more; the mission commands the hand-back mode.
                     self.mode = ControlMode::Stopped;
                 }
             }
@@ -639,6 +650,9 @@ impl ControlTask {
             ControlCmd::Mode(m) => {
                 if self.mode == ControlMode::Stopped {
                     return; // terminal
+                }
+                if self.mode == ControlMode::HandingBack && m != ControlMode::Stopped {
+                    return; // only the end of the hand-back leaves it
                 }
                 if m == ControlMode::Hold || m == ControlMode::Fly {
                     self.failsafe.arm_stale_check(self.now_s());
@@ -740,7 +754,7 @@ impl ControlTask {
         target: (u8, u8),
         t_recv: Instant,
     ) {
-        let assume_airborne = self.mode == ControlMode::Fly;
+        let assume_airborne = matches!(self.mode, ControlMode::Fly | ControlMode::HandingBack);
         let s = match self.assembler.on_odometry(o, assume_airborne) {
             Ok(s) => s,
             Err(e) => {
@@ -777,8 +791,10 @@ impl ControlTask {
 
         let sp: Option<AttitudeSetpoint> = match self.mode {
             ControlMode::Idle | ControlMode::Stopped => None,
-            ControlMode::Hold => {
-                self.st.hold_since_us.get_or_insert(s.time_us);
+            ControlMode::Hold | ControlMode::HandingBack => {
+                if self.mode == ControlMode::Hold {
+                    self.st.hold_since_us.get_or_insert(s.time_us);
+                }
                 let yaw = s.q_ned_frd.euler_angles().2;
                 Some(setpoint::hold_setpoint(
                     (s.time_us / 1000) as u32,
@@ -1043,6 +1059,10 @@ async fn telemetry_task(
 // ---------------------------------------------------------------------------
 // Mission
 // ---------------------------------------------------------------------------
+
+/// How long the setpoint stream runs on after a hand-back ACK while waiting
+/// for a heartbeat in the new mode (wall clock).
+const HAND_BACK_CONFIRM_TIMEOUT: Duration = Duration::from_secs(2);
 
 struct Mission {
     cfg: Arc<Config>,
@@ -1463,9 +1483,21 @@ impl Mission {
         let (_tx, rx) = watch::channel(false);
         let saved = std::mem::replace(&mut self.shutdown, rx);
         let r = self.command(cmd, 5).await;
+        let ok = matches!(r, Ok(Some(MavResult::MAV_RESULT_ACCEPTED)));
+        // The stream runs on until a heartbeat confirms the mode (PX4 acks
+        // before it switches), then stops.
+        let confirmed = ok
+            && self
+                .wait_status(HAND_BACK_CONFIRM_TIMEOUT, |_, hb| {
+                    hb.is_some_and(|h| ap.is_mode(h, mode))
+                })
+                .await
+                .unwrap_or(false);
         self.shutdown = saved;
         let _ = self.cmds.send(ControlCmd::Mode(ControlMode::Stopped));
-        let ok = matches!(r, Ok(Some(MavResult::MAV_RESULT_ACCEPTED)));
+        if ok && !confirmed {
+            tracing::warn!(?to, "hand-back acked but no heartbeat in the mode");
+        }
         self.say(
             if ok {
                 MavSeverity::MAV_SEVERITY_NOTICE

@@ -429,13 +429,31 @@ async fn tracking_error_beyond_the_bound_hands_back() {
         "{:?}",
         log.texts
     );
-    // At most the setpoint of the state that tripped it followed the jump.
-    let after = log
+    // The stream runs on (level hold) through the hand-back command, so the
+    // autopilot switches mode before it could see a stream loss, and stops
+    // once the mode is confirmed by heartbeat (5 Hz in the stand-in).
+    let cmd_t = log
+        .commands
+        .iter()
+        .find(|c| c.0 > t_jump && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
+        .unwrap()
+        .0;
+    let after: Vec<_> = log
         .setpoints
         .iter()
         .filter(|s| s.0 > t_jump + Duration::from_millis(100))
-        .count();
-    assert_eq!(after, 0);
+        .collect();
+    assert!(
+        after.iter().any(|s| s.0 > cmd_t),
+        "setpoints stopped before the hand-back command"
+    );
+    for (t, sp) in &after {
+        assert!(sp.q[0] > 0.99, "hold setpoints are level: {:?}", sp.q);
+        assert!(
+            *t < cmd_t + Duration::from_millis(1500),
+            "stream not stopped"
+        );
+    }
 }
 
 /// Review finding 5: states that are not newer than the last one (reordered
