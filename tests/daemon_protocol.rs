@@ -633,6 +633,65 @@ async fn tracking_error_fallback_keeps_flying() {
     assert_eq!(report.summary["learned"]["phase"], "behaviour");
 }
 
+/// Review finding 12: a link that always has frames buffered must not
+/// starve the stale-state check (the select! was biased toward recv).
+/// Regression check only: on a 2-core test machine this flood does not
+/// starve the old order either (the daemon drains it faster than one
+/// sender fills it), so it does not prove the fix.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_frame_flood_does_not_starve_the_stale_check() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    // Datagrams of 40 frames from another system, as fast as they go out.
+    let far = FakeVehicle::odometry(5_000_000, [0.0, 0.0, -1.5], [0.0; 3]);
+    let mut one = Vec::new();
+    mavlink::write_v2_msg(
+        &mut one,
+        mavlink::MavHeader {
+            system_id: 2,
+            component_id: 1,
+            sequence: 0,
+        },
+        &far,
+    )
+    .unwrap();
+    let burst: Vec<u8> = one.iter().copied().cycle().take(one.len() * 40).collect();
+    fake.control(|c| c.odometry = false);
+    let t_stop = fake.elapsed();
+    let flood = async {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < Duration::from_secs(4) {
+            for _ in 0..64 {
+                fake.send_raw(&burst).await;
+            }
+            tokio::task::yield_now().await;
+        }
+    };
+    let report = tokio::select! {
+        r = tokio::time::timeout(Duration::from_secs(4), h) => r.expect("stale failsafe under a flood"),
+        _ = flood => panic!("no failsafe during 4 s of flood"),
+    }
+    .unwrap()
+    .unwrap();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: "state_stale".into()
+        }
+    );
+    let log = fake.log();
+    let hand_back = log
+        .commands
+        .iter()
+        .find(|c| c.0 > t_stop && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
+        .expect("hand-back command");
+    assert!(hand_back.0 - t_stop < Duration::from_millis(2000));
+    assert!(report.link.wrong_sysid > 1000, "{:?}", report.link);
+}
+
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
 /// STOPPING=1 on SIGTERM before exiting 0.
