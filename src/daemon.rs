@@ -1067,6 +1067,20 @@ async fn telemetry_task(
 /// for a heartbeat in the new mode (wall clock).
 const HAND_BACK_CONFIRM_TIMEOUT: Duration = Duration::from_secs(2);
 
+/// True when a COMMAND_ACK answers our `cmd`: same command, and addressed to
+/// us (we send as the vehicle's system id, component 191). Behind a router
+/// the vehicle also acks the GCS's commands; 0 = an autopilot that does not
+/// fill the MAVLink 2 extension fields.
+fn ack_answers(
+    a: &COMMAND_ACK_DATA,
+    cmd: &mavlink::dialects::common::COMMAND_LONG_DATA,
+    our_sysid: u8,
+) -> bool {
+    a.command == cmd.command
+        && (a.target_system == 0 || a.target_system == our_sysid)
+        && (a.target_component == 0 || a.target_component == telemetry::COMPANION_COMPONENT_ID)
+}
+
 struct Mission {
     cfg: Arc<Config>,
     link: Link,
@@ -1136,7 +1150,7 @@ impl Mission {
             let deadline = Instant::now() + Duration::from_millis(500);
             while let Some(left) = deadline.checked_duration_since(Instant::now()) {
                 if let Some(VehicleEvent::Ack(a)) = self.next_event(left).await? {
-                    if a.command == cmd.command && a.result != MavResult::MAV_RESULT_IN_PROGRESS {
+                    if ack_answers(&a, &cmd, vs) && a.result != MavResult::MAV_RESULT_IN_PROGRESS {
                         return Ok(Some(a.result));
                     }
                 }
@@ -1846,6 +1860,30 @@ mod tests {
         assert_eq!(s.p50_us, 51.0);
         assert_eq!(s.p99_us, 99.0);
         assert_eq!(s.max_us, 100.0);
+    }
+
+    /// Review finding 11: an ACK of the same command meant for a GCS (or
+    /// another companion) behind a router is not ours.
+    #[test]
+    fn acks_for_other_components_are_not_ours() {
+        let cmd = profile::Autopilot::Px4.set_mode_command((1, 1), 0);
+        let ack = |sys: u8, comp: u8| COMMAND_ACK_DATA {
+            command: cmd.command,
+            result: MavResult::MAV_RESULT_ACCEPTED,
+            target_system: sys,
+            target_component: comp,
+            ..Default::default()
+        };
+        assert!(ack_answers(&ack(1, 191), &cmd, 1));
+        assert!(ack_answers(&ack(0, 0), &cmd, 1), "no extension fields");
+        assert!(!ack_answers(&ack(255, 190), &cmd, 1), "the GCS's ack");
+        assert!(!ack_answers(&ack(1, 197), &cmd, 1), "another companion's");
+        assert!(!ack_answers(&ack(2, 191), &cmd, 1));
+        let other = COMMAND_ACK_DATA {
+            command: mavlink::dialects::common::MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            ..ack(1, 191)
+        };
+        assert!(!ack_answers(&other, &cmd, 1));
     }
 
     #[test]
