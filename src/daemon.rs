@@ -1063,6 +1063,10 @@ async fn telemetry_task(
 // Mission
 // ---------------------------------------------------------------------------
 
+/// How long to wait for the first landed state (EXTENDED_SYS_STATE, asked
+/// at 5 Hz) before giving up (wall clock).
+const LANDED_STATE_TIMEOUT: Duration = Duration::from_secs(3);
+
 /// How long the setpoint stream runs on after a hand-back ACK while waiting
 /// for a heartbeat in the new mode (wall clock).
 const HAND_BACK_CONFIRM_TIMEOUT: Duration = Duration::from_secs(2);
@@ -1273,6 +1277,21 @@ impl Mission {
                 format!("IRL: state at {got:.0} Hz, asked {rate:.0}"),
             );
         }
+        // The landed state decides whether the vehicle is airborne; without
+        // it (EXTENDED_SYS_STATE refused or rate-limited) a vehicle on the
+        // ground would look airborne and the daemon would learn on ground data.
+        let have_landed = self
+            .wait_status(LANDED_STATE_TIMEOUT, |s, _| s.landed.is_some())
+            .await?;
+        if !have_landed {
+            self.say(
+                MavSeverity::MAV_SEVERITY_ERROR,
+                "IRL: no landed state (EXTENDED_SYS_STATE)",
+            );
+            return Ok(Outcome::Aborted {
+                reason: "no landed state (EXTENDED_SYS_STATE) from the vehicle".into(),
+            });
+        }
         // 5. Setpoint stream (level hover) and, optionally, take-off.
         let _ = self.cmds.send(ControlCmd::Mode(ControlMode::Hold));
         if cfg.mission.arm_and_takeoff {
@@ -1281,7 +1300,7 @@ impl Mission {
             let airborne = self
                 .wait_status(
                     Duration::from_secs_f64(cfg.mission.takeoff_timeout_s),
-                    |s, _| s.landed != Some(MavLandedState::MAV_LANDED_STATE_ON_GROUND),
+                    |s, _| s.landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR),
                 )
                 .await?;
             if !airborne {

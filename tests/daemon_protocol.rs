@@ -552,87 +552,6 @@ async fn vehicle_clock_reset_hands_back() {
     );
 }
 
-/// Review finding 13: an aborted mission (here: no vehicle) exits with its
-/// own status, 2, which the systemd unit does not restart
-/// (RestartPreventExitStatus=2); a crash stays 1 and is restarted.
-#[test]
-fn aborted_mission_exits_2_and_systemd_does_not_restart_it() {
-    let dir = tempfile::tempdir().unwrap();
-    let cfg_path = dir.path().join("d.yaml");
-    std::fs::write(
-        &cfg_path,
-        format!(
-            "link: {{url: \"udpin:127.0.0.1:0\"}}\nmission: {{vehicle_timeout_s: 0.3}}\n\
-             records: {{dir: \"{}\"}}\n",
-            dir.path().display()
-        ),
-    )
-    .unwrap();
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
-        .args(["run", "--config", cfg_path.to_str().unwrap()])
-        .env("RUST_LOG", "warn")
-        .output()
-        .unwrap();
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("mission aborted: no autopilot heartbeat"),
-        "{err}"
-    );
-    let unit = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/systemd/irl-pilot.service"
-    ))
-    .unwrap();
-    let lines: Vec<&str> = unit.lines().map(str::trim).collect();
-    assert!(lines.contains(&"Restart=on-failure"));
-    assert!(lines.contains(&"RestartPreventExitStatus=2"));
-}
-
-/// A tracking error between the fallback and the hand-back bounds (3 m, with
-/// 2.5 m / 5 m) falls back to the behaviour policy and keeps flying: the
-/// setpoints keep coming, no mode command goes out, the mission goes on.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn tracking_error_fallback_keeps_flying() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    fake.control(|c| c.pos_ned_m = [3.0, 0.0, -1.5]);
-    let t_jump = fake.elapsed();
-    tokio::time::sleep(Duration::from_millis(1000)).await;
-    assert!(!h.is_finished(), "the mission must go on after a fallback");
-    let t_stop = fake.elapsed();
-    stop.send(true).unwrap();
-    let report = h.await.unwrap().unwrap();
-    assert_eq!(report.outcome, Outcome::Shutdown);
-    assert_eq!(report.failsafes, vec!["tracking_error".to_string()]);
-    let log = fake.log();
-    let flowing = log
-        .setpoints
-        .iter()
-        .filter(|s| s.0 > t_jump + Duration::from_millis(500) && s.0 < t_stop)
-        .count();
-    assert!(
-        flowing > 20,
-        "{flowing} setpoints in the 0.5 s after the fallback"
-    );
-    assert!(
-        log.commands
-            .iter()
-            .all(|c| c.0 <= t_jump || c.0 >= t_stop || c.1 != MavCmd::MAV_CMD_DO_SET_MODE),
-        "no mode command before the shutdown: {:?}",
-        log.commands
-    );
-    assert!(
-        log.texts.iter().any(|t| t.contains("behaviour")),
-        "{:?}",
-        log.texts
-    );
-    assert_eq!(report.summary["learned"]["phase"], "behaviour");
-}
-
 /// Review finding 12: a link that always has frames buffered must not
 /// starve the stale-state check (the select! was biased toward recv).
 /// Regression check only: on a 2-core test machine this flood does not
@@ -690,6 +609,185 @@ async fn a_frame_flood_does_not_starve_the_stale_check() {
         .expect("hand-back command");
     assert!(hand_back.0 - t_stop < Duration::from_millis(2000));
     assert!(report.link.wrong_sysid > 1000, "{:?}", report.link);
+}
+
+/// A tracking error between the fallback and the hand-back bounds (3 m, with
+/// 2.5 m / 5 m) falls back to the behaviour policy and keeps flying: the
+/// setpoints keep coming, no mode command goes out, the mission goes on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tracking_error_fallback_keeps_flying() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let (stop, h) = start_daemon(config(&fake, dir.path())).await;
+    until("offboard", 10.0, || offboard(&fake)).await;
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    fake.control(|c| c.pos_ned_m = [3.0, 0.0, -1.5]);
+    let t_jump = fake.elapsed();
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    assert!(!h.is_finished(), "the mission must go on after a fallback");
+    let t_stop = fake.elapsed();
+    stop.send(true).unwrap();
+    let report = h.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert_eq!(report.failsafes, vec!["tracking_error".to_string()]);
+    let log = fake.log();
+    let flowing = log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > t_jump + Duration::from_millis(500) && s.0 < t_stop)
+        .count();
+    assert!(
+        flowing > 20,
+        "{flowing} setpoints in the 0.5 s after the fallback"
+    );
+    assert!(
+        log.commands
+            .iter()
+            .all(|c| c.0 <= t_jump || c.0 >= t_stop || c.1 != MavCmd::MAV_CMD_DO_SET_MODE),
+        "no mode command before the shutdown: {:?}",
+        log.commands
+    );
+    assert!(
+        log.texts.iter().any(|t| t.contains("behaviour")),
+        "{:?}",
+        log.texts
+    );
+    assert_eq!(report.summary["learned"]["phase"], "behaviour");
+}
+
+/// Review finding 13: an aborted mission (here: no vehicle) exits with its
+/// own status, 2, which the systemd unit does not restart
+/// (RestartPreventExitStatus=2); a crash stays 1 and is restarted.
+#[test]
+fn aborted_mission_exits_2_and_systemd_does_not_restart_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = dir.path().join("d.yaml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "link: {{url: \"udpin:127.0.0.1:0\"}}\nmission: {{vehicle_timeout_s: 0.3}}\n\
+             records: {{dir: \"{}\"}}\n",
+            dir.path().display()
+        ),
+    )
+    .unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
+        .args(["run", "--config", cfg_path.to_str().unwrap()])
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("mission aborted: no autopilot heartbeat"),
+        "{err}"
+    );
+    let unit = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/systemd/irl-pilot.service"
+    ))
+    .unwrap();
+    let lines: Vec<&str> = unit.lines().map(str::trim).collect();
+    assert!(lines.contains(&"Restart=on-failure"));
+    assert!(lines.contains(&"RestartPreventExitStatus=2"));
+}
+
+/// Review finding 4: a vehicle that never reports its landed state
+/// (EXTENDED_SYS_STATE refused or rate-limited) is not taken for airborne:
+/// the mission aborts with the reason and never asks for offboard. The
+/// stand-in here is a minimal PX4: HEARTBEAT + ODOMETRY, every command acked.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_landed_state_aborts_instead_of_flying() {
+    use mavlink::dialects::common::*;
+    let sock = std::sync::Arc::new(tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap());
+    let port = sock.local_addr().unwrap().port();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = Config::default();
+    c.controller.reference = ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 0.0],
+        anchor: Anchor::Start,
+    };
+    c.link.url = format!("udpout:127.0.0.1:{port}");
+    c.mission.hover_thrust = daemon::HoverThrustSource::Config;
+    c.mission.takeoff_timeout_s = 2.0;
+    c.records.dir = dir.path().to_path_buf();
+    let (_stop, rx) = watch::channel(false);
+    let h = tokio::spawn(daemon::run(c, RunOptions::new(rx)));
+    let commands = std::sync::Arc::new(std::sync::Mutex::new(Vec::<(MavCmd, f32)>::new()));
+    let (s2, cmds2) = (sock.clone(), commands.clone());
+    let vehicle = tokio::spawn(async move {
+        let mut buf = vec![0u8; 2048];
+        let (_, peer) = s2.recv_from(&mut buf).await.unwrap();
+        let send = |m: MavMessage| {
+            let mut b = Vec::new();
+            let hdr = mavlink::MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            };
+            mavlink::write_v2_msg(&mut b, hdr, &m).unwrap();
+            b
+        };
+        let t0 = std::time::Instant::now();
+        let mut tick = tokio::time::interval(Duration::from_millis(20));
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {
+                    let t_us = t0.elapsed().as_micros() as u64 + 1_000_000;
+                    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                        custom_mode: px4::custom_mode(px4::MAIN_POSCTL, 0),
+                        mavtype: MavType::MAV_TYPE_QUADROTOR,
+                        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
+                        system_status: MavState::MAV_STATE_ACTIVE,
+                        mavlink_version: 3,
+                    });
+                    let od = FakeVehicle::odometry(t_us, [0.0, 0.0, 0.0], [0.0; 3]);
+                    for m in [hb, od] {
+                        let _ = s2.send_to(&send(m), peer).await;
+                    }
+                }
+                r = s2.recv_from(&mut buf) => {
+                    let Ok((n, _)) = r else { break };
+                    let mut rd = mavlink::MavlinkReader::new(&buf[..n]);
+                    while let Ok((hdr, m)) = rd.read_message::<MavMessage>(mavlink::MavlinkVersion::V2) {
+                        if let MavMessage::COMMAND_LONG(cl) = m {
+                            cmds2.lock().unwrap().push((cl.command, cl.param2));
+                            let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                                command: cl.command,
+                                result: MavResult::MAV_RESULT_ACCEPTED,
+                                target_system: hdr.system_id as u8,
+                                target_component: hdr.component_id,
+                                ..Default::default()
+                            });
+                            let _ = s2.send_to(&send(ack), peer).await;
+                        }
+                    }
+                }
+            }
+        }
+    });
+    let report = tokio::time::timeout(Duration::from_secs(15), h)
+        .await
+        .expect("the mission ends")
+        .unwrap()
+        .unwrap();
+    vehicle.abort();
+    match &report.outcome {
+        Outcome::Aborted { reason } => assert!(reason.contains("landed state"), "{reason}"),
+        o => panic!("flew without a landed state: {o:?}"),
+    }
+    assert!(
+        commands
+            .lock()
+            .unwrap()
+            .iter()
+            .all(|c| c.0 != MavCmd::MAV_CMD_DO_SET_MODE),
+        "{:?}",
+        commands.lock().unwrap()
+    );
+    assert_eq!(report.setpoints_sent, 0);
 }
 
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
