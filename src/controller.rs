@@ -182,6 +182,45 @@ pub struct Checkpoint {
     pub mass_estimate_kg: f64,
     /// Hover thrust at that mass, 0..1.
     pub hover_thrust_norm: f64,
+    /// The parameters the policies were learned for (absent in older
+    /// checkpoints: then the learned policy is not resumed).
+    #[serde(default)]
+    pub fingerprint: Option<Fingerprint>,
+}
+
+/// The configuration a learned policy depends on: a policy learned for
+/// another mass, cost or behaviour policy is not the optimum of this one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Fingerprint {
+    /// Configured (nominal) mass, kg.
+    pub mass_kg: f64,
+    /// Cost weights of (14) and the control bound.
+    pub q_position: f64,
+    /// Velocity weight.
+    pub q_velocity: f64,
+    /// Control weight.
+    pub r: f64,
+    /// ||u_c|| bound, N.
+    pub kappa_n: f64,
+    /// Configured behaviour policy gains, N/m and N/(m/s).
+    pub behaviour_gains: [f64; 2],
+}
+
+impl Fingerprint {
+    /// The fingerprint of a configuration.
+    pub fn of(cfg: &ControllerConfig) -> Self {
+        Self {
+            mass_kg: cfg.vehicle.mass_kg,
+            q_position: cfg.cost.q_position,
+            q_velocity: cfg.cost.q_velocity,
+            r: cfg.cost.r,
+            kappa_n: cfg.cost.kappa_n,
+            behaviour_gains: [
+                cfg.behaviour.k_position_n_per_m,
+                cfg.behaviour.k_velocity_n_per_mps,
+            ],
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -310,6 +349,10 @@ impl Controller {
             }
         }
         let mut c = Controller::new(cfg)?;
+        if cp.fingerprint.as_ref() != Some(&Fingerprint::of(cfg)) {
+            // Learned for other parameters: nothing in it is ours; learn afresh.
+            return Ok(c);
+        }
         c.sup.restore_behaviour(cp.behaviour);
         c.mass_estimate_kg = cp.mass_estimate_kg;
         c.newtons_per_norm = cp.mass_estimate_kg * cfg.vehicle.gravity_mps2 / cp.hover_thrust_norm;
@@ -319,12 +362,53 @@ impl Controller {
                     "learned weights not finite".into(),
                 ));
             }
-            if matches!(cp.phase, Phase::Learned | Phase::Switching) {
+            if matches!(cp.phase, Phase::Learned | Phase::Switching)
+                && Self::resume_refusal(cfg, cp).is_none()
+            {
                 c.sup.restore_learned(w, 0);
                 c.sup.drain_events();
             }
         }
         Ok(c)
+    }
+
+    /// Why `resume` will not fly the checkpoint's learned policy, if it has
+    /// one in use: learned for other parameters (mass, cost, kappa,
+    /// behaviour gains: then it starts afresh), or refused by the safety
+    /// gate (then it learns again from the saved behaviour policy). The
+    /// residual was gated at the switch; it is re-checked when the last
+    /// solve is of these weights.
+    pub fn resume_refusal(cfg: &ControllerConfig, cp: &Checkpoint) -> Option<String> {
+        let w = cp.learned?;
+        if !matches!(cp.phase, Phase::Learned | Phase::Switching) {
+            return None;
+        }
+        let fp = Fingerprint::of(cfg);
+        match &cp.fingerprint {
+            None => return Some("checkpoint has no parameter fingerprint".into()),
+            Some(f) if *f != fp => {
+                return Some(format!(
+                    "learned for other parameters (checkpoint {f:?}, config {fp:?})"
+                ))
+            }
+            Some(_) => {}
+        }
+        let residual_rel = cp
+            .last_solution
+            .filter(|s| s.weights == w)
+            .map(|s| s.residual_rel)
+            .unwrap_or([0.0; 3]);
+        let sol = Solution {
+            weights: w,
+            iterations: 0,
+            policy_converged: true,
+            residual_rel,
+            condition: [1.0; 3],
+            rows: 0,
+        };
+        crate::supervisor::safety_gate(&sol, &cp.behaviour, &cfg.supervisor, cfg.cost.kappa_n)
+            .err()
+            .map(|e| format!("safety gate: {e:?}"))
     }
 
     /// Serialisable state worth keeping across a restart.
@@ -337,6 +421,7 @@ impl Controller {
             last_solution: self.sup.last_solution().copied(),
             mass_estimate_kg: self.mass_estimate_kg,
             hover_thrust_norm: self.hover_thrust_norm(),
+            fingerprint: Some(Fingerprint::of(&self.cfg)),
         }
     }
 

@@ -1576,9 +1576,14 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             }
             exists
         };
+    let mut resume_refused = None;
     let ctl = if resume {
         let ck: CheckpointFile<core_api::Checkpoint> = record::load_checkpoint(&checkpoint_path)?;
         tracing::info!(reason = %ck.reason, t_s = ck.vehicle_time_s, "resuming from checkpoint");
+        resume_refused = Controller::resume_refusal(&cfg.controller, &ck.controller);
+        if let Some(why) = &resume_refused {
+            tracing::warn!(%why, "--resume: not flying the checkpoint's learned policy");
+        }
         Controller::resume(&cfg.controller, &ck.controller)
             .map_err(|e| DaemonError::Controller(e.to_string()))?
     } else {
@@ -1691,8 +1696,14 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         texts: text_tx.clone(),
         shutdown: opts.shutdown.clone(),
         last_hb: None,
-        resumed: resume,
+        resumed: resume && resume_refused.is_none(),
     };
+    if resume_refused.is_some() {
+        let _ = text_tx.send((
+            MavSeverity::MAV_SEVERITY_WARNING,
+            "IRL: checkpoint policy refused, learning".into(),
+        ));
+    }
     let outcome = mission.run().await;
     tracing::info!(?outcome, "mission ended");
 

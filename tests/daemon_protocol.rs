@@ -790,6 +790,63 @@ async fn no_landed_state_aborts_instead_of_flying() {
     assert_eq!(report.setpoints_sent, 0);
 }
 
+/// Review finding 6: `--resume` (which the systemd unit always passes) does
+/// not fly a learned policy for parameters other than the configured ones,
+/// nor one the safety gate refuses.
+#[test]
+fn resume_refuses_a_policy_learned_for_other_parameters() {
+    use irl_pilot::controller::{Controller, Phase};
+    let cfg = Config::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.yaml"))
+        .unwrap()
+        .controller;
+    let c = &cfg.cost;
+    let opt = irl_pilot::lqr::ideal_weights(
+        cfg.vehicle.mass_kg,
+        c.q_position,
+        c.q_velocity,
+        c.r,
+        c.kappa_n,
+    );
+    let mut cp = Controller::new(&cfg).unwrap().checkpoint();
+    cp.phase = Phase::Learned;
+    cp.learned = Some(opt);
+    assert_eq!(Controller::resume_refusal(&cfg, &cp), None);
+    assert_eq!(
+        Controller::resume(&cfg, &cp).unwrap().phase(),
+        Phase::Learned
+    );
+    // Another r, kappa, mass or behaviour policy: learn afresh.
+    let mut changed = vec![cfg.clone(), cfg.clone(), cfg.clone(), cfg.clone()];
+    changed[0].cost.r *= 2.0;
+    changed[1].cost.kappa_n *= 0.8;
+    changed[2].vehicle.mass_kg *= 1.3;
+    changed[3].behaviour.k_position_n_per_m *= 1.5;
+    for other in &changed {
+        let why = Controller::resume_refusal(other, &cp).expect("refused");
+        assert!(why.contains("other parameters"), "{why}");
+        let r = Controller::resume(other, &cp).unwrap();
+        assert_ne!(r.phase(), Phase::Learned);
+        assert!(r.supervisor().learned().is_none());
+    }
+    // An older checkpoint without the fingerprint.
+    let mut old = cp.clone();
+    old.fingerprint = None;
+    assert!(Controller::resume_refusal(&cfg, &old).is_some());
+    assert_ne!(
+        Controller::resume(&cfg, &old).unwrap().phase(),
+        Phase::Learned
+    );
+    // Same parameters, but a policy the gate refuses (negative z gain).
+    let mut bad = cp.clone();
+    bad.learned.as_mut().unwrap().actor[2][0] = -0.05;
+    let why = Controller::resume_refusal(&cfg, &bad).expect("gate refuses");
+    assert!(why.contains("safety gate"), "{why}");
+    assert_ne!(
+        Controller::resume(&cfg, &bad).unwrap().phase(),
+        Phase::Learned
+    );
+}
+
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
 /// STOPPING=1 on SIGTERM before exiting 0.
