@@ -60,12 +60,14 @@ controller:
     switch_blend_s: 0.5
     fallback_error_m: 2.0
   # Online mass estimation (src/mass.rs, docs/payload.md). The paper vehicle
-  # has ideal motors; the only lag is the link's (one 10 ms state period in
-  # lockstep), modelled as a first-order lag. No gusts: a small disturbance
-  # term, so that a payload step is found within a few samples.
+  # has ideal motors; a setpoint acts one state period (10 ms at 100 Hz)
+  # after its state in the bundled SITL's lockstep (thrust_delay_s; a few ms
+  # free-running or on a UART). No gusts: a small disturbance term, so that a
+  # payload step is found within a few samples.
   mass_estimator:
     enabled: true
-    motor_time_constant_s: 0.01
+    motor_time_constant_s: 0.0
+    thrust_delay_s: 0.01
     disturbance_accel_std_mps2: 0.05
     disturbance_time_s: 1.0
   # Mass-change detection, which starts re-learning (src/change_detect.rs).

@@ -817,6 +817,9 @@ impl ControlTask {
                 self.st.setpoints_sent += 1;
             }
             self.thrust_sent = [self.thrust_sent[1], sp.thrust_norm];
+            if let Some(p) = self.payload.as_mut() {
+                p.on_thrust_sent(s.time_us, sp.thrust_norm);
+            }
             self.latency_us
                 .push(t_recv.elapsed().as_secs_f64() as f32 * 1e6);
             if self.mode == ControlMode::Fly {
@@ -827,9 +830,9 @@ impl ControlTask {
         let _ = self.status.send(self.st.clone());
     }
 
-    /// Mass estimate from the last thrust sent (the estimator's motor model
-    /// absorbs a short actuation delay) and the IMU; the mass in (12) and
-    /// re-learning follow it (`payload.rs`).
+    /// Mass estimate from the thrust that acted before this state (the sent
+    /// thrusts delayed by `thrust_delay_s`) and the IMU; the mass in (12)
+    /// and re-learning follow it (`payload.rs`).
     fn update_mass(&mut self, s: &VehicleState) {
         let Some(p) = self.payload.as_mut() else {
             return;

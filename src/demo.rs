@@ -241,6 +241,22 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let recs = record::read_flight_log(&cfg.records.flight_log_path())
         .map_err(|e| DemoError::Output(e.to_string()))?;
     let learned_rmse_m = learned_rmse(&recs);
+    // Each re-learned policy against the closed-form optimum for the true
+    // mass after the change, from the same fresh error (cost (14)).
+    if let Some(rl) = report.summary["relearn"].as_array().cloned() {
+        for (i, r) in rl.iter().enumerate() {
+            if let Some(c) = relearn_cost(&cfg, &scenario, r, &recs, opts.seed) {
+                report.summary["relearn"][i]["cost"] = c;
+            }
+        }
+        record::write_atomic(
+            &cfg.records.summary_path(),
+            serde_json::to_string_pretty(&report.summary)
+                .unwrap_or_default()
+                .as_bytes(),
+        )
+        .map_err(|e| DemoError::Output(e.to_string()))?;
+    }
     let mut files = vec![
         cfg.records.summary_path(),
         cfg.records.flight_log_path(),
@@ -385,6 +401,65 @@ fn cost_comparison(
     ))
 }
 
+/// Cost (14) of one re-learned actor and of the closed-form optimum for the
+/// true mass at its switch, flown on the scenario's vehicle at that mass (no
+/// events) with the controller at the estimated mass, from the same fresh
+/// 0.5 m error.
+fn relearn_cost(
+    cfg: &Config,
+    scenario: &irl_sitl::Scenario,
+    r: &serde_json::Value,
+    recs: &[record::FlightRecord],
+    seed: u64,
+) -> Option<serde_json::Value> {
+    use crate::compare::{evaluate, CompareOptions, EvalPolicy};
+    use crate::supervisor::BehaviourPolicy;
+    let sw = r["switched_at_s"].as_f64()?;
+    let m_hat = r["mass_kg"].as_f64()?;
+    let actor: Vec<[f64; 5]> = serde_json::from_value(r["actor"].clone()).ok()?;
+    let weights: [[f64; 5]; 3] = actor.try_into().ok()?;
+    let m_true = recs
+        .iter()
+        .filter_map(|x| match x {
+            record::FlightRecord::Learning {
+                t_s,
+                true_mass_kg: Some(m),
+                ..
+            } if *t_s >= sw => Some(*m),
+            _ => None,
+        })
+        .next()
+        .unwrap_or(m_hat);
+    let mut sc = scenario.clone();
+    sc.vehicle.mass_kg = m_true;
+    sc.events.clear();
+    let sim = irl_sitl::Sim::new(&sc, seed);
+    let mut c = cfg.controller.clone();
+    c.vehicle.mass_kg = m_hat;
+    c.vehicle.hover_thrust_norm = sim.hover_thrust_norm() * m_hat / m_true;
+    let ctl = crate::controller::Controller::new(&c).ok()?;
+    let opts = CompareOptions {
+        seed,
+        ..Default::default()
+    };
+    let e = opts.initial_error_m;
+    let err = [e, e, -e];
+    let opt = crate::lqr::axis_optimum(m_true, c.cost.q_position, c.cost.q_velocity, c.cost.r);
+    let fly = |p| evaluate(&sim, &ctl, p, err, &opts).cost;
+    let learned = fly(EvalPolicy::Fixed(BehaviourPolicy::Actor { weights }));
+    let optimal = fly(EvalPolicy::Fixed(BehaviourPolicy::Linear {
+        k_position: opt.k_position,
+        k_velocity: opt.k_velocity,
+    }));
+    Some(serde_json::json!({
+        "true_mass_kg": m_true,
+        "initial_error_m": e,
+        "learned": learned,
+        "optimal": optimal,
+        "ratio": learned / optimal,
+    }))
+}
+
 /// The summary the demo prints.
 pub fn format_report(r: &DemoReport, out: &Path) -> String {
     let s = &r.daemon.summary;
@@ -462,6 +537,17 @@ pub fn format_report(r: &DemoReport, out: &Path) -> String {
         r.daemon.state_rate_hz.unwrap_or(0.0),
         r.daemon.failsafes
     );
+    for rl in s["relearn"].as_array().into_iter().flatten() {
+        let g = |k: &str| rl.pointer(k).and_then(|v| v.as_f64());
+        t += &format!(
+            "  re-learning: detected {} s, switched {} s, mass {} kg, actor {}% from its optimum, cost {} x optimum\n",
+            fmt(g("/detected_at_s")),
+            fmt(g("/switched_at_s")),
+            g("/mass_kg").map(|v| format!("{v:.3}")).unwrap_or_else(|| "-".into()),
+            fmt(g("/actor_max_rel_error").map(|e| e * 100.0)),
+            g("/cost/ratio").map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into()),
+        );
+    }
     t += &format!("  wrote {} files to {}\n", r.files.len(), out.display());
     t
 }

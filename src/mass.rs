@@ -117,6 +117,13 @@ pub struct MassEstimatorConfig {
     /// First-order motor time constant between commanded and produced thrust (s);
     /// 0 = thrust follows the command instantly.
     pub motor_time_constant_s: f64,
+    /// Time from a thrust command being sent (stamped with the state it
+    /// answers) to its taking effect: link transport and the autopilot's
+    /// scheduling, s. The shell (`payload.rs`) feeds the estimator the
+    /// thrust that acted before each sample; the motor lag comes on top.
+    /// 0: the last thrust sent acts at once. The bundled SITL in lockstep
+    /// applies a setpoint one state period after its state.
+    pub thrust_delay_s: f64,
     /// Linear drag along the thrust axis / vertical, as acceleration per
     /// velocity (1/s); 0 = ignore drag.
     pub drag_per_s: f64,
@@ -161,6 +168,7 @@ impl Default for MassEstimatorConfig {
             step_lookback_s: 3.0,
             transient_max_s: 3.0,
             motor_time_constant_s: 0.05,
+            thrust_delay_s: 0.0,
             drag_per_s: 0.0,
             thrust_min_norm: 0.05,
             thrust_max_norm: 0.95,
@@ -274,6 +282,11 @@ impl MassEstimatorConfig {
             nonneg(self.motor_time_constant_s) && self.motor_time_constant_s < 1.0,
             "motor_time_constant_s",
             format!("must be in [0, 1), got {}", self.motor_time_constant_s),
+        )?;
+        check(
+            nonneg(self.thrust_delay_s) && self.thrust_delay_s < 0.5,
+            "thrust_delay_s",
+            format!("must be in [0, 0.5), got {}", self.thrust_delay_s),
         )?;
         check(
             nonneg(self.drag_per_s),

@@ -134,6 +134,10 @@ impl RelearnRecord {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PayloadMonitor {
     est: MassEstimator,
+    /// `thrust_delay_s`, us.
+    delay_us: u64,
+    /// Thrusts sent (stamp of the state answered, thrust), oldest first.
+    sent: std::collections::VecDeque<(u64, f64)>,
     det: Option<MassChangeDetector>,
     last: Option<MassUpdate>,
     pending: Option<RelearnRecord>,
@@ -161,6 +165,8 @@ impl PayloadMonitor {
         };
         Ok(Some(Self {
             est,
+            delay_us: (est_cfg.thrust_delay_s * 1e6).round() as u64,
+            sent: std::collections::VecDeque::new(),
             det,
             last: None,
             pending: None,
@@ -187,15 +193,35 @@ impl PayloadMonitor {
             .collect()
     }
 
-    /// One vehicle state, before `ctl.update(s)`; `thrust_norm_applied` is
-    /// the thrust acting since the previous state (the last one sent).
+    /// A setpoint with `thrust_norm` was sent in answer to the state stamped
+    /// `state_time_us`.
+    pub fn on_thrust_sent(&mut self, state_time_us: u64, thrust_norm: f64) {
+        self.sent.push_back((state_time_us, thrust_norm));
+    }
+
+    /// The thrust acting just before `time_us`: the last one sent whose
+    /// effect (`thrust_delay_s` after its state) began before `time_us`.
+    /// Older entries are dropped.
+    fn thrust_acting_before(&mut self, time_us: u64) -> Option<f64> {
+        let acts = |t: u64| t + self.delay_us < time_us;
+        while self.sent.len() >= 2 && acts(self.sent[1].0) {
+            self.sent.pop_front();
+        }
+        self.sent.front().filter(|(t, _)| acts(*t)).map(|x| x.1)
+    }
+
+    /// One vehicle state, before `ctl.update(s)`. `fallback_thrust_norm` is
+    /// used when no sent thrust has acted yet (the stream's start).
     pub fn update(
         &mut self,
         ctl: &mut Controller,
         s: &VehicleState,
-        thrust_norm_applied: f64,
+        fallback_thrust_norm: f64,
     ) -> Vec<PayloadEvent> {
         let mut out = Vec::new();
+        let thrust_norm_applied = self
+            .thrust_acting_before(s.time_us)
+            .unwrap_or(fallback_thrust_norm);
         let u = self.est.update(
             s.time_us,
             thrust_norm_applied,

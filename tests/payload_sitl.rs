@@ -1,0 +1,176 @@
+//! Issue 5 acceptance: the daemon flies through payload changes and
+//! re-learns (Remark 4), end to end: `irl-pilot demo`'s path (bundled SITL
+//! in-process, lockstep over loopback UDP, the daemon, summary.json and the
+//! flight log). Asserts the issue's numbers.
+
+use std::path::Path;
+
+use irl_pilot::demo::{self, DemoClock, DemoOptions};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn fly(
+    scenario: &str,
+    config: &str,
+    duration_s: f64,
+) -> (serde_json::Value, Vec<serde_json::Value>) {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = DemoOptions {
+        scenario: root().join(scenario),
+        config: root().join(config),
+        out: dir.path().to_path_buf(),
+        clock: DemoClock::Lockstep,
+        progress: false,
+        duration_s: Some(duration_s),
+        ..Default::default()
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let r = rt.block_on(demo::run(&opts)).unwrap();
+    let log: Vec<serde_json::Value> = std::fs::read_to_string(dir.path().join("flight.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        summary["relearn"].as_array().map(|a| a.len()),
+        r.daemon.summary["relearn"].as_array().map(|a| a.len())
+    );
+    (summary, log)
+}
+
+fn f(v: &serde_json::Value, k: &str) -> f64 {
+    v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"))
+}
+
+fn events<'a>(log: &'a [serde_json::Value], kind: &str) -> Vec<&'a serde_json::Value> {
+    log.iter()
+        .filter(|r| r["type"] == "event" && r["kind"] == kind)
+        .collect()
+}
+
+#[test]
+fn payload_steps_are_estimated_held_and_relearned() {
+    // payload.yaml: +30 % at 150 s (1.4573 kg), nominal (1.121 kg) at 300 s.
+    let steps = [(150.0, 1.4573, 1.0), (300.0, 1.121, -1.0)];
+    let (summary, log) = fly("sitl/scenarios/payload.yaml", "config/paper.yaml", 400.0);
+    let end_s = log
+        .iter()
+        .filter(|r| r["type"] == "state")
+        .map(|r| f(r, "t_s"))
+        .fold(0.0, f64::max);
+    assert!(end_s > 395.0, "flew to {end_s} s");
+
+    // Exactly one confirmed change per step: none while the mass is constant.
+    let changes = events(&log, "mass_change");
+    assert_eq!(changes.len(), 2, "{changes:?}");
+    let rl = summary["relearn"].as_array().expect("relearn[]");
+    assert_eq!(rl.len(), 2, "{rl:?}");
+
+    for (k, (&(t_step, m_true, sign), r)) in steps.iter().zip(rl).enumerate() {
+        let next_s = steps.get(k + 1).map(|s| s.0).unwrap_or(end_s);
+        // Detected and switched within 20 s of the step, the right way.
+        let det = f(r, "detected_at_s");
+        let sw = f(r, "switched_at_s");
+        assert!(det > t_step && det <= t_step + 5.0, "detected at {det}");
+        assert!(sw > det && sw <= t_step + 20.0, "switched at {sw}");
+        assert!(f(r, "rel_change") * sign > 0.15, "{r}");
+        // Learned for a mass within 2 % of the truth ...
+        let m = f(r, "mass_kg");
+        assert!((m / m_true - 1.0).abs() <= 0.02, "mass {m} vs {m_true}");
+        // ... and within 2 % of the closed-form optimum for the estimate;
+        // the optimum for the estimate within 2 % of the true mass's (K2 =
+        // sqrt(2 m + 1) / kappa for this cost).
+        for (a, o) in r["actor"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(r["optimal"]["actor"].as_array().unwrap())
+        {
+            for i in 0..2 {
+                let (a, o) = (a[i].as_f64().unwrap(), o[i].as_f64().unwrap());
+                assert!((a / o - 1.0).abs() <= 0.02, "actor {a} vs optimum {o}");
+            }
+        }
+        let k2_true = (2.0 * m_true + 1.0f64).sqrt() / 10.0;
+        let k2 = r["optimal"]["actor"][2][1].as_f64().unwrap();
+        assert!((k2 / k2_true - 1.0).abs() <= 0.02, "{k2} vs {k2_true}");
+        assert!(f(r, "actor_max_rel_error") <= 0.02);
+        // Cost after re-learning at most 1.02 x the new optimum.
+        let ratio = f(&r["cost"], "ratio");
+        assert!(ratio <= 1.02, "cost ratio {ratio}");
+        assert!((f(&r["cost"], "true_mass_kg") - m_true).abs() < 1e-9);
+
+        // Mass estimate within 2 % of the truth from 5 s after the step on.
+        let mut checked = 0;
+        for l in log.iter().filter(|r| r["type"] == "learning") {
+            let t = f(l, "t_s");
+            if t >= t_step + 5.0 && t < next_s {
+                let est = f(l, "estimated_mass_kg");
+                let used = f(l, "mass_kg");
+                assert!((est / m_true - 1.0).abs() <= 0.02, "t {t}: estimate {est}");
+                assert!((used / m_true - 1.0).abs() <= 0.02, "t {t}: used {used}");
+                checked += 1;
+            }
+        }
+        assert!(checked > 100, "{checked}");
+
+        // Altitude: peak deviation <= 0.3 m; within 5 cm from 5 s after the
+        // step to the next one (re-learning with probing included).
+        let (mut peak, mut late, mut late_t) = (0.0f64, 0.0f64, 0.0);
+        for s in log.iter().filter(|r| r["type"] == "state") {
+            let t = f(s, "t_s");
+            if t < t_step || t >= next_s {
+                continue;
+            }
+            let dz =
+                (s["pos_ned_m"][2].as_f64().unwrap() - s["ref_ned_m"][2].as_f64().unwrap()).abs();
+            peak = peak.max(dz);
+            if t >= t_step + 5.0 && dz > late {
+                (late, late_t) = (dz, t);
+            }
+        }
+        assert!(peak > 0.02, "the step must show: peak {peak}");
+        assert!(peak <= 0.3, "peak altitude deviation {peak} m");
+        assert!(
+            late <= 0.05,
+            "altitude deviation {late} m at {late_t} s (step at {t_step} s)"
+        );
+    }
+    // Every event was announced (STATUSTEXT) and recorded.
+    let texts: Vec<&str> = events(&log, "statustext")
+        .iter()
+        .filter_map(|e| e["text"].as_str())
+        .collect();
+    assert_eq!(
+        texts.iter().filter(|t| t.contains("mass change")).count(),
+        2
+    );
+    assert_eq!(
+        texts
+            .iter()
+            .filter(|t| t.contains("re-learned for"))
+            .count(),
+        2
+    );
+}
+
+#[test]
+fn no_relearning_in_realistic_or_gusty_air() {
+    for sc in ["sitl/scenarios/realistic.yaml", "sitl/scenarios/gusts.yaml"] {
+        let (summary, log) = fly(sc, "config/realistic.yaml", 300.0);
+        assert_eq!(events(&log, "mass_change").len(), 0, "{sc}");
+        assert_eq!(
+            summary["relearn"].as_array().map(|a| a.len()),
+            Some(0),
+            "{sc}"
+        );
+    }
+}
