@@ -430,12 +430,16 @@ impl Controller {
         &self.cfg
     }
 
-    /// Set the hover thrust (PX4 MPC_THR_HOVER) measured at the current mass
-    /// estimate. Fixes the physical newtons-per-unit-thrust slope.
+    /// Set the vehicle's hover thrust (PX4 MPC_THR_HOVER, ArduPilot
+    /// MOT_THST_HOVER), which is tuned for its nominal mass: the configured
+    /// `vehicle.mass_kg`, not the current estimate (after `--resume` or a
+    /// payload step the estimate differs, and anchoring to it would scale
+    /// the thrust slope by the payload ratio). Fixes the physical
+    /// newtons-per-unit-thrust slope.
     pub fn set_hover_thrust_norm(&mut self, hover_thrust_norm: f64) {
         if hover_thrust_norm > 0.0 && hover_thrust_norm < 1.0 {
             self.newtons_per_norm =
-                self.mass_estimate_kg * self.cfg.vehicle.gravity_mps2 / hover_thrust_norm;
+                self.cfg.vehicle.mass_kg * self.cfg.vehicle.gravity_mps2 / hover_thrust_norm;
         }
     }
 

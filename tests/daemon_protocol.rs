@@ -847,6 +847,29 @@ fn resume_refuses_a_policy_learned_for_other_parameters() {
     );
 }
 
+/// Review finding 7: MPC_THR_HOVER is the hover thrust at the nominal mass;
+/// after a resume with a payload mass estimate (1.3 x nominal) the thrust
+/// slope must still come from the nominal mass, so hovering at the estimate
+/// takes 1.3 x MPC_THR_HOVER.
+#[test]
+fn hover_thrust_anchors_to_the_nominal_mass_after_resume() {
+    use irl_pilot::controller::Controller;
+    let cfg = Config::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.yaml"))
+        .unwrap()
+        .controller;
+    let mut cp = Controller::new(&cfg).unwrap().checkpoint();
+    cp.mass_estimate_kg = 1.3 * cfg.vehicle.mass_kg;
+    let mut ctl = Controller::resume(&cfg, &cp).unwrap();
+    ctl.set_hover_thrust_norm(0.42);
+    assert!(
+        (ctl.hover_thrust_norm() - 1.3 * 0.42).abs() < 1e-12,
+        "{}",
+        ctl.hover_thrust_norm()
+    );
+    ctl.set_mass_estimate_kg(cfg.vehicle.mass_kg);
+    assert!((ctl.hover_thrust_norm() - 0.42).abs() < 1e-12);
+}
+
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
 /// STOPPING=1 on SIGTERM before exiting 0.
