@@ -870,6 +870,59 @@ fn hover_thrust_anchors_to_the_nominal_mass_after_resume() {
     assert!((ctl.hover_thrust_norm() - 0.42).abs() < 1e-12);
 }
 
+/// Review finding 18: the daemon-side frame path without a SITL. A vehicle
+/// 1 m south of its hover reference must be pushed north (the thrust vector
+/// R(q_ned_frd) * [0, 0, -T] has a positive north component, i.e. the nose
+/// pitches down), one 1 m west pushed east, whatever its yaw; one 1 m below
+/// its reference gets more than hover thrust. A sign flip anywhere in
+/// NED <-> ENU, FRD <-> FLU or the quaternion fails this.
+#[test]
+fn frame_path_pushes_toward_the_reference() {
+    use irl_pilot::controller::Controller;
+    use irl_pilot::state::VehicleState;
+    use nalgebra::{UnitQuaternion, Vector3};
+    let mut cfg = Config::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.yaml"))
+        .unwrap()
+        .controller;
+    cfg.probing.enabled = false;
+    cfg.reference = ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 2.0],
+        anchor: Anchor::Absolute,
+    };
+    let reference_ned = Vector3::new(0.0, 0.0, -2.0);
+    let command = |offset_ned: Vector3<f64>, yaw: f64| {
+        let mut ctl = Controller::new(&cfg).unwrap();
+        let sp = ctl.update(&VehicleState {
+            time_us: 1_000_000,
+            pos_ned_m: reference_ned + offset_ned,
+            vel_ned_mps: Vector3::zeros(),
+            q_ned_frd: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+            omega_frd_radps: Vector3::zeros(),
+            specific_force_frd_mps2: None,
+            airborne: true,
+        });
+        let thrust_ned = sp.q_ned_frd.transform_vector(&Vector3::new(0.0, 0.0, -1.0));
+        (thrust_ned, sp.thrust_norm, ctl.hover_thrust_norm())
+    };
+    for yaw in [0.0, 1.2, -2.5] {
+        let (t, _, _) = command(Vector3::new(-1.0, 0.0, 0.0), yaw);
+        assert!(
+            t.x > 0.01 && t.y.abs() < 1e-9 && t.z < -0.9,
+            "south, yaw {yaw}: {t:?}"
+        );
+        let (t, _, _) = command(Vector3::new(0.0, -1.0, 0.0), yaw);
+        assert!(
+            t.y > 0.01 && t.x.abs() < 1e-9 && t.z < -0.9,
+            "west, yaw {yaw}: {t:?}"
+        );
+    }
+    let (t, thrust, hover) = command(Vector3::new(0.0, 0.0, 1.0), 0.0);
+    assert!(thrust > hover + 0.005, "below: {thrust} vs hover {hover}");
+    assert!((t - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-9);
+    let (_, thrust, hover) = command(Vector3::new(0.0, 0.0, -1.0), 0.0);
+    assert!(thrust < hover - 0.005, "above: {thrust} vs hover {hover}");
+}
+
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
 /// STOPPING=1 on SIGTERM before exiting 0.
