@@ -297,3 +297,128 @@ impl PayloadMonitor {
         Some(PayloadEvent::Relearned(r))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ControllerConfig;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn hover_state(time_us: u64, specific_force_up_mps2: f64) -> VehicleState {
+        VehicleState {
+            time_us,
+            pos_ned_m: Vector3::new(0.0, 0.0, -1.0),
+            vel_ned_mps: Vector3::zeros(),
+            q_ned_frd: UnitQuaternion::identity(),
+            omega_frd_radps: Vector3::zeros(),
+            specific_force_frd_mps2: Some(Vector3::new(0.0, 0.0, -specific_force_up_mps2)),
+            airborne: true,
+        }
+    }
+
+    fn monitor(delay_s: f64) -> PayloadMonitor {
+        let est = MassEstimatorConfig {
+            thrust_delay_s: delay_s,
+            motor_time_constant_s: 0.0,
+            disturbance_accel_std_mps2: 0.05,
+            // The synthetic states below hold the velocity: IMU only.
+            fuse_velocity: false,
+            ..Default::default()
+        };
+        PayloadMonitor::new(&est, &MassChangeConfig::default(), 1.121, 0.5, 9.8)
+            .unwrap()
+            .unwrap()
+    }
+
+    #[test]
+    fn disabled_estimator_gives_no_monitor() {
+        let est = MassEstimatorConfig {
+            enabled: false,
+            ..Default::default()
+        };
+        let m = PayloadMonitor::new(&est, &MassChangeConfig::default(), 1.121, 0.5, 9.8);
+        assert!(m.unwrap().is_none());
+    }
+
+    #[test]
+    fn the_thrust_acting_is_the_one_sent_a_delay_earlier() {
+        // One 10 ms period of delay (the lockstep SITL): at the state stamped
+        // 20 ms the setpoint answering 10 ms has not acted yet.
+        let mut m = monitor(0.01);
+        for (t, x) in [(0, 0.1), (10_000, 0.2), (20_000, 0.3)] {
+            m.on_thrust_sent(t, x);
+        }
+        assert_eq!(m.thrust_acting_before(20_000), Some(0.1));
+        assert_eq!(m.thrust_acting_before(20_001), Some(0.2));
+        assert_eq!(m.thrust_acting_before(30_001), Some(0.3));
+        // Without delay the last one sent acts.
+        let mut m = monitor(0.0);
+        m.on_thrust_sent(0, 0.1);
+        m.on_thrust_sent(10_000, 0.2);
+        assert_eq!(m.thrust_acting_before(10_000), Some(0.1));
+        assert_eq!(m.thrust_acting_before(10_001), Some(0.2));
+        // Nothing has acted before the first one.
+        let mut m = monitor(0.01);
+        m.on_thrust_sent(0, 0.1);
+        assert_eq!(m.thrust_acting_before(5_000), None);
+    }
+
+    #[test]
+    fn a_payload_step_reaches_12_at_once_and_starts_relearning() {
+        let mut ctl = Controller::new(&ControllerConfig::default()).unwrap();
+        let mut m = monitor(0.0);
+        let (hover, g, dt) = (0.5, 9.8, 10_000u64);
+        let mut events = Vec::new();
+        // 20 s at nominal mass, then 10 s with 30 % more at the same thrust:
+        // the specific force drops to g / 1.3.
+        for k in 0..3000u64 {
+            let t = k * dt;
+            let f_up = if k < 2000 { g } else { g / 1.3 };
+            events.extend(m.update(&mut ctl, &hover_state(t, f_up), hover));
+            m.on_thrust_sent(t, hover);
+            if k == 1999 {
+                assert!((ctl.mass_estimate_kg() / 1.121 - 1.0).abs() < 0.005);
+                assert!(events.is_empty(), "{events:?}");
+            }
+        }
+        let m_new = 1.121 * 1.3;
+        assert!(
+            (ctl.mass_estimate_kg() / m_new - 1.0).abs() < 0.01,
+            "{}",
+            ctl.mass_estimate_kg()
+        );
+        let step = events.iter().find_map(|e| match e {
+            PayloadEvent::MassStep { time_us, .. } => Some(*time_us),
+            _ => None,
+        });
+        let step_us = step.expect("mass step");
+        assert!(step_us >= 20_000_000 && step_us < 20_500_000, "{step_us}");
+        let det: Vec<_> = events
+            .iter()
+            .filter_map(|e| match e {
+                PayloadEvent::ChangeDetected {
+                    mass_kg,
+                    rel_change,
+                    ..
+                } => Some((*mass_kg, *rel_change)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(det.len(), 1, "{events:?}");
+        assert!(
+            (det[0].0 / m_new - 1.0).abs() < 0.02 && det[0].1 > 0.25,
+            "{det:?}"
+        );
+        assert_eq!(ctl.phase(), crate::controller::Phase::Learning);
+        // The switch completes the record with the optimum for the estimate.
+        let rec = match m.on_switch(&ctl, 40_000_000) {
+            Some(PayloadEvent::Relearned(r)) => r,
+            e => panic!("{e:?}"),
+        };
+        assert_eq!(rec.switched_at_s, Some(40.0));
+        let k2 = (2.0 * rec.mass_kg + 1.0f64).sqrt() / 10.0;
+        assert!((rec.optimal_actor[2][1] - k2).abs() < 1e-12);
+        assert_eq!(m.relearn_records().len(), 1);
+        assert!(m.on_switch(&ctl, 41_000_000).is_none());
+    }
+}
