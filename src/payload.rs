@@ -392,7 +392,7 @@ mod tests {
             _ => None,
         });
         let step_us = step.expect("mass step");
-        assert!(step_us >= 20_000_000 && step_us < 20_500_000, "{step_us}");
+        assert!((20_000_000..20_500_000).contains(&step_us), "{step_us}");
         let det: Vec<_> = events
             .iter()
             .filter_map(|e| match e {
