@@ -1435,12 +1435,19 @@ impl Mission {
             .map(|s| s.pos_ned_m.z)
             .unwrap_or(0.0);
         let alt = cfg.mission.takeoff_altitude_m;
+        // PX4 reads NAV_TAKEOFF's altitude as AMSL: the relative altitude
+        // goes to MIS_TAKEOFF_ALT first and param7 is NaN.
+        if let Some(param) = ap.takeoff_altitude_param() {
+            if !self.set_param(param, alt as f32).await? {
+                return Err(Outcome::Aborted {
+                    reason: format!("{param} could not be set to {alt:.1} m"),
+                });
+            }
+        }
         let r = self
-            .command(profile::takeoff_command(target, alt as f32), 5)
+            .command(ap.takeoff_command(target, alt as f32), 5)
             .await?;
         if r != Some(MavResult::MAV_RESULT_ACCEPTED) {
-            // ArduPilot takes off in GUIDED only; PX4 with NAV_TAKEOFF.
-            let _ = ap;
             return Err(Outcome::Aborted {
                 reason: format!("take-off refused: {r:?}"),
             });
@@ -1508,6 +1515,24 @@ impl Mission {
             }
         }
         Ok(None)
+    }
+
+    /// Sets a REAL32 parameter; true once the vehicle echoes the new value.
+    async fn set_param(&mut self, name: &str, value: f32) -> Result<bool, Outcome> {
+        let (vs, vc, _) = self.vehicle();
+        let msg = MavMessage::PARAM_SET(profile::param_set_real32((vs, vc), name, value));
+        for _ in 0..3 {
+            self.link.send(vs, &msg).await;
+            let deadline = Instant::now() + Duration::from_millis(500);
+            while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+                if let Some(VehicleEvent::Param(p)) = self.next_event(left).await? {
+                    if char_array_str(&p.param_id[..]) == name {
+                        return Ok((p.param_value - value).abs() <= 1e-3 * value.abs().max(1.0));
+                    }
+                }
+            }
+        }
+        Ok(false)
     }
 
     /// Commands the hand-back mode (while the setpoint stream still runs, so

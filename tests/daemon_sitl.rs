@@ -353,3 +353,55 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
     assert!(phases.iter().all(|p| *p == "learned"), "{phases:?}");
     sitl.shutdown().await;
 }
+
+/// Review finding 10: take-off from the ground to an altitude other than the
+/// vehicle's MIS_TAKEOFF_ALT (2.5 m in the SITL). PX4 reads NAV_TAKEOFF's
+/// param7 as AMSL, so the daemon sets MIS_TAKEOFF_ALT and sends NaN; the
+/// vehicle must reach the configured 3.7 m before offboard.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn takes_off_from_the_ground_to_the_configured_altitude() {
+    let yaml = std::fs::read_to_string(root().join("sitl/scenarios/paper.yaml")).unwrap();
+    let ground = yaml.replace(
+        "airborne: true\n  position_ned_m: [0.0, 1.0, -0.5]",
+        "airborne: false\n  position_ned_m: [0.0, 1.0, 0.0]",
+    );
+    assert_ne!(ground, yaml, "scenario edit applied");
+    let scenario = irl_sitl::Scenario::from_yaml_str(&ground).unwrap();
+    let sitl = server::spawn(
+        scenario,
+        ServerOptions {
+            links: vec!["udpin:127.0.0.1:0".into()],
+            clock: ClockMode::Speed(5.0),
+            seed: 1,
+            idle_speed: 5.0,
+        },
+    )
+    .await
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = irl_pilot::config::Config::from_file(root().join("config/paper.yaml")).unwrap();
+    cfg.link.url = format!("udpout:{}", sitl.local_addrs()[0]);
+    cfg.mission.arm_and_takeoff = true;
+    cfg.mission.takeoff_altitude_m = 3.7;
+    cfg.mission.duration_s = 2.0;
+    cfg.records.dir = dir.path().to_path_buf();
+    let (_stop, rx) = tokio::sync::watch::channel(false);
+    let h = tokio::spawn(irl_pilot::daemon::run(
+        cfg,
+        irl_pilot::daemon::RunOptions::new(rx),
+    ));
+    wait_for("offboard", 20.0, || sitl.status().mode == Mode::Offboard).await;
+    let z = sitl.truth().pos_ned_m[2];
+    assert!(
+        (z + 3.7).abs() < 0.4,
+        "offboard entered at {:.2} m, wanted 3.7 m",
+        -z
+    );
+    let report = tokio::time::timeout(Duration::from_secs(20), h)
+        .await
+        .expect("mission ends")
+        .unwrap()
+        .unwrap();
+    assert_eq!(report.outcome, Outcome::Completed, "{:?}", report.outcome);
+    sitl.shutdown().await;
+}

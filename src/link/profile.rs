@@ -5,7 +5,8 @@
 //! component id). Everything here is pure encoding, no I/O.
 
 use mavlink::dialects::common::{
-    AttitudeTargetTypemask, MavAutopilot, MavCmd, MavModeFlag, COMMAND_LONG_DATA, HEARTBEAT_DATA,
+    AttitudeTargetTypemask, MavAutopilot, MavCmd, MavModeFlag, MavParamType, COMMAND_LONG_DATA,
+    HEARTBEAT_DATA, PARAM_SET_DATA,
 };
 use serde::{Deserialize, Serialize};
 
@@ -203,6 +204,42 @@ pub fn takeoff_command(target: (u8, u8), altitude_m: f32) -> COMMAND_LONG_DATA {
     )
 }
 
+/// PARAM_SET of a REAL32 parameter.
+pub fn param_set_real32(target: (u8, u8), name: &str, value: f32) -> PARAM_SET_DATA {
+    let mut id = [0u8; 16];
+    let n = name.len().min(16);
+    id[..n].copy_from_slice(&name.as_bytes()[..n]);
+    PARAM_SET_DATA {
+        param_value: value,
+        target_system: target.0,
+        target_component: target.1,
+        param_id: id.into(),
+        param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+    }
+}
+
+impl Autopilot {
+    /// NAV_TAKEOFF to `altitude_m` above the take-off point. PX4 reads
+    /// param7 as an AMSL altitude, so it gets NaN (= MIS_TAKEOFF_ALT, which
+    /// [`Self::takeoff_altitude_param`] names and the caller sets first);
+    /// ArduPilot Copter reads param7 as the altitude above home.
+    pub fn takeoff_command(self, target: (u8, u8), altitude_m: f32) -> COMMAND_LONG_DATA {
+        match self {
+            Self::Px4 => takeoff_command(target, f32::NAN),
+            Self::Ardupilot => takeoff_command(target, altitude_m),
+        }
+    }
+
+    /// The parameter that holds the take-off altitude above home, to be set
+    /// before [`Self::takeoff_command`] (PX4 MIS_TAKEOFF_ALT).
+    pub fn takeoff_altitude_param(self) -> Option<&'static str> {
+        match self {
+            Self::Px4 => Some("MIS_TAKEOFF_ALT"),
+            Self::Ardupilot => None,
+        }
+    }
+}
+
 /// SET_MESSAGE_INTERVAL for a message id at a rate (Hz > 0).
 pub fn message_interval_command(
     target: (u8, u8),
@@ -257,6 +294,31 @@ mod tests {
         let h = hb(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 20);
         assert_eq!(Autopilot::detect(&h), Some(Autopilot::Ardupilot));
         assert!(Autopilot::Ardupilot.is_offboard(&h));
+    }
+
+    /// Review finding 10: PX4 takes NAV_TAKEOFF param7 as AMSL, so the
+    /// relative altitude goes to MIS_TAKEOFF_ALT and param7 is NaN; ArduPilot
+    /// takes the relative altitude in param7.
+    #[test]
+    fn takeoff_altitude_per_stack() {
+        let c = Autopilot::Px4.takeoff_command((1, 1), 3.5);
+        assert_eq!(c.command, MavCmd::MAV_CMD_NAV_TAKEOFF);
+        assert!(c.param7.is_nan(), "PX4 param7 is AMSL: {}", c.param7);
+        assert_eq!(
+            Autopilot::Px4.takeoff_altitude_param(),
+            Some("MIS_TAKEOFF_ALT")
+        );
+        let c = Autopilot::Ardupilot.takeoff_command((1, 1), 3.5);
+        assert_eq!(c.param7, 3.5);
+        assert_eq!(Autopilot::Ardupilot.takeoff_altitude_param(), None);
+        let p = param_set_real32((1, 1), "MIS_TAKEOFF_ALT", 3.5);
+        assert_eq!(&p.param_id[..15], b"MIS_TAKEOFF_ALT");
+        assert_eq!(p.param_id[15], 0);
+        assert_eq!(
+            (p.param_value, p.target_system, p.target_component),
+            (3.5, 1, 1)
+        );
+        assert_eq!(p.param_type, MavParamType::MAV_PARAM_TYPE_REAL32);
     }
 
     #[test]
