@@ -990,7 +990,6 @@ impl ControlTask {
         }
         // Final checkpoint with everything learned so far.
         self.save_checkpoint("shutdown");
-        self.st.states_dropped += 0;
         let _ = self.status.send(self.st.clone());
         let lat = latency_stats(&mut self.latency_us);
         let relearn = self
@@ -1314,13 +1313,21 @@ impl Mission {
         }
         // 6. Offboard handshake.
         let need = cfg.mission.stream_before_offboard_s;
-        self.wait_status(Duration::from_secs(30), |s, _| {
-            match (s.hold_since_us, s.last_state) {
-                (Some(t0), Some(st)) => (st.time_us.saturating_sub(t0)) as f64 * 1e-6 >= need,
-                _ => false,
-            }
-        })
-        .await?;
+        let streamed = self
+            .wait_status(Duration::from_secs(30), |s, _| {
+                match (s.hold_since_us, s.last_state) {
+                    (Some(t0), Some(st)) => (st.time_us.saturating_sub(t0)) as f64 * 1e-6 >= need,
+                    _ => false,
+                }
+            })
+            .await?;
+        if !streamed {
+            return Ok(Outcome::Aborted {
+                reason: format!(
+                    "setpoint stream did not run {need:.1} s (vehicle clock) within 30 s"
+                ),
+            });
+        }
         let offboard = ap.offboard_custom_mode();
         let deadline = Instant::now() + Duration::from_secs_f64(cfg.mission.offboard_timeout_s);
         let mut accepted = false;

@@ -259,8 +259,6 @@ pub struct Failsafe {
     active: bool,
     invalid_run: u32,
     fired: Vec<&'static str>,
-    /// Number of states dropped as invalid.
-    pub dropped_states: u64,
 }
 
 impl Failsafe {
@@ -273,18 +271,12 @@ impl Failsafe {
             active: false,
             invalid_run: 0,
             fired: Vec::new(),
-            dropped_states: 0,
         }
     }
 
     /// The configuration.
     pub fn config(&self) -> &FailsafeConfig {
         &self.cfg
-    }
-
-    /// Triggers that have fired so far (names).
-    pub fn fired(&self) -> &[&'static str] {
-        &self.fired
     }
 
     /// Latches a trigger: returns it the first time, `None` after.
@@ -333,13 +325,11 @@ impl Failsafe {
                 if let Some(last) = self.last_time_us.filter(|&l| s.time_us <= l) {
                     let back_s = (last - s.time_us) as f64 * 1e-6;
                     if back_s <= CLOCK_RESET_S {
-                        self.dropped_states += 1;
                         return StateVerdict::Drop(format!(
                             "time not increasing ({back_s:.3} s back)"
                         ));
                     }
                     if self.active {
-                        self.dropped_states += 1;
                         return match self.fire(Trigger::ClockReset { back_s }) {
                             Some(t) => StateVerdict::Trigger(t),
                             None => StateVerdict::Drop("vehicle clock reset".into()),
@@ -352,7 +342,6 @@ impl Failsafe {
                 StateVerdict::Valid
             }
             Some(reason) => {
-                self.dropped_states += 1;
                 self.invalid_run += 1;
                 if self.active && self.invalid_run >= self.cfg.max_invalid_states {
                     if let Some(t) = self.fire(Trigger::InvalidState {
@@ -498,7 +487,6 @@ mod tests {
             panic!("fifth NaN in a row must trigger")
         };
         assert!(t.ends_control(f.config()));
-        assert_eq!(f.dropped_states, 9);
     }
 
     /// Review finding 5: states not newer than the last valid one are

@@ -73,9 +73,6 @@ pub mod ardupilot {
     pub const GUID_OPTIONS_THRUST_AS_THRUST: u32 = 8;
 }
 
-/// PX4 force-arm magic (param2 of COMPONENT_ARM_DISARM).
-pub const PX4_FORCE_ARM_MAGIC: f32 = 21196.0;
-
 impl Autopilot {
     /// The profile for a heartbeat, or `None` for anything that is not a
     /// supported flight stack (GCS, companion, camera...).
