@@ -245,14 +245,19 @@ fn step_metrics(fl: &Flight, steps: &[(f64, f64)], end_s: f64) -> Vec<(f64, f64)
 #[test]
 fn steps_in_realistic_and_gusts_scenarios() {
     let steps = [(60.0, 1.3), (120.0, 1.0), (180.0, 0.7), (240.0, 1.0)];
-    for (path, seeds, min_fraction_5s) in [
-        ("sitl/scenarios/realistic.yaml", 1..=8u64, 0.85),
+    // (scenario, seeds, fraction of steps within 2 % in 5 s, largest settled
+    // error from 5 s after a step on). In gusts.yaml the vertical gust force
+    // is indistinguishable from mass over a few seconds, so fewer steps make
+    // 5 s there; every step must still be reported and the estimate settle.
+    for (path, seeds, min_fraction_5s, settled_bound) in [
+        ("sitl/scenarios/realistic.yaml", 1..=8u64, 0.85, 0.03),
         (
             "sitl/scenarios/realistic.yaml#no-vertical-gusts",
             1..=4u64,
             1.0,
+            0.01,
         ),
-        ("sitl/scenarios/gusts.yaml", 1..=4u64, 0.0),
+        ("sitl/scenarios/gusts.yaml", 1..=4u64, 0.25, 0.07),
     ] {
         let mut times = vec![];
         let mut settled_max: f64 = 0.0;
@@ -293,9 +298,13 @@ fn steps_in_realistic_and_gusts_scenarios() {
             under5 as f64 >= min_fraction_5s * n as f64,
             "{path}: {times:?}"
         );
-        if min_fraction_5s > 0.0 {
-            assert_eq!(late_or_missing, 0, "{path}");
-            assert_eq!(extra, 0, "{path}");
+        assert_eq!(late_or_missing, 0, "{path}: a step not reported within 5 s");
+        assert_eq!(extra, 0, "{path}: detector events without a step");
+        assert!(
+            settled_max < settled_bound,
+            "{path}: settled error {settled_max}"
+        );
+        if min_fraction_5s >= 0.85 {
             assert!(times[n - 1] < 10.0, "{path}: {times:?}");
         }
     }
