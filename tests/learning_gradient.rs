@@ -26,6 +26,15 @@ fn least_squares_and_gradient_law_on_the_same_flight() {
     // in 100 s; least squares is at the optimum.
     assert!(g.gradient_actor_max_rel_error > g.least_squares_actor_max_rel_error);
     assert!(g.gradient_progress.abs() < 0.5, "{}", g.gradient_progress);
+    // ...but it did run: a no-op or a zero learning rate would leave the
+    // actor where it started and the critic at zero (measured: the actor's
+    // velocity gains moved 18.7% of the way, away from the optimum).
+    assert!(g.gradient_progress.abs() > 0.05, "{}", g.gradient_progress);
+    assert!(
+        g.gradient[..9].iter().any(|w| w.abs() > 1e-6),
+        "{:?}",
+        g.gradient
+    );
 }
 
 #[test]
