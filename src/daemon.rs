@@ -955,18 +955,7 @@ impl ControlTask {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
             tokio::select! {
-                // The tick first: with frames always buffered (a flood, a
-                // fast link) recv would always win and the stale-state
-                // check and the watchdog would starve.
                 biased;
-                _ = tick.tick() => {
-                    self.feed_watchdog();
-                    if matches!(self.mode, ControlMode::Fly | ControlMode::Hold) {
-                        if let Some(t) = self.failsafe.check_stale(self.now_s()) {
-                            self.fire(t);
-                        }
-                    }
-                }
                 r = self.link.recv() => match r {
                     Ok(Received::Message(h, m)) => {
                         let t = Instant::now();
@@ -986,6 +975,23 @@ impl ControlTask {
                     Some(c) => self.on_command(c),
                     None => break,
                 },
+                _ = tick.tick() => {
+                    self.feed_watchdog();
+                    if matches!(self.mode, ControlMode::Fly | ControlMode::Hold) {
+                        if let Some(t) = self.failsafe.check_stale(self.now_s()) {
+                            self.fire(t);
+                        }
+                    }
+                }
+            }
+            // Also on every iteration, not only on the tick: with frames
+            // always buffered (a flood, a fast link) the biased recv branch
+            // wins every time and the tick would never run.
+            self.feed_watchdog();
+            if matches!(self.mode, ControlMode::Fly | ControlMode::Hold) {
+                if let Some(t) = self.failsafe.check_stale(self.now_s()) {
+                    self.fire(t);
+                }
             }
         }
         // Final checkpoint with everything learned so far.
