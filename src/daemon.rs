@@ -691,7 +691,15 @@ impl ControlTask {
     }
 
     async fn on_message(&mut self, h: mavlink::MavHeader, m: MavMessage, t_recv: Instant) {
-        let sysid = h.system_id.min(255) as u8;
+        // mavlink 0.21 carries the system id as u32: an id that does not fit
+        // a byte is nobody we talk to (clamping it would make it 255, a GCS).
+        let Ok(sysid) = u8::try_from(h.system_id) else {
+            self.link
+                .stats
+                .wrong_sysid
+                .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            return;
+        };
         let compid = h.component_id;
         if let MavMessage::HEARTBEAT(hb) = &m {
             self.accept_vehicle(sysid, compid, hb);
