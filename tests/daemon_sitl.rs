@@ -15,6 +15,11 @@ use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::vehicle::Mode;
 use tokio::sync::watch;
 
+/// The closed-loop tests each run a SITL and a daemon against wall-clock
+/// limits; on a 2-core CI machine several at once starve each other, so they
+/// take turns.
+static CLOSED_LOOP: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
@@ -50,6 +55,7 @@ fn actor_axis_error(summary: &serde_json::Value, axis: usize) -> f64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn paper_mission_in_lockstep_over_udp() {
+    let _turn = CLOSED_LOOP.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let opts = DemoOptions {
         scenario: root().join("sitl/scenarios/paper.yaml"),
@@ -177,6 +183,7 @@ fn spawn_sitl(args: &[&str]) -> Sitl {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn against_the_sitl_binary_at_speed_10() {
+    let _turn = CLOSED_LOOP.lock().await;
     let sitl = spawn_sitl(&["--speed", "10"]);
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = Config::from_file(root().join("config/paper.yaml")).unwrap();
@@ -268,6 +275,7 @@ async fn sitl_in_process(clock: ClockMode, idle_speed: f64) -> server::ServerHan
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_hands_back_saves_and_exits_zero() {
+    let _turn = CLOSED_LOOP.lock().await;
     let sitl = sitl_in_process(ClockMode::Speed(4.0), 4.0).await;
     let dir = tempfile::tempdir().unwrap();
     let cfg = daemon_config(dir.path(), &sitl.local_addrs()[0].to_string());
@@ -295,6 +303,7 @@ async fn sigterm_hands_back_saves_and_exits_zero() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn resume_after_kill_9_keeps_what_was_learned() {
+    let _turn = CLOSED_LOOP.lock().await;
     // Lockstep: learning and the switch take ~0.1 s of wall time; after the
     // kill the SITL times out of lockstep and runs on at 5x.
     let sitl = sitl_in_process(
@@ -360,6 +369,7 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
 /// vehicle must reach the configured 3.7 m before offboard.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn takes_off_from_the_ground_to_the_configured_altitude() {
+    let _turn = CLOSED_LOOP.lock().await;
     let yaml = std::fs::read_to_string(root().join("sitl/scenarios/paper.yaml")).unwrap();
     let ground = yaml.replace(
         "airborne: true\n  position_ned_m: [0.0, 1.0, -0.5]",
