@@ -165,6 +165,12 @@ pub struct RunOptions {
     pub sd_notify: bool,
     /// The true mass, for the flight log (in-process SITL only).
     pub truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
+    /// Lockstep SITL only: run each policy-iteration solve inline, so its
+    /// result lands on the state after its request in every run (the
+    /// simulator waits for the answer anyway) and a seeded lockstep flight
+    /// is the same flight every time. Never on a vehicle: there the solve
+    /// stays on a blocking thread, off the control path.
+    pub solve_inline: bool,
 }
 
 impl RunOptions {
@@ -175,6 +181,7 @@ impl RunOptions {
             shutdown,
             sd_notify: false,
             truth_mass_kg: None,
+            solve_inline: false,
         }
     }
 }
@@ -537,6 +544,8 @@ struct ControlTask {
     next_log_us: u64,
     next_learn_log_us: u64,
     truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
+    /// See [`RunOptions::solve_inline`].
+    solve_inline: bool,
     watchdog: Option<Duration>,
     last_watchdog: Instant,
     latency_us: Vec<f32>,
@@ -865,11 +874,15 @@ impl ControlTask {
     fn after_update(&mut self, s: &VehicleState, thrust_norm: f64) {
         if !self.solving && !self.learning_stopped {
             if let Some(req) = self.ctl.take_solve_request() {
-                self.solving = true;
-                let tx = self.solve_tx.clone();
-                tokio::task::spawn_blocking(move || {
-                    let _ = tx.send(req.solve());
-                });
+                if self.solve_inline {
+                    self.ctl.apply_solve(req.solve());
+                } else {
+                    self.solving = true;
+                    let tx = self.solve_tx.clone();
+                    tokio::task::spawn_blocking(move || {
+                        let _ = tx.send(req.solve());
+                    });
+                }
             }
         }
         for e in core_api::drain_events(&mut self.ctl) {
@@ -1696,6 +1709,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         next_log_us: 0,
         next_learn_log_us: 0,
         truth_mass_kg: opts.truth_mass_kg.clone(),
+        solve_inline: opts.solve_inline,
         watchdog,
         last_watchdog: Instant::now(),
         latency_us: Vec::with_capacity(1 << 16),

@@ -194,6 +194,7 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let mut ropts = RunOptions::new(stop_rx);
     let truth = server.clone();
     ropts.truth_mass_kg = Some(Arc::new(move || truth.mass_kg()));
+    ropts.solve_inline = opts.clock == DemoClock::Lockstep;
 
     let bar = opts.progress.then(|| {
         let b = indicatif::ProgressBar::new(duration.ceil() as u64);
