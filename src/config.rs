@@ -41,7 +41,8 @@ fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
     }
 }
 
-fn positive(key: &str, x: f64) -> Result<(), ConfigError> {
+/// `key` must be a finite number > 0 (shared by every section's `validate`).
+pub(crate) fn positive(key: &str, x: f64) -> Result<(), ConfigError> {
     if x.is_finite() && x > 0.0 {
         Ok(())
     } else {

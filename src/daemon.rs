@@ -100,16 +100,7 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks ranges; `p` is the key path of this section.
     pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        let pos = |k: &str, x: f64| {
-            if x.is_finite() && x > 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::Invalid {
-                    key: format!("{p}.{k}"),
-                    reason: format!("must be a finite number > 0, got {x}"),
-                })
-            }
-        };
+        let pos = |k: &str, x: f64| crate::config::positive(&format!("{p}.{k}"), x);
         pos("takeoff_altitude_m", self.takeoff_altitude_m)?;
         pos("vehicle_timeout_s", self.vehicle_timeout_s)?;
         pos("stream_before_offboard_s", self.stream_before_offboard_s)?;

@@ -71,16 +71,7 @@ impl Default for FailsafeConfig {
 impl FailsafeConfig {
     /// Checks ranges; `p` is the key path of this section.
     pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        let pos = |k: &str, x: f64| {
-            if x.is_finite() && x > 0.0 {
-                Ok(())
-            } else {
-                Err(ConfigError::Invalid {
-                    key: format!("{p}.{k}"),
-                    reason: format!("must be a finite number > 0, got {x}"),
-                })
-            }
-        };
+        let pos = |k: &str, x: f64| crate::config::positive(&format!("{p}.{k}"), x);
         pos("state_timeout_s", self.state_timeout_s)?;
         pos("max_abs_position_m", self.max_abs_position_m)?;
         pos("max_speed_mps", self.max_speed_mps)?;
