@@ -36,7 +36,9 @@
 //! - [`failsafe`]: stale / invalid state, tracking error, learner divergence ->
 //!   ordered actions (pure, wall time passed in).
 //! - [`daemon`]: tokio tasks (control path, mission, telemetry, writer), the
-//!   offboard handshake, hand-back, SIGTERM, sd_notify watchdog.
+//!   offboard handshake, hand-back, SIGTERM, sd_notify watchdog; one job per
+//!   file under `src/daemon/` (`control/`, `mission/`, `telemetry.rs`,
+//!   `writer.rs`, `summary.rs`, options and the `mission:` config).
 //! - [`record`]: JSONL flight log, `summary.json`, atomic checkpoint.
 //! - [`demo`], [`plots`]: `irl-pilot demo` (SITL in-process over loopback UDP) and its figures.
 //! - [`bench`]: scripted PX4 stand-in, `irl-pilot bench`.

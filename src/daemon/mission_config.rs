@@ -1,0 +1,88 @@
+//! The `mission:` configuration section and its range checks.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::ConfigError;
+use crate::link::profile::HandBack;
+
+/// `mission:` section of the daemon configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionConfig {
+    /// Arm and take off with the autopilot's own take-off mode before
+    /// entering offboard. Off: wait until someone else has it in the air.
+    pub arm_and_takeoff: bool,
+    /// Take-off altitude above the take-off point (m).
+    pub takeoff_altitude_m: f64,
+    /// Give up when no vehicle heartbeat is heard for this long at start (s, wall).
+    pub vehicle_timeout_s: f64,
+    /// Stream setpoints for this long before asking for offboard (s, vehicle
+    /// clock; PX4 wants about 1 s of a > 2 Hz stream).
+    pub stream_before_offboard_s: f64,
+    /// Give up entering offboard after this long (s, wall).
+    pub offboard_timeout_s: f64,
+    /// Give up waiting for take-off after this long (s, vehicle clock).
+    pub takeoff_timeout_s: f64,
+    /// Flight under the learning controller, from offboard entry (s, vehicle clock).
+    pub duration_s: f64,
+    /// Where the vehicle goes at the end of the mission and on shutdown.
+    pub hand_back: HandBack,
+    /// Hover thrust: `vehicle` reads MPC_THR_HOVER (PX4), `config` uses the
+    /// controller's configured value.
+    pub hover_thrust: HoverThrustSource,
+}
+
+/// Where the hover thrust (the thrust model's anchor) comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HoverThrustSource {
+    /// The controller configuration.
+    Config,
+    /// The vehicle's MPC_THR_HOVER parameter (PX4); falls back to config.
+    Vehicle,
+}
+
+impl Default for MissionConfig {
+    fn default() -> Self {
+        Self {
+            arm_and_takeoff: false,
+            takeoff_altitude_m: 2.0,
+            vehicle_timeout_s: 30.0,
+            stream_before_offboard_s: 1.0,
+            offboard_timeout_s: 10.0,
+            takeoff_timeout_s: 30.0,
+            duration_s: 200.0,
+            hand_back: HandBack::Hold,
+            hover_thrust: HoverThrustSource::Vehicle,
+        }
+    }
+}
+
+impl MissionConfig {
+    /// Checks ranges; `p` is the key path of this section.
+    pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        let pos = |k: &str, x: f64| crate::config::positive(&format!("{p}.{k}"), x);
+        pos("takeoff_altitude_m", self.takeoff_altitude_m)?;
+        pos("vehicle_timeout_s", self.vehicle_timeout_s)?;
+        pos("stream_before_offboard_s", self.stream_before_offboard_s)?;
+        pos("offboard_timeout_s", self.offboard_timeout_s)?;
+        pos("takeoff_timeout_s", self.takeoff_timeout_s)?;
+        pos("duration_s", self.duration_s)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mission_config_names_bad_keys() {
+        let m = MissionConfig {
+            duration_s: -1.0,
+            ..Default::default()
+        };
+        let e = m.validate("mission").unwrap_err().to_string();
+        assert!(e.contains("mission.duration_s"), "{e}");
+    }
+}

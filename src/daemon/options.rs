@@ -1,0 +1,118 @@
+//! What a run is given (RunOptions) and what it returns (RunReport, Outcome, DaemonError).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+use tokio::sync::watch;
+
+use crate::link::profile::Autopilot;
+use crate::link::{LinkCounts, LinkError};
+use crate::record::RecordError;
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum Outcome {
+    /// The mission ran its full duration and the vehicle was handed back.
+    Completed,
+    /// SIGTERM/SIGINT (or the caller) asked to stop; the vehicle was handed back.
+    Shutdown,
+    /// A failsafe ended control.
+    Failsafe {
+        /// Trigger name.
+        trigger: String,
+    },
+    /// The mission could not start (no vehicle, offboard refused...).
+    Aborted {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// Errors that stop the daemon before or outside the mission.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// A link could not be opened.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// Records could not be written or the checkpoint read.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// The controller refused its configuration or checkpoint.
+    #[error("controller: {0}")]
+    Controller(String),
+}
+
+/// Options of one run.
+pub struct RunOptions {
+    /// Start from the checkpoint in `records.dir` with the learned policy
+    /// under monitoring.
+    pub resume: bool,
+    /// Set to `true` to stop (hand back, save, flush).
+    pub shutdown: watch::Receiver<bool>,
+    /// Tell systemd READY / WATCHDOG / STOPPING (only when run by systemd).
+    pub sd_notify: bool,
+    /// The true mass, for the flight log (in-process SITL only).
+    pub truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
+    /// Lockstep SITL only: run each policy-iteration solve inline, so its
+    /// result lands on the state after its request in every run (the
+    /// simulator waits for the answer anyway) and a seeded lockstep flight
+    /// is the same flight every time. Never on a vehicle: there the solve
+    /// stays on a blocking thread, off the control path.
+    pub solve_inline: bool,
+}
+
+impl RunOptions {
+    /// Options with a shutdown channel that is never triggered.
+    pub fn new(shutdown: watch::Receiver<bool>) -> Self {
+        Self {
+            resume: false,
+            shutdown,
+            sd_notify: false,
+            truth_mass_kg: None,
+            solve_inline: false,
+        }
+    }
+}
+
+/// Latency of the control path inside the daemon (frame decoded -> setpoint
+/// handed to the socket), microseconds.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize)]
+pub struct LatencyStats {
+    /// Samples.
+    pub count: u64,
+    /// Median, us.
+    pub p50_us: f64,
+    /// 99th percentile, us.
+    pub p99_us: f64,
+    /// Maximum, us.
+    pub max_us: f64,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunReport {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// The autopilot found.
+    pub autopilot: Option<Autopilot>,
+    /// Vehicle time under the learning controller, s.
+    pub flight_time_s: f64,
+    /// Setpoints sent.
+    pub setpoints_sent: u64,
+    /// States dropped as invalid or uninterpretable.
+    pub states_dropped: u64,
+    /// Measured ODOMETRY rate, Hz (vehicle clock).
+    pub state_rate_hz: Option<f64>,
+    /// Vehicle-link counters.
+    pub link: LinkCounts,
+    /// Failsafes that fired.
+    pub failsafes: Vec<String>,
+    /// Control-path latency inside the daemon.
+    pub latency: LatencyStats,
+    /// The summary written to `summary.json`.
+    pub summary: serde_json::Value,
+    /// Path of the checkpoint written at the end.
+    pub checkpoint: PathBuf,
+}
