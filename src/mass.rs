@@ -466,6 +466,18 @@ struct VelocityWindow {
     v_up_int: f64,
 }
 
+impl VelocityWindow {
+    /// An empty window starting at the current sample.
+    fn starting_at(v_up_start_mps: f64) -> Self {
+        Self {
+            v_up_start_mps,
+            dt_s: 0.0,
+            h_int: 0.0,
+            v_up_int: 0.0,
+        }
+    }
+}
+
 /// Online mass / hover-thrust estimator. Serde so that a checkpoint keeps it.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MassEstimator {
@@ -492,6 +504,9 @@ pub struct MassEstimator {
     cusum_inc_zero_us: u64,
     cusum_dec_zero_us: u64,
     history: VecDeque<Sample>,
+    /// Change time of the last step re-initialisation (the split).
+    #[serde(default)]
+    step_change_us: Option<u64>,
     /// State before the last step re-initialisation: (x, p, time_us).
     pre_step: Option<(f64, f64, u64)>,
     stats: MassEstimatorStats,
@@ -548,6 +563,7 @@ impl MassEstimator {
             was_airborne: false,
             ever_used: false,
             vel_window: None,
+            step_change_us: None,
             cusum_inc: 0.0,
             cusum_dec: 0.0,
             cusum_inc_zero_us: 0,
@@ -802,12 +818,7 @@ impl MassEstimator {
             match self.vel_window.as_mut() {
                 None => {
                     // This sample starts the window; integrate from here on.
-                    self.vel_window = Some(VelocityWindow {
-                        v_up_start_mps: v_up,
-                        dt_s: 0.0,
-                        h_int: 0.0,
-                        v_up_int: 0.0,
-                    });
+                    self.vel_window = Some(VelocityWindow::starting_at(v_up));
                     None
                 }
                 Some(w) => {
@@ -820,12 +831,7 @@ impl MassEstimator {
                         let y = (v_up - w.v_up_start_mps) / w.dt_s + g + c * w.v_up_int / w.dt_s;
                         let h = w.h_int / w.dt_s;
                         let span_s = w.dt_s;
-                        *w = VelocityWindow {
-                            v_up_start_mps: v_up,
-                            dt_s: 0.0,
-                            h_int: 0.0,
-                            v_up_int: 0.0,
-                        };
+                        *w = VelocityWindow::starting_at(v_up);
                         Some((MeasurementSource::Velocity, h, y, span_s))
                     }
                 }
@@ -840,7 +846,20 @@ impl MassEstimator {
         } else {
             1
         };
+        // The estimate re-fitted at a step holds post-step samples only; a
+        // velocity window that began before the change would pull it back
+        // towards the old mass (measured: 6-8 % off, then held there by the
+        // gate for seconds). Such a window is dropped, or restarted if open.
+        let before_change = |u: Option<MassUpdate>, start_us: u64, tau: Option<u64>| {
+            u.is_some_and(|u| u.step_detected) && tau.is_some_and(|tau| start_us < tau)
+        };
         for (source, h, y, span_s) in [imu, vel].into_iter().flatten() {
+            let start_us = time_us.saturating_sub((span_s * 1e6).round() as u64);
+            if source == MeasurementSource::Velocity
+                && before_change(out, start_us, self.step_change_us)
+            {
+                break;
+            }
             let u = self.measurement_update(time_us, span_s, source, h, y, n_sources);
             out = Some(match out {
                 // Report the IMU sample, but keep a step seen by either.
@@ -856,6 +875,13 @@ impl MassEstimator {
                 },
                 None => u,
             });
+        }
+        let tau = self.step_change_us;
+        if let Some(w) = self.vel_window.as_mut() {
+            let start_us = time_us.saturating_sub((w.dt_s * 1e6).round() as u64);
+            if before_change(out, start_us, tau) {
+                *w = VelocityWindow::starting_at(v_up);
+            }
         }
         match out {
             Some(u) => {
@@ -873,7 +899,7 @@ impl MassEstimator {
     /// innovations `nu` against the current estimate. The CUSUM's last-zero
     /// time (`since_us`) tends to be early for large steps, and each
     /// pre-step sample left in would bias the new estimate.
-    fn post_change_sums(&self, since_us: u64) -> (f64, f64) {
+    fn post_change_sums(&self, since_us: u64) -> (f64, f64, u64) {
         // Candidate change times: every sample time in the history, and the
         // CUSUM's. A sample is "after" a change at tau only if the interval it
         // covers starts at or after tau (a velocity window straddling the
@@ -892,13 +918,14 @@ impl MassEstimator {
             (j, shy, shh)
         };
         let (mut best_j, mut shy, mut shh) = sums(since_us);
+        let mut tau_us = since_us;
         for smp in &self.history {
             let (j, y, h) = sums(smp.time_us);
             if j > best_j {
-                (best_j, shy, shh) = (j, y, h);
+                (best_j, shy, shh, tau_us) = (j, y, h, smp.time_us);
             }
         }
-        (shy, shh)
+        (shy, shh, tau_us)
     }
 
     fn measurement_update(
@@ -973,7 +1000,7 @@ impl MassEstimator {
             None
         };
         if let Some(since_us) = alarm {
-            let (shy, shh) = self.post_change_sums(since_us);
+            let (shy, shh, tau_us) = self.post_change_sums(since_us);
             if shh > 0.0 {
                 let x_ls = (shy / shh).clamp(self.x_min(), self.x_max());
                 let tmax_us = (self.cfg.transient_max_s * 1e6) as u64;
@@ -992,6 +1019,7 @@ impl MassEstimator {
                     self.x = x_ls;
                     // Variance with the gust-equivalent noise included.
                     self.p = 1.0 / shh;
+                    self.step_change_us = Some(tau_us);
                     step_detected = true;
                     self.stats.steps += 1;
                     tracing::debug!(
@@ -1170,6 +1198,58 @@ mod tests {
 
     /// A checkpoint (serde) restores the estimator: the restored copy gives
     /// the same estimates as the original on the same data.
+    /// A noise-free +30 % step at every phase of the 0.1 s velocity window:
+    /// once the step is found, the re-fitted estimate must stay on the new
+    /// mass. A velocity window that began before the step, fused after the
+    /// re-fit, pulled it 6-8 % back towards the old mass (issue 5's slow
+    /// altitude recovery).
+    #[test]
+    fn a_velocity_window_straddling_a_step_does_not_pull_the_refit_back() {
+        let cfg = MassEstimatorConfig {
+            motor_time_constant_s: 0.0,
+            disturbance_accel_std_mps2: 0.05,
+            ..Default::default()
+        };
+        let (m0, th0, g, dt) = (1.0, 0.5, 9.81, 0.01);
+        let f_n = m0 * g; // the thrust th0 holds m0
+        for phase in 0..10u64 {
+            let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+            let k_step = 300 + phase;
+            let (mut v_up, mut found, mut worst) = (0.0, None, 0.0f64);
+            for k in 0..500u64 {
+                let m = if k >= k_step { 1.3 * m0 } else { m0 };
+                if k > 0 {
+                    v_up += (f_n / m - g) * dt;
+                }
+                let u = est.update(
+                    k * 10_000,
+                    th0,
+                    level(),
+                    Some(Vector3::new(0.0, 0.0, -f_n / m)),
+                    Vector3::new(0.0, 0.0, -v_up),
+                    true,
+                );
+                if u.step_detected && found.is_none() {
+                    found = Some(k);
+                }
+                if found.is_some() {
+                    worst = worst.max((u.mass_kg / m - 1.0).abs());
+                }
+            }
+            let k = found.unwrap_or_else(|| panic!("phase {phase}: step not found"));
+            assert!(
+                k <= k_step + 10,
+                "phase {phase}: found {} samples late",
+                k - k_step
+            );
+            assert!(
+                worst < 0.002,
+                "phase {phase}: {:.2} % off after the re-fit",
+                worst * 100.0
+            );
+        }
+    }
+
     #[test]
     fn checkpoint_round_trip_continues_identically() {
         let cfg = MassEstimatorConfig::default();

@@ -37,6 +37,10 @@ pub const FOLLOW_BAND_REL: f64 = 0.001;
 /// The estimate must be this certain (std / mass) to be used at all.
 pub const USE_MAX_STD_REL: f64 = 0.05;
 
+/// A detected step this many std from the mass in use is used at once,
+/// whatever its std.
+pub const STEP_SIGMA: f64 = 3.0;
+
 /// Something the shell should announce (STATUSTEXT) and log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -231,9 +235,26 @@ impl PayloadMonitor {
             s.airborne,
         );
         self.last = Some(u);
-        let usable =
-            u.mass_kg.is_finite() && u.mass_kg > 0.0 && u.std_kg < USE_MAX_STD_REL * u.mass_kg;
+        // Per-sample trace for tuning (RUST_LOG=irl_pilot::payload=trace).
+        tracing::trace!(
+            time_us = s.time_us,
+            thrust_norm_applied,
+            mass_kg = u.mass_kg,
+            std_kg = u.std_kg,
+            step = u.step_detected,
+            status = ?u.status,
+            mass_in_use_kg = ctl.mass_estimate_kg(),
+            "mass estimate"
+        );
         let used = ctl.mass_estimate_kg();
+        // A step just re-fitted on a few post-step samples has a large std
+        // (the gust model), but holding the old mass is worse: every 10 ms
+        // of a 30 % error adds ~2 cm/s of sink. It is used at once when it
+        // is significant (more than STEP_SIGMA std from the mass in use).
+        let significant_step = u.step_detected && (u.mass_kg - used).abs() > STEP_SIGMA * u.std_kg;
+        let usable = u.mass_kg.is_finite()
+            && u.mass_kg > 0.0
+            && (u.std_kg < USE_MAX_STD_REL * u.mass_kg || significant_step);
         if usable {
             let rel = (u.mass_kg - used).abs() / used;
             if rel > STEP_APPLY_REL {
@@ -361,6 +382,46 @@ mod tests {
         let mut m = monitor(0.01);
         m.on_thrust_sent(0, 0.1);
         assert_eq!(m.thrust_acting_before(5_000), None);
+    }
+
+    /// A step found on a handful of samples has a large std under the gust
+    /// model (here 0.2 m/s^2), above USE_MAX_STD_REL; it must still reach
+    /// (12) on the sample it is found, not after the std has shrunk.
+    #[test]
+    fn a_significant_step_is_used_on_the_sample_it_is_found() {
+        let est = MassEstimatorConfig {
+            motor_time_constant_s: 0.0,
+            disturbance_accel_std_mps2: 0.2,
+            fuse_velocity: false,
+            ..Default::default()
+        };
+        let mut m = PayloadMonitor::new(&est, &MassChangeConfig::default(), 1.121, 0.5, 9.8)
+            .unwrap()
+            .unwrap();
+        let mut ctl = Controller::new(&ControllerConfig::default()).unwrap();
+        let (hover, g, dt) = (0.5, 9.8, 10_000u64);
+        let m_new = 1.121 * 1.3;
+        let mut found = None;
+        for k in 0..2300u64 {
+            let t = k * dt;
+            let f_up = if k < 2000 { g } else { g / 1.3 };
+            m.update(&mut ctl, &hover_state(t, f_up), hover);
+            m.on_thrust_sent(t, hover);
+            let u = *m.last_update().unwrap();
+            if u.step_detected && found.is_none() {
+                found = Some((k, u.std_kg / u.mass_kg, ctl.mass_estimate_kg()));
+            }
+        }
+        let (k, std_rel, used) = found.expect("step found");
+        assert!(k < 2050, "found at sample {k}");
+        assert!(
+            std_rel > USE_MAX_STD_REL,
+            "std {std_rel}: the case is not exercised"
+        );
+        assert!(
+            (used / m_new - 1.0).abs() < 0.01,
+            "in use {used} at the step"
+        );
     }
 
     #[test]

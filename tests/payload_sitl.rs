@@ -7,9 +7,9 @@ use std::path::Path;
 
 use irl_pilot::demo::{self, DemoClock, DemoOptions};
 
-/// Bound on the time to be back within 5 cm of the reference altitude after
-/// a payload step, s (issue 5's floor is 5 s; see the assertion).
-const SETTLE_BOUND_S: f64 = 10.0;
+/// Issue 5: back within 5 cm of the reference altitude at most 5 s after a
+/// payload step (and staying there until the next one).
+const SETTLE_BOUND_S: f64 = 5.0;
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -126,12 +126,9 @@ fn payload_steps_are_estimated_held_and_relearned() {
         }
         assert!(checked > 100, "{checked}");
 
-        // Altitude: peak deviation <= 0.3 m; back within 5 cm, and staying
-        // there up to the next step (re-learning with probing included).
-        // Issue 5 asks for "within 5 s": met in about 9 runs in 10 here; the
-        // post-step mass estimate is sometimes ~1% off for a few seconds,
-        // which leaves 5-6 cm at 5 s (docs/payload.md). The test asserts the
-        // bound that holds every run and prints the measured time.
+        // Altitude: peak deviation <= 0.3 m; back within 5 cm in <= 5 s, and
+        // staying there up to the next step (re-learning with probing
+        // included). The time is printed for the record.
         let (mut peak, mut settled_t) = (0.0f64, t_step);
         for s in log.iter().filter(|r| r["type"] == "state") {
             let t = f(s, "t_s");
