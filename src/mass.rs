@@ -108,6 +108,14 @@ pub struct MassEstimatorConfig {
     /// CUSUM alarm threshold (log-likelihood ratio, dimensionless). Larger
     /// means fewer false re-convergences and a slower reaction.
     pub step_threshold: f64,
+    /// Jump test beside the CUSUM: an alarm when the mean innovation of the
+    /// last `jump_samples` IMU samples exceeds this many of its standard
+    /// deviations, the gust counted as a bias that does not average out over
+    /// so short a window (sigma), so a large step is found in a few samples
+    /// even where the gust model makes the CUSUM slow. 0 disables it.
+    pub jump_sigma: f64,
+    /// Window of the jump test (IMU samples).
+    pub jump_samples: usize,
     /// Longest history used to re-estimate after a step (s).
     pub step_lookback_s: f64,
     /// A step that is undone (back to within `step_min_rel / 2` of the
@@ -165,6 +173,8 @@ impl Default for MassEstimatorConfig {
             disturbance_accel_std_mps2: 0.2,
             disturbance_time_s: 1.0,
             step_threshold: 8.0,
+            jump_sigma: 5.0,
+            jump_samples: 4,
             step_lookback_s: 3.0,
             transient_max_s: 3.0,
             motor_time_constant_s: 0.05,
@@ -267,6 +277,16 @@ impl MassEstimatorConfig {
             pos(self.step_threshold),
             "step_threshold",
             format!("must be > 0, got {}", self.step_threshold),
+        )?;
+        check(
+            nonneg(self.jump_sigma),
+            "jump_sigma",
+            format!("must be >= 0 (0 = off), got {}", self.jump_sigma),
+        )?;
+        check(
+            (1..=50).contains(&self.jump_samples),
+            "jump_samples",
+            format!("must be in [1, 50], got {}", self.jump_samples),
         )?;
         check(
             pos(self.step_lookback_s) && self.step_lookback_s <= 30.0,
@@ -504,6 +524,9 @@ pub struct MassEstimator {
     cusum_inc_zero_us: u64,
     cusum_dec_zero_us: u64,
     history: VecDeque<Sample>,
+    /// The last `jump_samples` IMU innovations (time_us, m/s^2).
+    #[serde(default)]
+    recent_imu_nu: VecDeque<(u64, f64)>,
     /// Change time of the last step re-initialisation (the split).
     #[serde(default)]
     step_change_us: Option<u64>,
@@ -569,6 +592,7 @@ impl MassEstimator {
             cusum_inc_zero_us: 0,
             cusum_dec_zero_us: 0,
             history: VecDeque::new(),
+            recent_imu_nu: VecDeque::new(),
             pre_step: None,
             stats: MassEstimatorStats::default(),
             last: MassUpdate {
@@ -706,6 +730,7 @@ impl MassEstimator {
         self.cusum_inc_zero_us = time_us;
         self.cusum_dec_zero_us = time_us;
         self.history.clear();
+        self.recent_imu_nu.clear();
     }
 
     /// One state update; call once per vehicle state.
@@ -991,8 +1016,37 @@ impl MassEstimator {
             self.history.pop_front();
         }
 
+        // Jump test (IMU only: a velocity window is already an average).
+        let mut jump_since_us = None;
+        if source == MeasurementSource::Imu && self.cfg.jump_sigma > 0.0 {
+            let n = self.cfg.jump_samples;
+            self.recent_imu_nu.push_back((time_us, nu));
+            while self.recent_imu_nu.len() > n {
+                self.recent_imu_nu.pop_front();
+            }
+            if self.recent_imu_nu.len() == n {
+                let mean = self.recent_imu_nu.iter().map(|x| x.1).sum::<f64>() / n as f64;
+                let sd_mean = (r / n as f64 + sd2 + h * h * self.p).sqrt();
+                // Only steps the re-fit would accept (more than step_min_rel
+                // / 2), seen in each of the newest half of the window, so a
+                // single outlier (a bump, a glitch) cannot raise it.
+                let big = 0.5 * d * (h * self.x).abs();
+                let consistent = self
+                    .recent_imu_nu
+                    .iter()
+                    .rev()
+                    .take(n.div_ceil(2))
+                    .all(|x| x.1 * mean.signum() > big);
+                if consistent && mean.abs() > big && mean.abs() > self.cfg.jump_sigma * sd_mean {
+                    jump_since_us = self.recent_imu_nu.front().map(|x| x.0);
+                }
+            }
+        }
+
         let mut step_detected = false;
-        let alarm = if self.cusum_inc > self.cfg.step_threshold {
+        let alarm = if let Some(t) = jump_since_us {
+            Some(t)
+        } else if self.cusum_inc > self.cfg.step_threshold {
             Some(self.cusum_inc_zero_us)
         } else if self.cusum_dec > self.cfg.step_threshold {
             Some(self.cusum_dec_zero_us)
@@ -1248,6 +1302,62 @@ mod tests {
                 worst * 100.0
             );
         }
+    }
+
+    /// Under a gust model that makes the CUSUM slow (0.2 m/s^2, as in
+    /// `config/realistic.yaml`), the jump test finds a +30 % step in a few
+    /// samples; a single 12 m/s^2 outlier does not raise it.
+    #[test]
+    fn the_jump_test_finds_a_large_step_fast_and_ignores_one_outlier() {
+        use rand::{Rng, SeedableRng};
+        let fly = |jump_sigma: f64, outlier: bool| {
+            let cfg = MassEstimatorConfig {
+                motor_time_constant_s: 0.0,
+                disturbance_accel_std_mps2: 0.2,
+                fuse_velocity: false,
+                jump_sigma,
+                ..Default::default()
+            };
+            let (m0, th0, g, k_step) = (1.0, 0.5, 9.81, 600u64);
+            let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+            let mut found = None;
+            for k in 0..1000u64 {
+                let m = if !outlier && k >= k_step {
+                    1.3 * m0
+                } else {
+                    m0
+                };
+                // Box-Muller, 0.3 m/s^2 of IMU noise.
+                let u1: f64 = rng.random::<f64>().max(1e-300);
+                let u2: f64 = rng.random();
+                let noise = 0.3 * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                let bump = if outlier && k == k_step { 12.0 } else { 0.0 };
+                let f_up = m0 * g / m + noise + bump;
+                let u = est.update(
+                    k * 10_000,
+                    th0,
+                    level(),
+                    Some(Vector3::new(0.0, 0.0, -f_up)),
+                    Vector3::zeros(),
+                    true,
+                );
+                if u.step_detected && found.is_none() {
+                    found = Some(k - k_step);
+                }
+            }
+            (found, est.stats().steps)
+        };
+        let (with_jump, _) = fly(5.0, false);
+        let (cusum_only, _) = fly(0.0, false);
+        eprintln!("found after {with_jump:?} samples, CUSUM alone {cusum_only:?}");
+        assert!(with_jump.is_some_and(|k| k <= 4), "{with_jump:?}");
+        assert!(cusum_only.is_some_and(|k| k >= 10), "{cusum_only:?}");
+        assert_eq!(
+            fly(5.0, true).1,
+            0,
+            "an outlier re-initialised the estimate"
+        );
     }
 
     #[test]

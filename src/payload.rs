@@ -37,10 +37,6 @@ pub const FOLLOW_BAND_REL: f64 = 0.001;
 /// The estimate must be this certain (std / mass) to be used at all.
 pub const USE_MAX_STD_REL: f64 = 0.05;
 
-/// A detected step this many std from the mass in use is used at once,
-/// whatever its std.
-pub const STEP_SIGMA: f64 = 3.0;
-
 /// Something the shell should announce (STATUSTEXT) and log.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
@@ -247,14 +243,14 @@ impl PayloadMonitor {
             "mass estimate"
         );
         let used = ctl.mass_estimate_kg();
-        // A step just re-fitted on a few post-step samples has a large std
-        // (the gust model), but holding the old mass is worse: every 10 ms
-        // of a 30 % error adds ~2 cm/s of sink. It is used at once when it
-        // is significant (more than STEP_SIGMA std from the mass in use).
-        let significant_step = u.step_detected && (u.mass_kg - used).abs() > STEP_SIGMA * u.std_kg;
+        // A step has passed the estimator's own tests (CUSUM or jump test,
+        // and a re-fit more than step_min_rel / 2 from the old estimate);
+        // re-fitted on a few post-step samples its std is large under the
+        // gust model, but holding the old mass is worse: every 10 ms of a
+        // 30 % error adds ~2 cm/s of sink. It is used on the sample it is found.
         let usable = u.mass_kg.is_finite()
             && u.mass_kg > 0.0
-            && (u.std_kg < USE_MAX_STD_REL * u.mass_kg || significant_step);
+            && (u.std_kg < USE_MAX_STD_REL * u.mass_kg || u.step_detected);
         if usable {
             let rel = (u.mass_kg - used).abs() / used;
             if rel > STEP_APPLY_REL {

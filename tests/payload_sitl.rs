@@ -60,6 +60,35 @@ fn events<'a>(log: &'a [serde_json::Value], kind: &str) -> Vec<&'a serde_json::V
         .collect()
 }
 
+/// Altitude after a payload step at `t_step` (until `next_s`): peak
+/// deviation from the reference at most 0.3 m, back within 5 cm in at most
+/// 5 s and staying there up to the next step (re-learning with probing
+/// included). The measured numbers are printed for the record.
+fn assert_altitude_recovers(log: &[serde_json::Value], t_step: f64, next_s: f64) {
+    let (mut peak, mut settled_t) = (0.0f64, t_step);
+    for s in log.iter().filter(|r| r["type"] == "state") {
+        let t = f(s, "t_s");
+        if t < t_step || t >= next_s {
+            continue;
+        }
+        let dz = (s["pos_ned_m"][2].as_f64().unwrap() - s["ref_ned_m"][2].as_f64().unwrap()).abs();
+        peak = peak.max(dz);
+        if dz > 0.05 {
+            settled_t = t;
+        }
+    }
+    let back_within_5cm_s = settled_t - t_step;
+    eprintln!(
+        "step at {t_step} s: peak altitude deviation {peak:.3} m, back within 5 cm after {back_within_5cm_s:.2} s"
+    );
+    assert!(peak > 0.02, "the step must show: peak {peak}");
+    assert!(peak <= 0.3, "peak altitude deviation {peak} m");
+    assert!(
+        back_within_5cm_s <= SETTLE_BOUND_S,
+        "altitude back within 5 cm only after {back_within_5cm_s} s (step at {t_step} s)"
+    );
+}
+
 #[test]
 fn payload_steps_are_estimated_held_and_relearned() {
     // payload.yaml: +30 % at 150 s (1.4573 kg), nominal (1.121 kg) at 300 s.
@@ -126,32 +155,7 @@ fn payload_steps_are_estimated_held_and_relearned() {
         }
         assert!(checked > 100, "{checked}");
 
-        // Altitude: peak deviation <= 0.3 m; back within 5 cm in <= 5 s, and
-        // staying there up to the next step (re-learning with probing
-        // included). The time is printed for the record.
-        let (mut peak, mut settled_t) = (0.0f64, t_step);
-        for s in log.iter().filter(|r| r["type"] == "state") {
-            let t = f(s, "t_s");
-            if t < t_step || t >= next_s {
-                continue;
-            }
-            let dz =
-                (s["pos_ned_m"][2].as_f64().unwrap() - s["ref_ned_m"][2].as_f64().unwrap()).abs();
-            peak = peak.max(dz);
-            if dz > 0.05 {
-                settled_t = t;
-            }
-        }
-        let back_within_5cm_s = settled_t - t_step;
-        eprintln!(
-            "step at {t_step} s: peak altitude deviation {peak:.3} m, back within 5 cm after {back_within_5cm_s:.2} s"
-        );
-        assert!(peak > 0.02, "the step must show: peak {peak}");
-        assert!(peak <= 0.3, "peak altitude deviation {peak} m");
-        assert!(
-            back_within_5cm_s <= SETTLE_BOUND_S,
-            "altitude back within 5 cm only after {back_within_5cm_s} s (step at {t_step} s)"
-        );
+        assert_altitude_recovers(&log, t_step, next_s);
     }
     // Every event was announced (STATUSTEXT) and recorded.
     let texts: Vec<&str> = events(&log, "statustext")
@@ -181,5 +185,30 @@ fn no_relearning_in_realistic_or_gusty_air() {
             Some(0),
             "{sc}"
         );
+    }
+}
+
+/// The same flight with the configuration tuned for real air
+/// (`config/realistic.yaml`: gust-robust estimator, a 0.05 s motor model
+/// against the scenario's ideal motors, the external-force observer on):
+/// the altitude targets and the re-learning hold there too.
+#[test]
+fn payload_steps_with_the_realistic_configuration() {
+    let steps = [(150.0, 1.4573), (300.0, 1.121)];
+    let (summary, log) = fly(
+        "sitl/scenarios/payload.yaml",
+        "config/realistic.yaml",
+        400.0,
+    );
+    assert_eq!(events(&log, "mass_change").len(), 2);
+    let rl = summary["relearn"].as_array().expect("relearn[]");
+    assert_eq!(rl.len(), 2, "{rl:?}");
+    for (k, (&(t_step, m_true), r)) in steps.iter().zip(rl).enumerate() {
+        let next_s = steps.get(k + 1).map(|s| s.0).unwrap_or(400.0);
+        assert!(f(r, "switched_at_s") <= t_step + 20.0, "{r}");
+        assert!(f(r, "actor_max_rel_error") <= 0.02, "{r}");
+        assert!((f(r, "mass_kg") / m_true - 1.0).abs() <= 0.02, "{r}");
+        assert!(f(&r["cost"], "ratio") <= 1.02, "{r}");
+        assert_altitude_recovers(&log, t_step, next_s);
     }
 }
