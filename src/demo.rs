@@ -281,7 +281,23 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         .map_err(|e| DemoError::Output(e.to_string()))?;
         report.summary = summary;
         let series = crate::plots::Series::from_records(&recs);
-        let optimal = optimal_w24(&report.summary);
+        // The optimum for the mass actually flown at each record (the
+        // configured mass without a payload scenario's truth).
+        let c = &cfg.controller;
+        let optimal: crate::plots::OptimumSeries = series
+            .true_mass_kg
+            .iter()
+            .map(|m| {
+                crate::lqr::ideal_weights(
+                    m.unwrap_or(c.vehicle.mass_kg),
+                    c.cost.q_position,
+                    c.cost.q_velocity,
+                    c.cost.r,
+                    c.cost.kappa_n,
+                )
+                .to_vec24()
+            })
+            .collect();
         let bars: Vec<(String, f64)> = match &costs {
             Some((_, c)) => vec![
                 ("behaviour".into(), c.behaviour),
@@ -311,22 +327,6 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         true_mass_kg,
         files,
     })
-}
-
-fn optimal_w24(summary: &serde_json::Value) -> Vec<f64> {
-    let mut w: Vec<f64> = summary
-        .pointer("/optimal/critic")
-        .and_then(|v| v.as_array())
-        .map(|a| a.iter().filter_map(|x| x.as_f64()).collect())
-        .unwrap_or_default();
-    if let Some(a) = summary.pointer("/optimal/actor").and_then(|v| v.as_array()) {
-        for axis in a {
-            if let Some(ax) = axis.as_array() {
-                w.extend(ax.iter().filter_map(|x| x.as_f64()));
-            }
-        }
-    }
-    w
 }
 
 /// RMS position error while the learned policy flew, m.

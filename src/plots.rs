@@ -255,10 +255,15 @@ where
     Ok(())
 }
 
+/// The closed-form optimum (24 weights) at each learning record: it moves
+/// with the mass, so after a payload change the learned weights are
+/// compared with the optimum for the new mass.
+pub type OptimumSeries = Vec<[f64; 24]>;
+
 fn weights_plot<DB: DrawingBackend>(
     a: &DrawingArea<DB, Shift>,
     s: &Series,
-    optimal: &[f64],
+    optimal: &OptimumSeries,
 ) -> DrawResult
 where
     DB::ErrorType: 'static,
@@ -283,7 +288,7 @@ where
             s.weights
                 .iter()
                 .flat_map(|w| idx.iter().map(move |&k| w[k]))
-                .chain(idx.iter().filter_map(|&k| optimal.get(k).copied())),
+                .chain(optimal.iter().flat_map(|o| idx.iter().map(move |&k| o[k]))),
         );
         let mut c = ChartBuilder::on(h)
             .caption(title, (FAMILY, 17))
@@ -310,14 +315,12 @@ where
                 s.learn_t_s.iter().zip(&s.weights).map(|(t, w)| (*t, w[k])),
                 col.stroke_width(2),
             ))?;
-            if let Some(&o) = optimal.get(k) {
-                c.draw_series(DashedLineSeries::new(
-                    [(t0, o), (t1, o)],
-                    6,
-                    4,
-                    col.stroke_width(1),
-                ))?;
-            }
+            c.draw_series(DashedLineSeries::new(
+                s.learn_t_s.iter().zip(optimal).map(|(t, o)| (*t, o[k])),
+                6,
+                4,
+                col.stroke_width(1),
+            ))?;
         }
     }
     Ok(())
@@ -362,49 +365,109 @@ where
     Ok(())
 }
 
+/// Clip of the mass-error panel, %.
+const ERR_CLIP_PCT: f64 = 5.0;
+
+/// Mass against time: the truth (demo), the estimator's output and the mass
+/// used in (12), with the confirmed changes (red) and switches (grey)
+/// marked; below, the estimate's error against the truth, %, where a
+/// settling or biased estimate shows (the top panel hides it at this scale).
 fn mass_plot<DB: DrawingBackend>(a: &DrawingArea<DB, Shift>, s: &Series) -> DrawResult
 where
     DB::ErrorType: 'static,
 {
     a.fill(&WHITE)?;
+    // Lines 1 px wide: wider ones spike out of the chart at the steps in
+    // plotters' bitmap backend (plotters-rs/plotters#549).
+    let (top, bottom) = a.split_vertically(a.dim_in_pixel().1 * 3 / 5);
     let (t0, t1) = range(s.learn_t_s.iter().copied());
     let (y0, y1) = range(
         s.mass_kg
             .iter()
             .copied()
-            .chain(s.true_mass_kg.iter().flatten().copied()),
+            .chain(s.true_mass_kg.iter().flatten().copied())
+            .chain(s.estimated_mass_kg.iter().flatten().copied()),
     );
-    let mut c = ChartBuilder::on(a)
+    let mut c = ChartBuilder::on(&top)
         .caption("Mass estimate and truth", (FAMILY, 22))
         .margin(12)
-        .x_label_area_size(40)
+        .x_label_area_size(30)
         .y_label_area_size(60)
         .build_cartesian_2d(t0..t1, y0..y1)?;
     c.configure_mesh()
-        .x_desc("time since boot (s)")
         .y_desc("mass (kg)")
         .label_style((FAMILY, 14))
         .draw()?;
-    c.draw_series(LineSeries::new(
+    for (ts, col) in [
+        (&s.switches_s, RGBColor(150, 150, 150)),
+        (&s.mass_changes_s, RGBColor(200, 40, 40)),
+    ] {
+        for t in ts.iter() {
+            c.draw_series(LineSeries::new([(*t, y0), (*t, y1)], col))?;
+        }
+    }
+    let series = |v: &[Option<f64>]| -> Vec<(f64, f64)> {
         s.learn_t_s
             .iter()
-            .zip(&s.true_mass_kg)
-            .filter_map(|(t, m)| m.map(|m| (*t, m))),
+            .zip(v)
+            .filter_map(|(t, m)| m.map(|m| (*t, m)))
+            .collect()
+    };
+    let truth = series(&s.true_mass_kg);
+    let estimated = series(&s.estimated_mass_kg);
+    c.draw_series(LineSeries::new(
+        truth.iter().copied(),
         BLACK.stroke_width(1),
     ))?
     .label("truth")
     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
     c.draw_series(LineSeries::new(
         s.learn_t_s.iter().zip(&s.mass_kg).map(|(t, m)| (*t, *m)),
-        AXIS_COLORS[1].stroke_width(2),
+        AXIS_COLORS[1].stroke_width(1),
     ))?
-    .label("estimate")
+    .label("used in (12)")
     .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], AXIS_COLORS[1]));
+    c.draw_series(LineSeries::new(
+        estimated.iter().copied(),
+        AXIS_COLORS[0].stroke_width(1),
+    ))?
+    .label("estimator")
+    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], AXIS_COLORS[0]));
     c.configure_series_labels()
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font((FAMILY, 14))
         .draw()?;
+
+    // Error of the estimator (or of the mass used, without one) against the truth.
+    let err_pct: Vec<(f64, f64)> = s
+        .learn_t_s
+        .iter()
+        .zip(&s.true_mass_kg)
+        .zip(s.estimated_mass_kg.iter().zip(&s.mass_kg))
+        .filter_map(|((t, truth), (est, used))| {
+            let truth = (*truth)?;
+            // Clipped: the few samples caught across a step would hide the rest.
+            let e = (est.unwrap_or(*used) / truth - 1.0) * 100.0;
+            Some((*t, e.clamp(-ERR_CLIP_PCT, ERR_CLIP_PCT)))
+        })
+        .collect();
+    let (e0, e1) = range(err_pct.iter().map(|p| p.1).chain([-0.1, 0.1]));
+    let mut c = ChartBuilder::on(&bottom)
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(t0..t1, e0..e1)?;
+    c.configure_mesh()
+        .x_desc("time since boot (s)")
+        .y_desc(format!("error (%, clipped at {ERR_CLIP_PCT})"))
+        .label_style((FAMILY, 14))
+        .draw()?;
+    c.draw_series(LineSeries::new([(t0, 0.0), (t1, 0.0)], BLACK))?;
+    c.draw_series(LineSeries::new(
+        err_pct.iter().copied(),
+        AXIS_COLORS[0].stroke_width(1),
+    ))?;
     Ok(())
 }
 
@@ -441,7 +504,7 @@ fn both(
 pub fn write_all(
     dir: &Path,
     s: &Series,
-    optimal_w24: &[f64],
+    optimal: &OptimumSeries,
     costs: &[(String, f64)],
     cost_unit: &str,
 ) -> Result<Vec<PathBuf>, PlotError> {
@@ -474,12 +537,12 @@ pub fn write_all(
         &s.vel,
         None
     ));
-    fig!("weights", (1000, 800), |a| weights_plot(a, s, optimal_w24));
+    fig!("weights", (1000, 800), |a| weights_plot(a, s, optimal));
     if !costs.is_empty() {
         fig!("cost", (800, 600), |a| cost_plot(a, costs, cost_unit));
     }
     if s.true_mass_kg.iter().any(|m| m.is_some()) {
-        fig!("mass", (1000, 500), |a| mass_plot(a, s));
+        fig!("mass", (1000, 700), |a| mass_plot(a, s));
     }
     Ok(out)
 }
@@ -518,7 +581,7 @@ mod tests {
         let files = write_all(
             dir.path(),
             &s,
-            &[0.2; 24],
+            &vec![[0.2; 24]; s.learn_t_s.len()],
             &[("behaviour".into(), 1.2), ("learned".into(), 1.0)],
             "test",
         )
@@ -533,5 +596,7 @@ mod tests {
         }
         let svg = std::fs::read_to_string(dir.path().join("trajectory_top.svg")).unwrap();
         assert!(svg.contains("north (m)"));
+        let svg = std::fs::read_to_string(dir.path().join("mass.svg")).unwrap();
+        assert!(svg.contains("used in (12)") && svg.contains("error (%"));
     }
 }
