@@ -51,6 +51,7 @@ pub mod change_detect;
 pub mod mass;
 pub mod payload;
 
+#[cfg(feature = "sim")]
 pub mod compare;
 pub mod config;
 pub mod controller;
@@ -68,8 +69,10 @@ pub mod supervisor;
 // The daemon shell (MAVLink, tasks, records).
 pub mod bench;
 pub mod daemon;
+#[cfg(feature = "sim")]
 pub mod demo;
 pub mod failsafe;
 pub mod link;
+#[cfg(feature = "sim")]
 pub mod plots;
 pub mod record;

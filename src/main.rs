@@ -20,6 +20,7 @@ struct Cli {
 enum Command {
     /// Fly the learning core in-process against the bundled SITL plant and
     /// compare behaviour, learned, closed-form optimal and PX4-default policies.
+    #[cfg(feature = "sim")]
     Compare {
         /// Controller configuration (YAML).
         #[arg(long, default_value = "config/paper.yaml")]
@@ -66,6 +67,7 @@ enum Command {
     },
     /// Fly the whole mission against the bundled SITL on loopback UDP:
     /// progress bar, summary, DIR/summary.json, DIR/flight.jsonl, figures.
+    #[cfg(feature = "sim")]
     Demo {
         /// SITL scenario (YAML).
         #[arg(long, default_value = "sitl/scenarios/paper.yaml")]
@@ -119,6 +121,7 @@ fn main() -> Result<()> {
         .with_writer(std::io::stderr)
         .init();
     match cli.command {
+        #[cfg(feature = "sim")]
         Command::Compare {
             config,
             scenario,
@@ -147,6 +150,7 @@ fn main() -> Result<()> {
             gcs,
             resume,
         } => run_daemon(config, link, gcs, resume),
+        #[cfg(feature = "sim")]
         Command::Demo {
             scenario,
             config,
