@@ -57,8 +57,13 @@ pub struct MassChangeConfig {
     /// Hold-off after an event before the settled estimate becomes the new
     /// reference and detection re-arms (s).
     pub rearm_s: f64,
-    /// Bellman-residual test: threshold on the residual statistic (same unit
-    /// as the statistic the learner reports); `null` disables the test.
+    /// Bellman-residual test: threshold on the residual statistic; `null`
+    /// disables the test. The controller reports the largest relative
+    /// Bellman residual over the axes of the learned weights on the last
+    /// `supervisor.monitor_window_s` of flight (probing at
+    /// `probing.monitor_fraction`), about once a second: 6e-5 on the paper's
+    /// vehicle, at most 0.03 in `realistic.yaml` / `gusts.yaml` air, about
+    /// 0.5 once the policy was learned for a mass 30 % off. Default 0.1.
     pub bellman_threshold: Option<f64>,
     /// Bellman-residual test: consecutive windows above the threshold needed.
     pub bellman_consecutive: u32,
@@ -74,7 +79,7 @@ impl Default for MassChangeConfig {
             reference_max_std_rel: 0.01,
             confirm_s: 2.0,
             rearm_s: 3.0,
-            bellman_threshold: None,
+            bellman_threshold: Some(0.1),
             bellman_consecutive: 3,
         }
     }
@@ -438,7 +443,7 @@ mod tests {
     }
 
     #[test]
-    fn bellman_hook_needs_consecutive_exceedances_and_ignores_nan() {
+    fn bellman_test_needs_consecutive_exceedances_and_ignores_nan() {
         assert_eq!(residual_exceeds(2.0, 1.0), ResidualVerdict::Exceeded);
         assert_eq!(residual_exceeds(0.5, 1.0), ResidualVerdict::Consistent);
         assert_eq!(residual_exceeds(f64::NAN, 1.0), ResidualVerdict::Invalid);
@@ -456,8 +461,12 @@ mod tests {
         assert!(d.observe_bellman_residual(5, 2.0).is_none());
         let e = d.observe_bellman_residual(6, 2.0).unwrap();
         assert_eq!(e.source, ChangeSource::BellmanResidual);
-        // Disabled by default.
-        let mut d = MassChangeDetector::new(&MassChangeConfig::default()).unwrap();
+        // Off with a null threshold.
+        let off = MassChangeConfig {
+            bellman_threshold: None,
+            ..Default::default()
+        };
+        let mut d = MassChangeDetector::new(&off).unwrap();
         for k in 0..10 {
             assert!(d.observe_bellman_residual(k, 1e9).is_none());
         }

@@ -549,6 +549,13 @@ pub struct ProbingConfig {
     pub independent_axes: bool,
     /// Time shift of each axis's waveform when `independent_axes`, s.
     pub axis_time_offset_s: [f64; 3],
+    /// Fraction of the probing kept while the learned policy flies (0..1):
+    /// the excitation that keeps Remark 4's monitor (the Bellman residual of
+    /// the learned weights on fresh data) informative. On-policy data
+    /// without it leave the residual undetermined (measured O(1) in steady
+    /// flight against 6e-5 with 5 %); 0 turns the monitor's test off in
+    /// practice. 5 % costs ~2 mm of tracking on the paper's vehicle.
+    pub monitor_fraction: f64,
 }
 
 impl Default for ProbingConfig {
@@ -558,6 +565,7 @@ impl Default for ProbingConfig {
             amplitude_n: [0.3, 0.3, 0.15],
             independent_axes: false,
             axis_time_offset_s: [0.0, 1.7, 3.1],
+            monitor_fraction: 0.05,
         }
     }
 }
@@ -570,6 +578,13 @@ impl ProbingConfig {
                 &format!("{p}.axis_time_offset_s[{i}]"),
                 self.axis_time_offset_s[i],
             )?;
+        }
+        let f = self.monitor_fraction;
+        if !(f.is_finite() && (0.0..=1.0).contains(&f)) {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.monitor_fraction"),
+                reason: format!("must be in [0, 1], got {f}"),
+            });
         }
         Ok(())
     }

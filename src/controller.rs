@@ -264,6 +264,8 @@ pub struct Controller {
     position_error_m: f64,
     /// Relative Bellman residual of the learned policy on recent data.
     monitor_residual: f64,
+    /// The last monitoring result not yet taken: (request time_us, residual).
+    monitor_fresh: Option<(u64, f64)>,
     /// Samples of the learned phase are being collected for monitoring.
     monitoring: bool,
     last_monitor_request_s: f64,
@@ -309,6 +311,7 @@ impl Controller {
             cost_rate: 0.0,
             position_error_m: 0.0,
             monitor_residual: f64::NAN,
+            monitor_fresh: None,
             monitoring: false,
             last_monitor_request_s: 0.0,
             dob: DisturbanceObserver::new(
@@ -496,6 +499,7 @@ impl Controller {
         self.solve_due = false;
         self.in_flight_since_s = None;
         self.monitor_residual = f64::NAN;
+        self.monitor_fresh = None;
         self.monitoring = false;
         if let Some(l) = self.last.as_mut() {
             l.recorded = false;
@@ -534,7 +538,11 @@ impl Controller {
     pub fn take_solve_request(&mut self) -> Option<SolveRequest> {
         let evaluate = match self.sup.phase() {
             Phase::Learning => None,
-            Phase::Learned if self.monitoring => self.sup.learned().copied(),
+            // Without excitation the residual is undetermined (O(1) in
+            // steady flight): no monitoring then, so no false evidence.
+            Phase::Learned if self.monitoring && self.monitor_excited() => {
+                self.sup.learned().copied()
+            }
             _ => return None,
         };
         if !self.solve_due || self.in_flight_since_s.is_some() {
@@ -572,6 +580,7 @@ impl Controller {
             if result.generation == self.sup.generation() && self.sup.phase() == Phase::Learned {
                 if let Ok(sol) = &result.outcome {
                     self.monitor_residual = sol.residual_rel.iter().cloned().fold(0.0, f64::max);
+                    self.monitor_fresh = Some((result.time_us, self.monitor_residual));
                 }
             }
             return;
@@ -586,6 +595,20 @@ impl Controller {
             now_s,
             now_us,
         );
+    }
+
+    /// The learned phase flies with monitoring excitation.
+    fn monitor_excited(&self) -> bool {
+        let p = &self.cfg.probing;
+        p.enabled && p.monitor_fraction > 0.0 && p.amplitude_n.iter().any(|a| *a > 0.0)
+    }
+
+    /// The monitor's newest result, once: (vehicle time of its data, us;
+    /// largest relative Bellman residual over the axes of the learned
+    /// weights on the last `monitor_window_s` of flight). For the
+    /// change detector's Bellman test (Remark 4).
+    pub fn take_monitor_residual(&mut self) -> Option<(u64, f64)> {
+        self.monitor_fresh.take()
     }
 
     /// A snapshot for telemetry.
@@ -723,10 +746,14 @@ impl Controller {
         let mode = self.cfg.learner.applied_control;
 
         // Policy.
-        let probe = if s.airborne {
-            probing_noise(&self.cfg.probing, t)
-        } else {
+        let probe = if !s.airborne {
             [0.0; 3]
+        } else if self.sup.phase() == Phase::Learned {
+            // Remark 4's monitor: a little excitation keeps the Bellman
+            // residual of the learned weights determined.
+            probing_noise(&self.cfg.probing, t).map(|p| p * self.cfg.probing.monitor_fraction)
+        } else {
+            probing_noise(&self.cfg.probing, t)
         };
         let u = match external.as_mut() {
             Some(f) => f(&xi, &r, dt),

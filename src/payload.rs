@@ -23,7 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::change_detect::{MassChangeConfig, MassChangeDetector};
+use crate::change_detect::{ChangeSource, MassChangeConfig, MassChangeDetector};
 use crate::controller::Controller;
 use crate::mass::{MassEstimator, MassEstimatorConfig, MassUpdate};
 use crate::state::VehicleState;
@@ -48,6 +48,8 @@ pub enum PayloadEvent {
         time_us: u64,
         mass_kg: f64,
         rel_change: f64,
+        /// Which test fired: the mass estimate or the Bellman residual.
+        source: ChangeSource,
     },
     /// A re-learned policy was switched in.
     Relearned(RelearnRecord),
@@ -63,10 +65,15 @@ impl PayloadEvent {
             PayloadEvent::ChangeDetected {
                 mass_kg,
                 rel_change,
+                source,
                 ..
             } => format!(
-                "mass change {:+.0}%: {mass_kg:.3} kg, re-learning",
-                rel_change * 100.0
+                "mass change {:+.0}% ({}): {mass_kg:.3} kg, re-learning",
+                rel_change * 100.0,
+                match source {
+                    ChangeSource::MassEstimate => "estimate",
+                    ChangeSource::BellmanResidual => "Bellman residual",
+                }
             ),
             PayloadEvent::Relearned(r) => format!(
                 "re-learned for {:.3} kg, actor {:.2}% from optimum",
@@ -98,6 +105,8 @@ pub struct RelearnRecord {
     pub mass_kg: f64,
     /// Relative change against the previous reference mass.
     pub rel_change: f64,
+    /// Which test started it: `mass_estimate` or `bellman_residual`.
+    pub trigger: ChangeSource,
     /// Learned actor per ENU axis (5 weights each), at the switch.
     pub actor: Vec<[f64; 5]>,
     /// Learned critic (9), at the switch.
@@ -263,15 +272,36 @@ impl PayloadMonitor {
                 ctl.set_mass_estimate_kg(u.mass_kg);
             }
         }
-        if let Some(ev) = self.det.as_mut().and_then(|d| d.update(&u)) {
+        let mut change = self.det.as_mut().and_then(|d| d.update(&u));
+        // Remark 4's monitor: the Bellman residual of the learned weights on
+        // fresh data; it catches what the estimate does not show.
+        if let Some((t_us, residual)) = ctl.take_monitor_residual() {
+            if change.is_none() {
+                change = self
+                    .det
+                    .as_mut()
+                    .and_then(|d| d.observe_bellman_residual(t_us, residual));
+            }
+        }
+        if let Some(ev) = change {
             ctl.set_mass_estimate_kg(ev.mass_kg);
-            let reason = format!("mass {:.3} kg ({:+.0}%)", ev.mass_kg, ev.rel_change * 100.0);
+            let reason = match ev.source {
+                ChangeSource::MassEstimate => {
+                    format!("mass {:.3} kg ({:+.0}%)", ev.mass_kg, ev.rel_change * 100.0)
+                }
+                ChangeSource::BellmanResidual => format!(
+                    "policy no longer optimal (Bellman residual), mass {:.3} kg ({:+.0}%)",
+                    ev.mass_kg,
+                    ev.rel_change * 100.0
+                ),
+            };
             ctl.request_relearn(&reason, s.time_us);
             self.pending = Some(RelearnRecord {
                 detected_at_s: s.time_us as f64 * 1e-6,
                 switched_at_s: None,
                 mass_kg: ev.mass_kg,
                 rel_change: ev.rel_change,
+                trigger: ev.source,
                 actor: Vec::new(),
                 critic: Vec::new(),
                 optimal_actor: Vec::new(),
@@ -281,6 +311,7 @@ impl PayloadMonitor {
                 time_us: s.time_us,
                 mass_kg: ev.mass_kg,
                 rel_change: ev.rel_change,
+                source: ev.source,
             });
         }
         out

@@ -445,8 +445,10 @@ impl Supervisor {
             Phase::Learning => ub + pr,
             Phase::Fallback | Phase::Behaviour => ub,
             Phase::Learned => {
+                // `probe` is the monitoring excitation here (the controller
+                // scales it by `probing.monitor_fraction`).
                 let w = self.learned.as_ref().expect("learned phase has weights");
-                Vector3::from(actor(&w.actor, xi, k))
+                Vector3::from(actor(&w.actor, xi, k)) + pr
             }
             Phase::Switching => {
                 let w = self.learned.as_ref().expect("switching phase has weights");

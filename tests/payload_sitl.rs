@@ -115,6 +115,7 @@ fn payload_steps_are_estimated_held_and_relearned() {
         assert!(det > t_step && det <= t_step + 5.0, "detected at {det}");
         assert!(sw > det && sw <= t_step + 20.0, "switched at {sw}");
         assert!(f(r, "rel_change") * sign > 0.15, "{r}");
+        assert_eq!(r["trigger"], "mass_estimate", "{r}");
         // Learned for a mass within 2 % of the truth ...
         let m = f(r, "mass_kg");
         assert!((m / m_true - 1.0).abs() <= 0.02, "mass {m} vs {m_true}");
@@ -211,4 +212,44 @@ fn payload_steps_with_the_realistic_configuration() {
         assert!(f(&r["cost"], "ratio") <= 1.02, "{r}");
         assert_altitude_recovers(&log, t_step, next_s);
     }
+}
+
+/// Remark 4's monitor alone: with the estimate's test out of reach
+/// (`rel_threshold: 0.9`), the Bellman residual of the learned weights on
+/// fresh data (probing at `monitor_fraction`) must find both payload
+/// changes and start the re-learning; the estimate still feeds (12).
+#[test]
+fn the_bellman_residual_alone_finds_both_changes() {
+    let text = std::fs::read_to_string(root().join("config/paper.yaml")).unwrap();
+    let mut cfg: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();
+    cfg["controller"]["mass_change"]["rel_threshold"] = 0.9.into();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("bellman-only.yaml");
+    std::fs::write(&path, serde_yaml::to_string(&cfg).unwrap()).unwrap();
+
+    let steps = [(150.0, 1.4573), (300.0, 1.121)];
+    let (summary, log) = fly("sitl/scenarios/payload.yaml", path.to_str().unwrap(), 400.0);
+    let rl = summary["relearn"].as_array().expect("relearn[]");
+    assert_eq!(rl.len(), 2, "{rl:?}");
+    for (&(t_step, m_true), r) in steps.iter().zip(rl) {
+        assert_eq!(r["trigger"], "bellman_residual", "{r}");
+        let det = f(r, "detected_at_s");
+        assert!(det > t_step && det <= t_step + 5.0, "detected at {det}");
+        assert!(f(r, "switched_at_s") <= t_step + 20.0, "{r}");
+        assert!((f(r, "mass_kg") / m_true - 1.0).abs() <= 0.02, "{r}");
+        assert!(f(r, "actor_max_rel_error") <= 0.02, "{r}");
+        assert!(f(&r["cost"], "ratio") <= 1.02, "{r}");
+    }
+    let texts: Vec<&str> = events(&log, "statustext")
+        .iter()
+        .filter_map(|e| e["text"].as_str())
+        .collect();
+    assert_eq!(
+        texts
+            .iter()
+            .filter(|t| t.contains("mass change") && t.contains("Bellman residual"))
+            .count(),
+        2,
+        "{texts:?}"
+    );
 }

@@ -81,6 +81,7 @@ pub(super) fn relearn_json(recs: &[crate::payload::RelearnRecord]) -> serde_json
                 "switched_at_s": r.switched_at_s,
                 "mass_kg": r.mass_kg,
                 "rel_change": r.rel_change,
+                "trigger": r.trigger,
                 "actor": r.actor,
                 "critic": r.critic,
                 "optimal": {"actor": r.optimal_actor, "critic": r.optimal_critic},
