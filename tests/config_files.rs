@@ -52,6 +52,8 @@ fn bad_daemon_values_are_refused_with_the_key_path() {
     assert!(e.contains("failsafe.tracking_hand_back_m"), "{e}");
     let e = refused("records:\n  log_rate_hz: .nan\n");
     assert!(e.contains("records.log_rate_hz"), "{e}");
+    let e = refused("controller:\n  probing:\n    monitor_fraction: 1.5\n");
+    assert!(e.contains("controller.probing.monitor_fraction"), "{e}");
     assert!(matches!(
         Config::from_yaml_str("mission:\n  duration_s: -1\n"),
         Err(ConfigError::Invalid { key, .. }) if key == "mission.duration_s"
