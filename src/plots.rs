@@ -260,6 +260,19 @@ where
 /// compared with the optimum for the new mass.
 pub type OptimumSeries = Vec<[f64; 24]>;
 
+/// Vertical markers from `y0` to `y1` at the events: switches (grey),
+/// confirmed mass changes (red).
+fn event_markers(
+    s: &Series,
+    y0: f64,
+    y1: f64,
+) -> impl Iterator<Item = PathElement<(f64, f64)>> + '_ {
+    let grey = s.switches_s.iter().map(|t| (*t, RGBColor(150, 150, 150)));
+    let red = s.mass_changes_s.iter().map(|t| (*t, RGBColor(200, 40, 40)));
+    grey.chain(red)
+        .map(move |(t, col)| PathElement::new(vec![(t, y0), (t, y1)], col))
+}
+
 fn weights_plot<DB: DrawingBackend>(
     a: &DrawingArea<DB, Shift>,
     s: &Series,
@@ -300,15 +313,7 @@ where
             .x_desc("time since boot (s)")
             .label_style((FAMILY, 13))
             .draw()?;
-        // Events: switches (grey), confirmed mass changes (red).
-        for (ts, col) in [
-            (&s.switches_s, RGBColor(150, 150, 150)),
-            (&s.mass_changes_s, RGBColor(200, 40, 40)),
-        ] {
-            for t in ts.iter() {
-                c.draw_series(LineSeries::new([(*t, y0), (*t, y1)], col))?;
-            }
-        }
+        c.draw_series(event_markers(s, y0, y1))?;
         for (n, &k) in idx.iter().enumerate() {
             let col = Palette99::pick(n).to_rgba();
             c.draw_series(LineSeries::new(
@@ -398,14 +403,7 @@ where
         .y_desc("mass (kg)")
         .label_style((FAMILY, 14))
         .draw()?;
-    for (ts, col) in [
-        (&s.switches_s, RGBColor(150, 150, 150)),
-        (&s.mass_changes_s, RGBColor(200, 40, 40)),
-    ] {
-        for t in ts.iter() {
-            c.draw_series(LineSeries::new([(*t, y0), (*t, y1)], col))?;
-        }
-    }
+    c.draw_series(event_markers(s, y0, y1))?;
     let series = |v: &[Option<f64>]| -> Vec<(f64, f64)> {
         s.learn_t_s
             .iter()
