@@ -1250,8 +1250,6 @@ mod tests {
         assert!(((u.mass_kg - m0) / m0).abs() < 0.002, "{u:?}");
     }
 
-    /// A checkpoint (serde) restores the estimator: the restored copy gives
-    /// the same estimates as the original on the same data.
     /// A noise-free +30 % step at every phase of the 0.1 s velocity window:
     /// once the step is found, the re-fitted estimate must stay on the new
     /// mass. A velocity window that began before the step, fused after the
@@ -1360,6 +1358,8 @@ mod tests {
         );
     }
 
+    /// A checkpoint (serde) restores the estimator: the restored copy gives
+    /// the same estimates as the original on the same data.
     #[test]
     fn checkpoint_round_trip_continues_identically() {
         let cfg = MassEstimatorConfig::default();
