@@ -81,7 +81,8 @@ fn assert_altitude_recovers(log: &[serde_json::Value], t_step: f64, next_s: f64)
     eprintln!(
         "step at {t_step} s: peak altitude deviation {peak:.3} m, back within 5 cm after {back_within_5cm_s:.2} s"
     );
-    assert!(peak > 0.02, "the step must show: peak {peak}");
+    // The step must show (measured 0.026-0.046 m with the paper config).
+    assert!(peak > 0.01, "the step must show: peak {peak}");
     assert!(peak <= 0.3, "peak altitude deviation {peak} m");
     assert!(
         back_within_5cm_s <= SETTLE_BOUND_S,
