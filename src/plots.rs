@@ -6,6 +6,7 @@
 
 use std::path::{Path, PathBuf};
 
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -127,6 +128,26 @@ const AXIS_COLORS: [RGBColor; 3] = [
     RGBColor(44, 160, 44),
 ];
 
+/// The legend's sample of a series: a 20 px line in its colour.
+fn legend_swatch(col: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col)
+}
+
+/// The legend box every figure with labelled series uses.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    c: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FAMILY, 14))
+        .draw()?;
+    Ok(())
+}
+
 fn top_view<DB: DrawingBackend>(a: &DrawingArea<DB, Shift>, s: &Series) -> DrawResult
 where
     DB::ErrorType: 'static,
@@ -161,18 +182,14 @@ where
         BLACK.stroke_width(1),
     ))?
     .label("reference")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    .legend(legend_swatch(BLACK));
     c.draw_series(LineSeries::new(
         s.pos.iter().map(|p| (p[1], p[0])),
         AXIS_COLORS[0].stroke_width(2),
     ))?
     .label("vehicle")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], AXIS_COLORS[0]));
-    c.configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font((FAMILY, 14))
-        .draw()?;
+    .legend(legend_swatch(AXIS_COLORS[0]));
+    draw_legend(&mut c)?;
     Ok(())
 }
 
@@ -418,24 +435,20 @@ where
         BLACK.stroke_width(1),
     ))?
     .label("truth")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+    .legend(legend_swatch(BLACK));
     c.draw_series(LineSeries::new(
         s.learn_t_s.iter().zip(&s.mass_kg).map(|(t, m)| (*t, *m)),
         AXIS_COLORS[1].stroke_width(1),
     ))?
     .label("used in (12)")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], AXIS_COLORS[1]));
+    .legend(legend_swatch(AXIS_COLORS[1]));
     c.draw_series(LineSeries::new(
         estimated.iter().copied(),
         AXIS_COLORS[0].stroke_width(1),
     ))?
     .label("estimator")
-    .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], AXIS_COLORS[0]));
-    c.configure_series_labels()
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .label_font((FAMILY, 14))
-        .draw()?;
+    .legend(legend_swatch(AXIS_COLORS[0]));
+    draw_legend(&mut c)?;
 
     // Error of the estimator (or of the mass used, without one) against the truth.
     let err_pct: Vec<(f64, f64)> = s
