@@ -13,7 +13,6 @@ use irl_sitl::{AttitudeTarget, Measurement, Scenario, Sim};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ControllerConfig, LearnerMethod};
 use crate::controller::{Controller, ControllerError, Phase};
 use crate::frames;
 use crate::irl::cost::stage_cost;
@@ -23,6 +22,7 @@ use crate::outer_loop;
 use crate::px4_cascade::{Px4Cascade, Px4Gains};
 use crate::state::{AttitudeSetpoint, VehicleState};
 use crate::supervisor::BehaviourPolicy;
+use irl_core::config::{ControllerConfig, LearnerMethod};
 
 /// Errors of the evaluation.
 #[derive(Debug, thiserror::Error)]
@@ -32,7 +32,7 @@ pub enum CompareError {
     Controller(#[from] ControllerError),
     /// The configuration file is invalid.
     #[error(transparent)]
-    Config(#[from] crate::config::ConfigError),
+    Config(#[from] irl_core::config::ConfigError),
     /// The scenario file is invalid.
     #[error("scenario: {0}")]
     Scenario(String),

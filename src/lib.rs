@@ -47,24 +47,17 @@
 //! NED) -> `failsafe` -> `Controller::update` -> `link::setpoint` -> UDP frame,
 //! in one task, one setpoint per state, stamped with the state's time.
 
-pub mod change_detect;
-pub mod mass;
-pub mod payload;
+// The learning core lives in the leaf crate `irl-core`; its modules are
+// re-exported under their old paths so `irl_pilot::controller` and
+// `irl_core::controller` are the same thing.
+pub use irl_core::{
+    change_detect, controller, disturbance, frames, irl, lqr, mass, observer, outer_loop, payload,
+    px4_cascade, reference, state, supervisor,
+};
 
 #[cfg(feature = "sim")]
 pub mod compare;
 pub mod config;
-pub mod controller;
-pub mod disturbance;
-pub mod frames;
-pub mod irl;
-pub mod lqr;
-pub mod observer;
-pub mod outer_loop;
-pub mod px4_cascade;
-pub mod reference;
-pub mod state;
-pub mod supervisor;
 
 // The daemon shell (MAVLink, tasks, records).
 pub mod bench;

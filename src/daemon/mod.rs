@@ -24,14 +24,13 @@ mod control;
 mod core_api;
 mod messages;
 mod mission;
-mod mission_config;
 mod options;
 mod summary;
 mod telemetry;
 mod writer;
 
+pub use crate::config::{HoverThrustSource, MissionConfig};
 pub use messages::LearnStatus;
-pub use mission_config::{HoverThrustSource, MissionConfig};
 pub use options::{DaemonError, LatencyStats, Outcome, RunOptions, RunReport};
 
 use std::sync::Arc;

@@ -10,6 +10,8 @@ use mavlink::dialects::common::{
 };
 use serde::{Deserialize, Serialize};
 
+pub use crate::config::HandBack;
+
 /// The flight stack on the other end of the vehicle link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -18,16 +20,6 @@ pub enum Autopilot {
     Px4,
     /// ArduPilot Copter: GUIDED_NOGPS (mode 20), thrust as thrust (GUID_OPTIONS bit 3).
     Ardupilot,
-}
-
-/// Where the vehicle goes when the daemon hands it back.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum HandBack {
-    /// Position hold (PX4 AUTO.LOITER, ArduPilot LOITER).
-    Hold,
-    /// Land where it is (PX4 AUTO.LAND, ArduPilot LAND).
-    Land,
 }
 
 /// PX4 main modes and AUTO sub modes (`custom_mode = main << 16 | sub << 24`).

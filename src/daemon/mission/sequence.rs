@@ -8,8 +8,8 @@ use mavlink::dialects::common::{MavLandedState, MavResult, MavSeverity};
 use crate::failsafe::Trigger;
 use crate::link::profile::{self, Autopilot};
 
+use crate::config::HoverThrustSource;
 use crate::daemon::messages::{ControlCmd, ControlMode, VehicleEvent};
-use crate::daemon::mission_config::HoverThrustSource;
 use crate::daemon::options::Outcome;
 
 use super::Mission;

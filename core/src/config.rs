@@ -2,11 +2,9 @@
 //! unknown keys are refused (`deny_unknown_fields`), and `validate` names the
 //! key path and the reason for any value it refuses.
 //!
-//! Sections: `controller` (the learning outer loop). Other sections (link,
-//! mission, failsafe, records) are owned by the daemon shell and live below
-//! the controller section in this file.
-
-use std::path::Path;
+//! This crate owns the `controller:` section and the error type every
+//! section reports with; the application's `Config` (crate `irl-pilot`)
+//! composes it with the daemon's own sections.
 
 use serde::{Deserialize, Serialize};
 
@@ -34,7 +32,7 @@ pub enum ConfigError {
     },
 }
 
-fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
+pub fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid {
         key: key.to_string(),
         reason: reason.into(),
@@ -42,7 +40,7 @@ fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
 }
 
 /// `key` must be a finite number > 0 (shared by every section's `validate`).
-pub(crate) fn positive(key: &str, x: f64) -> Result<(), ConfigError> {
+pub fn positive(key: &str, x: f64) -> Result<(), ConfigError> {
     if x.is_finite() && x > 0.0 {
         Ok(())
     } else {
@@ -53,7 +51,7 @@ pub(crate) fn positive(key: &str, x: f64) -> Result<(), ConfigError> {
     }
 }
 
-fn non_negative(key: &str, x: f64) -> Result<(), ConfigError> {
+pub fn non_negative(key: &str, x: f64) -> Result<(), ConfigError> {
     if x.is_finite() && x >= 0.0 {
         Ok(())
     } else {
@@ -64,7 +62,7 @@ fn non_negative(key: &str, x: f64) -> Result<(), ConfigError> {
     }
 }
 
-fn finite(key: &str, x: f64) -> Result<(), ConfigError> {
+pub fn finite(key: &str, x: f64) -> Result<(), ConfigError> {
     if x.is_finite() {
         Ok(())
     } else {
@@ -73,55 +71,6 @@ fn finite(key: &str, x: f64) -> Result<(), ConfigError> {
 }
 
 /// The whole configuration file.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Config {
-    /// The learning outer-loop controller.
-    #[serde(default)]
-    pub controller: ControllerConfig,
-    /// Daemon: the vehicle and ground-station links.
-    #[serde(default)]
-    pub link: crate::link::LinkConfig,
-    /// Daemon: the flight sequence.
-    #[serde(default)]
-    pub mission: crate::daemon::MissionConfig,
-    /// Daemon: failsafe limits and actions.
-    #[serde(default)]
-    pub failsafe: crate::failsafe::FailsafeConfig,
-    /// Daemon: flight log, summary and checkpoint.
-    #[serde(default)]
-    pub records: crate::record::RecordsConfig,
-}
-
-impl Config {
-    /// Parse and validate a YAML document.
-    pub fn from_yaml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Config =
-            serde_yaml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
-    /// Read, parse and validate a YAML file.
-    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        Self::from_yaml_str(&text)
-    }
-
-    /// Check every section; the first refused value is reported.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        self.controller.validate("controller")?;
-        self.link.validate("link")?;
-        self.mission.validate("mission")?;
-        self.failsafe.validate("failsafe")?;
-        self.records.validate("records")?;
-        Ok(())
-    }
-}
 
 // ---------------------------------------------------------------------------
 // controller
@@ -849,62 +798,5 @@ impl SupervisorConfig {
         non_negative(&format!("{p}.switch_blend_s"), self.switch_blend_s)?;
         positive(&format!("{p}.fallback_error_m"), self.fallback_error_m)?;
         positive(&format!("{p}.monitor_window_s"), self.monitor_window_s)
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn empty_document_gives_paper_defaults() {
-        let cfg = Config::from_yaml_str("{}").unwrap();
-        assert_eq!(cfg.controller.vehicle.mass_kg, 1.121);
-        assert_eq!(cfg.controller.cost.kappa_n, 10.0);
-        assert_eq!(cfg.controller.learner.interval_s, 0.1);
-    }
-
-    #[test]
-    fn unknown_key_is_refused_with_its_name() {
-        let err = Config::from_yaml_str("controller:\n  cost:\n    kapa_n: 3\n").unwrap_err();
-        assert!(err.to_string().contains("kapa_n"), "{err}");
-    }
-
-    #[test]
-    fn bad_value_names_key_path_and_reason() {
-        let err = Config::from_yaml_str("controller:\n  cost:\n    r: -1\n").unwrap_err();
-        let s = err.to_string();
-        assert!(s.contains("controller.cost.r") && s.contains("> 0"), "{s}");
-        let err = Config::from_yaml_str("controller:\n  cost:\n    kappa_n: 12\n").unwrap_err();
-        assert!(err.to_string().contains("controller.cost.kappa_n"), "{err}");
-        let err =
-            Config::from_yaml_str("controller:\n  outer_loop:\n    observer:\n      delta_s: 20\n")
-                .unwrap_err();
-        assert!(err.to_string().contains("observer.delta_s"), "{err}");
-    }
-
-    #[test]
-    fn reference_variants_parse_and_refuse_unknown_fields() {
-        let cfg = Config::from_yaml_str(
-            "controller:\n  reference:\n    kind: hover\n    position_enu_m: [1, 2, 3]\n    anchor: absolute\n",
-        )
-        .unwrap();
-        assert!(matches!(
-            cfg.controller.reference,
-            ReferenceConfig::Hover {
-                anchor: Anchor::Absolute,
-                ..
-            }
-        ));
-        let err = Config::from_yaml_str(
-            "controller:\n  reference:\n    kind: hover\n    position_enu_m: [1, 2, 3]\n    anchor: absolute\n    speed: 3\n",
-        )
-        .unwrap_err();
-        assert!(err.to_string().contains("speed"), "{err}");
-        let err = Config::from_yaml_str(
-            "controller:\n  reference:\n    kind: waypoints\n    points_enu_m: []\n    max_speed_mps: 1\n    max_accel_mps2: 1\n    dwell_s: 0\n    anchor: start\n",
-        )
-        .unwrap_err();
-        assert!(err.to_string().contains("reference.points_enu_m"), "{err}");
     }
 }

@@ -2,8 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::ConfigError;
-use crate::link::profile::HandBack;
+use irl_core::config::ConfigError;
 
 /// `mission:` section of the daemon configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,7 +60,7 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks ranges; `p` is the key path of this section.
     pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        let pos = |k: &str, x: f64| crate::config::positive(&format!("{p}.{k}"), x);
+        let pos = |k: &str, x: f64| irl_core::config::positive(&format!("{p}.{k}"), x);
         pos("takeoff_altitude_m", self.takeoff_altitude_m)?;
         pos("vehicle_timeout_s", self.vehicle_timeout_s)?;
         pos("stream_before_offboard_s", self.stream_before_offboard_s)?;
@@ -85,4 +84,14 @@ mod tests {
         let e = m.validate("mission").unwrap_err().to_string();
         assert!(e.contains("mission.duration_s"), "{e}");
     }
+}
+
+/// Where the vehicle goes when the daemon hands it back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum HandBack {
+    /// Position hold (PX4 AUTO.LOITER, ArduPilot LOITER).
+    Hold,
+    /// Land where it is (PX4 AUTO.LAND, ArduPilot LAND).
+    Land,
 }

@@ -1,0 +1,114 @@
+//! The `link:` section: vehicle and ground-station URLs, stream and telemetry rates.
+
+use serde::{Deserialize, Serialize};
+
+use irl_core::config::ConfigError;
+
+/// `link:` section of the daemon configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LinkConfig {
+    /// Vehicle link URL, any the `mavlink` crate takes. PX4 SITL's onboard
+    /// link: `udpin:0.0.0.0:14540`; a serial TELEM port: `serial:/dev/ttyAMA0:921600`.
+    pub url: String,
+    /// Optional ground-station link that receives the daemon's telemetry too
+    /// (e.g. `udpout:192.168.1.10:14550`).
+    pub gcs_url: Option<String>,
+    /// System id of the vehicle to fly; 0 = the first autopilot heard.
+    pub vehicle_sysid: u8,
+    /// Component id of the autopilot (1 on PX4 and ArduPilot).
+    pub vehicle_compid: u8,
+    /// State stream rate requested with SET_MESSAGE_INTERVAL (Hz, vehicle clock).
+    pub stream_rate_hz: f64,
+    /// Warn when the measured ODOMETRY rate is below this fraction of the request.
+    pub min_rate_fraction: f64,
+    /// Telemetry (NAMED_VALUE_FLOAT, `irl_w`) rate to vehicle and GCS (Hz, wall clock).
+    pub telemetry_rate_hz: f64,
+    /// The vehicle is lost when no heartbeat arrives for this long (s, wall clock).
+    pub heartbeat_timeout_s: f64,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            url: "udpin:0.0.0.0:14540".into(),
+            gcs_url: None,
+            vehicle_sysid: 0,
+            vehicle_compid: 1,
+            stream_rate_hz: 100.0,
+            min_rate_fraction: 0.8,
+            telemetry_rate_hz: 4.0,
+            heartbeat_timeout_s: 3.0,
+        }
+    }
+}
+
+impl LinkConfig {
+    /// Checks ranges; `p` is the key path of this section (`link`).
+    pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        let bad = |k: &str, r: String| ConfigError::Invalid {
+            key: format!("{p}.{k}"),
+            reason: r,
+        };
+        check_url(&self.url).map_err(|r| bad("url", r))?;
+        if let Some(g) = &self.gcs_url {
+            check_url(g).map_err(|r| bad("gcs_url", r))?;
+        }
+        let in_range = |k: &str, x: f64, lo: f64, hi: f64, unit: &str| {
+            if x.is_finite() && x > lo && x <= hi {
+                Ok(())
+            } else {
+                Err(bad(k, format!("must be in ({lo}, {hi}] {unit}, got {x}")))
+            }
+        };
+        in_range("stream_rate_hz", self.stream_rate_hz, 0.0, 1000.0, "Hz")?;
+        if !(0.0..=1.0).contains(&self.min_rate_fraction) {
+            return Err(bad(
+                "min_rate_fraction",
+                format!("must be in [0, 1], got {}", self.min_rate_fraction),
+            ));
+        }
+        in_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.0, 50.0, "Hz")?;
+        in_range(
+            "heartbeat_timeout_s",
+            self.heartbeat_timeout_s,
+            0.0,
+            60.0,
+            "s",
+        )?;
+        Ok(())
+    }
+}
+
+/// Refuses URLs the `mavlink` crate would refuse, with the reason, at config
+/// time instead of at connect time.
+pub fn check_url(url: &str) -> Result<(), String> {
+    let Some((proto, rest)) = url.split_once(':') else {
+        return Err(format!("`{url}` is not PROTOCOL:ADDRESS"));
+    };
+    match proto {
+        "udpin" | "udpout" | "udpbcast" | "tcpin" | "tcpout" => {
+            let Some((host, port)) = rest.rsplit_once(':') else {
+                return Err(format!("`{url}`: expected {proto}:HOST:PORT"));
+            };
+            if host.is_empty() || port.parse::<u16>().is_err() {
+                return Err(format!(
+                    "`{url}`: expected {proto}:HOST:PORT with a port 0-65535"
+                ));
+            }
+            Ok(())
+        }
+        "serial" => {
+            let Some((dev, baud)) = rest.rsplit_once(':') else {
+                return Err(format!("`{url}`: expected serial:DEVICE:BAUD"));
+            };
+            if dev.is_empty() || baud.parse::<u32>().is_err() {
+                return Err(format!("`{url}`: expected serial:DEVICE:BAUD"));
+            }
+            Ok(())
+        }
+        _ => Err(format!(
+            "`{proto}` is not one of udpin, udpout, udpbcast, tcpin, tcpout, serial"
+        )),
+    }
+}

@@ -1,0 +1,128 @@
+//! The application's configuration file: the core's `controller:` section
+//! (crate `irl-core`) composed with the daemon's own sections (`link`,
+//! `mission`, `failsafe`, `records`), each defined beside the code it
+//! configures. Unknown keys are refused, and `validate` names the key path
+//! and the reason for any value it refuses.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+pub use irl_core::config::*;
+
+mod failsafe;
+mod link;
+mod mission;
+mod records;
+
+pub use failsafe::FailsafeConfig;
+pub use link::{check_url, LinkConfig};
+pub use mission::{HandBack, HoverThrustSource, MissionConfig};
+pub use records::RecordsConfig;
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// The learning outer-loop controller.
+    #[serde(default)]
+    pub controller: ControllerConfig,
+    /// Daemon: the vehicle and ground-station links.
+    #[serde(default)]
+    pub link: LinkConfig,
+    /// Daemon: the flight sequence.
+    #[serde(default)]
+    pub mission: MissionConfig,
+    /// Daemon: failsafe limits and actions.
+    #[serde(default)]
+    pub failsafe: FailsafeConfig,
+    /// Daemon: flight log, summary and checkpoint.
+    #[serde(default)]
+    pub records: RecordsConfig,
+}
+
+impl Config {
+    /// Parse and validate a YAML document.
+    pub fn from_yaml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Config =
+            serde_yaml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read, parse and validate a YAML file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_yaml_str(&text)
+    }
+
+    /// Check every section; the first refused value is reported.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.controller.validate("controller")?;
+        self.link.validate("link")?;
+        self.mission.validate("mission")?;
+        self.failsafe.validate("failsafe")?;
+        self.records.validate("records")?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_document_gives_paper_defaults() {
+        let cfg = Config::from_yaml_str("{}").unwrap();
+        assert_eq!(cfg.controller.vehicle.mass_kg, 1.121);
+        assert_eq!(cfg.controller.cost.kappa_n, 10.0);
+        assert_eq!(cfg.controller.learner.interval_s, 0.1);
+    }
+
+    #[test]
+    fn unknown_key_is_refused_with_its_name() {
+        let err = Config::from_yaml_str("controller:\n  cost:\n    kapa_n: 3\n").unwrap_err();
+        assert!(err.to_string().contains("kapa_n"), "{err}");
+    }
+
+    #[test]
+    fn bad_value_names_key_path_and_reason() {
+        let err = Config::from_yaml_str("controller:\n  cost:\n    r: -1\n").unwrap_err();
+        let s = err.to_string();
+        assert!(s.contains("controller.cost.r") && s.contains("> 0"), "{s}");
+        let err = Config::from_yaml_str("controller:\n  cost:\n    kappa_n: 12\n").unwrap_err();
+        assert!(err.to_string().contains("controller.cost.kappa_n"), "{err}");
+        let err =
+            Config::from_yaml_str("controller:\n  outer_loop:\n    observer:\n      delta_s: 20\n")
+                .unwrap_err();
+        assert!(err.to_string().contains("observer.delta_s"), "{err}");
+    }
+
+    #[test]
+    fn reference_variants_parse_and_refuse_unknown_fields() {
+        let cfg = Config::from_yaml_str(
+            "controller:\n  reference:\n    kind: hover\n    position_enu_m: [1, 2, 3]\n    anchor: absolute\n",
+        )
+        .unwrap();
+        assert!(matches!(
+            cfg.controller.reference,
+            ReferenceConfig::Hover {
+                anchor: Anchor::Absolute,
+                ..
+            }
+        ));
+        let err = Config::from_yaml_str(
+            "controller:\n  reference:\n    kind: hover\n    position_enu_m: [1, 2, 3]\n    anchor: absolute\n    speed: 3\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("speed"), "{err}");
+        let err = Config::from_yaml_str(
+            "controller:\n  reference:\n    kind: waypoints\n    points_enu_m: []\n    max_speed_mps: 1\n    max_accel_mps2: 1\n    dwell_s: 0\n    anchor: start\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("reference.points_enu_m"), "{err}");
+    }
+}

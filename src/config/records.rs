@@ -1,0 +1,71 @@
+//! The `records:` section: flight log, summary and checkpoint paths.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use irl_core::config::ConfigError;
+
+/// `records:` section of the daemon configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordsConfig {
+    /// Directory for the flight log, summary and checkpoint (created if
+    /// missing). Under systemd: `/var/lib/irl-pilot` (StateDirectory).
+    pub dir: PathBuf,
+    /// Write the JSONL flight log.
+    pub flight_log: bool,
+    /// State samples per second in the flight log (vehicle clock, Hz).
+    pub log_rate_hz: f64,
+    /// Checkpoint file name inside `dir`.
+    pub checkpoint_file: String,
+}
+
+impl Default for RecordsConfig {
+    fn default() -> Self {
+        Self {
+            dir: PathBuf::from("irl-out"),
+            flight_log: true,
+            log_rate_hz: 20.0,
+            checkpoint_file: "checkpoint.json".into(),
+        }
+    }
+}
+
+impl RecordsConfig {
+    /// Checks ranges; `p` is the key path of this section.
+    pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        if self.dir.as_os_str().is_empty() {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.dir"),
+                reason: "must not be empty".into(),
+            });
+        }
+        if !(self.log_rate_hz.is_finite() && self.log_rate_hz > 0.0 && self.log_rate_hz <= 1000.0) {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.log_rate_hz"),
+                reason: format!("must be in (0, 1000] Hz, got {}", self.log_rate_hz),
+            });
+        }
+        if self.checkpoint_file.is_empty() || self.checkpoint_file.contains('/') {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.checkpoint_file"),
+                reason: "must be a plain file name".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Path of the checkpoint.
+    pub fn checkpoint_path(&self) -> PathBuf {
+        self.dir.join(&self.checkpoint_file)
+    }
+    /// Path of the flight log.
+    pub fn flight_log_path(&self) -> PathBuf {
+        self.dir.join("flight.jsonl")
+    }
+    /// Path of the summary.
+    pub fn summary_path(&self) -> PathBuf {
+        self.dir.join("summary.json")
+    }
+}
