@@ -20,6 +20,7 @@ pub use link::{check_url, LinkConfig};
 pub use mission::{HandBack, HoverThrustSource, MissionConfig};
 pub use records::RecordsConfig;
 
+/// The whole configuration file.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
