@@ -34,6 +34,8 @@ def graph(src):
             text = open(p, encoding="utf-8").read()
             # Tests may reach anywhere; the architecture is the non-test code.
             text = text.split("#[cfg(test)]")[0]
+            # Docs may name any module; only code makes an edge.
+            text = "\n".join(l.split("//")[0] for l in text.splitlines())
             for m in PATH.findall(text):
                 if m != me:
                     edges.setdefault(me, set()).add(m)

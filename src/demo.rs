@@ -340,7 +340,7 @@ fn learned_rmse(recs: &[record::FlightRecord]) -> Option<f64> {
             ..
         } = r
         {
-            if phase == "learned" {
+            if *phase == crate::supervisor::Phase::Learned {
                 se += (0..3).map(|i| (pos_ned_m[i] - rf[i]).powi(2)).sum::<f64>();
                 n += 1;
             }

@@ -28,6 +28,50 @@ use crate::state::VehicleState;
 /// autopilot rebooted), not a reordered frame.
 pub const CLOCK_RESET_S: f64 = 1.0;
 
+/// A trigger's name, as summary.json, the flight log and `Outcome` spell it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TriggerName {
+    /// No valid state for `state_timeout_s`.
+    StateStale,
+    /// Too many invalid states in a row.
+    InvalidState,
+    /// Tracking error above the fallback bound.
+    TrackingError,
+    /// Tracking error above the hand-back bound.
+    TrackingErrorSevere,
+    /// Non-finite or huge weights.
+    LearnerDivergence,
+    /// The vehicle clock jumped back (autopilot reboot).
+    ClockReset,
+    /// The vehicle left the offboard mode.
+    OffboardLost,
+    /// No vehicle heartbeat.
+    VehicleLost,
+}
+
+impl TriggerName {
+    /// The snake_case name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::StateStale => "state_stale",
+            Self::InvalidState => "invalid_state",
+            Self::TrackingError => "tracking_error",
+            Self::TrackingErrorSevere => "tracking_error_severe",
+            Self::LearnerDivergence => "learner_divergence",
+            Self::ClockReset => "clock_reset",
+            Self::OffboardLost => "offboard_lost",
+            Self::VehicleLost => "vehicle_lost",
+        }
+    }
+}
+
+impl std::fmt::Display for TriggerName {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
 /// What went wrong.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "trigger", rename_all = "snake_case")]
@@ -84,16 +128,16 @@ pub enum Action {
 
 impl Trigger {
     /// Short stable name (for logs and the flight record).
-    pub fn name(&self) -> &'static str {
+    pub fn name(&self) -> TriggerName {
         match self {
-            Self::StateStale { .. } => "state_stale",
-            Self::InvalidState { .. } => "invalid_state",
-            Self::TrackingError { .. } => "tracking_error",
-            Self::TrackingErrorSevere { .. } => "tracking_error_severe",
-            Self::LearnerDivergence { .. } => "learner_divergence",
-            Self::ClockReset { .. } => "clock_reset",
-            Self::OffboardLost => "offboard_lost",
-            Self::VehicleLost => "vehicle_lost",
+            Self::StateStale { .. } => TriggerName::StateStale,
+            Self::InvalidState { .. } => TriggerName::InvalidState,
+            Self::TrackingError { .. } => TriggerName::TrackingError,
+            Self::TrackingErrorSevere { .. } => TriggerName::TrackingErrorSevere,
+            Self::LearnerDivergence { .. } => TriggerName::LearnerDivergence,
+            Self::ClockReset { .. } => TriggerName::ClockReset,
+            Self::OffboardLost => TriggerName::OffboardLost,
+            Self::VehicleLost => TriggerName::VehicleLost,
         }
     }
 
@@ -168,7 +212,7 @@ pub struct Failsafe {
     /// not use up the latch of the invalid-state trigger.
     active: bool,
     invalid_run: u32,
-    fired: Vec<&'static str>,
+    fired: Vec<TriggerName>,
 }
 
 impl Failsafe {
@@ -339,7 +383,7 @@ mod tests {
         assert_eq!(f.check_state(&state(), 10.0), StateVerdict::Valid);
         assert_eq!(f.check_stale(10.4), None);
         let t = f.check_stale(10.6).expect("stale after 0.5 s");
-        assert_eq!(t.name(), "state_stale");
+        assert_eq!(t.name().as_str(), "state_stale");
         assert_eq!(
             t.actions(f.config()),
             vec![Action::StopLearning, Action::HandBack(HandBack::Hold)]
@@ -370,7 +414,7 @@ mod tests {
         let StateVerdict::Trigger(t) = f.check_state(&s, 1.1) else {
             panic!("a run of 5 in flight must trigger")
         };
-        assert_eq!(t.name(), "invalid_state");
+        assert_eq!(t.name().as_str(), "invalid_state");
     }
 
     #[test]
@@ -425,7 +469,10 @@ mod tests {
         }
         // Only dropped states since 0.03 s: the stale-state failsafe fires.
         assert_eq!(f.check_stale(0.5), None);
-        assert_eq!(f.check_stale(0.6).map(|t| t.name()), Some("state_stale"));
+        assert_eq!(
+            f.check_stale(0.6).map(|t| t.name().as_str()),
+            Some("state_stale")
+        );
         let mut f = Failsafe::new(FailsafeConfig::default());
         f.arm_stale_check(0.0);
         assert_eq!(f.check_state(&at(10_000_000), 0.0), StateVerdict::Valid);
@@ -479,7 +526,7 @@ mod tests {
         let mut f = Failsafe::new(FailsafeConfig::default());
         assert_eq!(f.check_learner(&[0.1, 1.8, 2.0]), None);
         let t = f.check_learner(&[0.1, f64::INFINITY]).unwrap();
-        assert_eq!(t.name(), "learner_divergence");
+        assert_eq!(t.name().as_str(), "learner_divergence");
         let mut f = Failsafe::new(FailsafeConfig::default());
         assert!(f.check_learner(&[1e4]).is_some());
     }

@@ -66,6 +66,7 @@ pub mod daemon;
 pub mod demo;
 pub mod failsafe;
 pub mod link;
+pub mod pilot;
 #[cfg(feature = "sim")]
 pub mod plots;
 pub mod record;

@@ -94,10 +94,14 @@ impl Series {
                     s.estimated_mass_kg.push(*estimated_mass_kg);
                     s.true_mass_kg.push(*true_mass_kg);
                 }
-                FlightRecord::Event { t_s, kind, .. } if kind == "switch" => {
+                FlightRecord::Event { t_s, kind, .. }
+                    if *kind == crate::record::EventKind::Switch =>
+                {
                     s.switches_s.push(*t_s)
                 }
-                FlightRecord::Event { t_s, kind, .. } if kind == "mass_change" => {
+                FlightRecord::Event { t_s, kind, .. }
+                    if *kind == crate::record::EventKind::MassChange =>
+                {
                     s.mass_changes_s.push(*t_s)
                 }
                 _ => {}
@@ -573,11 +577,11 @@ mod tests {
                 vel_ned_mps: [t.cos(), 2.0 * (2.0 * t).cos(), 0.0],
                 ref_ned_m: Some([t.sin(), (2.0 * t).sin(), -0.5]),
                 thrust_norm: 0.5,
-                phase: "learning".into(),
+                phase: crate::supervisor::Phase::Learning,
             });
             recs.push(FlightRecord::Learning {
                 t_s: t,
-                phase: "learning".into(),
+                phase: crate::supervisor::Phase::Learning,
                 iteration: 1,
                 bellman_residual: 0.0,
                 cost_rate: 1.0,

@@ -103,6 +103,45 @@ pub fn load_checkpoint<T: DeserializeOwned>(path: &Path) -> Result<CheckpointFil
     })
 }
 
+/// What a flight-log event records; spelled in snake_case in the JSON
+/// (`"kind": "switch"`), typed everywhere before that.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// The daemon started.
+    Start,
+    /// The run ended (the text is the outcome).
+    End,
+    /// A STATUSTEXT the daemon sent.
+    Statustext,
+    /// Supervisor phase change.
+    Phase,
+    /// A policy-iteration solve finished.
+    Solve,
+    /// A solve failed (too little data, ill-conditioned).
+    SolveFailed,
+    /// The learner converged.
+    Converged,
+    /// The safety gate refused a learned policy.
+    GateRejected,
+    /// The learned policy was switched in.
+    Switch,
+    /// Back to the behaviour policy (tracking error).
+    Fallback,
+    /// Re-learning started.
+    Relearn,
+    /// The learning window ran out.
+    WindowExhausted,
+    /// The controller refused a state.
+    InvalidState,
+    /// The mass estimator found a step; the new mass is in (12).
+    MassStep,
+    /// A mass change was confirmed; re-learning started.
+    MassChange,
+    /// A re-learned policy was switched in.
+    Relearned,
+}
+
 /// One line of the flight log.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
@@ -120,14 +159,14 @@ pub enum FlightRecord {
         /// Commanded normalised thrust.
         thrust_norm: f64,
         /// Controller phase name.
-        phase: String,
+        phase: crate::supervisor::Phase,
     },
     /// Learning telemetry.
     Learning {
         /// Vehicle time, s since boot.
         t_s: f64,
         /// Phase name.
-        phase: String,
+        phase: crate::supervisor::Phase,
         /// Policy iteration count.
         iteration: u64,
         /// Bellman residual of the last solve.
@@ -148,8 +187,8 @@ pub enum FlightRecord {
     Event {
         /// Vehicle time, s since boot.
         t_s: f64,
-        /// Kind (`phase`, `switch`, `failsafe`, `mission`...).
-        kind: String,
+        /// What happened.
+        kind: EventKind,
         /// Human-readable text (also sent as STATUSTEXT).
         text: String,
     },
@@ -283,7 +322,7 @@ mod tests {
             let mut log = FlightLog::open(&p).unwrap();
             log.write(&FlightRecord::Event {
                 t_s: 1.0,
-                kind: "mission".into(),
+                kind: EventKind::Statustext,
                 text: "hello".into(),
             })
             .unwrap();
@@ -296,7 +335,7 @@ mod tests {
         let mut log = FlightLog::open(&p).unwrap();
         log.write(&FlightRecord::Event {
             t_s: 2.0,
-            kind: "mission".into(),
+            kind: EventKind::Statustext,
             text: "again".into(),
         })
         .unwrap();

@@ -9,6 +9,7 @@ use std::time::Duration;
 use irl_pilot::bench::FakeVehicle;
 use irl_pilot::config::{Anchor, Config, ReferenceConfig};
 use irl_pilot::daemon::{self, Outcome, RunOptions, RunReport};
+use irl_pilot::failsafe::TriggerName;
 use irl_pilot::link::profile::px4;
 use mavlink::dialects::common::{MavCmd, MavResult, MavType};
 use tokio::sync::watch;
@@ -171,7 +172,7 @@ async fn offboard_loss_stops_setpoints() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "offboard_lost".into()
+            trigger: TriggerName::OffboardLost
         }
     );
     let log = fake.log();
@@ -212,7 +213,7 @@ async fn stale_state_hands_back_and_never_answers_old_states() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "state_stale".into()
+            trigger: TriggerName::StateStale
         }
     );
     let log = fake.log();
@@ -257,7 +258,7 @@ async fn nan_states_are_dropped_then_hand_back() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "invalid_state".into()
+            trigger: TriggerName::InvalidState
         }
     );
     // No setpoint answered a NaN state (one may have been in flight).
@@ -417,7 +418,7 @@ async fn tracking_error_beyond_the_bound_hands_back() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "tracking_error_severe".into()
+            trigger: TriggerName::TrackingErrorSevere
         }
     );
     let log = fake.log();
@@ -483,7 +484,7 @@ async fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "state_stale".into()
+            trigger: TriggerName::StateStale
         }
     );
     let log = fake.log();
@@ -534,7 +535,7 @@ async fn vehicle_clock_reset_hands_back() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "clock_reset".into()
+            trigger: TriggerName::ClockReset
         }
     );
     let log = fake.log();
@@ -598,7 +599,7 @@ async fn a_frame_flood_does_not_starve_the_stale_check() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "state_stale".into()
+            trigger: TriggerName::StateStale
         }
     );
     let log = fake.log();
@@ -629,7 +630,7 @@ async fn tracking_error_fallback_keeps_flying() {
     stop.send(true).unwrap();
     let report = h.await.unwrap().unwrap();
     assert_eq!(report.outcome, Outcome::Shutdown);
-    assert_eq!(report.failsafes, vec!["tracking_error".to_string()]);
+    assert_eq!(report.failsafes, vec![TriggerName::TrackingError]);
     let log = fake.log();
     let flowing = log
         .setpoints
@@ -1113,7 +1114,7 @@ async fn vehicle_heartbeat_loss_stops_setpoints() {
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
-            trigger: "vehicle_lost".into()
+            trigger: TriggerName::VehicleLost
         }
     );
     let log = fake.log();

@@ -296,7 +296,7 @@ async fn sigterm_hands_back_saves_and_exits_zero() {
     assert!(dir.path().join("summary.json").exists());
     let log = irl_pilot::record::read_flight_log(&dir.path().join("flight.jsonl")).unwrap();
     assert!(
-        matches!(log.last(), Some(irl_pilot::record::FlightRecord::Event { kind, .. }) if kind == "end")
+        matches!(log.last(), Some(irl_pilot::record::FlightRecord::Event { kind, .. }) if *kind == irl_pilot::record::EventKind::End)
     );
     sitl.shutdown().await;
 }
@@ -351,15 +351,20 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
         .iter()
         .position(|r| matches!(r, irl_pilot::record::FlightRecord::Event { text, .. } if text.contains("(resume)")))
         .expect("resume start in the log");
-    let phases: Vec<&str> = log[resumed_at..]
+    let phases: Vec<irl_pilot::controller::Phase> = log[resumed_at..]
         .iter()
         .filter_map(|r| match r {
-            irl_pilot::record::FlightRecord::State { phase, .. } => Some(phase.as_str()),
+            irl_pilot::record::FlightRecord::State { phase, .. } => Some(*phase),
             _ => None,
         })
         .collect();
     assert!(!phases.is_empty());
-    assert!(phases.iter().all(|p| *p == "learned"), "{phases:?}");
+    assert!(
+        phases
+            .iter()
+            .all(|p| *p == irl_pilot::controller::Phase::Learned),
+        "{phases:?}"
+    );
     sitl.shutdown().await;
 }
 

@@ -82,15 +82,6 @@ impl PayloadEvent {
             ),
         }
     }
-
-    /// Event kind as the flight log spells it.
-    pub fn kind(&self) -> &'static str {
-        match self {
-            PayloadEvent::MassStep { .. } => "mass_step",
-            PayloadEvent::ChangeDetected { .. } => "mass_change",
-            PayloadEvent::Relearned(_) => "relearned",
-        }
-    }
 }
 
 /// One re-learning, as `summary.json` `relearn[]` records it. Times are

@@ -13,7 +13,7 @@ use crate::irl::policy::{actor, actor_from_gains, ActorWeights, Weights};
 use crate::irl::Solution;
 
 /// Supervisor phase.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     /// Behaviour policy plus probing; data are collected.

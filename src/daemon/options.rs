@@ -6,29 +6,12 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 use tokio::sync::watch;
 
+use crate::failsafe::TriggerName;
 use crate::link::profile::Autopilot;
-use crate::link::{LinkCounts, LinkError};
-use crate::record::RecordError;
+use crate::pilot::Outcome;
 
-/// How a run ended.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "outcome", rename_all = "snake_case")]
-pub enum Outcome {
-    /// The mission ran its full duration and the vehicle was handed back.
-    Completed,
-    /// SIGTERM/SIGINT (or the caller) asked to stop; the vehicle was handed back.
-    Shutdown,
-    /// A failsafe ended control.
-    Failsafe {
-        /// Trigger name.
-        trigger: String,
-    },
-    /// The mission could not start (no vehicle, offboard refused...).
-    Aborted {
-        /// Why.
-        reason: String,
-    },
-}
+use super::connection::{LinkCounts, LinkError};
+use crate::record::RecordError;
 
 /// Errors that stop the daemon before or outside the mission.
 #[derive(Debug, thiserror::Error)]
@@ -90,6 +73,23 @@ pub struct LatencyStats {
     pub max_us: f64,
 }
 
+impl LatencyStats {
+    /// Percentiles (nearest rank) of latency samples, us.
+    pub fn of(mut samples: Vec<f32>) -> Self {
+        if samples.is_empty() {
+            return Self::default();
+        }
+        samples.sort_by(|a, b| a.total_cmp(b));
+        let q = |f: f64| samples[((samples.len() - 1) as f64 * f).round() as usize] as f64;
+        Self {
+            count: samples.len() as u64,
+            p50_us: q(0.5),
+            p99_us: q(0.99),
+            max_us: samples[samples.len() - 1] as f64,
+        }
+    }
+}
+
 /// What a run did.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunReport {
@@ -108,11 +108,25 @@ pub struct RunReport {
     /// Vehicle-link counters.
     pub link: LinkCounts,
     /// Failsafes that fired.
-    pub failsafes: Vec<String>,
+    pub failsafes: Vec<TriggerName>,
     /// Control-path latency inside the daemon.
     pub latency: LatencyStats,
     /// The summary written to `summary.json`.
     pub summary: serde_json::Value,
     /// Path of the checkpoint written at the end.
     pub checkpoint: PathBuf,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_percentiles() {
+        let s = LatencyStats::of((1..=100).map(|x| x as f32).collect());
+        assert_eq!(s.count, 100);
+        assert_eq!(s.p50_us, 51.0);
+        assert_eq!(s.p99_us, 99.0);
+        assert_eq!(s.max_us, 100.0);
+    }
 }

@@ -3,9 +3,11 @@
 use crate::config::Config;
 use crate::controller::Controller;
 
-use crate::daemon::core_api;
-use crate::daemon::messages::ControlStatus;
-use crate::daemon::options::Outcome;
+use crate::supervisor::Phase;
+
+use super::learning::learn_status;
+use super::status::Status;
+use super::Outcome;
 
 /// `summary.json`: the keys of `compare` (learned, optimal, cost) plus the
 /// flight's own (outcome, flight time, failsafes). Flight costs are the mean
@@ -15,11 +17,11 @@ use crate::daemon::options::Outcome;
 pub(super) fn summary_json(
     cfg: &Config,
     ctl: &Controller,
-    st: &ControlStatus,
+    st: &Status,
     outcome: &Outcome,
-    cost_by_phase: &std::collections::BTreeMap<String, (f64, f64)>,
+    cost_by_phase: &std::collections::BTreeMap<Phase, (f64, f64)>,
 ) -> serde_json::Value {
-    let status = core_api::status(ctl);
+    let status = learn_status(ctl);
     let w = status.weights;
     let actor: Vec<Vec<f64>> = (0..3).map(|i| w[9 + 5 * i..14 + 5 * i].to_vec()).collect();
     let c = &cfg.controller;
@@ -30,9 +32,9 @@ pub(super) fn summary_json(
         c.cost.r,
         c.cost.kappa_n,
     );
-    let mean = |p: &str| {
+    let mean = |p: Phase| {
         cost_by_phase
-            .get(p)
+            .get(&p)
             .filter(|(_, t)| *t > 0.0)
             .map(|(c, t)| c / t)
     };
@@ -51,8 +53,8 @@ pub(super) fn summary_json(
             "critic": opt.critic.to_vec(),
         },
         "cost": {
-            "behaviour": mean("learning"),
-            "learned": mean("learned"),
+            "behaviour": mean(Phase::Learning),
+            "learned": mean(Phase::Learned),
             "optimal": serde_json::Value::Null,
             "px4_default": serde_json::Value::Null,
             "unit": "mean cost rate over the phase in flight, 1/s",

@@ -1,0 +1,218 @@
+//! The control thread: the vehicle link and the [`Pilot`], alone on an OS
+//! thread with its own single-threaded runtime, so that the path from a
+//! decoded state to its setpoint on the socket never waits behind a solve
+//! (solver thread, lower priority), a log or checkpoint write (writer
+//! thread) or the ground-station link (main runtime). It feeds the systemd
+//! watchdog: a stuck control loop is a dead daemon.
+
+use std::path::PathBuf;
+use std::sync::mpsc as std_mpsc;
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::common::MavMessage;
+use tokio::sync::{mpsc, watch};
+
+use crate::controller::SolveResult;
+use crate::pilot::{Input, Output, Pilot, PilotReport};
+
+use super::connection::{Link, LinkCounts, Received};
+use super::solver::Solver;
+use super::writer::WriterMsg;
+
+/// How often the pilot gets a tick when nothing arrives.
+const TICK: Duration = Duration::from_millis(20);
+
+/// What the control thread needs.
+pub(super) struct ControlIo {
+    pub(super) link: Link,
+    pub(super) gcs: Option<mpsc::UnboundedSender<(u8, MavMessage)>>,
+    pub(super) writer: std_mpsc::Sender<WriterMsg>,
+    pub(super) checkpoint_path: PathBuf,
+    pub(super) shutdown: watch::Receiver<bool>,
+    pub(super) solve_inline: bool,
+    pub(super) watchdog: Option<Duration>,
+}
+
+/// What the control thread leaves.
+pub(super) struct ControlEnd {
+    pub(super) report: PilotReport,
+    pub(super) latency_us: Vec<f32>,
+    pub(super) link: LinkCounts,
+}
+
+struct Loop {
+    io: ControlIo,
+    pilot: Pilot,
+    t0: Instant,
+    solver: Solver,
+    solved_tx: mpsc::UnboundedSender<SolveResult>,
+    latency_us: Vec<f32>,
+    last_watchdog: Instant,
+}
+
+impl Loop {
+    fn now(&self) -> Duration {
+        self.t0.elapsed()
+    }
+
+    /// Hands an input to the pilot and does what it says; `t_recv` is when
+    /// the frame of a state was decoded (latency ends at its setpoint).
+    async fn feed(&mut self, input: Input<'_>, t_recv: Option<Instant>) {
+        let now = self.now();
+        self.pilot.handle(now, input);
+        let mut inline: Option<SolveResult> = None;
+        while let Some(o) = self.pilot.poll_output() {
+            let sysid = self.pilot.sysid();
+            match o {
+                Output::Setpoint(m) => {
+                    self.io.link.send(sysid, &m).await;
+                    if let Some(t) = t_recv {
+                        self.latency_us.push(t.elapsed().as_secs_f64() as f32 * 1e6);
+                    }
+                }
+                Output::Vehicle(m) => {
+                    self.io.link.send(sysid, &m).await;
+                }
+                Output::AllLinks(m) => {
+                    self.io.link.send(sysid, &m).await;
+                    if let Some(g) = &self.io.gcs {
+                        let _ = g.send((sysid, m));
+                    }
+                }
+                Output::Record(r) => {
+                    let _ = self.io.writer.send(WriterMsg::Record(r));
+                }
+                Output::Checkpoint(bytes) => {
+                    let p = self.io.checkpoint_path.clone();
+                    let _ = self.io.writer.send(WriterMsg::Checkpoint(p, bytes));
+                }
+                Output::Solve(req) => {
+                    if self.io.solve_inline {
+                        inline = Some(req.solve());
+                    } else {
+                        self.solver.submit(*req, self.solved_tx.clone());
+                    }
+                }
+            }
+        }
+        self.feed_watchdog();
+        if let Some(r) = inline {
+            // Lockstep only: the result lands before the next state.
+            Box::pin(self.feed(Input::Solved(Box::new(r)), None)).await;
+        }
+    }
+
+    fn feed_watchdog(&mut self) {
+        if let Some(period) = self.io.watchdog {
+            if self.last_watchdog.elapsed() >= period / 3 {
+                let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Watchdog]);
+                self.last_watchdog = Instant::now();
+            }
+        }
+    }
+
+    async fn run(mut self) -> ControlEnd {
+        let (solved_tx, mut solved_rx) = mpsc::unbounded_channel();
+        self.solved_tx = solved_tx;
+        let mut tick = tokio::time::interval(TICK);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let mut shutdown = self.io.shutdown.clone();
+        let mut shutdown_open = true;
+        let link = self.io.link.clone();
+        if *shutdown.borrow() {
+            self.feed(Input::Shutdown, None).await;
+        }
+        while self.pilot.outcome().is_none() {
+            tokio::select! {
+                biased;
+                r = link.recv() => match r {
+                    Ok(Received::Message(h, m)) => {
+                        let t = Instant::now();
+                        self.feed(Input::Vehicle(&h, &m), Some(t)).await;
+                    }
+                    Ok(Received::Malformed) => self.feed(Input::Tick, None).await,
+                    Err(e) => self.feed(Input::LinkClosed(e.to_string()), None).await,
+                },
+                r = solved_rx.recv() => if let Some(r) = r {
+                    self.feed(Input::Solved(Box::new(r)), None).await;
+                },
+                c = shutdown.changed(), if shutdown_open => match c {
+                    Ok(()) if *shutdown.borrow() => self.feed(Input::Shutdown, None).await,
+                    Ok(()) => {}
+                    Err(_) => shutdown_open = false,
+                },
+                _ = tick.tick() => self.feed(Input::Tick, None).await,
+            }
+        }
+        let (report, rest) = self.pilot.finish();
+        for o in rest {
+            match o {
+                Output::Record(r) => {
+                    let _ = self.io.writer.send(WriterMsg::Record(r));
+                }
+                Output::Checkpoint(bytes) => {
+                    let _ = self.io.writer.send(WriterMsg::Checkpoint(
+                        self.io.checkpoint_path.clone(),
+                        bytes,
+                    ));
+                }
+                _ => {}
+            }
+        }
+        ControlEnd {
+            report,
+            latency_us: self.latency_us,
+            link: self.io.link.stats.snapshot(),
+        }
+    }
+}
+
+/// Starts the control thread; the link is opened on it, so its socket
+/// belongs to the thread's own runtime. Resolves to the open error or, at
+/// the end of the run, to what the thread leaves.
+pub(super) fn spawn(
+    url: String,
+    pilot: Pilot,
+    make_io: impl FnOnce(Link) -> ControlIo + Send + 'static,
+) -> Result<
+    tokio::sync::oneshot::Receiver<Result<ControlEnd, super::connection::LinkError>>,
+    std::io::Error,
+> {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    std::thread::Builder::new()
+        .name("irl-control".into())
+        .spawn(move || {
+            let rt = match tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                Ok(rt) => rt,
+                Err(e) => {
+                    let _ = tx.send(Err(super::connection::LinkError::Open { url, source: e }));
+                    return;
+                }
+            };
+            rt.block_on(async move {
+                let link = match Link::open(&url).await {
+                    Ok(l) => l,
+                    Err(e) => {
+                        let _ = tx.send(Err(e));
+                        return;
+                    }
+                };
+                let (solved_tx, _) = mpsc::unbounded_channel();
+                let lp = Loop {
+                    io: make_io(link),
+                    pilot,
+                    t0: Instant::now(),
+                    solver: Solver::new(),
+                    solved_tx,
+                    latency_us: Vec::with_capacity(1 << 16),
+                    last_watchdog: Instant::now(),
+                };
+                let end = lp.run().await;
+                let _ = tx.send(Ok(end));
+            });
+        })?;
+    Ok(rx)
+}

@@ -1,0 +1,285 @@
+//! The control room: one setpoint per fresh, valid state, stamped with that
+//! state's time; the control mode the mission sets; the failsafe checks on
+//! every state and every input, and what a fired trigger does.
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavMessage, MavSeverity};
+
+use crate::config::Config;
+use crate::controller::{Controller, SolveResult};
+use crate::failsafe::{Action, Failsafe, StateVerdict, Trigger};
+use crate::link::setpoint;
+use crate::link::state::StateAssembler;
+use crate::link::timesync_answer;
+use crate::payload::PayloadMonitor;
+use crate::state::{AttitudeSetpoint, VehicleState};
+
+use super::out::{Out, Output};
+use super::rate::RateMeter;
+use super::status::Status;
+use super::vehicle::VehicleId;
+
+/// What the control room sends on each state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ControlMode {
+    /// No setpoints.
+    Idle,
+    /// Level hover setpoints (before offboard: PX4 needs the stream).
+    Hold,
+    /// The learning controller flies.
+    Fly,
+    /// A hand-back mode command is on its way: level hold setpoints keep
+    /// the stream alive until the autopilot confirms the mode (or a
+    /// timeout), so its own offboard-loss failsafe never decides first.
+    HandingBack,
+    /// No setpoints ever again (handed back or lost).
+    Stopped,
+}
+
+/// See the module docs.
+pub(crate) struct Control {
+    pub(super) cfg: Arc<Config>,
+    pub(super) ctl: Controller,
+    assembler: StateAssembler,
+    pub(super) failsafe: Failsafe,
+    mode: ControlMode,
+    rate: RateMeter,
+    pub(super) st: Status,
+    /// Online mass estimation, change detection and re-learning (Remark 4).
+    pub(super) payload: Option<PayloadMonitor>,
+    /// The last normalised thrust sent (the mass estimator's fallback).
+    last_thrust_norm: f64,
+    /// A solve is out (at most one at a time).
+    pub(super) solving: bool,
+    pub(super) learning_stopped: bool,
+    /// Triggers fired since the mission last looked.
+    fired: Vec<Trigger>,
+    pub(super) learning: super::learning::Learning,
+}
+
+impl Control {
+    pub(crate) fn new(
+        cfg: Arc<Config>,
+        ctl: Controller,
+        truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
+    ) -> Result<Self, String> {
+        let v = &cfg.controller.vehicle;
+        let payload = PayloadMonitor::new(
+            &cfg.controller.mass_estimator,
+            &cfg.controller.mass_change,
+            v.mass_kg,
+            v.hover_thrust_norm,
+            v.gravity_mps2,
+        )?;
+        let st = Status {
+            learn: super::learning::learn_status(&ctl),
+            ..Status::default()
+        };
+        Ok(Self {
+            failsafe: Failsafe::new(cfg.failsafe.clone()),
+            last_thrust_norm: v.hover_thrust_norm,
+            learning: super::learning::Learning::new(truth_mass_kg),
+            cfg,
+            ctl,
+            assembler: StateAssembler::new(),
+            mode: ControlMode::Idle,
+            rate: RateMeter::new(1.0),
+            st,
+            payload,
+            solving: false,
+            learning_stopped: false,
+            fired: Vec::new(),
+        })
+    }
+
+    pub(crate) fn status(&self) -> &Status {
+        &self.st
+    }
+
+    /// The mission's mode change. Stopped is terminal; a hand-back only
+    /// ends in Stopped.
+    pub(crate) fn set_mode(&mut self, m: ControlMode, now: Duration) {
+        if self.mode == ControlMode::Stopped
+            || (self.mode == ControlMode::HandingBack && m != ControlMode::Stopped)
+        {
+            return;
+        }
+        if matches!(m, ControlMode::Hold | ControlMode::Fly) {
+            self.failsafe.arm_stale_check(now.as_secs_f64());
+        }
+        self.mode = m;
+    }
+
+    /// The vehicle's hover thrust at its nominal mass (MPC_THR_HOVER,
+    /// MOT_THST_HOVER): the controller owns it, the mass estimator models
+    /// the thrust with it.
+    pub(crate) fn set_hover_thrust_norm(&mut self, x: f64) {
+        if let Some(m) = self.payload.as_mut() {
+            m.set_nominal_hover_thrust_norm(x);
+        }
+        self.ctl.set_hover_thrust_norm(x);
+    }
+
+    pub(crate) fn apply_solve(&mut self, r: SolveResult) {
+        self.ctl.apply_solve(r);
+        self.solving = false;
+    }
+
+    /// Triggers fired since the last call, for the mission.
+    pub(crate) fn take_fired(&mut self) -> Vec<Trigger> {
+        std::mem::take(&mut self.fired)
+    }
+
+    /// The stale-state check (wall clock), on every input.
+    pub(crate) fn check_stale(&mut self, now: Duration, out: &mut Out) {
+        if matches!(self.mode, ControlMode::Fly | ControlMode::Hold) {
+            if let Some(t) = self.failsafe.check_stale(now.as_secs_f64()) {
+                self.fire(t, out);
+            }
+        }
+    }
+
+    /// A message from the vehicle's autopilot.
+    pub(crate) fn on_message(
+        &mut self,
+        now: Duration,
+        m: &MavMessage,
+        v: VehicleId,
+        out: &mut Out,
+    ) {
+        self.st.vehicle.get_or_insert(v);
+        match m {
+            MavMessage::ODOMETRY(o) => {
+                let airborne_hint =
+                    matches!(self.mode, ControlMode::Fly | ControlMode::HandingBack);
+                match self.assembler.on_odometry(o, airborne_hint) {
+                    Ok(s) => self.on_state(now, s, v, out),
+                    Err(e) => {
+                        self.st.states_dropped += 1;
+                        tracing::debug!(error = %e, "odometry dropped");
+                    }
+                }
+            }
+            MavMessage::HIGHRES_IMU(i) => self.assembler.on_highres_imu(i),
+            MavMessage::EXTENDED_SYS_STATE(e) => {
+                self.assembler.on_extended_sys_state(e);
+                self.st.landed = Some(e.landed_state);
+            }
+            MavMessage::TIMESYNC(t) => {
+                let now_ns = now.as_nanos() as i64 + 1;
+                if let Some(a) = timesync_answer(t, now_ns, (v.0, v.1)) {
+                    out.vehicle(a);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn on_state(&mut self, now: Duration, s: VehicleState, v: VehicleId, out: &mut Out) {
+        match self.failsafe.check_state(&s, now.as_secs_f64()) {
+            StateVerdict::Valid => {}
+            StateVerdict::Drop(reason) => {
+                self.st.states_dropped += 1;
+                tracing::debug!(%reason, "state dropped");
+                return;
+            }
+            StateVerdict::Trigger(t) => {
+                self.st.states_dropped += 1;
+                if matches!(self.mode, ControlMode::Fly | ControlMode::Hold) {
+                    self.fire(t, out);
+                }
+                return;
+            }
+        }
+        self.rate.record(s.time_us);
+        self.st.last_state = Some(s);
+        self.st.state_rate_hz = self.rate.rate_hz();
+        let Some(sp) = self.setpoint(&s) else {
+            return;
+        };
+        // The setpoint leaves first; bookkeeping comes after it.
+        out.push(Output::Setpoint(setpoint::set_attitude_target(
+            &sp,
+            v.2,
+            (v.0, v.1),
+        )));
+        self.st.setpoints_sent += 1;
+        self.last_thrust_norm = sp.thrust_norm;
+        if let Some(p) = self.payload.as_mut() {
+            p.on_thrust_sent(s.time_us, sp.thrust_norm);
+        }
+        self.emit_payload_events(s.time_us, out);
+        if self.mode == ControlMode::Fly {
+            self.after_update(&s, sp.thrust_norm, out);
+        }
+    }
+
+    fn setpoint(&mut self, s: &VehicleState) -> Option<AttitudeSetpoint> {
+        match self.mode {
+            ControlMode::Idle | ControlMode::Stopped => None,
+            ControlMode::Hold | ControlMode::HandingBack => {
+                if self.mode == ControlMode::Hold {
+                    self.st.hold_since_us.get_or_insert(s.time_us);
+                }
+                let yaw = s.q_ned_frd.euler_angles().2;
+                Some(setpoint::hold_setpoint(
+                    (s.time_us / 1000) as u32,
+                    yaw,
+                    self.ctl.hover_thrust_norm(),
+                ))
+            }
+            ControlMode::Fly => {
+                let t0 = *self.st.fly_since_us.get_or_insert(s.time_us);
+                self.st.flight_time_s = (s.time_us.saturating_sub(t0)) as f64 * 1e-6;
+                self.update_mass(s, self.last_thrust_norm);
+                let mut sp = self.ctl.update(s);
+                sp.time_boot_ms = (s.time_us / 1000) as u32;
+                Some(sp)
+            }
+        }
+    }
+
+    /// A trigger fired: announce it, run its actions, save, tell the mission.
+    pub(crate) fn fire(&mut self, t: Trigger, out: &mut Out) {
+        let t_s = self.st.vehicle_time_s();
+        out.announce(t_s, MavSeverity::MAV_SEVERITY_CRITICAL, t.statustext());
+        self.st.failsafes.push(t.name());
+        for a in t.actions(self.failsafe.config()) {
+            match a {
+                Action::StopLearning => self.learning_stopped = true,
+                Action::FallBackToBehaviour => {
+                    // The configured behaviour policy, no probing, no learning.
+                    let b = &self.cfg.controller.behaviour;
+                    let now_us = self.st.last_state.map(|s| s.time_us).unwrap_or(0);
+                    self.ctl.set_fixed_policy(
+                        crate::supervisor::BehaviourPolicy::Linear {
+                            k_position: b.k_position_n_per_m,
+                            k_velocity: b.k_velocity_n_per_mps,
+                        },
+                        now_us,
+                    );
+                }
+                Action::HandBack(_) if matches!(t, Trigger::TrackingErrorSevere { .. }) => {
+                    // States are valid: keep the stream (level hold) while
+                    // the mission commands the hand-back mode; it stops the
+                    // stream once the mode is confirmed.
+                    self.mode = ControlMode::HandingBack;
+                }
+                Action::HandBack(_) | Action::StopSetpoints => {
+                    // No valid state to answer (stale / invalid) or the
+                    // vehicle is no longer ours: no setpoint leaves from
+                    // here any more; the mission commands the hand-back mode.
+                    self.mode = ControlMode::Stopped;
+                }
+            }
+        }
+        self.save_checkpoint(&format!("failsafe:{}", t.name()), out);
+        self.fired.push(t);
+    }
+
+    pub(crate) fn into_parts(self) -> (Controller, Status) {
+        (self.ctl, self.st)
+    }
+}

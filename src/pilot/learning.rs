@@ -1,0 +1,225 @@
+//! The learning bookkeeping around each control update: the mass estimate
+//! before it; after it the solve hand-off, the core's events, the learner
+//! and tracking failsafes, the cost per phase and the flight-log records;
+//! checkpoints and the summary.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+
+use mavlink::dialects::common::MavSeverity;
+
+use crate::controller::Controller;
+use crate::payload::PayloadEvent;
+use crate::record::{CheckpointFile, EventKind, FlightRecord};
+use crate::state::VehicleState;
+use crate::supervisor::Phase;
+
+use super::control::Control;
+use super::events::tell;
+use super::out::{Out, Output};
+use super::status::LearnStatus;
+use super::Outcome;
+
+/// The learning status the pilot publishes.
+pub(crate) fn learn_status(ctl: &Controller) -> LearnStatus {
+    let t = ctl.telemetry();
+    LearnStatus {
+        phase: t.phase,
+        iteration: t.iteration as u64,
+        bellman_residual: t.bellman_residual,
+        cost_rate: t.cost_rate,
+        mass_kg: t.mass_estimate_kg,
+        weights: t.weights,
+    }
+}
+
+/// Record schedules and per-phase sums.
+pub(crate) struct Learning {
+    next_log_us: u64,
+    next_learn_log_us: u64,
+    truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
+    /// Integral of the cost rate and time, per phase (for summary.json).
+    cost_by_phase: BTreeMap<Phase, (f64, f64)>,
+    last_fly_us: Option<u64>,
+    /// Mass events of this state, told after its setpoint has left.
+    payload_events: Vec<PayloadEvent>,
+}
+
+impl Learning {
+    pub(crate) fn new(truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>) -> Self {
+        Self {
+            next_log_us: 0,
+            next_learn_log_us: 0,
+            truth_mass_kg,
+            cost_by_phase: BTreeMap::new(),
+            last_fly_us: None,
+            payload_events: Vec::new(),
+        }
+    }
+}
+
+impl Control {
+    /// Mass estimate from the thrust that acted before this state (the sent
+    /// thrusts delayed by `thrust_delay_s`) and the IMU; the mass in (12)
+    /// and re-learning follow it (`payload.rs`). Before `ctl.update(s)`.
+    pub(super) fn update_mass(&mut self, s: &VehicleState, last_thrust_norm: f64) {
+        if let Some(p) = self.payload.as_mut() {
+            let evs = p.update(&mut self.ctl, s, last_thrust_norm);
+            self.learning.payload_events.extend(evs);
+        }
+    }
+
+    /// Tells the mass events of this state (after its setpoint has left).
+    pub(super) fn emit_payload_events(&mut self, time_us: u64, out: &mut Out) {
+        let mut evs = std::mem::take(&mut self.learning.payload_events);
+        for ev in evs.drain(..) {
+            self.payload_event(time_us, &ev, out);
+        }
+        self.learning.payload_events = evs;
+    }
+
+    fn payload_event(&self, time_us: u64, ev: &PayloadEvent, out: &mut Out) {
+        let text = ev.text();
+        let kind = match ev {
+            PayloadEvent::MassStep { .. } => EventKind::MassStep,
+            PayloadEvent::ChangeDetected { .. } => EventKind::MassChange,
+            PayloadEvent::Relearned(_) => EventKind::Relearned,
+        };
+        let t_s = time_us as f64 * 1e-6;
+        out.record(t_s, kind, text.clone());
+        out.announce(
+            t_s,
+            MavSeverity::MAV_SEVERITY_NOTICE,
+            format!("IRL: {text}"),
+        );
+    }
+
+    /// After a control update in flight (the setpoint has left).
+    pub(super) fn after_update(&mut self, s: &VehicleState, thrust_norm: f64, out: &mut Out) {
+        if !self.solving && !self.learning_stopped {
+            if let Some(req) = self.ctl.take_solve_request() {
+                self.solving = true;
+                out.push(Output::Solve(Box::new(req)));
+            }
+        }
+        self.tell_core_events(out);
+        self.st.learn = learn_status(&self.ctl);
+        if let Some(prev) = self.learning.last_fly_us {
+            let dt = s.time_us.saturating_sub(prev) as f64 * 1e-6;
+            if dt < 0.5 && self.st.learn.cost_rate.is_finite() {
+                let e = self
+                    .learning
+                    .cost_by_phase
+                    .entry(self.st.learn.phase)
+                    .or_insert((0.0, 0.0));
+                e.0 += self.st.learn.cost_rate * dt;
+                e.1 += dt;
+            }
+        }
+        self.learning.last_fly_us = Some(s.time_us);
+        let w = self.st.learn.weights;
+        if let Some(t) = self.failsafe.check_learner(&w) {
+            self.fire(t, out);
+        }
+        let err = self.ctl.telemetry().position_error_m;
+        if let Some(t) = self.failsafe.check_tracking(err) {
+            self.fire(t, out);
+        }
+        self.log_records(s, thrust_norm, out);
+    }
+
+    fn tell_core_events(&mut self, out: &mut Out) {
+        for e in self.ctl.drain_events() {
+            let told = tell(&e);
+            let t_s = told.time_us as f64 * 1e-6;
+            out.record(t_s, told.kind, told.text.clone());
+            if told.announce {
+                out.announce(
+                    t_s,
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    format!("IRL: {}", told.text),
+                );
+            }
+            if told.kind == EventKind::Switch {
+                self.st.switched_at_s.get_or_insert(t_s);
+                // The policy now flying was learned for the current estimate.
+                if let Some(ev) = self
+                    .payload
+                    .as_mut()
+                    .and_then(|p| p.on_switch(&self.ctl, told.time_us))
+                {
+                    self.payload_event(told.time_us, &ev, out);
+                }
+                self.st.learn = learn_status(&self.ctl);
+                self.save_checkpoint("switch", out);
+            }
+        }
+    }
+
+    fn log_records(&mut self, s: &VehicleState, thrust_norm: f64, out: &mut Out) {
+        let t_s = s.time_us as f64 * 1e-6;
+        if s.time_us >= self.learning.next_log_us {
+            self.learning.next_log_us = s.time_us + (1e6 / self.cfg.records.log_rate_hz) as u64;
+            let r = self.ctl.reference_at(s.time_us);
+            out.push(Output::Record(FlightRecord::State {
+                t_s,
+                pos_ned_m: s.pos_ned_m.into(),
+                vel_ned_mps: s.vel_ned_mps.into(),
+                ref_ned_m: Some(crate::frames::ned_from_enu(&r.pos_enu_m).into()),
+                thrust_norm,
+                phase: self.st.learn.phase,
+            }));
+        }
+        if s.time_us >= self.learning.next_learn_log_us {
+            self.learning.next_learn_log_us = s.time_us + 200_000;
+            let l = &self.st.learn;
+            out.push(Output::Record(FlightRecord::Learning {
+                t_s,
+                phase: l.phase,
+                iteration: l.iteration,
+                bellman_residual: l.bellman_residual,
+                cost_rate: l.cost_rate,
+                mass_kg: l.mass_kg,
+                estimated_mass_kg: self
+                    .payload
+                    .as_ref()
+                    .and_then(|p| p.last_update())
+                    .map(|u| u.mass_kg),
+                true_mass_kg: self.learning.truth_mass_kg.as_ref().map(|f| f()),
+                weights: l.weights.to_vec(),
+            }));
+        }
+    }
+
+    /// Queues the checkpoint (everything learned so far) for the writer.
+    pub(crate) fn save_checkpoint(&self, reason: &str, out: &mut Out) {
+        let ck = CheckpointFile {
+            version: 1,
+            reason: reason.into(),
+            vehicle_time_s: self.st.vehicle_time_s(),
+            weights: self.st.learn.weights.to_vec(),
+            controller: self.ctl.checkpoint(),
+        };
+        out.push(Output::Checkpoint(
+            serde_json::to_vec_pretty(&ck).unwrap_or_default(),
+        ));
+    }
+
+    /// `summary.json` of this run.
+    pub(crate) fn summary(&self, outcome: &Outcome) -> serde_json::Value {
+        let relearn = self
+            .payload
+            .as_ref()
+            .map(|p| p.relearn_records())
+            .unwrap_or_default();
+        let mut s = super::summary::summary_json(
+            &self.cfg,
+            &self.ctl,
+            &self.st,
+            outcome,
+            &self.learning.cost_by_phase,
+        );
+        s["relearn"] = super::summary::relearn_json(&relearn);
+        s
+    }
+}

@@ -1,0 +1,280 @@
+//! The mission room: the flight sequence as a state machine driven by the
+//! vehicle's messages and the wall time. `sequence` holds the steps up to
+//! and including the flight, `hand_back` the way out.
+//!
+//! Every input ends in [`Mission::advance`], which first looks at what ends
+//! a run from any step (a failsafe that ends control, a shutdown request, a
+//! dead link), then (re)sends the request in flight, then lets the current
+//! step act until it has to wait.
+
+mod hand_back;
+mod sequence;
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavMessage, MavSeverity, HEARTBEAT_DATA};
+
+use crate::config::{Config, HandBack};
+use crate::failsafe::TriggerName;
+
+use super::control::{Control, ControlMode};
+use super::out::Out;
+use super::request::{Answer, Request};
+use super::Outcome;
+
+/// Where the mission is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Step {
+    FindVehicle {
+        until: Option<Duration>,
+    },
+    Streams {
+        next: usize,
+    },
+    GuidOptions,
+    HoverThrust,
+    StateStream {
+        until: Duration,
+    },
+    LandedState {
+        until: Duration,
+    },
+    Arm,
+    TakeoffAltitude {
+        z0: f64,
+    },
+    Takeoff {
+        z0: f64,
+    },
+    Climb {
+        z0: f64,
+        t0_us: u64,
+        until: Duration,
+    },
+    WaitAirborne {
+        until: Duration,
+    },
+    StreamBeforeOffboard {
+        until: Duration,
+    },
+    Offboard {
+        until: Duration,
+        retry_at: Option<Duration>,
+    },
+    ConfirmOffboard {
+        until: Duration,
+    },
+    Flying,
+    HandBack {
+        to: HandBack,
+        mode: u32,
+        confirm_until: Option<Duration>,
+    },
+    Done,
+}
+
+/// What a step did.
+enum Flow {
+    /// Wait for the next input.
+    Stay,
+    /// Go on to this step now.
+    Next(Step),
+    /// The run is over (a hand-back may follow).
+    End(Outcome),
+}
+
+/// See the module docs.
+pub(crate) struct Mission {
+    step: Step,
+    req: Option<Request>,
+    answer: Option<Answer>,
+    last_hb: Option<(Duration, HEARTBEAT_DATA)>,
+    /// A heartbeat arrived that the flight step has not looked at.
+    hb_unseen: bool,
+    shutdown: bool,
+    link_closed: Option<String>,
+    resumed: bool,
+    /// Decided while the hand-back runs.
+    ending: Option<Outcome>,
+    outcome: Option<Outcome>,
+}
+
+impl Mission {
+    pub(crate) fn new(resumed: bool) -> Self {
+        Self {
+            step: Step::FindVehicle { until: None },
+            req: None,
+            answer: None,
+            last_hb: None,
+            hb_unseen: false,
+            shutdown: false,
+            link_closed: None,
+            resumed,
+            ending: None,
+            outcome: None,
+        }
+    }
+
+    pub(crate) fn outcome(&self) -> Option<&Outcome> {
+        self.outcome.as_ref()
+    }
+
+    pub(crate) fn request_shutdown(&mut self) {
+        self.shutdown = true;
+    }
+
+    pub(crate) fn link_closed(&mut self, reason: String) {
+        self.link_closed = Some(reason);
+    }
+
+    /// Heartbeats and answers from the vehicle `sysid`.
+    pub(crate) fn on_message(&mut self, now: Duration, m: &MavMessage, sysid: u8) {
+        match m {
+            MavMessage::HEARTBEAT(hb) => {
+                self.last_hb = Some((now, hb.clone()));
+                self.hb_unseen = true;
+            }
+            MavMessage::COMMAND_ACK(_) | MavMessage::PARAM_VALUE(_) => {
+                if let Some(a) = self.req.as_ref().and_then(|r| r.answer(m, sysid)) {
+                    self.answer = Some(a);
+                    self.req = None;
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// Sends `r` now and keeps it until it is answered or given up.
+    fn start(&mut self, mut r: Request, now: Duration, out: &mut Out) {
+        self.answer = None;
+        if let Ok(Some(m)) = r.poll(now) {
+            out.vehicle(m);
+        }
+        self.req = Some(r);
+    }
+
+    /// The answer to the request in flight, once it has one.
+    fn take_answer(&mut self) -> Option<Answer> {
+        self.answer.take()
+    }
+
+    fn say(control: &Control, out: &mut Out, sev: MavSeverity, text: impl Into<String>) {
+        out.announce(control.status().vehicle_time_s(), sev, text.into());
+    }
+
+    pub(crate) fn advance(
+        &mut self,
+        now: Duration,
+        cfg: &Config,
+        control: &mut Control,
+        out: &mut Out,
+    ) {
+        loop {
+            if self.step == Step::Done {
+                return;
+            }
+            if !matches!(self.step, Step::HandBack { .. }) {
+                if let Some(o) = self.run_ending(cfg, control) {
+                    self.end(o, now, cfg, control, out);
+                    continue;
+                }
+            } else {
+                // Handing back: what fires now changes nothing.
+                control.take_fired();
+            }
+            if let Some(r) = self.req.as_mut() {
+                match r.poll(now) {
+                    Ok(Some(m)) => out.vehicle(m),
+                    Ok(None) => {}
+                    Err(a) => {
+                        self.answer = Some(a);
+                        self.req = None;
+                    }
+                }
+            }
+            match self.act(now, cfg, control, out) {
+                Flow::Stay => return,
+                Flow::Next(s) => self.step = s,
+                Flow::End(o) => self.end(o, now, cfg, control, out),
+            }
+        }
+    }
+
+    /// What ends the run from any step.
+    fn run_ending(&mut self, cfg: &Config, control: &mut Control) -> Option<Outcome> {
+        for t in control.take_fired() {
+            // Only a trigger that ends control ends the mission; a fallback
+            // (tracking error, learner divergence) keeps flying the
+            // behaviour policy.
+            if t.ends_control(&cfg.failsafe) {
+                return Some(Outcome::Failsafe { trigger: t.name() });
+            }
+            tracing::warn!(trigger = %t.name(), "failsafe: flying on with the behaviour policy");
+        }
+        if self.shutdown {
+            return Some(Outcome::Shutdown);
+        }
+        self.link_closed
+            .take()
+            .map(|reason| Outcome::Aborted { reason })
+    }
+
+    fn act(&mut self, now: Duration, cfg: &Config, control: &mut Control, out: &mut Out) -> Flow {
+        match self.step {
+            Step::HandBack {
+                to,
+                mode,
+                confirm_until,
+            } => self.hand_back_step(now, to, mode, confirm_until, control, out),
+            Step::Flying => self.fly_step(now, cfg, control, out),
+            Step::Done => Flow::Stay,
+            _ => self.sequence_step(now, cfg, control, out),
+        }
+    }
+
+    /// The run is over: hand back when the vehicle is still ours, else stop.
+    fn end(
+        &mut self,
+        o: Outcome,
+        now: Duration,
+        cfg: &Config,
+        control: &mut Control,
+        out: &mut Out,
+    ) {
+        tracing::info!(outcome = ?o, "mission ended");
+        self.req = None;
+        self.answer = None;
+        let had_control = control.status().hold_since_us.is_some();
+        let lost = matches!(
+            o,
+            Outcome::Failsafe {
+                trigger: TriggerName::OffboardLost | TriggerName::VehicleLost
+            }
+        );
+        match control.status().vehicle {
+            Some((vs, vc, ap)) if had_control && !lost => {
+                let to = match o {
+                    Outcome::Failsafe { .. } => cfg.failsafe.hand_back,
+                    _ => cfg.mission.hand_back,
+                };
+                let mode = ap.hand_back_custom_mode(to);
+                self.start(
+                    Request::command(ap.set_mode_command((vs, vc), mode), 5),
+                    now,
+                    out,
+                );
+                self.ending = Some(o);
+                self.step = Step::HandBack {
+                    to,
+                    mode,
+                    confirm_until: None,
+                };
+            }
+            _ => {
+                control.set_mode(ControlMode::Stopped, now);
+                self.outcome = Some(o);
+                self.step = Step::Done;
+            }
+        }
+    }
+}

@@ -1,0 +1,259 @@
+//! The pilot: everything the daemon decides, with no I/O (sans-IO).
+//!
+//! A [`Pilot`] takes decoded MAVLink messages from the vehicle, solve
+//! results, ticks and a shutdown request, each with the wall time, and
+//! queues what to do: setpoints and commands for the vehicle, telemetry for
+//! every link, flight-log records, checkpoints, solve requests. It owns the
+//! controller, the payload monitor, the failsafe, the autopilot profile and
+//! the mission state machine; it reads no clock, opens no socket and writes
+//! no file. The tokio shell (`crate::daemon`) owns sockets, timers, signals
+//! and files and drives a Pilot; the protocol tests drive one on a fake
+//! clock.
+//!
+//! # Rooms
+//! - [`vehicle`](self::vehicle): which system and component is the vehicle,
+//!   and what of its traffic is ours to read.
+//! - `control`: state -> setpoint, one per state; control modes; failsafe
+//!   checks and actions. `learning`: the bookkeeping after each update
+//!   (solve hand-off, core events, records, checkpoints).
+//! - `mission`: the flight sequence as a state machine (vehicle, streams,
+//!   parameters, take-off, offboard handshake, fly, hand back), with
+//!   `request` for commands and parameter reads that are retried.
+//! - `telemetry`: heartbeat, NAMED_VALUE_FLOAT / `irl_w` and STATUSTEXT.
+//! - `summary`: `summary.json` at the end of the run.
+//!
+//! Time: control and learning run on the vehicle's clock (the state's
+//! `time_usec`); timeouts, retries, the stale-state check and heartbeats on
+//! the wall time passed in.
+
+mod control;
+mod events;
+mod learning;
+mod mission;
+mod out;
+mod rate;
+mod request;
+mod status;
+mod summary;
+mod telemetry;
+pub mod vehicle;
+
+use std::sync::Arc;
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavMessage, MavSeverity};
+use mavlink::MavHeader;
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::controller::{Controller, SolveResult};
+use crate::failsafe::TriggerName;
+use crate::record::FlightRecord;
+
+pub use out::Output;
+pub use status::{LearnStatus, Status};
+
+use control::Control;
+use mission::Mission;
+use out::Out;
+use telemetry::Telemetry;
+use vehicle::Vehicle;
+
+/// How a run ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "outcome", rename_all = "snake_case")]
+pub enum Outcome {
+    /// The mission ran its full duration and the vehicle was handed back.
+    Completed,
+    /// SIGTERM/SIGINT (or the caller) asked to stop; the vehicle was handed back.
+    Shutdown,
+    /// A failsafe ended control.
+    Failsafe {
+        /// Which one.
+        trigger: TriggerName,
+    },
+    /// The mission could not start (no vehicle, offboard refused...).
+    Aborted {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// One thing that happened to the pilot.
+#[derive(Debug)]
+pub enum Input<'a> {
+    /// A decoded frame from the vehicle link.
+    Vehicle(&'a MavHeader, &'a MavMessage),
+    /// A policy-iteration solve asked for with [`Output::Solve`] finished.
+    Solved(Box<SolveResult>),
+    /// Only time passed (the shell ticks at least every 20 ms).
+    Tick,
+    /// Stop: hand the vehicle back, save, end (SIGTERM, SIGINT).
+    Shutdown,
+    /// The vehicle link failed for good (TCP peer gone, serial unplugged).
+    LinkClosed(String),
+}
+
+/// What a pilot starts with besides its configuration.
+#[derive(Clone, Default)]
+pub struct PilotOptions {
+    /// The controller resumes a checkpoint's learned policy.
+    pub resumed: bool,
+    /// `--resume` was asked but the checkpoint's policy was refused (why).
+    pub resume_refused: Option<String>,
+    /// The true mass, for the flight log (in-process SITL only).
+    pub truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
+}
+
+/// What a finished pilot leaves behind.
+pub struct PilotReport {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// The controller with everything it learned.
+    pub controller: Controller,
+    /// The last status.
+    pub status: Status,
+    /// `summary.json` (without the shell's latency figures).
+    pub summary: serde_json::Value,
+    /// Frames from other systems, ignored.
+    pub wrong_sysid: u64,
+    /// Frames missing from the autopilot's sequence.
+    pub sequence_gaps: u64,
+}
+
+/// The daemon's decisions; see the module docs.
+pub struct Pilot {
+    cfg: Arc<Config>,
+    vehicle: Vehicle,
+    control: Control,
+    mission: Mission,
+    telemetry: Telemetry,
+    out: Out,
+}
+
+impl Pilot {
+    /// A pilot flying `controller` (fresh, or resumed from a checkpoint).
+    pub fn new(
+        cfg: Arc<Config>,
+        controller: Controller,
+        opts: PilotOptions,
+    ) -> Result<Self, String> {
+        let mut out = Out::default();
+        out.record(
+            0.0,
+            crate::record::EventKind::Start,
+            format!(
+                "irl-pilot {} on {}{}",
+                env!("CARGO_PKG_VERSION"),
+                cfg.link.url,
+                if opts.resumed || opts.resume_refused.is_some() {
+                    " (resume)"
+                } else {
+                    ""
+                }
+            ),
+        );
+        if let Some(why) = &opts.resume_refused {
+            tracing::warn!(%why, "--resume: not flying the checkpoint's learned policy");
+            out.announce(
+                0.0,
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "IRL: checkpoint policy refused, learning".into(),
+            );
+        }
+        Ok(Self {
+            vehicle: Vehicle::new(&cfg.link),
+            control: Control::new(cfg.clone(), controller, opts.truth_mass_kg)?,
+            mission: Mission::new(opts.resumed && opts.resume_refused.is_none()),
+            telemetry: Telemetry::new(cfg.link.telemetry_rate_hz),
+            cfg,
+            out,
+        })
+    }
+
+    /// Takes one input at wall time `now` (any monotonic origin); what to do
+    /// is then read with [`Pilot::poll_output`].
+    pub fn handle(&mut self, now: Duration, input: Input<'_>) {
+        match input {
+            Input::Vehicle(h, m) => {
+                if let Some(from) = self.vehicle.route(h, m) {
+                    self.control.on_message(now, m, from, &mut self.out);
+                    self.mission.on_message(now, m, from.0);
+                }
+            }
+            Input::Solved(r) => self.control.apply_solve(*r),
+            Input::Tick => {}
+            Input::Shutdown => self.mission.request_shutdown(),
+            Input::LinkClosed(reason) => self.mission.link_closed(reason),
+        }
+        self.control.check_stale(now, &mut self.out);
+        self.mission
+            .advance(now, &self.cfg, &mut self.control, &mut self.out);
+        self.telemetry
+            .poll(now, self.control.status(), &mut self.out);
+    }
+
+    /// The next thing to do, in order; the setpoint answering a state is
+    /// always the first output of that state's [`Pilot::handle`].
+    pub fn poll_output(&mut self) -> Option<Output> {
+        self.out.pop()
+    }
+
+    /// Set once the run is over (the vehicle handed back or lost): the shell
+    /// stops feeding inputs and calls [`Pilot::finish`].
+    pub fn outcome(&self) -> Option<&Outcome> {
+        self.mission.outcome()
+    }
+
+    /// The system id the daemon sends as: the vehicle's once found (the
+    /// companion shows under its vehicle in a GCS), else the configured one.
+    pub fn sysid(&self) -> u8 {
+        match (self.vehicle.id(), self.cfg.link.vehicle_sysid) {
+            (Some((s, _, _)), _) => s,
+            (None, 0) => 1,
+            (None, s) => s,
+        }
+    }
+
+    /// What the pilot knows now (for tests, progress bars and the report).
+    pub fn status(&self) -> &Status {
+        self.control.status()
+    }
+
+    /// The next wall time at which the pilot wants a [`Input::Tick`] even if
+    /// nothing arrives (a retry, a timeout, a heartbeat).
+    pub fn next_deadline(&self) -> Duration {
+        self.telemetry.next_heartbeat()
+    }
+
+    /// Ends the run: the final checkpoint and the end record are queued
+    /// (drain them with [`Pilot::poll_output`] before dropping the queue),
+    /// and the report is returned.
+    pub fn finish(mut self) -> (PilotReport, Vec<Output>) {
+        let outcome = self.mission.outcome().cloned().unwrap_or(Outcome::Shutdown);
+        self.control.save_checkpoint("shutdown", &mut self.out);
+        let summary = self.control.summary(&outcome);
+        let t_s = self.control.status().vehicle_time_s();
+        self.out
+            .record(t_s, crate::record::EventKind::End, format!("{outcome:?}"));
+        let rest = self.out.drain();
+        let (controller, status) = self.control.into_parts();
+        (
+            PilotReport {
+                outcome,
+                controller,
+                status,
+                summary,
+                wrong_sysid: self.vehicle.wrong_sysid,
+                sequence_gaps: self.vehicle.sequence_gaps,
+            },
+            rest,
+        )
+    }
+}
+
+impl From<FlightRecord> for Output {
+    fn from(r: FlightRecord) -> Self {
+        Output::Record(r)
+    }
+}
