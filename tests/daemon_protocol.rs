@@ -1,7 +1,10 @@
-//! The daemon against a scripted PX4 stand-in on loopback UDP: the offboard
-//! handshake, offboard loss, stale and NaN state, malformed frames and
-//! messages from other systems, identity and telemetry. Physics-free: the
-//! closed loop is tested against the SITL in `daemon_sitl.rs`.
+//! The daemon as a process and on real sockets: malformed frames on the
+//! wire, telemetry on the ground-station link, the exit status systemd
+//! reads, sd_notify, and pymavlink decoding what it sends; resume checks.
+//! The protocol itself (handshake, failsafes, retries) is tested on a fake
+//! clock against the Pilot in `pilot_protocol.rs`; the closed loop against
+//! the SITL in `daemon_sitl.rs`. No test here sleeps: waits wake on the
+//! daemon's own datagrams, with bounds that only a dead daemon reaches.
 
 use std::collections::HashSet;
 use std::time::Duration;
@@ -9,9 +12,7 @@ use std::time::Duration;
 use irl_pilot::bench::FakeVehicle;
 use irl_pilot::config::{Anchor, Config, ReferenceConfig};
 use irl_pilot::daemon::{self, Outcome, RunOptions, RunReport};
-use irl_pilot::failsafe::TriggerName;
 use irl_pilot::link::profile::px4;
-use mavlink::dialects::common::{MavCmd, MavResult, MavType};
 use tokio::sync::watch;
 
 fn config(fake: &FakeVehicle, dir: &std::path::Path) -> Config {
@@ -28,19 +29,29 @@ fn config(fake: &FakeVehicle, dir: &std::path::Path) -> Config {
     c
 }
 
-async fn until(what: &str, timeout_s: f64, mut f: impl FnMut() -> bool) {
-    let t0 = std::time::Instant::now();
-    while !f() {
-        assert!(
-            t0.elapsed().as_secs_f64() < timeout_s,
-            "timed out waiting for {what}"
-        );
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-}
-
 fn offboard(fake: &FakeVehicle) -> bool {
     px4::main_mode(fake.state().custom_mode) == px4::MAIN_OFFBOARD
+}
+
+/// Waits, woken by the daemon's own datagrams, until the stand-in is in
+/// OFFBOARD; a generous bound, since a loaded machine only makes it slower.
+async fn wait_offboard(fake: &FakeVehicle) {
+    let ok = fake
+        .wait_until(Duration::from_secs(30), |p| {
+            px4::main_mode(p.ctl.custom_mode) == px4::MAIN_OFFBOARD
+        })
+        .await;
+    assert!(ok, "no OFFBOARD within 30 s");
+}
+
+/// Waits until the daemon has answered `n` more states: it has then read
+/// everything sent to it before them (one socket, in order).
+async fn wait_setpoints(fake: &FakeVehicle, n: usize) {
+    let n0 = fake.log().setpoints.len();
+    let ok = fake
+        .wait_until(Duration::from_secs(30), |p| p.log.setpoints.len() >= n0 + n)
+        .await;
+    assert!(ok, "the daemon stopped answering states");
 }
 
 /// Every setpoint answers an ODOMETRY that was sent (stamp = its time).
@@ -67,206 +78,6 @@ async fn start_daemon(
     let (tx, rx) = watch::channel(false);
     let h = tokio::spawn(daemon::run(cfg, RunOptions::new(rx)));
     (tx, h)
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn offboard_is_refused_before_the_stream_and_accepted_after() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let mut cfg = config(&fake, dir.path());
-    // Ask for offboard almost at once: the vehicle must refuse until the
-    // stream has run for ~1 s, and the daemon must keep streaming and retry.
-    cfg.mission.stream_before_offboard_s = 0.02;
-    let (stop, h) = start_daemon(cfg).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
-    fake.send_timesync_request().await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    stop.send(true).unwrap();
-    let report = h.await.unwrap().unwrap();
-    assert_eq!(report.outcome, Outcome::Shutdown);
-
-    let log = fake.log();
-    let modes: Vec<_> = log
-        .commands
-        .iter()
-        .filter(|c| c.1 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == px4::MAIN_OFFBOARD as f32)
-        .collect();
-    assert!(
-        modes[0].3 == MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-        "first request comes before 1 s of stream: {modes:?}"
-    );
-    let accepted = modes
-        .iter()
-        .find(|c| c.3 == MavResult::MAV_RESULT_ACCEPTED)
-        .expect("accepted after the stream");
-    let first_sp = log.setpoints[0].0;
-    assert!(accepted.0 >= first_sp + Duration::from_millis(900));
-    // The stream never paused during the handshake (> 2 Hz throughout).
-    let before: Vec<_> = log.setpoints.iter().filter(|s| s.0 <= accepted.0).collect();
-    for w in before.windows(2) {
-        assert!(w[1].0 - w[0].0 < Duration::from_millis(200));
-    }
-    // Stream requests at the configured rate: ODOMETRY at 100 Hz = 10000 us.
-    assert!(log
-        .commands
-        .iter()
-        .any(|c| c.1 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && c.2 == 10_000.0));
-    // Hand back to hold at shutdown: AUTO (4) / LOITER (3).
-    let last = log
-        .commands
-        .iter()
-        .rev()
-        .find(|c| c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
-        .unwrap();
-    assert_eq!(last.2, px4::MAIN_AUTO as f32);
-    assert_eq!(px4::sub_mode(fake.state().custom_mode), px4::SUB_LOITER);
-    // Identity: ONBOARD_CONTROLLER, component 191, the vehicle's sysid.
-    assert!(log
-        .heartbeats
-        .iter()
-        .all(|h| *h == (1, 191, MavType::MAV_TYPE_ONBOARD_CONTROLLER)));
-    // Telemetry and announcements.
-    assert!(
-        log.texts.iter().any(|t| t.contains("OFFBOARD accepted")),
-        "{:?}",
-        log.texts
-    );
-    assert!(
-        log.texts.iter().any(|t| t.contains("hand back")),
-        "{:?}",
-        log.texts
-    );
-    for n in ["irl_phase", "irl_iter", "irl_resid", "irl_cost", "irl_mass"] {
-        assert!(log.named_values.iter().any(|v| v == n), "{n} missing");
-    }
-    assert!(log.arrays.iter().any(|a| a == "irl_w"));
-    assert!(log.timesync_answers >= 1);
-    assert_setpoints_answer_states(&fake, &HashSet::new());
-    // MPC_THR_HOVER read from the vehicle (0.42 in the stand-in).
-    assert!(
-        log.texts.iter().any(|t| t.contains("MPC_THR_HOVER 0.420")),
-        "{:?}",
-        log.texts
-    );
-    // Summary and checkpoint written.
-    assert!(dir.path().join("summary.json").exists());
-    assert!(dir.path().join("checkpoint.json").exists());
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn offboard_loss_stops_setpoints() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    // The pilot takes over (POSCTL).
-    fake.control(|c| c.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0));
-    let t_switch = fake.elapsed();
-    let report = tokio::time::timeout(Duration::from_secs(5), h)
-        .await
-        .expect("daemon ends after offboard loss")
-        .unwrap()
-        .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::OffboardLost
-        }
-    );
-    let log = fake.log();
-    // Heartbeats come at 5 Hz: detection within ~200 ms, then silence.
-    let late = log
-        .setpoints
-        .iter()
-        .filter(|s| s.0 > t_switch + Duration::from_millis(700))
-        .count();
-    assert_eq!(late, 0, "setpoints after offboard loss");
-    assert!(
-        log.texts.iter().any(|t| t.contains("offboard lost")),
-        "{:?}",
-        log.texts
-    );
-    // It does not fight the pilot: no mode command after the switch.
-    assert!(log
-        .commands
-        .iter()
-        .all(|c| c.0 < t_switch || c.1 != MavCmd::MAV_CMD_DO_SET_MODE));
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn stale_state_hands_back_and_never_answers_old_states() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    fake.control(|c| c.odometry = false);
-    let t_stop = fake.elapsed();
-    let n_at_stop = fake.log().setpoints.len();
-    let report = tokio::time::timeout(Duration::from_secs(5), h)
-        .await
-        .expect("daemon ends after stale state")
-        .unwrap()
-        .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::StateStale
-        }
-    );
-    let log = fake.log();
-    // At most the answer to the last state in flight arrives after the stop.
-    assert!(log.setpoints.len() <= n_at_stop + 1);
-    let hand_back = log
-        .commands
-        .iter()
-        .find(|c| c.0 > t_stop && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
-        .expect("hand-back command");
-    assert_eq!(hand_back.2, px4::MAIN_AUTO as f32);
-    let delay = hand_back.0 - t_stop;
-    assert!(
-        delay >= Duration::from_millis(450) && delay < Duration::from_millis(1500),
-        "stale limit is 0.5 s wall: {delay:?}"
-    );
-    assert!(
-        log.texts.iter().any(|t| t.contains("state stale")),
-        "{:?}",
-        log.texts
-    );
-    let ck: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("checkpoint.json")).unwrap())
-            .unwrap();
-    assert_eq!(ck["reason"], "shutdown");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn nan_states_are_dropped_then_hand_back() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    let n0 = fake.log().setpoints.len();
-    fake.control(|c| c.nan_state = true);
-    let report = tokio::time::timeout(Duration::from_secs(5), h)
-        .await
-        .expect("daemon ends after invalid states")
-        .unwrap()
-        .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::InvalidState
-        }
-    );
-    // No setpoint answered a NaN state (one may have been in flight).
-    assert!(fake.log().setpoints.len() <= n0 + 1);
-    assert!(report.states_dropped >= 5);
-    for (_, sp) in &fake.log().setpoints {
-        assert!(sp.q.iter().all(|x| x.is_finite()) && sp.thrust.is_finite());
-    }
 }
 
 /// HEARTBEAT from (1, 1) whose autopilot byte is 200 (no such MAV_AUTOPILOT),
@@ -305,7 +116,7 @@ async fn malformed_frames_and_other_systems_are_ignored() {
     let fake = FakeVehicle::start(100.0).await.unwrap();
     let dir = tempfile::tempdir().unwrap();
     let (stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
+    wait_offboard(&fake).await;
     let mut injected = HashSet::new();
     for i in 0..50u64 {
         // Garbage, a frame with a broken CRC, a truncated frame.
@@ -339,9 +150,9 @@ async fn malformed_frames_and_other_systems_are_ignored() {
         // Valid frames from another system and from a VIO companion.
         fake.send_as(2, 1, &far).await;
         fake.send_as(1, 197, &far).await;
-        tokio::time::sleep(Duration::from_millis(10)).await;
+        wait_setpoints(&fake, 1).await;
     }
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    wait_setpoints(&fake, 3).await;
     stop.send(true).unwrap();
     let report = h.await.unwrap().unwrap();
     assert_eq!(report.outcome, Outcome::Shutdown, "no failsafe fired");
@@ -363,7 +174,7 @@ async fn telemetry_reaches_the_gcs_link_with_the_vehicle_sysid() {
     let mut cfg = config(&fake, dir.path());
     cfg.link.gcs_url = Some(format!("udpout:{}", gcs.local_addr().unwrap()));
     let (stop, h) = start_daemon(cfg).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
+    wait_offboard(&fake).await;
     let mut seen = std::collections::BTreeSet::new();
     let mut buf = vec![0u8; 2048];
     let t0 = std::time::Instant::now();
@@ -398,262 +209,6 @@ async fn telemetry_reaches_the_gcs_link_with_the_vehicle_sysid() {
     stop.send(true).unwrap();
     h.await.unwrap().unwrap();
     assert_eq!(seen.len(), 4, "GCS saw {seen:?}");
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn tracking_error_beyond_the_bound_hands_back() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    // The vehicle is suddenly 6 m from its (hover) reference.
-    fake.control(|c| c.pos_ned_m = [6.0, 0.0, -1.5]);
-    let t_jump = fake.elapsed();
-    let report = tokio::time::timeout(Duration::from_secs(5), h)
-        .await
-        .expect("daemon ends after the tracking failsafe")
-        .unwrap()
-        .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::TrackingErrorSevere
-        }
-    );
-    let log = fake.log();
-    assert!(log.commands.iter().any(|c| c.0 > t_jump
-        && c.1 == MavCmd::MAV_CMD_DO_SET_MODE
-        && c.2 == px4::MAIN_AUTO as f32));
-    assert!(
-        log.texts.iter().any(|t| t.contains("track err")),
-        "{:?}",
-        log.texts
-    );
-    // The stream runs on (level hold) through the hand-back command, so the
-    // autopilot switches mode before it could see a stream loss, and stops
-    // once the mode is confirmed by heartbeat (5 Hz in the stand-in).
-    let cmd_t = log
-        .commands
-        .iter()
-        .find(|c| c.0 > t_jump && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
-        .unwrap()
-        .0;
-    let after: Vec<_> = log
-        .setpoints
-        .iter()
-        .filter(|s| s.0 > t_jump + Duration::from_millis(100))
-        .collect();
-    assert!(
-        after.iter().any(|s| s.0 > cmd_t),
-        "setpoints stopped before the hand-back command"
-    );
-    for (t, sp) in &after {
-        assert!(sp.q[0] > 0.99, "hold setpoints are level: {:?}", sp.q);
-        assert!(
-            *t < cmd_t + Duration::from_millis(1500),
-            "stream not stopped"
-        );
-    }
-}
-
-/// Review finding 5: states that are not newer than the last one (reordered
-/// or replayed frames) are dropped: they get no setpoint and do not hold off
-/// the stale-state failsafe.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    fake.control(|c| c.odometry = false);
-    let t_stop = fake.elapsed();
-    // The fake stamps its states with 1 s + its wall time.
-    let base_us = t_stop.as_micros() as u64 + 1_000_000 - 400_000;
-    for i in 0..150u64 {
-        let m = FakeVehicle::odometry(base_us + i * 1000, [0.0, 0.0, -1.5], [0.0; 3]);
-        fake.send_as(1, 1, &m).await;
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    let report = tokio::time::timeout(Duration::from_secs(5), h)
-        .await
-        .expect("daemon ends after stale state")
-        .unwrap()
-        .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::StateStale
-        }
-    );
-    let log = fake.log();
-    let hand_back = log
-        .commands
-        .iter()
-        .find(|c| c.0 > t_stop && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
-        .expect("hand-back command");
-    assert!(
-        hand_back.0 - t_stop < Duration::from_millis(1200),
-        "old states held the stale failsafe off: {:?}",
-        hand_back.0 - t_stop
-    );
-    let late = log
-        .setpoints
-        .iter()
-        .filter(|s| s.0 > t_stop + Duration::from_millis(100))
-        .count();
-    assert_eq!(late, 0, "setpoints answered old states");
-    assert!(report.states_dropped >= 20, "{}", report.states_dropped);
-}
-
-/// Review finding 5: the vehicle clock starting again near zero in flight
-/// (autopilot reboot) is a failsafe that hands back, not a stream of
-/// "invalid" states answered with the last setpoint.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn vehicle_clock_reset_hands_back() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    fake.control(|c| c.odometry = false);
-    let t_reset = fake.elapsed();
-    let pump = async {
-        for i in 0..300u64 {
-            let m = FakeVehicle::odometry(100_000 + i * 10_000, [0.0, 0.0, -1.5], [0.0; 3]);
-            fake.send_as(1, 1, &m).await;
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        }
-    };
-    let report = tokio::select! {
-        r = tokio::time::timeout(Duration::from_secs(3), h) => r.expect("daemon ends after a clock reset"),
-        _ = pump => panic!("daemon still flying after 3 s of a reset clock"),
-    }
-    .unwrap()
-    .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::ClockReset
-        }
-    );
-    let log = fake.log();
-    assert!(log.commands.iter().any(|c| c.0 > t_reset
-        && c.1 == MavCmd::MAV_CMD_DO_SET_MODE
-        && c.2 == px4::MAIN_AUTO as f32));
-    assert!(
-        log.setpoints.iter().all(|s| s.1.time_boot_ms >= 1000),
-        "answered a state of the reset clock"
-    );
-    assert!(
-        log.texts.iter().any(|t| t.contains("clock")),
-        "{:?}",
-        log.texts
-    );
-}
-
-/// Review finding 12: a link that always has frames buffered must not
-/// starve the stale-state check (the select! was biased toward recv).
-/// Regression check only: on a 2-core test machine this flood does not
-/// starve the old order either (the daemon drains it faster than one
-/// sender fills it), so it does not prove the fix.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_frame_flood_does_not_starve_the_stale_check() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (_stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    // Datagrams of 40 frames from another system, as fast as they go out.
-    let far = FakeVehicle::odometry(5_000_000, [0.0, 0.0, -1.5], [0.0; 3]);
-    let mut one = Vec::new();
-    mavlink::write_v2_msg(
-        &mut one,
-        mavlink::MavHeader {
-            system_id: 2,
-            component_id: 1,
-            sequence: 0,
-        },
-        &far,
-    )
-    .unwrap();
-    let burst: Vec<u8> = one.iter().copied().cycle().take(one.len() * 40).collect();
-    fake.control(|c| c.odometry = false);
-    let t_stop = fake.elapsed();
-    let flood = async {
-        let t0 = std::time::Instant::now();
-        while t0.elapsed() < Duration::from_secs(4) {
-            for _ in 0..64 {
-                fake.send_raw(&burst).await;
-            }
-            tokio::task::yield_now().await;
-        }
-    };
-    let report = tokio::select! {
-        r = tokio::time::timeout(Duration::from_secs(4), h) => r.expect("stale failsafe under a flood"),
-        _ = flood => panic!("no failsafe during 4 s of flood"),
-    }
-    .unwrap()
-    .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::StateStale
-        }
-    );
-    let log = fake.log();
-    let hand_back = log
-        .commands
-        .iter()
-        .find(|c| c.0 > t_stop && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
-        .expect("hand-back command");
-    assert!(hand_back.0 - t_stop < Duration::from_millis(2000));
-    assert!(report.link.wrong_sysid > 1000, "{:?}", report.link);
-}
-
-/// A tracking error between the fallback and the hand-back bounds (3 m, with
-/// 2.5 m / 5 m) falls back to the behaviour policy and keeps flying: the
-/// setpoints keep coming, no mode command goes out, the mission goes on.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn tracking_error_fallback_keeps_flying() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let (stop, h) = start_daemon(config(&fake, dir.path())).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    fake.control(|c| c.pos_ned_m = [3.0, 0.0, -1.5]);
-    let t_jump = fake.elapsed();
-    tokio::time::sleep(Duration::from_millis(1000)).await;
-    assert!(!h.is_finished(), "the mission must go on after a fallback");
-    let t_stop = fake.elapsed();
-    stop.send(true).unwrap();
-    let report = h.await.unwrap().unwrap();
-    assert_eq!(report.outcome, Outcome::Shutdown);
-    assert_eq!(report.failsafes, vec![TriggerName::TrackingError]);
-    let log = fake.log();
-    let flowing = log
-        .setpoints
-        .iter()
-        .filter(|s| s.0 > t_jump + Duration::from_millis(500) && s.0 < t_stop)
-        .count();
-    assert!(
-        flowing > 20,
-        "{flowing} setpoints in the 0.5 s after the fallback"
-    );
-    assert!(
-        log.commands
-            .iter()
-            .all(|c| c.0 <= t_jump || c.0 >= t_stop || c.1 != MavCmd::MAV_CMD_DO_SET_MODE),
-        "no mode command before the shutdown: {:?}",
-        log.commands
-    );
-    assert!(
-        log.texts.iter().any(|t| t.contains("behaviour")),
-        "{:?}",
-        log.texts
-    );
-    assert_eq!(report.summary["learned"]["phase"], "behaviour");
 }
 
 /// Review finding 13: an aborted mission (here: no vehicle) exits with its
@@ -691,104 +246,6 @@ fn aborted_mission_exits_2_and_systemd_does_not_restart_it() {
     let lines: Vec<&str> = unit.lines().map(str::trim).collect();
     assert!(lines.contains(&"Restart=on-failure"));
     assert!(lines.contains(&"RestartPreventExitStatus=2"));
-}
-
-/// Review finding 4: a vehicle that never reports its landed state
-/// (EXTENDED_SYS_STATE refused or rate-limited) is not taken for airborne:
-/// the mission aborts with the reason and never asks for offboard. The
-/// stand-in here is a minimal PX4: HEARTBEAT + ODOMETRY, every command acked.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn no_landed_state_aborts_instead_of_flying() {
-    use mavlink::dialects::common::*;
-    let sock = std::sync::Arc::new(tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap());
-    let port = sock.local_addr().unwrap().port();
-    let dir = tempfile::tempdir().unwrap();
-    let mut c = Config::default();
-    c.controller.reference = ReferenceConfig::Hover {
-        position_enu_m: [0.0, 0.0, 0.0],
-        anchor: Anchor::Start,
-    };
-    c.link.url = format!("udpout:127.0.0.1:{port}");
-    c.mission.hover_thrust = daemon::HoverThrustSource::Config;
-    c.mission.takeoff_timeout_s = 2.0;
-    c.records.dir = dir.path().to_path_buf();
-    let (_stop, rx) = watch::channel(false);
-    let h = tokio::spawn(daemon::run(c, RunOptions::new(rx)));
-    let commands = std::sync::Arc::new(std::sync::Mutex::new(Vec::<(MavCmd, f32)>::new()));
-    let (s2, cmds2) = (sock.clone(), commands.clone());
-    let vehicle = tokio::spawn(async move {
-        let mut buf = vec![0u8; 2048];
-        let (_, peer) = s2.recv_from(&mut buf).await.unwrap();
-        let send = |m: MavMessage| {
-            let mut b = Vec::new();
-            let hdr = mavlink::MavHeader {
-                system_id: 1,
-                component_id: 1,
-                sequence: 0,
-            };
-            mavlink::write_v2_msg(&mut b, hdr, &m).unwrap();
-            b
-        };
-        let t0 = std::time::Instant::now();
-        let mut tick = tokio::time::interval(Duration::from_millis(20));
-        loop {
-            tokio::select! {
-                _ = tick.tick() => {
-                    let t_us = t0.elapsed().as_micros() as u64 + 1_000_000;
-                    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                        custom_mode: px4::custom_mode(px4::MAIN_POSCTL, 0),
-                        mavtype: MavType::MAV_TYPE_QUADROTOR,
-                        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
-                        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-                            | MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED,
-                        system_status: MavState::MAV_STATE_ACTIVE,
-                        mavlink_version: 3,
-                    });
-                    let od = FakeVehicle::odometry(t_us, [0.0, 0.0, 0.0], [0.0; 3]);
-                    for m in [hb, od] {
-                        let _ = s2.send_to(&send(m), peer).await;
-                    }
-                }
-                r = s2.recv_from(&mut buf) => {
-                    let Ok((n, _)) = r else { break };
-                    let mut rd = mavlink::MavlinkReader::new(&buf[..n]);
-                    while let Ok((hdr, m)) = rd.read_message::<MavMessage>(mavlink::MavlinkVersion::V2) {
-                        if let MavMessage::COMMAND_LONG(cl) = m {
-                            cmds2.lock().unwrap().push((cl.command, cl.param2));
-                            let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                                command: cl.command,
-                                result: MavResult::MAV_RESULT_ACCEPTED,
-                                target_system: hdr.system_id as u8,
-                                target_component: hdr.component_id,
-                                ..Default::default()
-                            });
-                            let _ = s2.send_to(&send(ack), peer).await;
-                        }
-                    }
-                }
-            }
-        }
-    });
-    let report = tokio::time::timeout(Duration::from_secs(15), h)
-        .await
-        .expect("the mission ends")
-        .unwrap()
-        .unwrap();
-    vehicle.abort();
-    match &report.outcome {
-        Outcome::Aborted { reason } => assert!(reason.contains("landed state"), "{reason}"),
-        o => panic!("flew without a landed state: {o:?}"),
-    }
-    assert!(
-        commands
-            .lock()
-            .unwrap()
-            .iter()
-            .all(|c| c.0 != MavCmd::MAV_CMD_DO_SET_MODE),
-        "{:?}",
-        commands.lock().unwrap()
-    );
-    assert_eq!(report.setpoints_sent, 0);
 }
 
 /// Review finding 6: `--resume` (which the systemd unit always passes) does
@@ -1093,39 +550,4 @@ async fn pymavlink_decodes_the_daemon() {
         .unwrap()
         .iter()
         .any(|t| t.as_str().unwrap().contains("OFFBOARD accepted")));
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn vehicle_heartbeat_loss_stops_setpoints() {
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let mut cfg = config(&fake, dir.path());
-    cfg.link.heartbeat_timeout_s = 0.6;
-    let (_stop, h) = start_daemon(cfg).await;
-    until("offboard", 10.0, || offboard(&fake)).await;
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    fake.control(|c| c.heartbeat = false);
-    let t_off = fake.elapsed();
-    let report = tokio::time::timeout(Duration::from_secs(5), h)
-        .await
-        .expect("daemon ends after heartbeat loss")
-        .unwrap()
-        .unwrap();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::VehicleLost
-        }
-    );
-    let log = fake.log();
-    let last_sp = log.setpoints.last().unwrap().0;
-    assert!(
-        last_sp < t_off + Duration::from_millis(1200),
-        "{last_sp:?} vs {t_off:?}"
-    );
-    assert!(
-        log.texts.iter().any(|t| t.contains("heartbeat lost")),
-        "{:?}",
-        log.texts
-    );
 }

@@ -1,0 +1,185 @@
+//! `irl-pilot bench`, and the scripted PX4 stand-in it measures against.
+//!
+//! - [`FakePx4`] (`fake_px4`): the stand-in itself, sans-IO, on a clock it
+//!   is given; the protocol tests fly a `Pilot` against it on a fake clock.
+//! - [`FakeVehicle`] (`fake_vehicle`): the same stand-in on a UDP socket and
+//!   the wall clock, for the benchmark and the socket-level tests.
+
+mod fake_px4;
+mod fake_vehicle;
+
+pub use fake_px4::{FakeControl, FakeLog, FakePx4};
+pub use fake_vehicle::FakeVehicle;
+
+use std::time::{Duration, Instant};
+
+use crate::link::profile::px4;
+
+/// Percentile of a sample set (nearest rank), or NaN when empty.
+pub fn percentile(samples: &[f64], q: f64) -> f64 {
+    if samples.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = samples.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// CPU time (user + system, s) and peak RSS (kB) of a process, from /proc.
+pub fn proc_usage(pid: u32) -> Option<(f64, u64)> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks = 100.0; // USER_HZ on Linux
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let hwm = status
+        .lines()
+        .find(|l| l.starts_with("VmHWM:"))?
+        .split_whitespace()
+        .nth(1)?
+        .parse()
+        .ok()?;
+    Some(((utime + stime) / ticks, hwm))
+}
+
+/// Results of `irl-pilot bench`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct BenchReport {
+    /// State rate, Hz.
+    pub rate_hz: f64,
+    /// Measurement time, s.
+    pub seconds: f64,
+    /// Round trips measured.
+    pub samples: usize,
+    /// Setpoints per ODOMETRY sent during the measurement.
+    pub answered_fraction: f64,
+    /// ODOMETRY sent -> SET_ATTITUDE_TARGET received at the vehicle, median, us.
+    /// Includes two loopback traversals and the vehicle's own receive path:
+    /// an upper bound of the daemon's state-to-setpoint latency.
+    pub rtt_p50_us: f64,
+    /// Same, 99th percentile, us.
+    pub rtt_p99_us: f64,
+    /// Same, maximum, us.
+    pub rtt_max_us: f64,
+    /// Inside the daemon: frame decoded -> setpoint handed to the socket,
+    /// median over the whole run, us.
+    pub daemon_p50_us: f64,
+    /// Same, 99th percentile, us.
+    pub daemon_p99_us: f64,
+    /// Daemon CPU time / wall time, percent of one core.
+    pub cpu_percent: f64,
+    /// Daemon peak resident set (VmHWM), MB.
+    pub peak_rss_mb: f64,
+}
+
+impl BenchReport {
+    /// A human-readable table.
+    pub fn table(&self) -> String {
+        format!(
+            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered)\n\
+             state -> setpoint round trip (upper bound of daemon latency): p50 {:.0} us, p99 {:.0} us, max {:.0} us   (target p99 <= 200 us)\n\
+             inside the daemon (frame decoded -> setpoint sent): p50 {:.1} us, p99 {:.1} us\n\
+             daemon CPU: {:.2}% of one core   (target <= 2%)\n\
+             daemon peak RSS: {:.1} MB   (target 20 MB)",
+            self.rate_hz,
+            self.seconds,
+            self.samples,
+            self.answered_fraction * 100.0,
+            self.rtt_p50_us,
+            self.rtt_p99_us,
+            self.rtt_max_us,
+            self.daemon_p50_us,
+            self.daemon_p99_us,
+            self.cpu_percent,
+            self.peak_rss_mb
+        )
+    }
+}
+
+/// Errors of the benchmark.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// I/O (socket, temp files, child process).
+    #[error("bench: {0}")]
+    Io(#[from] std::io::Error),
+    /// The daemon did not reach offboard.
+    #[error("bench: {0}")]
+    Setup(String),
+}
+
+/// Runs `irl-pilot run` (this executable) as a child process against a
+/// [`FakeVehicle`] on loopback and measures it.
+pub async fn run_bench(seconds: f64, rate_hz: f64) -> Result<BenchReport, BenchError> {
+    let fake = FakeVehicle::start(rate_hz).await?;
+    let dir = std::env::temp_dir().join(format!("irl-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let cfg_path = dir.join("bench.yaml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "controller:\n  reference: {{kind: hover, position_enu_m: [0, 0, 0], anchor: start}}\n\
+             link: {{url: \"{}\", stream_rate_hz: {rate_hz}}}\n\
+             mission: {{duration_s: 1000000, hover_thrust: config}}\n\
+             records: {{dir: \"{}\", flight_log: true}}\n",
+            fake.url(),
+            dir.display()
+        ),
+    )?;
+    let exe = std::env::current_exe()?;
+    let mut child = std::process::Command::new(exe)
+        .args(["run", "--config"])
+        .arg(&cfg_path)
+        .env("RUST_LOG", "warn")
+        .stdout(std::process::Stdio::null())
+        .spawn()?;
+    let pid = child.id();
+    let t0 = Instant::now();
+    loop {
+        if px4::main_mode(fake.state().custom_mode) == px4::MAIN_OFFBOARD {
+            break;
+        }
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            return Err(BenchError::Setup(
+                "daemon did not enter OFFBOARD in 20 s".into(),
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let before = fake.log();
+    let (cpu0, _) = proc_usage(pid).unwrap_or((0.0, 0));
+    let w0 = Instant::now();
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    let (cpu1, hwm_kb) = proc_usage(pid).unwrap_or((0.0, 0));
+    let wall = w0.elapsed().as_secs_f64();
+    let after = fake.log();
+    let _ = std::process::Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status();
+    let _ = child.wait();
+    let inner = std::fs::read(dir.join("summary.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .map(|v| v["flight"]["control_latency_us"].clone())
+        .unwrap_or_default();
+    let _ = std::fs::remove_dir_all(&dir);
+    let rtt: Vec<f64> = after.rtt_us[before.rtt_us.len()..].to_vec();
+    let sent = (after.odometry_sent - before.odometry_sent).max(1);
+    Ok(BenchReport {
+        rate_hz,
+        seconds: wall,
+        samples: rtt.len(),
+        answered_fraction: rtt.len() as f64 / sent as f64,
+        rtt_p50_us: percentile(&rtt, 0.5),
+        rtt_p99_us: percentile(&rtt, 0.99),
+        rtt_max_us: percentile(&rtt, 1.0),
+        daemon_p50_us: inner["p50_us"].as_f64().unwrap_or(f64::NAN),
+        daemon_p99_us: inner["p99_us"].as_f64().unwrap_or(f64::NAN),
+        cpu_percent: (cpu1 - cpu0) / wall * 100.0,
+        peak_rss_mb: hwm_kb as f64 / 1024.0,
+    })
+}

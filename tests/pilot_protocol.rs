@@ -1,0 +1,667 @@
+//! The daemon's protocol against a scripted PX4 stand-in, on a fake clock:
+//! the [`Pilot`] and the sans-IO [`FakePx4`] exchange messages directly,
+//! time advances 1 ms per step, nothing sleeps and nothing depends on the
+//! machine's load, so every bound here is exact. The socket-level tests
+//! that remain are in `daemon_protocol.rs`; the closed loop in `daemon_sitl.rs`.
+
+use std::collections::HashSet;
+use std::sync::Arc;
+use std::time::Duration;
+
+use irl_pilot::bench::FakePx4;
+use irl_pilot::config::{Anchor, Config, HoverThrustSource, ReferenceConfig};
+use irl_pilot::controller::Controller;
+use irl_pilot::failsafe::TriggerName;
+use irl_pilot::link::profile::px4;
+use irl_pilot::pilot::{Input, Outcome, Output, Pilot, PilotOptions, PilotReport};
+use irl_pilot::record::{EventKind, FlightRecord};
+use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavType};
+use mavlink::MavHeader;
+
+const STEP: Duration = Duration::from_millis(1);
+
+fn config() -> Config {
+    let mut c = Config::default();
+    c.controller.reference = ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 0.0],
+        anchor: Anchor::Start,
+    };
+    c.link.telemetry_rate_hz = 20.0;
+    c.mission.duration_s = 1000.0;
+    c.mission.hover_thrust = HoverThrustSource::Vehicle;
+    c
+}
+
+/// A pilot and the stand-in on one fake clock, with what the pilot wrote.
+struct Flight {
+    pilot: Option<Pilot>,
+    px4: FakePx4,
+    now: Duration,
+    records: Vec<FlightRecord>,
+    checkpoints: Vec<serde_json::Value>,
+}
+
+fn companion(sysid: u8) -> MavHeader {
+    MavHeader {
+        system_id: sysid as u32,
+        component_id: 191,
+        sequence: 0,
+    }
+}
+
+impl Flight {
+    fn new(cfg: Config) -> Self {
+        let ctl = Controller::new(&cfg.controller).unwrap();
+        let pilot = Pilot::new(Arc::new(cfg), ctl, PilotOptions::default()).unwrap();
+        let mut f = Self {
+            pilot: Some(pilot),
+            px4: FakePx4::new(100.0),
+            now: Duration::ZERO,
+            records: Vec::new(),
+            checkpoints: Vec::new(),
+        };
+        f.input(Input::Tick);
+        f
+    }
+
+    fn pilot(&self) -> &Pilot {
+        self.pilot.as_ref().expect("running")
+    }
+
+    fn done(&self) -> bool {
+        self.pilot().outcome().is_some()
+    }
+
+    /// Hands an input to the pilot and delivers everything that follows
+    /// (the vehicle's answers, inline solves) at the same instant.
+    fn input(&mut self, input: Input<'_>) {
+        let pilot = self.pilot.as_mut().expect("running");
+        pilot.handle(self.now, input);
+        let mut answers = Vec::new();
+        let mut solved = Vec::new();
+        while let Some(o) = pilot.poll_output() {
+            match o {
+                Output::Setpoint(m) | Output::Vehicle(m) | Output::AllLinks(m) => {
+                    answers.extend(self.px4.on_message(self.now, &companion(pilot.sysid()), &m));
+                }
+                Output::Record(r) => self.records.push(r),
+                Output::Checkpoint(b) => self.checkpoints.push(serde_json::from_slice(&b).unwrap()),
+                Output::Solve(req) => solved.push(req.solve()),
+            }
+        }
+        for (h, m) in answers {
+            self.input(Input::Vehicle(&h, &m));
+        }
+        for r in solved {
+            self.input(Input::Solved(Box::new(r)));
+        }
+    }
+
+    /// A message to the pilot as `(sysid, compid)`.
+    fn inject(&mut self, sysid: u8, compid: u8, m: &MavMessage) {
+        let h = MavHeader {
+            system_id: sysid as u32,
+            component_id: compid,
+            sequence: 0,
+        };
+        self.input(Input::Vehicle(&h, m));
+    }
+
+    /// One millisecond: the vehicle publishes what is due, the pilot ticks.
+    fn step(&mut self) {
+        self.now += STEP;
+        for (h, m) in self.px4.poll(self.now) {
+            if self.done() {
+                return;
+            }
+            self.input(Input::Vehicle(&h, &m));
+        }
+        if !self.done() {
+            self.input(Input::Tick);
+        }
+    }
+
+    fn run_for(&mut self, d: Duration) {
+        let end = self.now + d;
+        while self.now < end && !self.done() {
+            self.step();
+        }
+    }
+
+    /// Steps until `f` holds; fails after `limit` of fake time.
+    fn run_until(&mut self, what: &str, limit: Duration, f: impl Fn(&Flight) -> bool) {
+        let end = self.now + limit;
+        while !f(self) {
+            assert!(self.now < end, "no {what} within {limit:?}");
+            assert!(
+                !self.done(),
+                "run ended before {what}: {:?}",
+                self.pilot().outcome()
+            );
+            self.step();
+        }
+    }
+
+    fn offboard(&self) -> bool {
+        px4::main_mode(self.px4.ctl.custom_mode) == px4::MAIN_OFFBOARD
+    }
+
+    fn fly_into_offboard(&mut self) {
+        self.run_until("offboard", Duration::from_secs(10), |f| f.offboard());
+    }
+
+    /// Runs until the pilot ends (at most `limit` of fake time), then finishes.
+    fn end(mut self, limit: Duration) -> (PilotReport, Self) {
+        let end = self.now + limit;
+        while !self.done() {
+            assert!(self.now < end, "the run did not end within {limit:?}");
+            self.step();
+        }
+        self.shutdown_now()
+    }
+
+    /// SIGTERM: the pilot hands back (answers at once here), then finishes.
+    fn stop(mut self) -> (PilotReport, Self) {
+        self.input(Input::Shutdown);
+        let limit = self.now + Duration::from_secs(5);
+        while !self.done() {
+            assert!(self.now < limit, "hand-back did not end");
+            self.step();
+        }
+        self.shutdown_now()
+    }
+
+    fn shutdown_now(mut self) -> (PilotReport, Self) {
+        let (report, rest) = self.pilot.take().unwrap().finish();
+        for o in rest {
+            match o {
+                Output::Record(r) => self.records.push(r),
+                Output::Checkpoint(b) => self.checkpoints.push(serde_json::from_slice(&b).unwrap()),
+                _ => panic!("finish queued {o:?}"),
+            }
+        }
+        (report, self)
+    }
+
+    /// DO_SET_MODE commands at or after `t`: (time, main mode, result).
+    fn mode_commands_after(&self, t: Duration) -> Vec<(Duration, f32, MavResult)> {
+        self.px4
+            .log
+            .commands
+            .iter()
+            .filter(|c| c.0 >= t && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
+            .map(|c| (c.0, c.2, c.3))
+            .collect()
+    }
+}
+
+#[test]
+fn offboard_is_refused_before_the_stream_and_accepted_after() {
+    let mut cfg = config();
+    // Ask for offboard almost at once: the vehicle must refuse until the
+    // stream has run for 0.9 s, and the pilot must keep streaming and retry.
+    cfg.mission.stream_before_offboard_s = 0.02;
+    let mut f = Flight::new(cfg);
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(500));
+    f.inject(1, 1, &FakePx4::timesync_request());
+    f.run_for(Duration::from_millis(300));
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+
+    let log = &f.px4.log;
+    let modes: Vec<_> = log
+        .commands
+        .iter()
+        .filter(|c| c.1 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == px4::MAIN_OFFBOARD as f32)
+        .collect();
+    assert_eq!(
+        modes[0].3,
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+        "first request comes before 0.9 s of stream: {modes:?}"
+    );
+    let accepted = modes
+        .iter()
+        .find(|c| c.3 == MavResult::MAV_RESULT_ACCEPTED)
+        .expect("accepted after the stream");
+    let first_sp = log.setpoints[0].0;
+    let wait = accepted.0 - first_sp;
+    // Refused until 0.9 s, retried every 0.3 s: accepted at 0.9-1.2 s.
+    assert!(
+        wait > Duration::from_millis(900) && wait <= Duration::from_millis(1230),
+        "{wait:?}"
+    );
+    // The stream never paused during the handshake: one setpoint per state.
+    let before: Vec<_> = log.setpoints.iter().filter(|s| s.0 <= accepted.0).collect();
+    for w in before.windows(2) {
+        assert!(
+            w[1].0 - w[0].0 <= Duration::from_millis(10),
+            "{:?}",
+            w[1].0 - w[0].0
+        );
+    }
+    // Streams at the configured rate: ODOMETRY at 100 Hz = 10000 us.
+    assert!(log
+        .commands
+        .iter()
+        .any(|c| c.1 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && c.2 == 10_000.0));
+    // Hand back to hold at shutdown: AUTO (4) / LOITER (3).
+    let last = log
+        .commands
+        .iter()
+        .rev()
+        .find(|c| c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
+        .unwrap();
+    assert_eq!(last.2, px4::MAIN_AUTO as f32);
+    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LOITER);
+    // Identity: ONBOARD_CONTROLLER, component 191, the vehicle's sysid.
+    assert!(!log.heartbeats.is_empty());
+    assert!(log
+        .heartbeats
+        .iter()
+        .all(|h| *h == (1, 191, MavType::MAV_TYPE_ONBOARD_CONTROLLER)));
+    for want in ["OFFBOARD accepted", "hand back", "MPC_THR_HOVER 0.420"] {
+        assert!(
+            log.texts.iter().any(|t| t.contains(want)),
+            "{want}: {:?}",
+            log.texts
+        );
+    }
+    for n in ["irl_phase", "irl_iter", "irl_resid", "irl_cost", "irl_mass"] {
+        assert!(log.named_values.iter().any(|v| v == n), "{n} missing");
+    }
+    assert!(log.arrays.iter().any(|a| a == "irl_w"));
+    assert_eq!(log.timesync_answers, 1);
+    // Every setpoint answers a state the vehicle sent, stamped with its time.
+    assert_eq!(log.rtt_us.len(), log.setpoints.len());
+    assert!(log.rtt_us.iter().all(|&r| r == 0.0), "answered at once");
+    // The final checkpoint and the records.
+    assert_eq!(f.checkpoints.last().unwrap()["reason"], "shutdown");
+    assert!(matches!(
+        f.records.first(),
+        Some(FlightRecord::Event {
+            kind: EventKind::Start,
+            ..
+        })
+    ));
+    assert!(matches!(
+        f.records.last(),
+        Some(FlightRecord::Event {
+            kind: EventKind::End,
+            ..
+        })
+    ));
+    assert_eq!(report.summary["flight"]["outcome"]["outcome"], "shutdown");
+}
+
+#[test]
+fn offboard_loss_stops_setpoints_and_does_not_fight_the_pilot() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(300));
+    // The pilot takes over (POSCTL).
+    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
+    let t_switch = f.now;
+    let (report, f) = f.end(Duration::from_secs(1));
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::OffboardLost
+        }
+    );
+    let log = &f.px4.log;
+    // Heartbeats come at 5 Hz: the next one ends the stream.
+    let last_sp = log.setpoints.last().unwrap().0;
+    assert!(
+        last_sp <= t_switch + Duration::from_millis(200),
+        "{last_sp:?}"
+    );
+    assert!(
+        log.texts.iter().any(|t| t.contains("offboard lost")),
+        "{:?}",
+        log.texts
+    );
+    assert!(
+        f.mode_commands_after(t_switch).is_empty(),
+        "no mode command"
+    );
+    assert_eq!(f.checkpoints.last().unwrap()["reason"], "shutdown");
+    assert!(f.checkpoints.iter().any(|c| c["reason"] == "offboard_lost"));
+}
+
+#[test]
+fn stale_state_hands_back_after_exactly_its_timeout() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(300));
+    f.px4.ctl.odometry = false;
+    let t_stop = f.now;
+    let n_at_stop = f.px4.log.setpoints.len();
+    let (report, f) = f.end(Duration::from_secs(3));
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::StateStale
+        }
+    );
+    assert_eq!(
+        f.px4.log.setpoints.len(),
+        n_at_stop,
+        "no setpoint without a state"
+    );
+    let hand_back = f.mode_commands_after(t_stop)[0];
+    assert_eq!(hand_back.1, px4::MAIN_AUTO as f32);
+    // failsafe.state_timeout_s is 0.5 s after the last valid state (at most
+    // one state period, 10 ms, before the stop).
+    let delay = hand_back.0 - t_stop;
+    assert!(
+        delay >= Duration::from_millis(490) && delay <= Duration::from_millis(502),
+        "{delay:?}"
+    );
+    assert!(f.px4.log.texts.iter().any(|t| t.contains("state stale")));
+}
+
+#[test]
+fn nan_states_get_no_setpoint_then_hand_back() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(200));
+    let n0 = f.px4.log.setpoints.len();
+    f.px4.ctl.nan_state = true;
+    let (report, f) = f.end(Duration::from_secs(3));
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::InvalidState
+        }
+    );
+    assert_eq!(f.px4.log.setpoints.len(), n0, "a NaN state was answered");
+    assert!(report.status.states_dropped >= 5);
+}
+
+#[test]
+fn other_systems_and_components_are_ignored_and_counted() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    let far = FakePx4::odometry(900_000_000, [100.0, -50.0, -30.0], [15.0, 0.0, 0.0]);
+    for _ in 0..50 {
+        f.inject(2, 1, &far);
+        f.inject(1, 197, &far); // a VIO companion of the vehicle
+        f.step();
+    }
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert!(
+        report.status.failsafes.is_empty(),
+        "{:?}",
+        report.status.failsafes
+    );
+    assert_eq!(report.wrong_sysid, 50);
+    // No setpoint answered the injected states, and none chased them.
+    assert!(f
+        .px4
+        .log
+        .setpoints
+        .iter()
+        .all(|s| s.1.time_boot_ms != 900_000));
+    assert!(f.px4.log.setpoints.iter().all(|s| s.1.q[0] > 0.99));
+}
+
+#[test]
+fn a_flood_of_strangers_does_not_hold_off_the_stale_check() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.px4.ctl.odometry = false;
+    let t_stop = f.now;
+    let far = FakePx4::odometry(5_000_000, [0.0, 0.0, -1.5], [0.0; 3]);
+    while !f.done() {
+        for _ in 0..100 {
+            f.inject(2, 1, &far);
+        }
+        f.step();
+        assert!(
+            f.now - t_stop < Duration::from_secs(2),
+            "no failsafe under the flood"
+        );
+    }
+    let (report, f) = f.shutdown_now();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::StateStale
+        }
+    );
+    assert!(f.mode_commands_after(t_stop)[0].0 - t_stop <= Duration::from_millis(502));
+    assert!(report.wrong_sysid > 10_000);
+}
+
+#[test]
+fn tracking_error_beyond_the_bound_hands_back_while_streaming() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(200));
+    // The vehicle is suddenly 6 m from its (hover) reference.
+    f.px4.ctl.pos_ned_m = [6.0, 0.0, -1.5];
+    let t_jump = f.now;
+    let (report, f) = f.end(Duration::from_secs(3));
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::TrackingErrorSevere
+        }
+    );
+    let cmd = f.mode_commands_after(t_jump)[0];
+    assert_eq!(cmd.1, px4::MAIN_AUTO as f32);
+    assert!(
+        cmd.0 - t_jump <= Duration::from_millis(11),
+        "next state fires it"
+    );
+    assert!(f.px4.log.texts.iter().any(|t| t.contains("track err")));
+    // The stream runs on (level hold) through the hand-back command, so the
+    // autopilot switches mode before it could see a stream loss, and stops
+    // once the mode is confirmed by the next heartbeat (5 Hz).
+    let after: Vec<_> = f.px4.log.setpoints.iter().filter(|s| s.0 > cmd.0).collect();
+    assert!(
+        !after.is_empty(),
+        "setpoints stopped before the hand-back command"
+    );
+    for (t, sp) in &after {
+        assert!(sp.q[0] > 0.99, "hold setpoints are level: {:?}", sp.q);
+        assert!(
+            *t <= cmd.0 + Duration::from_millis(200),
+            "stream not stopped"
+        );
+    }
+}
+
+/// Review finding 5: states not newer than the last one (reordered or
+/// replayed frames) get no setpoint and do not hold off the stale failsafe.
+#[test]
+fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(300));
+    f.px4.ctl.odometry = false;
+    let t_stop = f.now;
+    let base_us = FakePx4::time_us(t_stop) - 400_000;
+    let mut i = 0;
+    while !f.done() {
+        f.inject(
+            1,
+            1,
+            &FakePx4::odometry(base_us + i * 1000, [0.0, 0.0, -1.5], [0.0; 3]),
+        );
+        i += 1;
+        f.run_for(Duration::from_millis(10));
+    }
+    let (report, f) = f.shutdown_now();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::StateStale
+        }
+    );
+    assert!(f.mode_commands_after(t_stop)[0].0 - t_stop <= Duration::from_millis(502));
+    assert!(
+        f.px4.log.setpoints.iter().all(|s| s.0 <= t_stop),
+        "answered old states"
+    );
+    assert!(
+        report.status.states_dropped >= 40,
+        "{}",
+        report.status.states_dropped
+    );
+}
+
+/// Review finding 5: the vehicle clock starting again near zero in flight
+/// (autopilot reboot) hands back.
+#[test]
+fn vehicle_clock_reset_hands_back() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(300));
+    f.px4.ctl.odometry = false;
+    let t_reset = f.now;
+    let mut i = 0;
+    while !f.done() {
+        f.inject(
+            1,
+            1,
+            &FakePx4::odometry(100_000 + i * 10_000, [0.0, 0.0, -1.5], [0.0; 3]),
+        );
+        i += 1;
+        f.run_for(Duration::from_millis(10));
+        assert!(i < 100, "still flying on a reset clock");
+    }
+    let (report, f) = f.shutdown_now();
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::ClockReset
+        }
+    );
+    // The first state of the new clock fires it: the hand-back goes out at
+    // once (the run ends when a heartbeat confirms the mode).
+    let cmd = f.mode_commands_after(t_reset)[0];
+    assert_eq!((cmd.0, cmd.1), (t_reset, px4::MAIN_AUTO as f32));
+    assert!(f.px4.log.setpoints.iter().all(|s| s.1.time_boot_ms >= 1000));
+    assert!(f.px4.log.texts.iter().any(|t| t.contains("clock")));
+}
+
+/// Between the fallback and the hand-back bounds (3 m, with 2.5 m / 5 m):
+/// the behaviour policy flies on, no mode command, the mission goes on.
+#[test]
+fn tracking_error_fallback_keeps_flying() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(200));
+    f.px4.ctl.pos_ned_m = [3.0, 0.0, -1.5];
+    let t_jump = f.now;
+    f.run_for(Duration::from_secs(1));
+    assert!(!f.done(), "the mission must go on after a fallback");
+    let t_stop = f.now;
+    let answered = f.px4.log.setpoints.iter().filter(|s| s.0 > t_jump).count();
+    assert_eq!(answered, 100, "one setpoint per state for 1 s");
+    assert!(f.mode_commands_after(t_jump).is_empty());
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert_eq!(report.status.failsafes, vec![TriggerName::TrackingError]);
+    assert!(
+        f.mode_commands_after(t_stop).len() == 1,
+        "the shutdown's hand-back"
+    );
+    assert!(f.px4.log.texts.iter().any(|t| t.contains("behaviour")));
+    assert_eq!(report.summary["learned"]["phase"], "behaviour");
+}
+
+/// Review finding 4: a vehicle that never reports its landed state is not
+/// taken for airborne: the mission aborts and never asks for offboard.
+#[test]
+fn no_landed_state_aborts_instead_of_flying() {
+    let mut cfg = config();
+    cfg.mission.hover_thrust = HoverThrustSource::Config;
+    let mut f = Flight::new(cfg);
+    f.px4.ctl.landed_state = false;
+    let (report, f) = f.end(Duration::from_secs(15));
+    match &report.outcome {
+        Outcome::Aborted { reason } => assert!(reason.contains("landed state"), "{reason}"),
+        o => panic!("flew without a landed state: {o:?}"),
+    }
+    assert!(f.mode_commands_after(Duration::ZERO).is_empty());
+    assert_eq!(report.status.setpoints_sent, 0);
+}
+
+#[test]
+fn vehicle_heartbeat_loss_stops_setpoints() {
+    let mut cfg = config();
+    cfg.link.heartbeat_timeout_s = 0.6;
+    let mut f = Flight::new(cfg);
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(200));
+    f.px4.ctl.heartbeat = false;
+    let t_off = f.now;
+    let (report, f) = f.end(Duration::from_secs(2));
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::VehicleLost
+        }
+    );
+    // The last heartbeat came at most 200 ms before; lost 0.6 s after it.
+    let last_sp = f.px4.log.setpoints.last().unwrap().0;
+    assert!(last_sp >= t_off + Duration::from_millis(400), "{last_sp:?}");
+    assert!(last_sp <= t_off + Duration::from_millis(601), "{last_sp:?}");
+    assert!(f.px4.log.texts.iter().any(|t| t.contains("heartbeat lost")));
+}
+
+/// Lost answers (COMMAND_ACK, PARAM_VALUE) are asked for again after
+/// 500 ms: a lossy link in one direction delays the mission, nothing more.
+#[test]
+fn lost_answers_are_retried() {
+    let mut f = Flight::new(config());
+    // The first stream request's ACK and the first hover-thrust read are lost.
+    f.px4.ctl.drop_answers = 1;
+    f.fly_into_offboard();
+    let log = &f.px4.log;
+    let intervals: Vec<_> = log
+        .commands
+        .iter()
+        .filter(|c| c.1 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+        .collect();
+    assert_eq!(intervals.len(), 4, "3 streams, the first asked twice");
+    assert_eq!(intervals[1].0 - intervals[0].0, Duration::from_millis(500));
+    assert!(log.texts.iter().any(|t| t.contains("MPC_THR_HOVER 0.420")));
+    let (report, _) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+}
+
+/// Deterministic: the same inputs at the same fake times give the same
+/// flight, to the setpoint.
+#[test]
+fn the_pilot_is_deterministic() {
+    let fly = || {
+        let mut f = Flight::new(config());
+        f.fly_into_offboard();
+        f.px4.ctl.pos_ned_m = [0.3, -0.2, -1.2];
+        f.run_for(Duration::from_secs(2));
+        let (_, f) = f.stop();
+        f.px4
+            .log
+            .setpoints
+            .iter()
+            .map(|s| {
+                (
+                    s.0,
+                    s.1.time_boot_ms,
+                    s.1.q.map(f32::to_bits),
+                    s.1.thrust.to_bits(),
+                )
+            })
+            .collect::<Vec<_>>()
+    };
+    let a = fly();
+    assert!(a.len() > 250);
+    assert_eq!(a, fly());
+    let distinct: HashSet<_> = a.iter().map(|s| s.3).collect();
+    assert!(distinct.len() > 10, "the controller reacted to the offset");
+}
