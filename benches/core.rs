@@ -2,7 +2,10 @@
 //! - one `Controller::update` while learning (probing, sample recording and
 //!   solve scheduling included) - must stay at or below 20 us median;
 //! - one policy-iteration solve (`SolveRequest::solve`) on 20 s of 50 Hz
-//!   data - must stay at or below 5 ms, and runs off the control path.
+//!   data - must stay at or below 5 ms, and runs off the control path;
+//! - the Pilot's part of the daemon's control path: an ODOMETRY message in
+//!   flight -> its SET_ATTITUDE_TARGET out of the queue (no socket), the
+//!   in-process share of `irl-pilot bench`'s "inside the daemon" latency.
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use irl_pilot::compare::{
@@ -118,5 +121,117 @@ fn bench_solve(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_update, bench_solve);
+/// A Pilot flying (OFFBOARD, learning) against the sans-IO PX4 stand-in.
+fn flying_pilot() -> (
+    irl_pilot::pilot::Pilot,
+    irl_pilot::bench::FakePx4,
+    std::time::Duration,
+) {
+    use irl_pilot::bench::FakePx4;
+    use irl_pilot::pilot::{Input, Output, Pilot, PilotOptions};
+    use std::time::Duration;
+    let mut cfg = Config::default();
+    cfg.controller.reference = irl_pilot::config::ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 0.0],
+        anchor: irl_pilot::config::Anchor::Start,
+    };
+    cfg.mission.duration_s = 1e6;
+    let ctl = Controller::new(&cfg.controller).unwrap();
+    let mut pilot = Pilot::new(std::sync::Arc::new(cfg), ctl, PilotOptions::default()).unwrap();
+    let mut px4 = FakePx4::new(100.0);
+    let me = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: 0,
+    };
+    let mut now = Duration::ZERO;
+    let mut inbox = Vec::new();
+    while irl_pilot::link::profile::px4::main_mode(px4.ctl.custom_mode)
+        != irl_pilot::link::profile::px4::MAIN_OFFBOARD
+        || now < Duration::from_secs(5)
+    {
+        now += Duration::from_millis(1);
+        inbox.extend(px4.poll(now));
+        inbox.push((
+            me,
+            mavlink::dialects::common::MavMessage::HEARTBEAT(Default::default()),
+        ));
+        for (h, m) in std::mem::take(&mut inbox) {
+            if h.component_id == 191 {
+                pilot.handle(now, Input::Tick);
+            } else {
+                pilot.handle(now, Input::Vehicle(&h, &m));
+            }
+            while let Some(o) = pilot.poll_output() {
+                match o {
+                    Output::Setpoint(m) | Output::Vehicle(m) | Output::AllLinks(m) => {
+                        inbox.extend(px4.on_message(now, &me, &m))
+                    }
+                    Output::Solve(req) => {
+                        pilot.handle(now, Input::Solved(Box::new(req.solve())));
+                    }
+                    _ => {}
+                }
+            }
+        }
+    }
+    // From here the benchmark sends the states itself.
+    px4.ctl.odometry = false;
+    (pilot, px4, now)
+}
+
+fn bench_pilot_state(c: &mut Criterion) {
+    use irl_pilot::bench::FakePx4;
+    use irl_pilot::pilot::{Input, Output};
+    use std::time::{Duration, Instant};
+    let (mut pilot, mut px4, mut now) = flying_pilot();
+    let me = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: 0,
+    };
+    let vehicle = mavlink::MavHeader {
+        system_id: 1,
+        component_id: 1,
+        sequence: 0,
+    };
+    let mut seq = 0u8;
+    c.bench_function("pilot_state_to_setpoint", |b| {
+        b.iter_custom(|iters| {
+            let mut spent = Duration::ZERO;
+            for _ in 0..iters {
+                now += Duration::from_millis(10);
+                seq = seq.wrapping_add(1);
+                let h = mavlink::MavHeader {
+                    sequence: seq,
+                    ..vehicle
+                };
+                let m = FakePx4::odometry(FakePx4::time_us(now), [0.1, -0.1, -1.4], [0.0; 3]);
+                let t = Instant::now();
+                pilot.handle(now, Input::Vehicle(&h, &m));
+                let first = pilot.poll_output();
+                spent += t.elapsed();
+                let Some(Output::Setpoint(sp)) = first else {
+                    panic!("no setpoint: {first:?}, {:?}", pilot.outcome());
+                };
+                // Untimed: the vehicle sees the setpoint, the rest of the
+                // outputs are handled, the vehicle's heartbeats come in.
+                let mut inbox = px4.on_message(now, &me, &sp);
+                while let Some(o) = pilot.poll_output() {
+                    if let Output::Solve(req) = o {
+                        pilot.handle(now, Input::Solved(Box::new(req.solve())));
+                    }
+                }
+                inbox.extend(px4.poll(now));
+                for (h, m) in inbox {
+                    pilot.handle(now, Input::Vehicle(&h, &m));
+                    while pilot.poll_output().is_some() {}
+                }
+            }
+            spent
+        })
+    });
+}
+
+criterion_group!(benches, bench_update, bench_solve, bench_pilot_state);
 criterion_main!(benches);

@@ -105,6 +105,10 @@ enum Command {
         /// State rate, Hz.
         #[arg(long, default_value_t = 100.0)]
         rate: f64,
+        /// Busy threads competing for the CPU during the measurement
+        /// (one per core: `--load 2` on a 2-core board); 0 = quiet.
+        #[arg(long, default_value_t = 0)]
+        load: usize,
         /// Write the results as JSON here.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -190,9 +194,14 @@ fn main() -> Result<()> {
             );
             Ok(())
         }
-        Command::Bench { seconds, rate, out } => {
+        Command::Bench {
+            seconds,
+            rate,
+            load,
+            out,
+        } => {
             let rt = tokio::runtime::Runtime::new()?;
-            let r = rt.block_on(irl_pilot::bench::run_bench(seconds, rate))?;
+            let r = rt.block_on(irl_pilot::bench::run_bench(seconds, rate, load))?;
             println!("{}", r.table());
             if let Some(p) = out {
                 std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;

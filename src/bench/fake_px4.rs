@@ -172,12 +172,14 @@ impl FakePx4 {
         while self.next_tick <= now {
             let t = self.next_tick;
             self.next_tick += self.period;
-            self.tick(t, &mut out);
+            self.tick(t, now, &mut out);
         }
         out
     }
 
-    fn tick(&mut self, now: Duration, out: &mut Vec<(MavHeader, MavMessage)>) {
+    /// One tick scheduled at `now`, sent at `sent_at` (the round trip counts
+    /// from the send).
+    fn tick(&mut self, now: Duration, sent_at: Duration, out: &mut Vec<(MavHeader, MavMessage)>) {
         self.ticks += 1;
         if !self.talking {
             return;
@@ -220,7 +222,7 @@ impl FakePx4 {
             let m = Self::odometry(time_us, self.ctl.pos_ned_m, [v, 0.0, 0.0]);
             out.push((self.next_header(), m));
             self.log.odometry_sent += 1;
-            self.odom_sent_at.insert((time_us / 1000) as u32, now);
+            self.odom_sent_at.insert((time_us / 1000) as u32, sent_at);
         }
     }
 

@@ -69,6 +69,10 @@ pub struct BenchReport {
     pub daemon_p50_us: f64,
     /// Same, 99th percentile, us.
     pub daemon_p99_us: f64,
+    /// Same, maximum, us.
+    pub daemon_max_us: f64,
+    /// Busy threads that competed for the CPU during the run.
+    pub load_threads: usize,
     /// Daemon CPU time / wall time, percent of one core.
     pub cpu_percent: f64,
     /// Daemon peak resident set (VmHWM), MB.
@@ -79,20 +83,22 @@ impl BenchReport {
     /// A human-readable table.
     pub fn table(&self) -> String {
         format!(
-            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered)\n\
-             state -> setpoint round trip (upper bound of daemon latency): p50 {:.0} us, p99 {:.0} us, max {:.0} us   (target p99 <= 200 us)\n\
-             inside the daemon (frame decoded -> setpoint sent): p50 {:.1} us, p99 {:.1} us\n\
+            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered), {} busy threads\n\
+             state -> setpoint round trip (upper bound of daemon latency): p50 {:.0} us, p99 {:.0} us, max {:.0} us\n\
+             inside the daemon (frame decoded -> setpoint sent): p50 {:.1} us, p99 {:.1} us, max {:.1} us   (target p99 <= 100 us quiet, <= 200 us and max <= 2 ms loaded)\n\
              daemon CPU: {:.2}% of one core   (target <= 2%)\n\
              daemon peak RSS: {:.1} MB   (target 20 MB)",
             self.rate_hz,
             self.seconds,
             self.samples,
             self.answered_fraction * 100.0,
+            self.load_threads,
             self.rtt_p50_us,
             self.rtt_p99_us,
             self.rtt_max_us,
             self.daemon_p50_us,
             self.daemon_p99_us,
+            self.daemon_max_us,
             self.cpu_percent,
             self.peak_rss_mb
         )
@@ -110,9 +116,46 @@ pub enum BenchError {
     Setup(String),
 }
 
+/// Busy-looping threads until the returned flag is set (a competing load).
+fn spawn_load(threads: usize) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    for i in 0..threads {
+        let stop = stop.clone();
+        let _ = std::thread::Builder::new()
+            .name(format!("irl-bench-load-{i}"))
+            .spawn(move || {
+                let mut x = 0u64;
+                while !stop.load(Ordering::Relaxed) {
+                    x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                }
+            });
+    }
+    stop
+}
+
 /// Runs `irl-pilot run` (this executable) as a child process against a
-/// [`FakeVehicle`] on loopback and measures it.
-pub async fn run_bench(seconds: f64, rate_hz: f64) -> Result<BenchReport, BenchError> {
+/// [`FakeVehicle`] on loopback and measures it, with `load_threads` busy
+/// threads competing for the CPU during the measurement (the daemon's
+/// latency is then only as good as its scheduling).
+pub async fn run_bench(
+    seconds: f64,
+    rate_hz: f64,
+    load_threads: usize,
+) -> Result<BenchReport, BenchError> {
+    // The load runs for the daemon's whole life, so every latency sample in
+    // its summary was taken under it.
+    let load = spawn_load(load_threads);
+    let r = measure(seconds, rate_hz, load_threads).await;
+    load.store(true, std::sync::atomic::Ordering::Relaxed);
+    r
+}
+
+async fn measure(
+    seconds: f64,
+    rate_hz: f64,
+    load_threads: usize,
+) -> Result<BenchReport, BenchError> {
     let fake = FakeVehicle::start(rate_hz).await?;
     let dir = std::env::temp_dir().join(format!("irl-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -179,6 +222,8 @@ pub async fn run_bench(seconds: f64, rate_hz: f64) -> Result<BenchReport, BenchE
         rtt_max_us: percentile(&rtt, 1.0),
         daemon_p50_us: inner["p50_us"].as_f64().unwrap_or(f64::NAN),
         daemon_p99_us: inner["p99_us"].as_f64().unwrap_or(f64::NAN),
+        daemon_max_us: inner["max_us"].as_f64().unwrap_or(f64::NAN),
+        load_threads,
         cpu_percent: (cpu1 - cpu0) / wall * 100.0,
         peak_rss_mb: hwm_kb as f64 / 1024.0,
     })

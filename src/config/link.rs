@@ -26,6 +26,10 @@ pub struct LinkConfig {
     pub telemetry_rate_hz: f64,
     /// The vehicle is lost when no heartbeat arrives for this long (s, wall clock).
     pub heartbeat_timeout_s: f64,
+    /// SCHED_FIFO priority (1-99) the control thread asks for, so a busy
+    /// companion computer cannot delay a setpoint; 0 = ordinary scheduling.
+    /// Refused (no CAP_SYS_NICE, no `LimitRTPRIO`): nice -10, else as is.
+    pub realtime_priority: u8,
 }
 
 impl Default for LinkConfig {
@@ -39,6 +43,7 @@ impl Default for LinkConfig {
             min_rate_fraction: 0.8,
             telemetry_rate_hz: 4.0,
             heartbeat_timeout_s: 3.0,
+            realtime_priority: 10,
         }
     }
 }
@@ -69,6 +74,12 @@ impl LinkConfig {
             ));
         }
         in_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.0, 50.0, "Hz")?;
+        if self.realtime_priority > 99 {
+            return Err(bad(
+                "realtime_priority",
+                format!("must be 0 (off) or 1-99, got {}", self.realtime_priority),
+            ));
+        }
         in_range(
             "heartbeat_timeout_s",
             self.heartbeat_timeout_s,

@@ -172,6 +172,7 @@ impl Loop {
 /// the end of the run, to what the thread leaves.
 pub(super) fn spawn(
     url: String,
+    cfg_priority: u8,
     pilot: Pilot,
     make_io: impl FnOnce(Link) -> ControlIo + Send + 'static,
 ) -> Result<
@@ -179,9 +180,12 @@ pub(super) fn spawn(
     std::io::Error,
 > {
     let (tx, rx) = tokio::sync::oneshot::channel();
+    let priority = cfg_priority;
     std::thread::Builder::new()
         .name("irl-control".into())
         .spawn(move || {
+            let got = raise_priority(priority);
+            tracing::info!(scheduling = got, "control thread");
             let rt = match tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()
@@ -215,4 +219,27 @@ pub(super) fn spawn(
             });
         })?;
     Ok(rx)
+}
+
+/// Asks for SCHED_FIFO at `priority` for the calling thread (Linux: a
+/// thread is a task with its own policy), else nice -10; says what it got.
+fn raise_priority(priority: u8) -> &'static str {
+    if priority == 0 {
+        return "ordinary (link.realtime_priority 0)";
+    }
+    #[cfg(target_os = "linux")]
+    // SAFETY: plain syscalls on the calling thread, with a valid sched_param.
+    unsafe {
+        let p = libc::sched_param {
+            sched_priority: priority as libc::c_int,
+        };
+        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) == 0 {
+            return "SCHED_FIFO";
+        }
+        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
+        if libc::setpriority(libc::PRIO_PROCESS, tid, -10) == 0 {
+            return "nice -10 (SCHED_FIFO refused)";
+        }
+    }
+    "ordinary (SCHED_FIFO and nice -10 refused)"
 }

@@ -103,7 +103,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             watchdog,
         }
     };
-    let end = control_thread::spawn(cfg.link.url.clone(), pilot, io)
+    let end = control_thread::spawn(cfg.link.url.clone(), cfg.link.realtime_priority, pilot, io)
         .map_err(|e| DaemonError::Controller(format!("control thread: {e}")))?
         .await
         .map_err(|_| DaemonError::Controller("control thread ended without a report".into()))??;

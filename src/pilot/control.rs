@@ -56,6 +56,9 @@ pub(crate) struct Control {
     pub(super) learning_stopped: bool,
     /// Triggers fired since the mission last looked.
     fired: Vec<Trigger>,
+    /// The state whose setpoint just left, and its thrust: the bookkeeping
+    /// after it waits until the shell has sent the setpoint.
+    after: Option<(VehicleState, f64)>,
     pub(super) learning: super::learning::Learning,
 }
 
@@ -91,6 +94,7 @@ impl Control {
             solving: false,
             learning_stopped: false,
             fired: Vec::new(),
+            after: None,
         })
     }
 
@@ -210,9 +214,23 @@ impl Control {
         if let Some(p) = self.payload.as_mut() {
             p.on_thrust_sent(s.time_us, sp.thrust_norm);
         }
+        self.after = Some((s, sp.thrust_norm));
+    }
+
+    /// True when a setpoint has left and its bookkeeping is still to do.
+    pub(crate) fn has_deferred(&self) -> bool {
+        self.after.is_some()
+    }
+
+    /// The bookkeeping after the last setpoint: mass events, then (in
+    /// flight) the solve hand-off, core events, failsafes and records.
+    pub(crate) fn run_deferred(&mut self, out: &mut Out) {
+        let Some((s, thrust_norm)) = self.after.take() else {
+            return;
+        };
         self.emit_payload_events(s.time_us, out);
         if self.mode == ControlMode::Fly {
-            self.after_update(&s, sp.thrust_norm, out);
+            self.after_update(&s, thrust_norm, out);
         }
     }
 

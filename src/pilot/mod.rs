@@ -129,6 +129,8 @@ pub struct Pilot {
     mission: Mission,
     telemetry: Telemetry,
     out: Out,
+    /// Wall time of the input being handled.
+    now: Duration,
 }
 
 impl Pilot {
@@ -168,12 +170,18 @@ impl Pilot {
             telemetry: Telemetry::new(cfg.link.telemetry_rate_hz),
             cfg,
             out,
+            now: Duration::ZERO,
         })
     }
 
     /// Takes one input at wall time `now` (any monotonic origin); what to do
     /// is then read with [`Pilot::poll_output`].
     pub fn handle(&mut self, now: Duration, input: Input<'_>) {
+        if self.control.has_deferred() {
+            // The last state's outputs were not drained: its work first.
+            self.after_input();
+        }
+        self.now = now;
         match input {
             Input::Vehicle(h, m) => {
                 if let Some(from) = self.vehicle.route(h, m) {
@@ -186,6 +194,17 @@ impl Pilot {
             Input::Shutdown => self.mission.request_shutdown(),
             Input::LinkClosed(reason) => self.mission.link_closed(reason),
         }
+        // A setpoint is queued: everything else waits until it has been
+        // taken (see `poll_output`), so nothing sits on the control path.
+        if !self.control.has_deferred() {
+            self.after_input();
+        }
+    }
+
+    /// What follows every input: failsafe and mission timers, telemetry.
+    fn after_input(&mut self) {
+        let now = self.now;
+        self.control.run_deferred(&mut self.out);
         self.control.check_stale(now, &mut self.out);
         self.mission
             .advance(now, &self.cfg, &mut self.control, &mut self.out);
@@ -193,10 +212,19 @@ impl Pilot {
             .poll(now, self.control.status(), &mut self.out);
     }
 
-    /// The next thing to do, in order; the setpoint answering a state is
-    /// always the first output of that state's [`Pilot::handle`].
+    /// The next thing to do, in order. The setpoint answering a state is
+    /// the first output of that state's [`Pilot::handle`], and the work
+    /// after it (learning bookkeeping, mission, telemetry) only runs once it
+    /// has been taken: drain this until `None` after every input.
     pub fn poll_output(&mut self) -> Option<Output> {
-        self.out.pop()
+        if let Some(o) = self.out.pop() {
+            return Some(o);
+        }
+        if self.control.has_deferred() {
+            self.after_input();
+            return self.out.pop();
+        }
+        None
     }
 
     /// Set once the run is over (the vehicle handed back or lost): the shell
@@ -230,6 +258,7 @@ impl Pilot {
     /// (drain them with [`Pilot::poll_output`] before dropping the queue),
     /// and the report is returned.
     pub fn finish(mut self) -> (PilotReport, Vec<Output>) {
+        self.control.run_deferred(&mut self.out);
         let outcome = self.mission.outcome().cloned().unwrap_or(Outcome::Shutdown);
         self.control.save_checkpoint("shutdown", &mut self.out);
         let summary = self.control.summary(&outcome);
