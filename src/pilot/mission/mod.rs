@@ -1,6 +1,8 @@
 //! The mission room: the flight sequence as a state machine driven by the
-//! vehicle's messages and the wall time. `sequence` holds the steps up to
-//! and including the flight, `hand_back` the way out.
+//! vehicle's messages and the wall time. One method per step: `startup`
+//! (vehicle, streams, parameters, state and landed state), `takeoff`
+//! (arm, take-off, climb), `offboard` (setpoint stream, handshake, flight),
+//! `hand_back` (the way out).
 //!
 //! Every input ends in [`Mission::advance`], which first looks at what ends
 //! a run from any step (a failsafe that ends control, a shutdown request, a
@@ -8,7 +10,9 @@
 //! step act until it has to wait.
 
 mod hand_back;
-mod sequence;
+mod offboard;
+mod startup;
+mod takeoff;
 
 use std::time::Duration;
 
@@ -16,6 +20,7 @@ use mavlink::dialects::common::{MavMessage, MavSeverity, HEARTBEAT_DATA};
 
 use crate::config::{Config, HandBack};
 use crate::failsafe::TriggerName;
+use crate::link::profile::Autopilot;
 
 use super::control::{Control, ControlMode};
 use super::out::Out;
@@ -81,6 +86,34 @@ enum Flow {
     Next(Step),
     /// The run is over (a hand-back may follow).
     End(Outcome),
+}
+
+/// What a step acts with.
+pub(super) struct Ctx<'a> {
+    now: Duration,
+    cfg: &'a Config,
+    control: &'a mut Control,
+    out: &'a mut Out,
+    /// The vehicle's (system, component) and autopilot, once found.
+    target: (u8, u8),
+    ap: Autopilot,
+}
+
+impl Ctx<'_> {
+    fn say(&mut self, sev: MavSeverity, text: impl Into<String>) {
+        Mission::say(self.control, self.out, sev, text);
+    }
+
+    fn status(&self) -> &super::status::Status {
+        self.control.status()
+    }
+}
+
+/// An aborted start, with its reason.
+fn abort(reason: impl Into<String>) -> Flow {
+    Flow::End(Outcome::Aborted {
+        reason: reason.into(),
+    })
 }
 
 /// See the module docs.
@@ -220,15 +253,43 @@ impl Mission {
     }
 
     fn act(&mut self, now: Duration, cfg: &Config, control: &mut Control, out: &mut Out) -> Flow {
+        let Some((vs, vc, ap)) = control.status().vehicle else {
+            // Only the first step has no vehicle yet.
+            let Step::FindVehicle { until } = self.step else {
+                unreachable!("the vehicle is known from the second step on")
+            };
+            return self.find_vehicle(now, until, cfg);
+        };
+        let c = &mut Ctx {
+            now,
+            cfg,
+            control,
+            out,
+            target: (vs, vc),
+            ap,
+        };
         match self.step {
+            Step::FindVehicle { .. } => self.found(c),
+            Step::Streams { next } => self.streams(c, next),
+            Step::GuidOptions => self.guid_options(c),
+            Step::HoverThrust => self.hover_thrust(c),
+            Step::StateStream { until } => self.state_stream(c, until),
+            Step::LandedState { until } => self.landed_state(c, until),
+            Step::WaitAirborne { until } => self.wait_airborne(c, until),
+            Step::Arm => self.armed(c),
+            Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),
+            Step::Takeoff { z0 } => self.takeoff(c, z0),
+            Step::Climb { z0, t0_us, until } => self.climb(c, z0, t0_us, until),
+            Step::StreamBeforeOffboard { until } => self.stream_before_offboard(c, until),
+            Step::Offboard { until, retry_at } => self.offboard(c, until, retry_at),
+            Step::ConfirmOffboard { until } => self.confirm_offboard(c, until),
+            Step::Flying => self.fly(c),
             Step::HandBack {
                 to,
                 mode,
                 confirm_until,
-            } => self.hand_back_step(now, to, mode, confirm_until, control, out),
-            Step::Flying => self.fly_step(now, cfg, control, out),
+            } => self.hand_back(c, to, mode, confirm_until),
             Step::Done => Flow::Stay,
-            _ => self.sequence_step(now, cfg, control, out),
         }
     }
 

@@ -1,0 +1,149 @@
+//! The setpoint stream before offboard, the offboard handshake, and the
+//! flight until the mission's time or until the vehicle is no longer ours.
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavResult, MavSeverity};
+
+use crate::failsafe::Trigger;
+
+use super::super::control::ControlMode;
+use super::super::request::{Answer, Request};
+use super::super::Outcome;
+use super::{abort, Ctx, Flow, Mission, Step};
+
+/// How long the setpoint stream may take to run its time (wall).
+const STREAM_TIMEOUT: Duration = Duration::from_secs(30);
+/// Between two offboard requests that were refused (wall).
+const OFFBOARD_RETRY: Duration = Duration::from_millis(300);
+/// How long to wait for a heartbeat in the offboard mode after its ACK (wall).
+const OFFBOARD_CONFIRM: Duration = Duration::from_secs(3);
+
+impl Mission {
+    pub(super) fn stream_step(now: Duration) -> Step {
+        Step::StreamBeforeOffboard {
+            until: now + STREAM_TIMEOUT,
+        }
+    }
+
+    /// 7. The setpoint stream has run long enough (vehicle clock).
+    pub(super) fn stream_before_offboard(&mut self, c: &mut Ctx, until: Duration) -> Flow {
+        let need = c.cfg.mission.stream_before_offboard_s;
+        let st = c.status();
+        let streamed = match (st.hold_since_us, st.last_state) {
+            (Some(t0), Some(s)) => s.time_us.saturating_sub(t0) as f64 * 1e-6 >= need,
+            _ => false,
+        };
+        if streamed {
+            Flow::Next(Step::Offboard {
+                until: c.now + Duration::from_secs_f64(c.cfg.mission.offboard_timeout_s),
+                retry_at: Some(c.now),
+            })
+        } else if c.now >= until {
+            abort(format!(
+                "setpoint stream did not run {need:.1} s (vehicle clock) within 30 s"
+            ))
+        } else {
+            Flow::Stay
+        }
+    }
+
+    /// 8. The offboard handshake: one try at a time, again after a refusal.
+    pub(super) fn offboard(
+        &mut self,
+        c: &mut Ctx,
+        until: Duration,
+        retry_at: Option<Duration>,
+    ) -> Flow {
+        let ap = c.ap;
+        if let Some(at) = retry_at {
+            if c.now < at {
+                return Flow::Stay;
+            }
+            if c.now >= until {
+                return abort(format!("{} refused", ap.offboard_name()));
+            }
+            let cmd = ap.set_mode_command(c.target, ap.offboard_custom_mode());
+            self.start(Request::command(cmd, 1), c.now, c.out);
+            self.step = Step::Offboard {
+                until,
+                retry_at: None,
+            };
+            return Flow::Stay;
+        }
+        match self.take_answer() {
+            None => Flow::Stay,
+            Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED)) => {
+                c.control.set_mode(ControlMode::Fly, c.now);
+                let what = if self.resumed {
+                    "resumed learned policy"
+                } else {
+                    "learning"
+                };
+                c.say(
+                    MavSeverity::MAV_SEVERITY_NOTICE,
+                    format!("IRL: {} accepted, {what}", ap.offboard_name()),
+                );
+                Flow::Next(Step::ConfirmOffboard {
+                    until: c.now + OFFBOARD_CONFIRM,
+                })
+            }
+            Some(a) => {
+                tracing::info!(answer = ?a, "offboard refused, retrying");
+                Flow::Next(Step::Offboard {
+                    until,
+                    retry_at: Some(c.now + OFFBOARD_RETRY),
+                })
+            }
+        }
+    }
+
+    /// A heartbeat in the offboard mode confirms the ACK (a warning if none).
+    pub(super) fn confirm_offboard(&mut self, c: &mut Ctx, until: Duration) -> Flow {
+        if self
+            .last_hb
+            .as_ref()
+            .is_some_and(|(_, h)| c.ap.is_offboard(h))
+        {
+            Flow::Next(Step::Flying)
+        } else if c.now >= until {
+            tracing::warn!("no heartbeat in offboard mode after ACK");
+            Flow::Next(Step::Flying)
+        } else {
+            Flow::Stay
+        }
+    }
+
+    /// 9. Fly until the mission's time, or until the vehicle leaves the
+    ///    offboard mode or stops sending heartbeats.
+    pub(super) fn fly(&mut self, c: &mut Ctx) -> Flow {
+        if c.status().flight_time_s >= c.cfg.mission.duration_s {
+            c.say(
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                "IRL: mission complete, hand back",
+            );
+            return Flow::End(Outcome::Completed);
+        }
+        let hb_timeout = Duration::from_secs_f64(c.cfg.link.heartbeat_timeout_s);
+        let lost = if std::mem::take(&mut self.hb_unseen) {
+            self.last_hb
+                .as_ref()
+                .is_some_and(|(_, h)| !c.ap.is_offboard(h))
+                .then_some(Trigger::OffboardLost)
+        } else {
+            self.last_hb
+                .as_ref()
+                .is_some_and(|(t, _)| c.now.saturating_sub(*t) > hb_timeout)
+                .then_some(Trigger::VehicleLost)
+        };
+        let Some(t) = lost else {
+            return Flow::Stay;
+        };
+        c.control.set_mode(ControlMode::Stopped, c.now);
+        c.say(MavSeverity::MAV_SEVERITY_CRITICAL, t.statustext());
+        if t == Trigger::OffboardLost {
+            c.control.save_checkpoint("offboard_lost", c.out);
+        }
+        Flow::End(Outcome::Failsafe { trigger: t.name() })
+    }
+}

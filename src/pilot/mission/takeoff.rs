@@ -1,0 +1,123 @@
+//! Arming and take-off with the autopilot's own take-off mode, or waiting
+//! for someone else to have the vehicle in the air.
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavLandedState, MavMessage, MavResult, MavSeverity};
+
+use crate::link::profile;
+
+use super::super::request::{Answer, Request};
+use super::{abort, Ctx, Flow, Mission, Step};
+
+/// An answer in an abort reason: `Some(MAV_RESULT_DENIED)` / `None`.
+fn answer_text(a: Answer) -> String {
+    match a {
+        Answer::Ack(r) => format!("Some({r:?})"),
+        Answer::Param(v) => format!("Some({v})"),
+        Answer::GaveUp => "None".into(),
+    }
+}
+
+impl Mission {
+    /// `arm_and_takeoff` off: someone else takes off.
+    pub(super) fn wait_airborne(&mut self, c: &mut Ctx, until: Duration) -> Flow {
+        if c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR) {
+            Flow::Next(Self::stream_step(c.now))
+        } else if c.now >= until {
+            abort("vehicle on the ground and arm_and_takeoff is off")
+        } else {
+            Flow::Stay
+        }
+    }
+
+    /// The arm command's answer; then the take-off altitude (PX4) or the
+    /// take-off itself.
+    pub(super) fn armed(&mut self, c: &mut Ctx) -> Flow {
+        match self.take_answer() {
+            None => Flow::Stay,
+            Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED)) => {
+                let z0 = c.status().last_state.map(|s| s.pos_ned_m.z).unwrap_or(0.0);
+                let alt = c.cfg.mission.takeoff_altitude_m as f32;
+                // PX4 reads NAV_TAKEOFF's altitude as AMSL: the relative
+                // altitude goes to MIS_TAKEOFF_ALT first, param7 is NaN.
+                match c.ap.takeoff_altitude_param() {
+                    Some(param) => {
+                        let set = profile::param_set_real32(c.target, param, alt);
+                        let req = Request::param(param, MavMessage::PARAM_SET(set), 3);
+                        self.start(req, c.now, c.out);
+                        Flow::Next(Step::TakeoffAltitude { z0 })
+                    }
+                    None => Flow::Next(self.takeoff_request(c, z0)),
+                }
+            }
+            Some(a) => abort(format!("arm refused: {}", answer_text(a))),
+        }
+    }
+
+    /// PX4's MIS_TAKEOFF_ALT echoed with the value set.
+    pub(super) fn takeoff_altitude(&mut self, c: &mut Ctx, z0: f64) -> Flow {
+        let Some(a) = self.take_answer() else {
+            return Flow::Stay;
+        };
+        let alt = c.cfg.mission.takeoff_altitude_m as f32;
+        match a {
+            Answer::Param(v) if (v - alt).abs() <= 1e-3 * alt.abs().max(1.0) => {
+                Flow::Next(self.takeoff_request(c, z0))
+            }
+            _ => {
+                let param = c.ap.takeoff_altitude_param().unwrap_or_default();
+                abort(format!("{param} could not be set to {alt:.1} m"))
+            }
+        }
+    }
+
+    fn takeoff_request(&mut self, c: &mut Ctx, z0: f64) -> Step {
+        let alt = c.cfg.mission.takeoff_altitude_m as f32;
+        let cmd = c.ap.takeoff_command(c.target, alt);
+        self.start(Request::command(cmd, 5), c.now, c.out);
+        Step::Takeoff { z0 }
+    }
+
+    /// NAV_TAKEOFF's answer; then the climb.
+    pub(super) fn takeoff(&mut self, c: &mut Ctx, z0: f64) -> Flow {
+        match self.take_answer() {
+            None => Flow::Stay,
+            Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED)) => {
+                let alt = c.cfg.mission.takeoff_altitude_m;
+                c.say(
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    format!("IRL: taking off to {alt:.1} m"),
+                );
+                let timeout_s = c.cfg.mission.takeoff_timeout_s;
+                Flow::Next(Step::Climb {
+                    z0,
+                    t0_us: c.status().last_state.map(|s| s.time_us).unwrap_or(0),
+                    until: c.now + Duration::from_secs_f64(timeout_s * 2.0 + 5.0),
+                })
+            }
+            Some(a) => abort(format!("take-off refused: {}", answer_text(a))),
+        }
+    }
+
+    /// Reached: 90% of the altitude and nearly still, within the take-off
+    /// timeout in vehicle time (a wall-clock bound of twice that plus 5 s
+    /// covers a vehicle whose clock stopped).
+    pub(super) fn climb(&mut self, c: &mut Ctx, z0: f64, t0_us: u64, until: Duration) -> Flow {
+        let alt = c.cfg.mission.takeoff_altitude_m;
+        let timeout_s = c.cfg.mission.takeoff_timeout_s;
+        let last = c.status().last_state;
+        let climbed = last.map(|s| z0 - s.pos_ned_m.z).unwrap_or(0.0);
+        let settled = last.is_some_and(|s| climbed >= 0.9 * alt && s.vel_ned_mps.norm() < 0.3);
+        let late = last.is_some_and(|s| s.time_us.saturating_sub(t0_us) as f64 * 1e-6 > timeout_s);
+        if settled {
+            Flow::Next(Self::stream_step(c.now))
+        } else if late || c.now >= until {
+            abort(format!(
+                "take-off did not reach {alt:.1} m (climbed {climbed:.2} m)"
+            ))
+        } else {
+            Flow::Stay
+        }
+    }
+}
