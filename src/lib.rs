@@ -1,51 +1,46 @@
 //! irl-pilot: an outer-loop position controller for multirotors that learns
 //! its own optimal policy online by integral reinforcement learning, and the
-//! async MAVLink shell that flies it beside PX4 or ArduPilot.
+//! MAVLink daemon that flies it beside PX4 or ArduPilot.
 //!
 //! # Layout
 //!
-//! The crate is a pure, clock-free core wrapped by a thin async shell. The
-//! core takes decoded vehicle state (time is in the state) and returns an
-//! attitude + thrust setpoint; the shell owns sockets, clocks and files.
-//! The module list and the data flow are documented in `docs/interfaces.md`
-//! and kept current below as modules land.
+//! Three rooms, each depending only on the ones before it:
 //!
-//! Core, state in -> setpoint out (see `docs/learning.md`):
-//! - [`state`]: `VehicleState` (NED/FRD in) and `AttitudeSetpoint` (NED/FRD out).
-//! - [`config`]: the typed, validated YAML tree.
-//! - [`frames`]: ENU/FLU <-> NED/FRD, quaternion helpers (the only place).
-//! - [`mod@reference`]: p_d, p_d', p_d'' (figure-8 (52), hover, circle, waypoints).
-//! - [`outer_loop`], [`observer`], [`disturbance`]: u_c -> thrust (12) and
-//!   attitude (13)/(41), the high-gain observer (42)-(45), the external-force
-//!   observer.
-//! - [`irl`]: bases (54)-(57), cost (15), sample buffer, per-axis least-squares
-//!   policy iteration, the gradient law (39), the offline smoother.
-//! - [`lqr`]: the closed-form optimum (test oracle).
-//! - [`supervisor`]: behaviour+probing -> gate -> learned -> fallback / re-learning.
-//! - [`controller`]: composes the above; the API of `docs/interfaces.md` section 3.
-//! - [`compare`], [`px4_cascade`]: the `irl-pilot compare` evaluation (uses the SITL).
+//! 1. **The core**, crate `irl-core` (`core/`): pure and clock-free, state in
+//!    -> setpoint out; re-exported here under its module names
+//!    ([`controller`], [`outer_loop`], [`irl`], [`supervisor`], [`mass`],
+//!    [`change_detect`], [`payload`], [`frames`], [`mod@reference`],
+//!    [`lqr`], [`state`]...). No tokio, no MAVLink, no daemon types.
+//! 2. **The pilot**, [`pilot`]: every decision of the daemon, sans-IO. It
+//!    takes decoded MAVLink messages, solve results, ticks and a shutdown
+//!    request with the wall time, and queues setpoints, commands,
+//!    telemetry, records, checkpoints and solve requests. Its rooms:
+//!    `vehicle` (who is the vehicle), `control` (state -> setpoint,
+//!    failsafes) and `learning` (bookkeeping after each update), `mission`
+//!    (the flight sequence, one method per step), `request` (retried
+//!    commands and parameter reads), `telemetry`, `summary`. It speaks
+//!    MAVLink through [`link`] (pure codecs: autopilot profiles, state
+//!    assembly, setpoints, telemetry messages) and checks with [`failsafe`].
+//! 3. **The shell**, [`daemon`]: sockets, timers, signals and files. The
+//!    vehicle link and the pilot run on their own control thread (SCHED_FIFO
+//!    when allowed); solves on a nice +10 solver thread; the flight log and
+//!    checkpoints on a writer thread ([`record`]); the ground-station link on
+//!    the main runtime.
 //!
-//! Data flow: VehicleState -> frames -> error state vs reference -> supervisor
-//! policy -> outer loop -> frames -> AttitudeSetpoint; samples -> buffer ->
-//! SolveRequest (off the control path) -> SolveResult -> supervisor.
+//! Configuration: [`config`] composes the core's `controller:` section with
+//! the daemon's `link`, `mission`, `failsafe` and `records` sections (each in
+//! `src/config/`), and depends on nothing else in this crate.
 //!
-//! Shell, MAVLink in -> MAVLink out (see `docs/daemon.md`):
-//! - [`link`]: connections (any `mavlink` URL), identity heartbeat, autopilot
-//!   profiles (PX4 OFFBOARD, ArduPilot GUIDED_NOGPS), state assembly from
-//!   ODOMETRY / HIGHRES_IMU / EXTENDED_SYS_STATE, SET_ATTITUDE_TARGET, telemetry.
-//! - [`failsafe`]: stale / invalid state, tracking error, learner divergence ->
-//!   ordered actions (pure, wall time passed in).
-//! - [`daemon`]: tokio tasks (control path, mission, telemetry, writer), the
-//!   offboard handshake, hand-back, SIGTERM, sd_notify watchdog; one job per
-//!   file under `src/daemon/` (`control/`, `mission/`, `telemetry.rs`,
-//!   `writer.rs`, `summary.rs`, options and the `mission:` config).
-//! - [`record`]: JSONL flight log, `summary.json`, atomic checkpoint.
-//! - [`demo`], [`plots`]: `irl-pilot demo` (SITL in-process over loopback UDP) and its figures.
-//! - [`bench`]: scripted PX4 stand-in, `irl-pilot bench`.
+//! Around them: [`demo`] (the mission against the in-process SITL over
+//! loopback UDP) and [`plots`], [`compare`] (the core against the SITL plant,
+//! no sockets) and [`px4_cascade`], [`mod@bench`] (`irl-pilot bench` and the
+//! PX4 stand-in `FakePx4`, sans-IO, with its socket wrapper `FakeVehicle`).
 //!
-//! Control path: UDP frame -> `link::state` (body-frame velocity rotated to
-//! NED) -> `failsafe` -> `Controller::update` -> `link::setpoint` -> UDP frame,
-//! in one task, one setpoint per state, stamped with the state's time.
+//! Control path: UDP frame -> `daemon::connection` (decode) -> `Pilot::handle`
+//! (`pilot::vehicle` -> `link::state` -> `failsafe` -> `Controller::update`
+//! -> `link::setpoint`) -> `Output::Setpoint` -> UDP frame, one setpoint per
+//! state, stamped with the state's time; the learning bookkeeping runs only
+//! after the setpoint has left.
 
 // The learning core lives in the leaf crate `irl-core`; its modules are
 // re-exported under their old paths so `irl_pilot::controller` and

@@ -69,24 +69,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
     }
 
-    // The ground-station link: the pilot's telemetry out, whatever comes in drained
-    // (a udpin GCS link learns its peer by reading).
-    let (gcs_tx, gcs_task) = match gcs {
-        Some(g) => {
-            let (tx, mut rx) =
-                mpsc::unbounded_channel::<(u8, mavlink::dialects::common::MavMessage)>();
-            let rd = g.clone();
-            let drain = tokio::spawn(async move { while rd.recv().await.is_ok() {} });
-            let task = tokio::spawn(async move {
-                while let Some((sysid, m)) = rx.recv().await {
-                    g.send(sysid, &m).await;
-                }
-                drain.abort();
-            });
-            (Some(tx), Some(task))
-        }
-        None => (None, None),
-    };
+    let (gcs_tx, gcs_task) = gcs.map(gcs_link).unzip();
 
     let io = {
         let writer = writer.clone();
@@ -114,6 +97,45 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         let _ = t.await;
     }
 
+    let report = finish(&cfg, end, checkpoint_path)?;
+    let flushed = flush_writer(&writer);
+    drop(writer);
+    let _ = writer_thread.join();
+    if let Err(e) = flushed {
+        return Err(DaemonError::Record(RecordError::Io {
+            path: cfg.records.dir.display().to_string(),
+            source: std::io::Error::other(e),
+        }));
+    }
+    Ok(report)
+}
+
+/// The ground-station link's task: the pilot's telemetry out, whatever
+/// comes in drained (a udpin GCS link learns its peer by reading).
+fn gcs_link(
+    g: Link,
+) -> (
+    mpsc::UnboundedSender<(u8, mavlink::dialects::common::MavMessage)>,
+    tokio::task::JoinHandle<()>,
+) {
+    let (tx, mut rx) = mpsc::unbounded_channel::<(u8, mavlink::dialects::common::MavMessage)>();
+    let rd = g.clone();
+    let drain = tokio::spawn(async move { while rd.recv().await.is_ok() {} });
+    let task = tokio::spawn(async move {
+        while let Some((sysid, m)) = rx.recv().await {
+            g.send(sysid, &m).await;
+        }
+        drain.abort();
+    });
+    (tx, task)
+}
+
+/// `summary.json` with the shell's latency figures, and the run's report.
+fn finish(
+    cfg: &Config,
+    end: control_thread::ControlEnd,
+    checkpoint_path: std::path::PathBuf,
+) -> Result<RunReport, DaemonError> {
     let pilot = end.report;
     tracing::info!(outcome = ?pilot.outcome, "run ended");
     let latency = LatencyStats::of(end.latency_us);
@@ -125,15 +147,6 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             .unwrap_or_default()
             .as_bytes(),
     )?;
-    let flushed = flush_writer(&writer);
-    drop(writer);
-    let _ = writer_thread.join();
-    if let Err(e) = flushed {
-        return Err(DaemonError::Record(RecordError::Io {
-            path: cfg.records.dir.display().to_string(),
-            source: std::io::Error::other(e),
-        }));
-    }
     let st = pilot.status;
     Ok(RunReport {
         outcome: pilot.outcome,

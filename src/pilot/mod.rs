@@ -11,7 +11,7 @@
 //! clock.
 //!
 //! # Rooms
-//! - [`vehicle`](self::vehicle): which system and component is the vehicle,
+//! - [`vehicle`]: which system and component is the vehicle,
 //!   and what of its traffic is ours to read.
 //! - `control`: state -> setpoint, one per state; control modes; failsafe
 //!   checks and actions. `learning`: the bookkeeping after each update
