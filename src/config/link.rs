@@ -22,7 +22,8 @@ pub struct LinkConfig {
     pub stream_rate_hz: f64,
     /// Warn when the measured ODOMETRY rate is below this fraction of the request.
     pub min_rate_fraction: f64,
-    /// Telemetry (NAMED_VALUE_FLOAT, `irl_w`) rate to vehicle and GCS (Hz, wall clock).
+    /// Telemetry (NAMED_VALUE_FLOAT, `irl_w`) rate to vehicle and GCS (Hz of
+    /// vehicle time, so a lockstep SITL shows every learning step).
     pub telemetry_rate_hz: f64,
     /// The vehicle is lost when no heartbeat arrives for this long (s, wall clock).
     pub heartbeat_timeout_s: f64,
