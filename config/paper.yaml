@@ -4,6 +4,11 @@
 # delta = 1/20 s (the paper's "delta = 20" read as a time scale), lambda1 = 2,
 # figure-8 (52), learning window at most 100 s. Least squares is the learner;
 # set learner.method: gradient for the paper's law (39) with Gamma = diag(50 I9, 5 I15).
+# The bundled SITL's inner loop is the paper's attitude controller (46)-(51),
+# which takes all three body rates as feed-forward.
+link:
+  body_rates: all
+
 controller:
   vehicle:
     mass_kg: 1.121

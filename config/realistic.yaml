@@ -4,6 +4,11 @@
 # g = 9.80665, thrust lag 0.05 s, an external-force observer cancelling drag
 # and wind in (12), the regression on the total force m v~' (integration by
 # parts from the measured p~, v~), and offline smoothing of the stored state.
+# The bundled SITL's inner loop is the paper's attitude controller (46)-(51),
+# which takes all three body rates as feed-forward.
+link:
+  body_rates: all
+
 controller:
   vehicle:
     mass_kg: 1.121

@@ -526,7 +526,8 @@ async fn pymavlink_decodes_the_daemon() {
         r["setpoint_stamps_matched"], n,
         "every setpoint carries a state's stamp"
     );
-    assert_eq!(r["type_masks"], serde_json::json!([0]));
+    // PX4 gets attitude, thrust and the yaw rate (roll/pitch rates masked: 3).
+    assert_eq!(r["type_masks"], serde_json::json!([3]));
     assert!(r["max_q_norm_err"].as_f64().unwrap() < 1e-6);
     let cmds = r["commands"].as_array().unwrap();
     assert!(

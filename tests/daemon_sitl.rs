@@ -212,16 +212,13 @@ async fn against_the_sitl_binary_at_speed_10() {
 }
 
 fn daemon_config(dir: &Path, addr: &str) -> PathBuf {
-    let base = std::fs::read_to_string(root().join("config/paper.yaml")).unwrap();
+    let mut cfg = Config::from_file(root().join("config/paper.yaml")).unwrap();
+    cfg.link.url = format!("udpout:{addr}");
+    cfg.link.heartbeat_timeout_s = 3.0;
+    cfg.mission.duration_s = 100_000.0;
+    cfg.records.dir = dir.to_path_buf();
     let p = dir.join("daemon.yaml");
-    std::fs::write(
-        &p,
-        format!(
-            "{base}\nlink:\n  url: \"udpout:{addr}\"\n  heartbeat_timeout_s: 3\nmission:\n  duration_s: 100000\nrecords:\n  dir: \"{}\"\n",
-            dir.display()
-        ),
-    )
-    .unwrap();
+    std::fs::write(&p, serde_yaml::to_string(&cfg).unwrap()).unwrap();
     p
 }
 

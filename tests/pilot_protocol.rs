@@ -665,3 +665,113 @@ fn the_pilot_is_deterministic() {
     let distinct: HashSet<_> = a.iter().map(|s| s.3).collect();
     assert!(distinct.len() > 10, "the controller reacted to the offset");
 }
+
+/// A vehicle that refuses ODOMETRY (as ArduPilot does, and a PX4 could):
+/// the state comes from LOCAL_POSITION_NED + ATTITUDE_QUATERNION joined on
+/// their stamp, one setpoint per pair, and the switch is announced.
+#[test]
+fn refused_odometry_falls_back_to_local_position_and_attitude() {
+    let mut f = Flight::new(config());
+    f.px4.ctl.no_odometry = true;
+    f.fly_into_offboard();
+    let n0 = f.px4.log.setpoints.len();
+    f.run_for(Duration::from_secs(1));
+    assert_eq!(
+        f.px4.log.setpoints.len() - n0,
+        100,
+        "one setpoint per 100 Hz pair"
+    );
+    // Each answers the pair's stamp.
+    assert_eq!(f.px4.log.rtt_us.len(), f.px4.log.setpoints.len());
+    let asked: Vec<f32> = f
+        .px4
+        .log
+        .commands
+        .iter()
+        .filter(|c| c.1 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+        .map(|c| c.2)
+        .collect();
+    assert!(
+        asked.iter().all(|&us| us == 10_000.0 || us == 200_000.0),
+        "{asked:?}"
+    );
+    assert!(
+        f.px4
+            .log
+            .texts
+            .iter()
+            .any(|t| t.contains("ODOMETRY DENIED")),
+        "{:?}",
+        f.px4.log.texts
+    );
+    let (report, _) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert_eq!(report.status.states_dropped, 0);
+}
+
+/// With the state source forced to ODOMETRY, a refusal is fatal, and the
+/// abort says what is missing and what the vehicle answered.
+#[test]
+fn a_missing_state_stream_is_named_in_the_abort() {
+    let mut cfg = config();
+    cfg.link.state_source = irl_pilot::config::StateSourceConfig::Odometry;
+    let mut f = Flight::new(cfg);
+    f.px4.ctl.no_odometry = true;
+    let (report, _) = f.end(Duration::from_secs(15));
+    match &report.outcome {
+        Outcome::Aborted { reason } => assert_eq!(
+            reason,
+            "no state (ODOMETRY) in 5 s: interval requests ODOMETRY DENIED",
+        ),
+        o => panic!("{o:?}"),
+    }
+}
+
+/// PX4 gets attitude, thrust and the yaw rate: roll and pitch rates are
+/// masked (3), or PX4 publishes them as a second rate setpoint.
+#[test]
+fn px4_gets_the_yaw_rate_feed_forward_only() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(100));
+    assert!(f
+        .px4
+        .log
+        .setpoints
+        .iter()
+        .all(|s| s.1.type_mask.bits() == 3));
+    let mut cfg = config();
+    cfg.link.body_rates = irl_pilot::config::BodyRatesConfig::All;
+    let mut f = Flight::new(cfg);
+    f.fly_into_offboard();
+    assert!(f.px4.log.setpoints.iter().all(|s| s.1.type_mask.is_empty()));
+}
+
+/// A hold the vehicle refuses (no position estimate) becomes a landing.
+#[test]
+fn a_refused_hold_lands() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.px4.ctl.refuse_hold = true;
+    f.step();
+    let t = f.now;
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    let modes = f.mode_commands_after(t);
+    assert_eq!(modes.len(), 2, "{modes:?}");
+    assert_eq!(modes[0].2, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(modes[1].1, px4::MAIN_AUTO as f32);
+    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LAND);
+    assert!(f
+        .px4
+        .log
+        .texts
+        .iter()
+        .any(|t| t.contains("hold refused, landing")));
+    assert!(f
+        .px4
+        .log
+        .texts
+        .iter()
+        .any(|t| t.contains("hand back to Land accepted")));
+}

@@ -15,9 +15,9 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{
     MavAutopilot, MavCmd, MavEstimatorType, MavFrame, MavLandedState, MavMessage, MavModeFlag,
-    MavParamType, MavResult, MavState, MavType, MavVtolState, COMMAND_ACK_DATA,
-    EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, ODOMETRY_DATA, PARAM_VALUE_DATA,
-    SET_ATTITUDE_TARGET_DATA,
+    MavParamType, MavResult, MavState, MavType, MavVtolState, ATTITUDE_QUATERNION_DATA,
+    COMMAND_ACK_DATA, EXTENDED_SYS_STATE_DATA, HEARTBEAT_DATA, LOCAL_POSITION_NED_DATA,
+    ODOMETRY_DATA, PARAM_VALUE_DATA, SET_ATTITUDE_TARGET_DATA,
 };
 use mavlink::MavHeader;
 
@@ -72,6 +72,11 @@ pub struct FakeControl {
     /// Answers (COMMAND_ACK, PARAM_VALUE) to lose before answering again:
     /// a lossy link in one direction.
     pub drop_answers: u32,
+    /// Refuse ODOMETRY (SET_MESSAGE_INTERVAL 331 DENIED, as ArduPilot does)
+    /// and publish LOCAL_POSITION_NED + ATTITUDE_QUATERNION, one stamp each cycle.
+    pub no_odometry: bool,
+    /// Refuse AUTO.LOITER (as a vehicle without a position estimate does).
+    pub refuse_hold: bool,
 }
 
 /// The stand-in; see the module docs.
@@ -114,6 +119,8 @@ impl FakePx4 {
                 landed_state: true,
                 hover_thrust: 0.42,
                 drop_answers: 0,
+                no_odometry: false,
+                refuse_hold: false,
             },
             log: FakeLog::default(),
             period: Duration::from_secs_f64(1.0 / rate_hz),
@@ -219,8 +226,29 @@ impl FakePx4 {
         if self.ctl.odometry {
             let time_us = Self::time_us(now);
             let v = if self.ctl.nan_state { f32::NAN } else { 0.0 };
-            let m = Self::odometry(time_us, self.ctl.pos_ned_m, [v, 0.0, 0.0]);
-            out.push((self.next_header(), m));
+            let p = self.ctl.pos_ned_m;
+            if self.ctl.no_odometry {
+                let t_ms = (time_us / 1000) as u32;
+                let pos = MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                    time_boot_ms: t_ms,
+                    x: p[0],
+                    y: p[1],
+                    z: p[2],
+                    vx: v,
+                    vy: 0.0,
+                    vz: 0.0,
+                });
+                let att = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
+                    time_boot_ms: t_ms,
+                    q1: 1.0,
+                    ..Default::default()
+                });
+                out.push((self.next_header(), pos));
+                out.push((self.next_header(), att));
+            } else {
+                let m = Self::odometry(time_us, p, [v, 0.0, 0.0]);
+                out.push((self.next_header(), m));
+            }
             self.log.odometry_sent += 1;
             self.odom_sent_at.insert((time_us / 1000) as u32, sent_at);
         }
@@ -260,7 +288,7 @@ impl FakePx4 {
                 self.log.setpoints.push((now, sp.clone()));
             }
             MavMessage::COMMAND_LONG(c) => {
-                let result = self.command(now, c.command, c.param2, c.param3);
+                let result = self.command(now, c.command, c.param1, c.param2, c.param3);
                 self.log.commands.push((now, c.command, c.param2, result));
                 replies.push(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                     command: c.command,
@@ -305,8 +333,25 @@ impl FakePx4 {
         out
     }
 
-    fn command(&mut self, now: Duration, cmd: MavCmd, param2: f32, param3: f32) -> MavResult {
+    fn command(
+        &mut self,
+        now: Duration,
+        cmd: MavCmd,
+        param1: f32,
+        param2: f32,
+        param3: f32,
+    ) -> MavResult {
         match cmd {
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL if self.ctl.no_odometry && param1 == 331.0 => {
+                MavResult::MAV_RESULT_DENIED
+            }
+            MavCmd::MAV_CMD_DO_SET_MODE
+                if self.ctl.refuse_hold
+                    && param2 as u32 == px4::MAIN_AUTO
+                    && param3 as u32 == px4::SUB_LOITER =>
+            {
+                MavResult::MAV_RESULT_DENIED
+            }
             MavCmd::MAV_CMD_DO_SET_MODE => {
                 let (main, sub) = (param2 as u32, param3 as u32);
                 let streaming = self

@@ -27,6 +27,18 @@ pub struct LinkConfig {
     pub telemetry_rate_hz: f64,
     /// The vehicle is lost when no heartbeat arrives for this long (s, wall clock).
     pub heartbeat_timeout_s: f64,
+    /// Where the vehicle state comes from: `auto` = ODOMETRY on PX4 (and
+    /// LOCAL_POSITION_NED + ATTITUDE_QUATERNION if PX4 refuses ODOMETRY),
+    /// LOCAL_POSITION_NED + ATTITUDE_QUATERNION on ArduPilot (which has no
+    /// ODOMETRY); or one of them forced.
+    pub state_source: StateSourceConfig,
+    /// Which body rates of the setpoint the autopilot gets as feed-forward
+    /// (the rest are masked out in SET_ATTITUDE_TARGET.type_mask). `auto`:
+    /// PX4 `yaw` (with roll/pitch rates given PX4 publishes them as a second
+    /// rate setpoint beside its attitude controller's, measured on PX4 SIH),
+    /// ArduPilot `none` (its attitude input shaping makes its own); `all`
+    /// for the bundled SITL's inner loop, the paper's (46)-(51).
+    pub body_rates: BodyRatesConfig,
     /// SCHED_FIFO priority (1-99) the control thread asks for, so a busy
     /// companion computer cannot delay a setpoint; 0 = ordinary scheduling.
     /// Refused (no CAP_SYS_NICE, no `LimitRTPRIO`): nice -10, else as is.
@@ -45,6 +57,8 @@ impl Default for LinkConfig {
             telemetry_rate_hz: 4.0,
             heartbeat_timeout_s: 3.0,
             realtime_priority: 10,
+            state_source: StateSourceConfig::Auto,
+            body_rates: BodyRatesConfig::Auto,
         }
     }
 }
@@ -90,6 +104,32 @@ impl LinkConfig {
         )?;
         Ok(())
     }
+}
+
+/// `link.body_rates`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BodyRatesConfig {
+    /// By autopilot (see `LinkConfig::body_rates`).
+    Auto,
+    /// Roll, pitch and yaw rates.
+    All,
+    /// The yaw rate only.
+    Yaw,
+    /// None: attitude and thrust only.
+    None,
+}
+
+/// `link.state_source`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StateSourceConfig {
+    /// By autopilot, with the fallback (see `LinkConfig::state_source`).
+    Auto,
+    /// ODOMETRY only.
+    Odometry,
+    /// LOCAL_POSITION_NED + ATTITUDE_QUATERNION, joined on `time_boot_ms`.
+    LocalPosition,
 }
 
 /// Refuses URLs the `mavlink` crate would refuse, with the reason, at config

@@ -90,7 +90,10 @@ mod tests {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum HandBack {
-    /// Position hold (PX4 AUTO.LOITER, ArduPilot LOITER).
+    /// Hold position with no stick input: PX4 AUTO.LOITER, ArduPilot GUIDED
+    /// (not LOITER, which follows the throttle stick: with no radio it
+    /// descends at full pilot speed, 2.0-2.2 m/s measured on ArduCopter 4.7).
+    /// Refused by the autopilot (no position estimate): land instead.
     Hold,
     /// Land where it is (PX4 AUTO.LAND, ArduPilot LAND).
     Land,

@@ -16,7 +16,7 @@ mod mission;
 mod records;
 
 pub use failsafe::FailsafeConfig;
-pub use link::{check_url, LinkConfig};
+pub use link::{check_url, BodyRatesConfig, LinkConfig, StateSourceConfig};
 pub use mission::{HandBack, HoverThrustSource, MissionConfig};
 pub use records::RecordsConfig;
 

@@ -10,7 +10,7 @@ use mavlink::dialects::common::{
 };
 use serde::{Deserialize, Serialize};
 
-pub use crate::config::HandBack;
+pub use crate::config::{BodyRatesConfig, HandBack};
 
 /// The flight stack on the other end of the vehicle link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -97,8 +97,17 @@ impl Autopilot {
         match (self, to) {
             (Self::Px4, HandBack::Hold) => px4::custom_mode(px4::MAIN_AUTO, px4::SUB_LOITER),
             (Self::Px4, HandBack::Land) => px4::custom_mode(px4::MAIN_AUTO, px4::SUB_LAND),
-            (Self::Ardupilot, HandBack::Hold) => ardupilot::LOITER,
+            (Self::Ardupilot, HandBack::Hold) => ardupilot::GUIDED,
             (Self::Ardupilot, HandBack::Land) => ardupilot::LAND,
+        }
+    }
+
+    /// The mode NAV_TAKEOFF must be sent in, if any: ArduPilot takes off only
+    /// in GUIDED (measured: refused in the others); PX4 from any mode.
+    pub fn takeoff_mode(self) -> Option<u32> {
+        match self {
+            Self::Px4 => None,
+            Self::Ardupilot => Some(ardupilot::GUIDED),
         }
     }
 
@@ -147,12 +156,19 @@ impl Autopilot {
         )
     }
 
-    /// The SET_ATTITUDE_TARGET type mask this profile accepts. Both use the
-    /// attitude and the thrust; ArduPilot wants all three rates or none, PX4
-    /// takes the yaw rate as feed-forward (and roll/pitch rates are used by the
-    /// bundled SITL's inner loop), so all rates are given for both.
-    pub fn type_mask(self) -> AttitudeTargetTypemask {
-        AttitudeTargetTypemask::empty()
+    /// The SET_ATTITUDE_TARGET type mask for `link.body_rates`: attitude and
+    /// thrust always, the body rates asked for (see `LinkConfig::body_rates`).
+    pub fn type_mask(self, rates: BodyRatesConfig) -> AttitudeTargetTypemask {
+        use AttitudeTargetTypemask as M;
+        let roll_pitch = M::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+            | M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE;
+        match (rates, self) {
+            (BodyRatesConfig::All, _) => M::empty(),
+            (BodyRatesConfig::Yaw, _) | (BodyRatesConfig::Auto, Self::Px4) => roll_pitch,
+            (BodyRatesConfig::None, _) | (BodyRatesConfig::Auto, Self::Ardupilot) => {
+                roll_pitch | M::ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE
+            }
+        }
     }
 }
 
@@ -320,7 +336,18 @@ mod tests {
         assert_eq!((c.param2, c.param3), (4.0, 6.0));
         let c = Autopilot::Ardupilot.set_mode_command((1, 1), 20);
         assert_eq!((c.param1, c.param2), (1.0, 20.0));
-        assert!(Autopilot::Px4.type_mask().is_empty());
+        use AttitudeTargetTypemask as M;
+        assert!(Autopilot::Px4.type_mask(BodyRatesConfig::All).is_empty());
+        assert_eq!(Autopilot::Px4.type_mask(BodyRatesConfig::Auto).bits(), 3);
+        assert_eq!(
+            Autopilot::Ardupilot.type_mask(BodyRatesConfig::Auto).bits(),
+            7
+        );
+        assert_eq!(
+            Autopilot::Ardupilot.type_mask(BodyRatesConfig::Yaw),
+            M::ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                | M::ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+        );
     }
 
     #[test]

@@ -2,15 +2,16 @@
 //! body-rate feed-forward in FRD, normalised collective thrust, stamped with
 //! the time of the state it answers.
 
-use mavlink::dialects::common::{MavMessage, SET_ATTITUDE_TARGET_DATA};
+use mavlink::dialects::common::{AttitudeTargetTypemask, MavMessage, SET_ATTITUDE_TARGET_DATA};
 
-use crate::link::profile::Autopilot;
 use crate::state::AttitudeSetpoint;
 
-/// Encodes a setpoint for the vehicle `target` (sysid, compid).
+/// Encodes a setpoint for the vehicle `target` (sysid, compid); `type_mask`
+/// says which body rates the autopilot is to use
+/// (`Autopilot::type_mask`).
 pub fn set_attitude_target(
     sp: &AttitudeSetpoint,
-    profile: Autopilot,
+    type_mask: AttitudeTargetTypemask,
     target: (u8, u8),
 ) -> MavMessage {
     let q = sp.q_ned_frd.quaternion();
@@ -23,7 +24,7 @@ pub fn set_attitude_target(
         thrust: sp.thrust_norm.clamp(0.0, 1.0) as f32,
         target_system: target.0,
         target_component: target.1,
-        type_mask: profile.type_mask(),
+        type_mask,
         thrust_body: [0.0; 3],
     })
 }
@@ -55,7 +56,8 @@ mod tests {
             body_rates_frd_radps: Vector3::new(0.1, -0.2, 0.3),
             thrust_norm: 0.6,
         };
-        let MavMessage::SET_ATTITUDE_TARGET(m) = set_attitude_target(&sp, Autopilot::Px4, (1, 1))
+        let MavMessage::SET_ATTITUDE_TARGET(m) =
+            set_attitude_target(&sp, AttitudeTargetTypemask::empty(), (1, 1))
         else {
             panic!()
         };

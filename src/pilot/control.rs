@@ -11,7 +11,7 @@ use crate::config::Config;
 use crate::controller::{Controller, SolveResult};
 use crate::failsafe::{Action, Failsafe, StateVerdict, Trigger};
 use crate::link::setpoint;
-use crate::link::state::StateAssembler;
+use crate::link::state::{StateAssembler, StateSource};
 use crate::link::timesync_answer;
 use crate::payload::PayloadMonitor;
 use crate::state::{AttitudeSetpoint, VehicleState};
@@ -43,6 +43,8 @@ pub(crate) struct Control {
     pub(super) cfg: Arc<Config>,
     pub(super) ctl: Controller,
     assembler: StateAssembler,
+    /// Which messages make a state (the mission decides per vehicle).
+    source: StateSource,
     pub(super) failsafe: Failsafe,
     mode: ControlMode,
     rate: RateMeter,
@@ -87,6 +89,7 @@ impl Control {
             cfg,
             ctl,
             assembler: StateAssembler::new(),
+            source: StateSource::Odometry,
             mode: ControlMode::Idle,
             rate: RateMeter::new(1.0),
             st,
@@ -114,6 +117,11 @@ impl Control {
             self.failsafe.arm_stale_check(now.as_secs_f64());
         }
         self.mode = m;
+    }
+
+    /// States from now on come from `source`.
+    pub(crate) fn set_state_source(&mut self, source: StateSource) {
+        self.source = source;
     }
 
     /// The vehicle's hover thrust at its nominal mass (MPC_THR_HOVER,
@@ -154,18 +162,31 @@ impl Control {
         out: &mut Out,
     ) {
         self.st.vehicle.get_or_insert(v);
-        match m {
-            MavMessage::ODOMETRY(o) => {
-                let airborne_hint =
-                    matches!(self.mode, ControlMode::Fly | ControlMode::HandingBack);
-                match self.assembler.on_odometry(o, airborne_hint) {
-                    Ok(s) => self.on_state(now, s, v, out),
-                    Err(e) => {
-                        self.st.states_dropped += 1;
-                        tracing::debug!(error = %e, "odometry dropped");
-                    }
-                }
+        let airborne_hint = matches!(self.mode, ControlMode::Fly | ControlMode::HandingBack);
+        let odometry = self.source == StateSource::Odometry;
+        let state = match m {
+            MavMessage::ODOMETRY(o) if odometry => {
+                Some(self.assembler.on_odometry(o, airborne_hint).map(Some))
             }
+            MavMessage::LOCAL_POSITION_NED(p) if !odometry => {
+                Some(Ok(self.assembler.on_local_position_ned(p, airborne_hint)))
+            }
+            MavMessage::ATTITUDE_QUATERNION(a) if !odometry => {
+                Some(self.assembler.on_attitude_quaternion(a, airborne_hint))
+            }
+            _ => None,
+        };
+        match state {
+            Some(Ok(Some(s))) => return self.on_state(now, s, v, out),
+            Some(Ok(None)) => return,
+            Some(Err(e)) => {
+                self.st.states_dropped += 1;
+                tracing::debug!(error = %e, "state message dropped");
+                return;
+            }
+            None => {}
+        }
+        match m {
             MavMessage::HIGHRES_IMU(i) => self.assembler.on_highres_imu(i),
             MavMessage::EXTENDED_SYS_STATE(e) => {
                 self.assembler.on_extended_sys_state(e);
@@ -204,9 +225,10 @@ impl Control {
             return;
         };
         // The setpoint leaves first; bookkeeping comes after it.
+        let mask = v.2.type_mask(self.cfg.link.body_rates);
         out.push(Output::Setpoint(setpoint::set_attitude_target(
             &sp,
-            v.2,
+            mask,
             (v.0, v.1),
         )));
         self.st.setpoints_sent += 1;

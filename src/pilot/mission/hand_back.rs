@@ -9,7 +9,7 @@ use mavlink::dialects::common::{MavResult, MavSeverity};
 use crate::config::HandBack;
 
 use super::super::control::ControlMode;
-use super::super::request::Answer;
+use super::super::request::{Answer, Request};
 use super::{Ctx, Flow, Mission, Step};
 
 /// How long the setpoint stream runs on after a hand-back ACK while waiting
@@ -32,6 +32,21 @@ impl Mission {
                     mode,
                     confirm_until: Some(c.now + HAND_BACK_CONFIRM_TIMEOUT),
                 }),
+                // No position hold (no position estimate): land instead.
+                Some(_) if to == HandBack::Hold => {
+                    let land = c.ap.hand_back_custom_mode(HandBack::Land);
+                    c.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "IRL: hold refused, landing",
+                    );
+                    let cmd = c.ap.set_mode_command(c.target, land);
+                    self.start(Request::command(cmd, 5), c.now, c.out);
+                    Flow::Next(Step::HandBack {
+                        to: HandBack::Land,
+                        mode: land,
+                        confirm_until: None,
+                    })
+                }
                 Some(_) => self.handed_back(c, to, false),
             },
             Some(until) => {

@@ -59,6 +59,7 @@ enum Step {
     WaitAirborne {
         until: Duration,
     },
+    TakeoffMode,
     StreamBeforeOffboard {
         until: Duration,
     },
@@ -129,6 +130,8 @@ pub(crate) struct Mission {
     resumed: bool,
     /// Decided while the hand-back runs.
     ending: Option<Outcome>,
+    /// The streams asked for, and what the vehicle answered.
+    streams: Vec<startup::Stream>,
     outcome: Option<Outcome>,
 }
 
@@ -144,6 +147,7 @@ impl Mission {
             link_closed: None,
             resumed,
             ending: None,
+            streams: Vec::new(),
             outcome: None,
         }
     }
@@ -276,6 +280,7 @@ impl Mission {
             Step::StateStream { until } => self.state_stream(c, until),
             Step::LandedState { until } => self.landed_state(c, until),
             Step::WaitAirborne { until } => self.wait_airborne(c, until),
+            Step::TakeoffMode => self.takeoff_mode(c),
             Step::Arm => self.armed(c),
             Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),
             Step::Takeoff { z0 } => self.takeoff(c, z0),

@@ -4,13 +4,15 @@
 use std::time::Duration;
 
 use mavlink::dialects::common::{
-    MavLandedState, MavMessage, MavModeFlag, MavResult, MavSeverity, EXTENDED_SYS_STATE_DATA,
-    HIGHRES_IMU_DATA, ODOMETRY_DATA, PARAM_REQUEST_READ_DATA,
+    MavLandedState, MavMessage, MavModeFlag, MavResult, MavSeverity, ATTITUDE_QUATERNION_DATA,
+    EXTENDED_SYS_STATE_DATA, HIGHRES_IMU_DATA, LOCAL_POSITION_NED_DATA, ODOMETRY_DATA,
+    PARAM_REQUEST_READ_DATA,
 };
 use mavlink::MessageData;
 
-use crate::config::{Config, HoverThrustSource};
+use crate::config::{Config, HoverThrustSource, StateSourceConfig};
 use crate::link::profile::{self, Autopilot};
+use crate::link::state::StateSource;
 
 use super::super::control::ControlMode;
 use super::super::request::{Answer, Request};
@@ -22,12 +24,47 @@ pub(super) const STATE_STREAM_TIMEOUT: Duration = Duration::from_secs(5);
 /// at 5 Hz) before giving up (wall clock).
 const LANDED_STATE_TIMEOUT: Duration = Duration::from_secs(3);
 
-/// The streams asked for, with the rate (None = `link.stream_rate_hz`).
-const STREAMS: [(u32, Option<f64>); 3] = [
-    (ODOMETRY_DATA::ID, None),
-    (HIGHRES_IMU_DATA::ID, None),
-    (EXTENDED_SYS_STATE_DATA::ID, Some(5.0)),
-];
+/// One stream asked for with SET_MESSAGE_INTERVAL, and its answer.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Stream {
+    id: u32,
+    name: &'static str,
+    hz: f64,
+    answer: Option<Answer>,
+}
+
+impl Stream {
+    fn new(id: u32, name: &'static str, hz: f64) -> Self {
+        Self {
+            id,
+            name,
+            hz,
+            answer: None,
+        }
+    }
+}
+
+/// The streams that make the state, at `hz`.
+fn state_streams(source: StateSource, hz: f64) -> Vec<Stream> {
+    match source {
+        StateSource::Odometry => vec![Stream::new(ODOMETRY_DATA::ID, "ODOMETRY", hz)],
+        StateSource::LocalPosition => vec![
+            Stream::new(LOCAL_POSITION_NED_DATA::ID, "LOCAL_POSITION_NED", hz),
+            Stream::new(ATTITUDE_QUATERNION_DATA::ID, "ATTITUDE_QUATERNION", hz),
+        ],
+    }
+}
+
+/// An answer as a user reads it: ACCEPTED, DENIED, unanswered...
+fn answer_word(a: Option<Answer>) -> String {
+    match a {
+        Some(Answer::Ack(r)) => format!("{r:?}")
+            .trim_start_matches("MAV_RESULT_")
+            .to_string(),
+        Some(Answer::GaveUp) => "unanswered".into(),
+        Some(Answer::Param(_)) | None => "not sent".into(),
+    }
+}
 
 fn param_read(target: (u8, u8), name: &str) -> Request {
     let mut id = [0u8; 16];
@@ -66,8 +103,27 @@ impl Mission {
         }
     }
 
+    /// The vehicle is found: the state source for its autopilot, and the
+    /// streams that go with it.
     pub(super) fn found(&mut self, c: &mut Ctx) -> Flow {
         let (ap, vs) = (c.ap, c.target.0);
+        let source = match (c.cfg.link.state_source, ap) {
+            (StateSourceConfig::Odometry, _) | (StateSourceConfig::Auto, Autopilot::Px4) => {
+                StateSource::Odometry
+            }
+            (StateSourceConfig::LocalPosition, _)
+            | (StateSourceConfig::Auto, Autopilot::Ardupilot) => StateSource::LocalPosition,
+        };
+        c.control.set_state_source(source);
+        let hz = c.cfg.link.stream_rate_hz;
+        self.streams = state_streams(source, hz);
+        self.streams
+            .push(Stream::new(HIGHRES_IMU_DATA::ID, "HIGHRES_IMU", hz));
+        self.streams.push(Stream::new(
+            EXTENDED_SYS_STATE_DATA::ID,
+            "EXTENDED_SYS_STATE",
+            5.0,
+        ));
         c.say(
             MavSeverity::MAV_SEVERITY_INFO,
             format!("IRL: found {ap:?} sys {vs}, requesting streams"),
@@ -75,17 +131,35 @@ impl Mission {
         Flow::Next(Step::Streams { next: 0 })
     }
 
-    /// 2. Streams, each asked for up to 3 times; a refusal is logged.
+    /// 2. Streams, each asked for up to 3 times; a refusal is logged. PX4
+    ///    refusing ODOMETRY (with `state_source: auto`) switches the state to
+    ///    LOCAL_POSITION_NED + ATTITUDE_QUATERNION, which are then asked for.
     pub(super) fn streams(&mut self, c: &mut Ctx, next: usize) -> Flow {
         if next > 0 {
             let Some(a) = self.take_answer() else {
                 return Flow::Stay;
             };
+            let asked = &mut self.streams[next - 1];
+            asked.answer = Some(a);
             if a != Answer::Ack(MavResult::MAV_RESULT_ACCEPTED) {
-                tracing::warn!(message_id = STREAMS[next - 1].0, answer = ?a, "SET_MESSAGE_INTERVAL not accepted");
+                tracing::warn!(stream = asked.name, answer = ?a, "SET_MESSAGE_INTERVAL not accepted");
+                if asked.id == ODOMETRY_DATA::ID
+                    && c.cfg.link.state_source == StateSourceConfig::Auto
+                {
+                    c.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        format!(
+                            "IRL: ODOMETRY {}, state from LOCAL_POSITION_NED + ATTITUDE_QUATERNION",
+                            answer_word(Some(a))
+                        ),
+                    );
+                    c.control.set_state_source(StateSource::LocalPosition);
+                    let more = state_streams(StateSource::LocalPosition, c.cfg.link.stream_rate_hz);
+                    self.streams.extend(more);
+                }
             }
         }
-        if next == STREAMS.len() {
+        if next == self.streams.len() {
             return Flow::Next(if c.ap == Autopilot::Ardupilot {
                 self.start(param_read(c.target, "GUID_OPTIONS"), c.now, c.out);
                 Step::GuidOptions
@@ -93,8 +167,7 @@ impl Mission {
                 self.hover_thrust_request(c)
             });
         }
-        let (id, hz) = STREAMS[next];
-        let hz = hz.unwrap_or(c.cfg.link.stream_rate_hz);
+        let Stream { id, hz, .. } = self.streams[next];
         let cmd = profile::message_interval_command(c.target, id, hz);
         self.start(Request::command(cmd, 3), c.now, c.out);
         self.step = Step::Streams { next: next + 1 };
@@ -171,9 +244,37 @@ impl Mission {
                     until: c.now + LANDED_STATE_TIMEOUT,
                 })
             }
-            None if c.now >= until => abort("no ODOMETRY stream"),
+            None if c.now >= until => abort(self.missing_state_reason()),
             None => Flow::Stay,
         }
+    }
+
+    /// What the state needed and what the vehicle answered, e.g. "no state
+    /// (ODOMETRY) in 5 s: interval requests ODOMETRY DENIED".
+    fn missing_state_reason(&self) -> String {
+        let state: Vec<&Stream> = self
+            .streams
+            .iter()
+            .filter(|s| {
+                [
+                    ODOMETRY_DATA::ID,
+                    LOCAL_POSITION_NED_DATA::ID,
+                    ATTITUDE_QUATERNION_DATA::ID,
+                ]
+                .contains(&s.id)
+            })
+            .collect();
+        let names: Vec<&str> = state.iter().map(|s| s.name).collect();
+        let answers: Vec<String> = state
+            .iter()
+            .map(|s| format!("{} {}", s.name, answer_word(s.answer)))
+            .collect();
+        format!(
+            "no state ({}) in {} s: interval requests {}",
+            names.join(" + "),
+            STATE_STREAM_TIMEOUT.as_secs(),
+            answers.join(", ")
+        )
     }
 
     /// 6. The landed state decides whether the vehicle is airborne; without
@@ -207,9 +308,11 @@ impl Mission {
         if airborne && armed {
             return Flow::Next(Self::stream_step(c.now));
         }
-        c.say(MavSeverity::MAV_SEVERITY_INFO, "IRL: arming");
-        let arm = profile::arm_command(c.target, true);
-        self.start(Request::command(arm, 5), c.now, c.out);
-        Flow::Next(Step::Arm)
+        if let Some(mode) = c.ap.takeoff_mode() {
+            let cmd = c.ap.set_mode_command(c.target, mode);
+            self.start(Request::command(cmd, 5), c.now, c.out);
+            return Flow::Next(Step::TakeoffMode);
+        }
+        Flow::Next(self.arm_request(c))
     }
 }

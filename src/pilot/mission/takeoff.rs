@@ -31,6 +31,22 @@ impl Mission {
         }
     }
 
+    /// The take-off mode's answer (ArduPilot GUIDED); then arm.
+    pub(super) fn takeoff_mode(&mut self, c: &mut Ctx) -> Flow {
+        match self.take_answer() {
+            None => Flow::Stay,
+            Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED)) => Flow::Next(self.arm_request(c)),
+            Some(a) => abort(format!("take-off mode refused: {}", answer_text(a))),
+        }
+    }
+
+    pub(super) fn arm_request(&mut self, c: &mut Ctx) -> Step {
+        c.say(MavSeverity::MAV_SEVERITY_INFO, "IRL: arming");
+        let arm = profile::arm_command(c.target, true);
+        self.start(Request::command(arm, 5), c.now, c.out);
+        Step::Arm
+    }
+
     /// The arm command's answer; then the take-off altitude (PX4) or the
     /// take-off itself.
     pub(super) fn armed(&mut self, c: &mut Ctx) -> Flow {
