@@ -9,7 +9,7 @@
 use crate::params::{self, ParamValue};
 use crate::scenario::Scenario;
 use crate::sim::{AttitudeTarget, Measurement, Sim};
-use crate::vehicle::{CmdResult, Mode, Vehicle};
+use crate::vehicle::{CmdResult, LocalTarget, Mode, OffboardTarget, Vehicle};
 use mavlink::dialects::common::*;
 use mavlink::{MavHeader, Message};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -17,20 +17,45 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 /// Our component id (autopilot).
 pub const COMPONENT_ID: u8 = 1;
 
-/// Message ids the vehicle can stream, with PX4's onboard-mode default rate (Hz, 0 = off).
-pub const STREAMS: [(u32, f64); 11] = [
+/// Message ids the vehicle can stream, with the default rate (Hz, 0 = off)
+/// that PX4 SITL's onboard link was measured to send (PX4 main, mid-2025).
+pub const STREAMS: [(u32, f64); 24] = [
     (0, 1.0),    // HEARTBEAT
     (1, 5.0),    // SYS_STATUS
-    (30, 0.0),   // ATTITUDE (off on the onboard link)
+    (2, 1.0),    // SYSTEM_TIME
+    (24, 8.0),   // GPS_RAW_INT (flat-earth from `home`; SIH's GPS runs at about 8 Hz)
+    (29, 1.0),   // SCALED_PRESSURE
+    (30, 100.0), // ATTITUDE
     (31, 50.0),  // ATTITUDE_QUATERNION
     (32, 30.0),  // LOCAL_POSITION_NED
-    (33, 5.0),   // GLOBAL_POSITION_INT (flat-earth from `home`, for ground stations)
+    (33, 50.0),  // GLOBAL_POSITION_INT (flat-earth from `home`)
+    (42, 1.0),   // MISSION_CURRENT (no mission)
+    (74, 10.0),  // VFR_HUD
     (83, 10.0),  // ATTITUDE_TARGET
+    (85, 10.0),  // POSITION_TARGET_LOCAL_NED
     (105, 50.0), // HIGHRES_IMU
     (111, 10.0), // TIMESYNC (our requests)
+    (141, 10.0), // ALTITUDE
+    (147, 0.5),  // BATTERY_STATUS
+    (230, 1.0),  // ESTIMATOR_STATUS
+    (241, 0.5),  // VIBRATION
+    (242, 0.5),  // HOME_POSITION
     (245, 5.0),  // EXTENDED_SYS_STATE
     (331, 30.0), // ODOMETRY
+    (87, 0.0),   // POSITION_TARGET_GLOBAL_INT (off, as on PX4's onboard link)
+    (36, 0.0),   // SERVO_OUTPUT_RAW (off: no mixer)
 ];
+
+/// SYS_STATUS sensor bits as PX4 SITL (SIH) reports them on the ground, ready
+/// to arm: gyro, accel, mag, baro, GPS, position control, logging, battery
+/// present and enabled (RC receiver enabled, not present); healthy also
+/// differential pressure, attitude stabilisation, motor outputs, AHRS and
+/// PREARM_CHECK. MAVSDK's `health_all_ok()` reads these.
+pub const SENSORS_PRESENT: u32 = 0x0300_402F;
+pub const SENSORS_ENABLED: u32 = 0x0301_402F;
+pub const SENSORS_HEALTH: u32 = 0x1320_C83F;
+/// MAV_SYS_STATUS_PREARM_CHECK.
+const SENSOR_PREARM: u32 = 0x1000_0000;
 
 /// The lockstep state message.
 pub const ODOMETRY_ID: u32 = 331;
@@ -235,14 +260,18 @@ impl Endpoint {
     }
 
     fn heartbeat(&self) -> MavMessage {
-        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+        let mut base = MavModeFlag::from_bits_retain(self.vehicle.mode().base_mode());
         if self.sim.armed() {
             base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
         }
+        let now = self.sim.time_us();
         let status = if self.vehicle.failsafe() {
             MavState::MAV_STATE_CRITICAL
         } else if self.sim.armed() {
             MavState::MAV_STATE_ACTIVE
+        } else if !self.vehicle.prearm_ok(now) {
+            // PX4 reports UNINIT while its arming checks fail (e.g. OFFBOARD, no signal)
+            MavState::MAV_STATE_UNINIT
         } else {
             MavState::MAV_STATE_STANDBY
         };
@@ -263,12 +292,22 @@ impl Endpoint {
         Some(match id {
             0 => self.heartbeat(),
             1 => MavMessage::SYS_STATUS(SYS_STATUS_DATA {
-                onboard_control_sensors_present: MavSysStatusSensor::empty(),
-                onboard_control_sensors_enabled: MavSysStatusSensor::empty(),
-                onboard_control_sensors_health: MavSysStatusSensor::empty(),
+                onboard_control_sensors_present: MavSysStatusSensor::from_bits_retain(
+                    SENSORS_PRESENT,
+                ),
+                onboard_control_sensors_enabled: MavSysStatusSensor::from_bits_retain(
+                    SENSORS_ENABLED,
+                ),
+                onboard_control_sensors_health: MavSysStatusSensor::from_bits_retain(
+                    if self.vehicle.prearm_ok(now) {
+                        SENSORS_HEALTH
+                    } else {
+                        SENSORS_HEALTH & !SENSOR_PREARM
+                    },
+                ),
                 load: 100,
                 voltage_battery: 16_200,
-                current_battery: -1,
+                current_battery: -100,
                 drop_rate_comm: 0,
                 errors_comm: 0,
                 errors_count1: 0,
@@ -279,6 +318,147 @@ impl Endpoint {
                 onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
                 onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
                 onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
+            }),
+            2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_micros() as u64)
+                    .unwrap_or(0),
+                time_boot_ms: ms,
+            }),
+            24 => {
+                let m = self.sample();
+                let (lat, lon) = self.lat_lon_deg(m.pos_ned_m);
+                let v = Vector3::from(m.vel_ned_mps);
+                let gs = v.xy().norm();
+                let cog = v.y.atan2(v.x).to_degrees().rem_euclid(360.0);
+                let alt_mm = ((self.home.alt_m - m.pos_ned_m[2]) * 1000.0).round() as i32;
+                MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+                    time_usec: now,
+                    lat: (lat * 1e7).round() as i32,
+                    lon: (lon * 1e7).round() as i32,
+                    alt: alt_mm,
+                    eph: 70,
+                    epv: 110,
+                    vel: (gs * 100.0).round() as u16,
+                    cog: (cog * 100.0).round() as u16 % 36000,
+                    fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+                    satellites_visible: 10,
+                    alt_ellipsoid: alt_mm,
+                    h_acc: 900,
+                    v_acc: 1780,
+                    vel_acc: 400,
+                    hdg_acc: 0,
+                    yaw: 0,
+                })
+            }
+            29 => {
+                let alt = -self.sample().pos_ned_m[2];
+                MavMessage::SCALED_PRESSURE(SCALED_PRESSURE_DATA {
+                    time_boot_ms: ms,
+                    press_abs: (1013.25 - 0.12 * alt) as f32,
+                    press_diff: 0.0,
+                    temperature: 2000,
+                    temperature_press_diff: 0,
+                })
+            }
+            42 => MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+                seq: 0,
+                total: 0,
+                mission_state: MissionState::MISSION_STATE_NO_MISSION,
+                mission_mode: 0,
+                mission_id: 0,
+                fence_id: 0,
+                rally_points_id: 0,
+            }),
+            74 => {
+                let m = self.sample();
+                let v = Vector3::from(m.vel_ned_mps);
+                let yaw = unit(m.q_ned_frd).euler_angles().2.to_degrees();
+                MavMessage::VFR_HUD(VFR_HUD_DATA {
+                    airspeed: v.norm() as f32,
+                    groundspeed: v.xy().norm() as f32,
+                    alt: (self.home.alt_m - m.pos_ned_m[2]) as f32,
+                    climb: -v.z as f32,
+                    heading: (yaw.rem_euclid(360.0).round() as i16) % 360,
+                    throttle: if self.sim.armed() {
+                        (self.sim.attitude_target().thrust_norm * 100.0).round() as u16
+                    } else {
+                        0
+                    },
+                })
+            }
+            85 => {
+                let sp = self.vehicle.position_setpoint();
+                MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
+                    time_boot_ms: ms,
+                    x: sp.pos_ned_m.x as f32,
+                    y: sp.pos_ned_m.y as f32,
+                    z: sp.pos_ned_m.z as f32,
+                    vx: sp.vel_ff_ned_mps[0] as f32,
+                    vy: sp.vel_ff_ned_mps[1] as f32,
+                    vz: sp.vel_ff_ned_mps[2] as f32,
+                    afx: 0.0,
+                    afy: 0.0,
+                    afz: 0.0,
+                    yaw: sp.yaw_rad as f32,
+                    yaw_rate: sp.yaw_rate_radps as f32,
+                    // accelerations not set
+                    type_mask: PositionTargetTypemask::from_bits_retain(0b1_1100_0000),
+                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                })
+            }
+            141 => {
+                let m = self.sample();
+                let up = -m.pos_ned_m[2];
+                let amsl = self.home.alt_m + up;
+                MavMessage::ALTITUDE(ALTITUDE_DATA {
+                    time_usec: now,
+                    altitude_monotonic: amsl as f32,
+                    altitude_amsl: amsl as f32,
+                    altitude_local: up as f32,
+                    altitude_relative: up as f32,
+                    altitude_terrain: f32::NAN,
+                    bottom_clearance: up as f32,
+                })
+            }
+            147 => MavMessage::BATTERY_STATUS(BATTERY_STATUS_DATA {
+                current_consumed: -1,
+                energy_consumed: -1,
+                temperature: i16::MAX,
+                voltages: [4050, 4050, 4050, 4050, u16::MAX, u16::MAX, u16::MAX, u16::MAX, u16::MAX, u16::MAX],
+                current_battery: -100,
+                id: 0,
+                battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+                mavtype: MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+                battery_remaining: 100,
+                time_remaining: 0,
+                charge_state: MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+                voltages_ext: [0; 4],
+                mode: MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
+                fault_bitmask: MavBatteryFault::empty(),
+            }),
+            230 => MavMessage::ESTIMATOR_STATUS(ESTIMATOR_STATUS_DATA {
+                time_usec: now,
+                vel_ratio: 0.0,
+                pos_horiz_ratio: 0.0,
+                pos_vert_ratio: 0.0,
+                mag_ratio: 0.0,
+                hagl_ratio: 0.0,
+                tas_ratio: 0.0,
+                pos_horiz_accuracy: 0.01,
+                pos_vert_accuracy: 0.01,
+                // attitude, velocity h/v, position rel h/abs h/abs v, pred pos rel/abs
+                flags: EstimatorStatusFlags::from_bits_retain(0x0337),
+            }),
+            241 => MavMessage::VIBRATION(VIBRATION_DATA {
+                time_usec: now,
+                vibration_x: 0.0,
+                vibration_y: 0.0,
+                vibration_z: 0.0,
+                clipping_0: 0,
+                clipping_1: 0,
+                clipping_2: 0,
             }),
             30 => {
                 let m = self.sample();
@@ -560,6 +740,63 @@ impl Endpoint {
         t.validate().map(|_| t)
     }
 
+    /// Decode a SET_POSITION_TARGET_LOCAL_NED as PX4 does: frames LOCAL_NED,
+    /// LOCAL_OFFSET_NED (position relative to the vehicle), BODY_NED and
+    /// BODY_OFFSET_NED (relative to the vehicle, rotated by its heading);
+    /// non-finite values count as not given. Acceleration and force
+    /// setpoints are not simulated; a target with neither position nor
+    /// velocity on any axis is refused.
+    pub fn decode_local_setpoint(
+        &self,
+        d: &SET_POSITION_TARGET_LOCAL_NED_DATA,
+    ) -> Result<LocalTarget, &'static str> {
+        let mask = d.type_mask.bits();
+        let given = |bit: u16, x: f32| (mask & bit == 0 && x.is_finite()).then_some(x as f64);
+        let pos = [given(1, d.x), given(2, d.y), given(4, d.z)];
+        let vel = [given(8, d.vx), given(16, d.vy), given(32, d.vz)];
+        let yaw = given(1024, d.yaw);
+        let yaw_rate = given(2048, d.yaw_rate);
+        let m = self.sim.truth();
+        let heading = unit(m.q_ned_frd).euler_angles().2;
+        let (relative, body) = match d.coordinate_frame {
+            MavFrame::MAV_FRAME_LOCAL_NED => (false, false),
+            MavFrame::MAV_FRAME_LOCAL_OFFSET_NED => (true, false),
+            MavFrame::MAV_FRAME_BODY_NED | MavFrame::MAV_FRAME_BODY_OFFSET_NED => (true, true),
+            _ => return Err("unsupported coordinate frame"),
+        };
+        let rotate = |v: [Option<f64>; 3]| -> [Option<f64>; 3] {
+            if !body {
+                return v;
+            }
+            match (v[0], v[1]) {
+                (Some(x), Some(y)) => {
+                    let (s, c) = heading.sin_cos();
+                    [Some(c * x - s * y), Some(s * x + c * y), v[2]]
+                }
+                (None, None) => v,
+                _ => [None, None, v[2]],
+            }
+        };
+        let mut pos = rotate(pos);
+        let vel = rotate(vel);
+        if relative {
+            for i in 0..3 {
+                if let Some(p) = pos[i].as_mut() {
+                    *p += m.pos_ned_m[i];
+                }
+            }
+        }
+        if pos.iter().chain(vel.iter()).all(|x| x.is_none()) {
+            return Err("neither position nor velocity given");
+        }
+        Ok(LocalTarget {
+            pos_ned_m: pos,
+            vel_ned_mps: vel,
+            yaw_rad: yaw,
+            yaw_rate_radps: yaw_rate,
+        })
+    }
+
     /// Act on one decoded message from `link` at the current simulation time.
     pub fn handle(&mut self, link: usize, h: &MavHeader, msg: &MavMessage) {
         if let Some(ts) = msg.target_system_id() {
@@ -584,6 +821,17 @@ impl Endpoint {
                 Err(why) => {
                     self.stats.rejected_setpoints += 1;
                     tracing::debug!(why, "setpoint refused");
+                }
+            },
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => match self.decode_local_setpoint(d) {
+                Ok(t) => {
+                    self.stats.setpoints += 1;
+                    self.vehicle
+                        .on_offboard_target(now, OffboardTarget::Local(t), &mut self.sim);
+                }
+                Err(why) => {
+                    self.stats.rejected_setpoints += 1;
+                    tracing::debug!(why, "position setpoint refused");
                 }
             },
             MavMessage::COMMAND_LONG(c) => {
@@ -740,6 +988,12 @@ impl Endpoint {
                     Some(None) => CmdResult::Denied,
                 }
             }
+            MavCmd::MAV_CMD_GET_HOME_POSITION => {
+                let m = self.build(242).expect("HOME_POSITION");
+                self.ack(link, h, cmd, CmdResult::Accepted);
+                self.out.push((link, m));
+                return;
+            }
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 let m = self.build(148).expect("AUTOPILOT_VERSION");
                 self.ack(link, h, cmd, CmdResult::Accepted);
@@ -755,6 +1009,10 @@ impl Endpoint {
         let id = id as u32;
         let dt = self.sim.dt_us();
         let now = self.sim.time_us();
+        if id == 0 {
+            // PX4 keeps its heartbeat at 1 Hz: measured FAILED
+            return CmdResult::Failed;
+        }
         let Some(s) = self.links[link].streams.iter_mut().find(|s| s.id == id) else {
             return CmdResult::Denied;
         };

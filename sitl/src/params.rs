@@ -24,17 +24,18 @@ impl ParamValue {
 }
 
 /// Parameter names, in index order.
-pub const NAMES: [&str; 11] = [
+pub const NAMES: [&str; 12] = [
     "MAV_SYS_ID",
     "MPC_THR_HOVER",
     "COM_OF_LOSS_T",
     "COM_OBL_RC_ACT",
+    "COM_FAIL_ACT_T",
     "COM_DISARM_LAND",
     "COM_DISARM_PRFLT",
     "MIS_TAKEOFF_ALT",
     "MPC_LAND_SPEED",
-    "SIM_MASS",
-    "SIM_THRUST_MAX",
+    "SIH_MASS",
+    "SIH_T_MAX",
     "THR_MDL_FAC",
 ];
 
@@ -62,19 +63,23 @@ pub fn get(i: usize, v: &Vehicle, sim: &Sim) -> Option<ParamValue> {
         "MPC_THR_HOVER" => ParamValue::Real32(p.mpc_thr_hover as f32),
         "COM_OF_LOSS_T" => ParamValue::Real32(p.com_of_loss_t_s as f32),
         "COM_OBL_RC_ACT" => ParamValue::Int32(p.com_obl_rc_act),
+        "COM_FAIL_ACT_T" => ParamValue::Real32(p.com_fail_act_t_s as f32),
         "COM_DISARM_LAND" => ParamValue::Real32(p.com_disarm_land_s as f32),
         "COM_DISARM_PRFLT" => ParamValue::Real32(p.com_disarm_prflt_s as f32),
         "MIS_TAKEOFF_ALT" => ParamValue::Real32(p.mis_takeoff_alt_m as f32),
         "MPC_LAND_SPEED" => ParamValue::Real32(p.mpc_land_speed_mps as f32),
-        "SIM_MASS" => ParamValue::Real32(sim.mass_kg() as f32),
-        "SIM_THRUST_MAX" => ParamValue::Real32(sim.max_thrust_n() as f32),
+        "SIH_MASS" => ParamValue::Real32(sim.mass_kg() as f32),
+        // SIH_T_MAX is per rotor (PX4 SIH quad: 4 rotors)
+        "SIH_T_MAX" => ParamValue::Real32((sim.max_thrust_n() / 4.0) as f32),
         "THR_MDL_FAC" => ParamValue::Real32(sim.scenario().vehicle.thrust_curve_factor as f32),
         _ => return None,
     })
 }
 
 /// Set a parameter from its wire value. MAV_SYS_ID is stored but, as on PX4,
-/// takes effect only after a restart. Setting SIM_MASS changes the true mass.
+/// takes effect only after a restart. Setting SIH_MASS changes the true mass
+/// (PX4 SIH's name; SIH_T_MAX is the plant's maximum thrust per rotor, a quarter of
+/// `vehicle.max_thrust_n`, read-only here).
 pub fn set(name: &str, wire: f32, v: &mut Vehicle, sim: &mut Sim) -> Result<usize, ParamError> {
     let i = index_of(name).ok_or_else(|| ParamError::Unknown(name.to_string()))?;
     // PX4 reads integers bytewise; a sender that casts (4 -> 4.0) is understood
@@ -114,18 +119,24 @@ pub fn set(name: &str, wire: f32, v: &mut Vehicle, sim: &mut Sim) -> Result<usiz
             }
             p.com_obl_rc_act = as_int;
         }
+        "COM_FAIL_ACT_T" => {
+            if !(f.is_finite() && (0.0..=25.0).contains(&f)) {
+                return Err(ParamError::Range("COM_FAIL_ACT_T"));
+            }
+            p.com_fail_act_t_s = f;
+        }
         "COM_DISARM_LAND" => p.com_disarm_land_s = positive("COM_DISARM_LAND")?,
         "COM_DISARM_PRFLT" => p.com_disarm_prflt_s = positive("COM_DISARM_PRFLT")?,
         "MIS_TAKEOFF_ALT" => p.mis_takeoff_alt_m = positive("MIS_TAKEOFF_ALT")?,
         "MPC_LAND_SPEED" => p.mpc_land_speed_mps = positive("MPC_LAND_SPEED")?,
-        "SIM_MASS" => {
-            let m = positive("SIM_MASS")?;
+        "SIH_MASS" => {
+            let m = positive("SIH_MASS")?;
             if m * sim.scenario().vehicle.gravity_mps2 >= sim.max_thrust_n() {
-                return Err(ParamError::Range("SIM_MASS"));
+                return Err(ParamError::Range("SIH_MASS"));
             }
             sim.set_mass_kg(m);
         }
-        "SIM_THRUST_MAX" => return Err(ParamError::ReadOnly("SIM_THRUST_MAX")),
+        "SIH_T_MAX" => return Err(ParamError::ReadOnly("SIH_T_MAX")),
         // the plant's thrust curve is physics, not a tuning knob here
         "THR_MDL_FAC" => return Err(ParamError::ReadOnly("THR_MDL_FAC")),
         _ => return Err(ParamError::Unknown(name.to_string())),

@@ -17,6 +17,26 @@ pub struct PositionSetpoint {
     /// When `Some(v)`, track vertical speed `v` (m/s, + down) instead of the
     /// vertical position (landing).
     pub descend_mps: Option<f64>,
+    /// Per NED axis: track `pos_ned_m` (else only the velocity feed-forward).
+    pub track_pos: [bool; 3],
+    /// Velocity feed-forward (offboard velocity setpoints), NED, m/s.
+    pub vel_ff_ned_mps: [f64; 3],
+    /// Heading rate, rad/s (offboard yaw-rate setpoints; integrated into `yaw_rad`).
+    pub yaw_rate_radps: f64,
+}
+
+impl PositionSetpoint {
+    /// Hold `pos_ned_m` at heading `yaw_rad`.
+    pub fn hold(pos_ned_m: Vector3<f64>, yaw_rad: f64) -> Self {
+        PositionSetpoint {
+            pos_ned_m,
+            yaw_rad,
+            descend_mps: None,
+            track_pos: [true; 3],
+            vel_ff_ned_mps: [0.0; 3],
+            yaw_rate_radps: 0.0,
+        }
+    }
 }
 
 /// Controller memory (the velocity integrators).
@@ -48,6 +68,12 @@ impl PositionController {
         let v = Vector3::from(state.vel_ned_mps);
         let e = sp.pos_ned_m - p;
         let mut v_sp = e * cfg.pos_gain_per_s;
+        for i in 0..3 {
+            if !sp.track_pos[i] {
+                v_sp[i] = 0.0;
+            }
+            v_sp[i] += sp.vel_ff_ned_mps[i];
+        }
         let xy = v_sp.xy().norm();
         if xy > cfg.max_speed_xy_mps {
             let s = cfg.max_speed_xy_mps / xy;

@@ -349,6 +349,20 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
     })
 }
 
+/// An offboard setpoint's (time_boot_ms, target system, target component):
+/// SET_ATTITUDE_TARGET and SET_POSITION_TARGET_LOCAL_NED both answer lockstep.
+fn setpoint_stamp(m: &MavMessage) -> Option<(u32, u8, u8)> {
+    match m {
+        MavMessage::SET_ATTITUDE_TARGET(d) => {
+            Some((d.time_boot_ms, d.target_system, d.target_component))
+        }
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => {
+            Some((d.time_boot_ms, d.target_system, d.target_component))
+        }
+        _ => None,
+    }
+}
+
 fn status_of(e: &Endpoint) -> VehicleStatus {
     VehicleStatus {
         armed: e.sim().armed(),
@@ -556,10 +570,10 @@ impl Server {
         for (h, m) in ib.decoded.messages {
             self.stats.rx_frames += 1;
             if lockstep {
-                if let MavMessage::SET_ATTITUDE_TARGET(d) = &m {
-                    let for_us = (d.target_system == 0
-                        || d.target_system == self.endpoint.system_id())
-                        && (d.target_component == 0 || d.target_component == COMPONENT_ID);
+                if let Some((time_boot_ms, target_system, target_component)) = setpoint_stamp(&m)
+                {
+                    let for_us = (target_system == 0 || target_system == self.endpoint.system_id())
+                        && (target_component == 0 || target_component == COMPONENT_ID);
                     if for_us {
                         if self.lockstep_link != Some(ib.link) {
                             tracing::info!(link = ib.link, "lockstep engaged");
@@ -569,7 +583,7 @@ impl Server {
                         }
                         self.consecutive_timeouts = 0;
                         let t = self.endpoint.last_odometry_us(ib.link).unwrap_or(0);
-                        if !self.answered && d.time_boot_ms as u64 >= t / 1000 {
+                        if !self.answered && time_boot_ms as u64 >= t / 1000 {
                             self.answered = true;
                             self.stats.lockstep_answers += 1;
                         }
