@@ -187,9 +187,10 @@ async fn udpout_speaks_first_with_a_px4_heartbeat() {
     assert_eq!((hd.system_id, hd.component_id), (7, 1));
     assert_eq!(hb.mavtype, MavType::MAV_TYPE_QUADROTOR);
     assert_eq!(hb.autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
-    assert_eq!(hb.base_mode, MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED);
+    // as PX4 SITL boots: AUTO.LOITER, custom + auto + guided + stabilize
+    assert_eq!(hb.base_mode.bits(), 29);
     assert_eq!(hb.system_status, MavState::MAV_STATE_STANDBY);
-    assert_eq!(hb.custom_mode, 3 << 16, "POSCTL");
+    assert_eq!(hb.custom_mode, 4 << 16 | 3 << 24, "AUTO.LOITER");
     h.shutdown().await;
 }
 
@@ -198,28 +199,35 @@ async fn offboard_entry_rule_climb_and_loss_failsafe() {
     let sc = Scenario::from_yaml_str("{}").unwrap(); // paper vehicle on the ground
     let hover = sc.hover_thrust_norm() as f32;
     let (h, mut c) = start(sc, ClockMode::Speed(10.0)).await;
+    // disarmed, PX4 accepts any mode (then refuses to arm without a signal)
     assert_eq!(
         c.command(MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD).await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(
+        c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await,
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED
     );
     assert_eq!(
         c.command(
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0]
         )
         .await,
         MavResult::MAV_RESULT_ACCEPTED
     );
+    assert_eq!(
+        c.command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm).await,
+        MavResult::MAV_RESULT_ACCEPTED
+    );
     assert!(h.status().armed);
-    // setpoints every 2 ms wall (20 ms sim); the loops are timed in simulation time
-    let level = [1.0, 0.0, 0.0, 0.0];
-    stream_for(&h, &mut c, 500, |_| 0.0).await;
-    // 0.5 s of sim stream: still too short
+    // armed: OFFBOARD needs a setpoint younger than COM_OF_LOSS_T
     assert_eq!(
         c.command(MavCmd::MAV_CMD_DO_SET_MODE, OFFBOARD).await,
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED
     );
-    stream_for(&h, &mut c, 700, |_| 0.0).await;
+    let level = [1.0, 0.0, 0.0, 0.0];
     c.setpoint((h.sim_time_us() / 1000) as u32, level, 0.0)
         .await;
     assert_eq!(
@@ -248,7 +256,7 @@ async fn offboard_entry_rule_climb_and_loss_failsafe() {
     // stop streaming: COM_OF_LOSS_T (1 s sim = 0.1 s wall) later the failsafe holds position
     let text = c
         .until(Duration::from_secs(2), |_, m| match m {
-            MavMessage::STATUSTEXT(s) if s.text.to_str().unwrap_or("").contains("offboard") => {
+            MavMessage::STATUSTEXT(s) if s.text.to_str().unwrap_or("").contains("offboard lost") => {
                 Some((s.severity, s.text.to_str().unwrap().to_string()))
             }
             _ => None,
@@ -295,10 +303,14 @@ async fn takeoff_climbs_to_the_altitude_then_loiters() {
         ClockMode::Speed(20.0),
     )
     .await;
+    // disarmed, PX4 accepts the take-off (a mode change); nothing moves until armed
     assert_eq!(
         c.command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7]).await,
-        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+        MavResult::MAV_RESULT_ACCEPTED
     );
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    assert_eq!(h.status().mode, Mode::AutoTakeoff);
+    assert!(h.status().landed && !h.status().armed);
     assert_eq!(
         c.command(
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,

@@ -102,30 +102,59 @@ fn texts(e: &mut Endpoint) -> Vec<String> {
 }
 
 #[test]
-fn offboard_needs_one_second_of_a_stream_above_2_hz() {
+fn offboard_entry_needs_a_setpoint_within_com_of_loss_t() {
+    // armed (airborne): as measured on PX4 SIH, one fresh setpoint is enough,
+    // a setpoint older than COM_OF_LOSS_T is not
     let mut e = airborne();
     let hover = e.sim().hover_thrust_norm() as f32;
     assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-    stream(&mut e, 900, 100, hover);
+    assert_eq!(e.mode(), Mode::AutoLoiter);
+    setpoint(&mut e, hover);
+    run_ms(&mut e, 1_010);
     assert_eq!(
         offboard(&mut e),
         MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
-        "0.9 s is too short"
+        "1.01 s old > COM_OF_LOSS_T"
     );
-    stream(&mut e, 200, 100, hover);
     setpoint(&mut e, hover);
+    run_ms(&mut e, 990);
     assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(e.mode(), Mode::Offboard);
 
-    // a 2 Hz stream with 600 ms gaps never qualifies
-    let mut e = airborne();
-    stream(&mut e, 3000, 600, hover);
-    setpoint(&mut e, hover);
-    assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
-    // a 4 Hz one does
-    stream(&mut e, 1200, 250, hover);
-    setpoint(&mut e, hover);
+    // disarmed: PX4 accepts any mode, then refuses to arm without the signal
+    // (and reports MAV_STATE_UNINIT, PREARM_CHECK unhealthy)
+    let mut e = endpoint("name: ground\n");
+    assert!(!e.sim().armed());
     assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_ACCEPTED);
+    let hb = match e.build(0).unwrap() {
+        MavMessage::HEARTBEAT(h) => h,
+        _ => unreachable!(),
+    };
+    assert_eq!(hb.system_status, MavState::MAV_STATE_UNINIT);
+    assert_eq!(hb.base_mode.bits(), 17, "OFFBOARD disarmed: custom + stabilize");
+    let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+    assert_eq!(
+        command(&mut e, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
+    setpoint(&mut e, 0.0);
+    assert_eq!(
+        command(&mut e, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm),
+        MavResult::MAV_RESULT_ACCEPTED
+    );
+    assert_eq!(e.mode(), Mode::Offboard);
+    // POSCTL without RC: selectable, not armable
+    let mut e = endpoint("name: ground\n");
+    let r = command(
+        &mut e,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 3.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(
+        command(&mut e, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm),
+        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+    );
 }
 
 fn into_offboard(e: &mut Endpoint) {
@@ -230,10 +259,8 @@ fn heartbeat_encodes_px4_custom_modes() {
         _ => unreachable!(),
     };
     let h = hb(&mut e);
-    assert_eq!(h.custom_mode, 196_608, "POSCTL = 3 << 16");
-    assert!(h
-        .base_mode
-        .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+    assert_eq!(h.custom_mode, 4 << 16 | 3 << 24, "AUTO.LOITER, as PX4 boots");
+    assert_eq!(h.base_mode.bits(), 157, "armed + custom, auto, guided, stabilize");
     assert_eq!(h.system_status, MavState::MAV_STATE_ACTIVE);
     command(
         &mut e,
@@ -243,6 +270,7 @@ fn heartbeat_encodes_px4_custom_modes() {
     assert_eq!(hb(&mut e).custom_mode, 4 << 16 | 3 << 24, "AUTO.LOITER");
     into_offboard(&mut e);
     assert_eq!(hb(&mut e).custom_mode, 393_216, "OFFBOARD");
+    assert_eq!(hb(&mut e).base_mode.bits(), 145, "armed + custom + stabilize");
     // SET_MODE (#11) works too
     e.handle(
         0,
@@ -321,21 +349,21 @@ fn parameters_read_set_and_encode_integers_bytewise() {
         MavParamType::MAV_PARAM_TYPE_REAL32,
     );
     assert_eq!(e.vehicle().params.com_of_loss_t_s, 2.5);
-    // SIM_MASS is the true mass, and setting it changes the plant
-    assert!((get(&mut e, "SIM_MASS").param_value - 1.121).abs() < 1e-6);
-    set(&mut e, "SIM_MASS", 1.4, MavParamType::MAV_PARAM_TYPE_REAL32);
+    // SIH_MASS is the true mass, and setting it changes the plant
+    assert!((get(&mut e, "SIH_MASS").param_value - 1.121).abs() < 1e-6);
+    set(&mut e, "SIH_MASS", 1.4, MavParamType::MAV_PARAM_TYPE_REAL32);
     assert!((e.sim().mass_kg() - 1.4).abs() < 1e-6);
     // out of range and read-only are refused, with a STATUSTEXT
     let _ = e.take_out().count();
     set(
         &mut e,
-        "SIM_MASS",
+        "SIH_MASS",
         50.0,
         MavParamType::MAV_PARAM_TYPE_REAL32,
     );
     set(
         &mut e,
-        "SIM_THRUST_MAX",
+        "SIH_T_MAX",
         50.0,
         MavParamType::MAV_PARAM_TYPE_REAL32,
     );
@@ -396,7 +424,7 @@ fn position_hold_rides_out_gusts_lag_noise_and_a_payload() {
                 worst = worst.max(err);
             }
         }
-        assert_eq!(e.mode(), Mode::Position);
+        assert_eq!(e.mode(), Mode::AutoLoiter);
         assert!(!e.sim().landed(), "{name}: fell");
         // transients: the squall, the 30% payload step (a 2.9 m/s^2 sag before the integrator)
         let limit = if name == "realistic" { 0.5 } else { 2.0 };

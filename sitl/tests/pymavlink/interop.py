@@ -22,6 +22,7 @@ from pymavlink import mavutil  # noqa: E402
 
 M = mavutil.mavlink
 PX4_POSCTL = 3 << 16
+PX4_AUTO_LOITER = 4 << 16 | 3 << 24
 PX4_OFFBOARD = 6 << 16
 
 
@@ -109,7 +110,7 @@ def main():
     ap.add_argument("--port", type=int, required=True)
     ap.add_argument("--speed", type=float, default=1.0)
     ap.add_argument("--hover", type=float, required=True, help="expected MPC_THR_HOVER")
-    ap.add_argument("--mass", type=float, required=True, help="expected SIM_MASS, kg")
+    ap.add_argument("--mass", type=float, required=True, help="expected SIH_MASS, kg")
     a = ap.parse_args()
     v = Vehicle(a.port, a.speed)
     v.heartbeat()
@@ -123,7 +124,8 @@ def main():
     check(hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1, "system 1, component 1")
     check(hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, "custom mode enabled")
     check(not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "disarmed at start")
-    check(hb.custom_mode == PX4_POSCTL, "PX4 custom_mode POSCTL")
+    check(hb.custom_mode == PX4_AUTO_LOITER, "PX4 custom_mode AUTO.LOITER (as PX4 SITL boots)")
+    check(hb.base_mode == 29, "base_mode 29 (custom, auto, guided, stabilize) as PX4 in AUTO")
     check(hb.system_status == M.MAV_STATE_STANDBY, "system_status STANDBY")
 
     # 2. message interval raised to 100 Hz and measured (simulation time)
@@ -147,22 +149,21 @@ def main():
     p = v.recv(["PARAM_VALUE"])
     check(p is not None and p.param_id == "MPC_THR_HOVER", "PARAM_VALUE MPC_THR_HOVER")
     check(abs(p.param_value - a.hover) < 1e-4, f"MPC_THR_HOVER = {p.param_value:.5f}")
-    v.conn.mav.param_request_read_send(1, 1, b"SIM_MASS", -1)
+    v.conn.mav.param_request_read_send(1, 1, b"SIH_MASS", -1)
     p = v.recv(["PARAM_VALUE"])
-    check(p is not None and abs(p.param_value - a.mass) < 1e-4, "SIM_MASS = scenario mass")
+    check(p is not None and abs(p.param_value - a.mass) < 1e-4, "SIH_MASS = scenario mass")
 
     # 4. arm; OFFBOARD refused before the stream
     check(v.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1) == M.MAV_RESULT_ACCEPTED, "arm accepted")
     hb = v.recv(["HEARTBEAT"], timeout=3.0)
     check(hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, "heartbeat says armed")
     r = v.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
-    check(r == M.MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD refused before the setpoint stream")
+    check(r == M.MAV_RESULT_TEMPORARILY_REJECTED, "OFFBOARD refused (armed) without a setpoint")
 
-    # 5. stream (idle thrust on the ground) for 1.3 s, then OFFBOARD is accepted
-    v.stream(1.3, lambda: 0.0)
+    # 5. one setpoint (idle thrust on the ground) is enough, as on PX4
     v.setpoint(0.0)
     r = v.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6)
-    check(r == M.MAV_RESULT_ACCEPTED, "OFFBOARD accepted after >1 s of setpoints")
+    check(r == M.MAV_RESULT_ACCEPTED, "OFFBOARD accepted after one setpoint")
 
     # 6. climb, then hover at 1.5 m with a vertical PD on LOCAL_POSITION_NED
     v.stream(1.0, lambda: 1.2 * a.hover)
