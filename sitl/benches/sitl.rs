@@ -114,14 +114,15 @@ async fn lockstep_run(sim_s: f64, odometry_hz: f64) -> Duration {
     }
 }
 
-fn lockstep(c: &mut Criterion) {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+/// Lockstep runs on two runtimes: `lockstep` on a current-thread runtime
+/// (the responder task and the SITL share one thread, as a companion embedded
+/// in the same process on its own runtime thread: no cross-thread wake-ups),
+/// and `lockstep_mt` on a 2-worker runtime with the responder on the main
+/// thread (every round trip wakes a thread on the other core, as a companion
+/// in another process does).
+fn lockstep_group(c: &mut Criterion, name: &str, rt: tokio::runtime::Runtime) {
     let sim_s = 20.0;
-    let mut g = c.benchmark_group("lockstep");
+    let mut g = c.benchmark_group(name);
     g.sample_size(10);
     g.measurement_time(Duration::from_secs(5));
     // one element = one simulated second
@@ -134,12 +135,28 @@ fn lockstep(c: &mut Criterion) {
                     total += rt.block_on(lockstep_run(sim_s, hz));
                 }
                 let rtf = sim_s * iters as f64 / total.as_secs_f64();
-                eprintln!("lockstep ODOMETRY {hz} Hz, 1 kHz physics: real-time factor {rtf:.0}x");
+                eprintln!(
+                    "{name} ODOMETRY {hz} Hz, 1 kHz physics: real-time factor {rtf:.0}x"
+                );
                 total
             })
         });
     }
     g.finish();
+}
+
+fn lockstep(c: &mut Criterion) {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    lockstep_group(c, "lockstep", rt);
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    lockstep_group(c, "lockstep_mt", rt);
 }
 
 criterion_group!(benches, plant, lockstep);

@@ -59,6 +59,14 @@ const SENSOR_PREARM: u32 = 0x1000_0000;
 
 /// The lockstep state message.
 pub const ODOMETRY_ID: u32 = 331;
+/// Index of ODOMETRY in [`STREAMS`] (checked by a test).
+const ODOMETRY_SLOT: usize = 21;
+
+#[cfg(test)]
+#[test]
+fn odometry_slot_is_odometry() {
+    assert_eq!(STREAMS[ODOMETRY_SLOT].0, ODOMETRY_ID);
+}
 
 #[derive(Debug, Clone)]
 struct Stream {
@@ -161,6 +169,12 @@ impl Endpoint {
         self.out.drain(..)
     }
 
+    /// Swap the queue of messages to send with `v` (an empty vector whose
+    /// capacity is kept: no allocation per step).
+    pub fn swap_out(&mut self, v: &mut Vec<(usize, MavMessage)>) {
+        std::mem::swap(&mut self.out, v);
+    }
+
     /// Time of the last ODOMETRY sent on `link`.
     pub fn last_odometry_us(&self, link: usize) -> Option<u64> {
         self.links[link].last_odometry_us
@@ -168,17 +182,13 @@ impl Endpoint {
 
     /// The ODOMETRY stream of `link` is on and due at the current time.
     pub fn odometry_due(&self, link: usize) -> bool {
-        self.links[link].streams.iter().any(|s| {
-            s.id == ODOMETRY_ID && s.interval_us.is_some() && s.next_due_us <= self.sim.time_us()
-        })
+        let s = &self.links[link].streams[ODOMETRY_SLOT];
+        s.interval_us.is_some() && s.next_due_us <= self.sim.time_us()
     }
 
     /// The ODOMETRY stream of `link` is on.
     pub fn odometry_enabled(&self, link: usize) -> bool {
-        self.links[link]
-            .streams
-            .iter()
-            .any(|s| s.id == ODOMETRY_ID && s.interval_us.is_some())
+        self.links[link].streams[ODOMETRY_SLOT].interval_us.is_some()
     }
 
     /// Advance the vehicle one physics step (PX4 logic, then the plant).

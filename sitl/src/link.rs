@@ -3,7 +3,7 @@
 
 use crate::scenario::LinkFaults;
 use mavlink::dialects::common::MavMessage;
-use mavlink::{MAVLinkV2MessageRaw, MavHeader, Message};
+use mavlink::{MavHeader, Message};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::net::SocketAddr;
@@ -95,20 +95,21 @@ pub fn decode_datagram(buf: &[u8]) -> Decoded {
                     out.malformed += 1;
                     break;
                 }
-                let mut raw = MAVLinkV2MessageRaw::new();
-                raw.as_mut_slice()[..total].copy_from_slice(&buf[i..i + total]);
-                let id = raw.message_id();
+                let f = &buf[i..i + total];
+                let id = u32::from_le_bytes([f[7], f[8], f[9], 0]);
+                let crc_end = V2_HEADER + len;
+                let crc = u16::from_le_bytes([f[crc_end], f[crc_end + 1]]);
                 if MavMessage::default_message_from_id(id).is_none() {
                     out.unknown += 1;
-                } else if !raw.has_valid_crc::<MavMessage>() {
+                } else if crc != x25_crc(&f[1..crc_end], MavMessage::extra_crc(id)) {
                     out.malformed += 1;
                 } else {
-                    match MavMessage::parse(mavlink::MavlinkVersion::V2, id, raw.payload()) {
+                    match MavMessage::parse(mavlink::MavlinkVersion::V2, id, &f[V2_HEADER..crc_end]) {
                         Ok(msg) => out.messages.push((
                             MavHeader {
-                                system_id: raw.system_id(),
-                                component_id: raw.component_id(),
-                                sequence: raw.sequence(),
+                                system_id: f[5] as u32,
+                                component_id: f[6],
+                                sequence: f[4],
                             },
                             msg,
                         )),
@@ -136,11 +137,76 @@ pub fn decode_datagram(buf: &[u8]) -> Decoded {
     out
 }
 
-/// Encode one MAVLink 2 frame.
+/// MAVLink's checksum (CRC-16/MCRF4XX, "X.25") over `data` then `extra`,
+/// slicing-by-8 (eight bytes per table round instead of one: the CRC of the
+/// frames was the largest user-space cost of a lockstep round trip after the
+/// physics).
+pub fn x25_crc(data: &[u8], extra: u8) -> u16 {
+    let t = &CRC_TABLES;
+    let mut crc: u16 = 0xFFFF;
+    let mut chunks = data.chunks_exact(8);
+    for c in &mut chunks {
+        let x = crc ^ u16::from_le_bytes([c[0], c[1]]);
+        crc = t[7][(x & 0xFF) as usize]
+            ^ t[6][(x >> 8) as usize]
+            ^ t[5][c[2] as usize]
+            ^ t[4][c[3] as usize]
+            ^ t[3][c[4] as usize]
+            ^ t[2][c[5] as usize]
+            ^ t[1][c[6] as usize]
+            ^ t[0][c[7] as usize];
+    }
+    let step = |crc: u16, b: u8| (crc >> 8) ^ t[0][((crc ^ b as u16) & 0xFF) as usize];
+    let crc = chunks.remainder().iter().fold(crc, |c, &b| step(c, b));
+    step(crc, extra)
+}
+
+/// CRC-16/MCRF4XX tables (reflected polynomial 0x8408) for slicing-by-8:
+/// `[0]` is the byte-wise table, `[k][i]` the CRC of byte `i` followed by `k` zeros.
+const CRC_TABLES: [[u16; 256]; 8] = {
+    let mut t = [[0u16; 256]; 8];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u16;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0x8408 } else { c >> 1 };
+            k += 1;
+        }
+        t[0][i] = c;
+        i += 1;
+    }
+    let mut k = 1;
+    while k < 8 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
+            i += 1;
+        }
+        k += 1;
+    }
+    t
+};
+
+/// Encode one MAVLink 2 frame (unsigned, trailing zero bytes of the payload
+/// truncated, as MAVLink 2 requires).
 pub fn encode(header: MavHeader, msg: &MavMessage, out: &mut Vec<u8>) {
     out.clear();
-    // Writing into a Vec cannot fail.
-    let _ = mavlink::write_v2_msg(out, header, msg);
+    out.resize(V2_HEADER + 255 + 2, 0);
+    let len = msg.ser(mavlink::MavlinkVersion::V2, &mut out[V2_HEADER..V2_HEADER + 255]);
+    let id = msg.message_id();
+    out[0] = V2_MAGIC;
+    out[1] = len as u8;
+    out[2] = 0; // incompatibility flags: unsigned
+    out[3] = 0;
+    out[4] = header.sequence;
+    out[5] = header.system_id as u8;
+    out[6] = header.component_id;
+    out[7..10].copy_from_slice(&id.to_le_bytes()[..3]);
+    let crc = x25_crc(&out[1..V2_HEADER + len], MavMessage::extra_crc(id));
+    out[V2_HEADER + len..V2_HEADER + len + 2].copy_from_slice(&crc.to_le_bytes());
+    out.truncate(V2_HEADER + len + 2);
 }
 
 /// What the fault injector decided for one outgoing frame.
@@ -230,6 +296,78 @@ mod tests {
             "x",
         ] {
             assert!(LinkUrl::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn encode_matches_the_mavlink_crate_byte_for_byte() {
+        use mavlink::dialects::common::*;
+        let msgs = [
+            MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                custom_mode: 0x0304_0000,
+                mavtype: MavType::MAV_TYPE_QUADROTOR,
+                autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+                base_mode: MavModeFlag::from_bits_retain(29),
+                system_status: MavState::MAV_STATE_STANDBY,
+                mavlink_version: 3,
+            }),
+            MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: 123_456,
+                roll: 0.1,
+                pitch: -0.2,
+                yaw: 3.0,
+                rollspeed: 0.0,
+                pitchspeed: 0.0,
+                yawspeed: 0.0,
+            }),
+            MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                command: MavCmd::MAV_CMD_DO_SET_MODE,
+                result: MavResult::MAV_RESULT_TEMPORARILY_REJECTED,
+                progress: 0,
+                result_param2: 0,
+                target_system: 1,
+                target_component: 191,
+            }),
+        ];
+        // against the crate's CRC over every length 0..300
+        let data: Vec<u8> = (0..300u32).map(|i| (i * 7 + 3) as u8).collect();
+        for n in 0..data.len() {
+            assert_eq!(
+                x25_crc(&data[..n], 0x5A),
+                mavlink::calculate_crc(&data[..n], 0x5A),
+                "length {n}"
+            );
+        }
+        let mut odo = ODOMETRY_DATA {
+            time_usec: 987_654_321,
+            x: 1.0,
+            q: [1.0, 0.0, 0.0, 0.0],
+            frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
+            child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+            quality: 100,
+            ..Default::default()
+        };
+        odo.pose_covariance[0] = f32::NAN;
+        let msgs: Vec<MavMessage> = msgs.into_iter().chain([MavMessage::ODOMETRY(odo)]).collect();
+        for (k, m) in msgs.iter().enumerate() {
+            let h = MavHeader {
+                system_id: 7,
+                component_id: 1,
+                sequence: 200 + k as u8,
+            };
+            let mut ours = Vec::new();
+            encode(h, m, &mut ours);
+            let mut theirs = Vec::new();
+            mavlink::write_v2_msg(&mut theirs, h, m).unwrap();
+            assert_eq!(ours, theirs, "{m:?}");
+            let d = decode_datagram(&ours);
+            assert_eq!(d.messages.len(), 1);
+            assert_eq!(
+                format!("{:?}", d.messages[0].1),
+                format!("{m:?}"),
+                "NaN-safe comparison"
+            );
+            assert_eq!(d.messages[0].0.sequence, 200 + k as u8);
         }
     }
 

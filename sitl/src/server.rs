@@ -32,7 +32,7 @@ use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use tokio::net::UdpSocket;
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::oneshot;
 use tokio::time::Instant;
 
 /// How simulation time relates to wall-clock time.
@@ -194,16 +194,9 @@ impl Drop for ServerHandle {
     }
 }
 
-struct AbortOnDrop(Vec<tokio::task::JoinHandle<()>>);
-
-impl Drop for AbortOnDrop {
-    fn drop(&mut self) {
-        for t in &self.0 {
-            t.abort();
-        }
-    }
-}
-
+/// Frames are packed into datagrams up to this size (PX4 packs too; every
+/// MAVLink receiver splits them).
+const MAX_DATAGRAM: usize = 1200;
 struct Inbound {
     link: usize,
     from: SocketAddr,
@@ -212,6 +205,8 @@ struct Inbound {
 
 struct LinkIo {
     socket: Arc<UdpSocket>,
+    /// Frames not yet sent: packed several to a datagram, as PX4 does.
+    pending: Vec<u8>,
     peer: Option<SocketAddr>,
     mode: LinkMode,
     seq: u8,
@@ -271,43 +266,13 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
         rng.set_stream(100 + i as u64);
         links.push(LinkIo {
             socket: Arc::new(socket),
+            pending: Vec::with_capacity(MAX_DATAGRAM + 300),
             peer: (parsed.mode == LinkMode::UdpOut).then_some(parsed.addr),
             mode: parsed.mode,
             seq: 0,
             faults: scenario.link_faults,
             rng,
         });
-    }
-    let (tx, rx) = mpsc::unbounded_channel();
-    let mut receivers = Vec::new();
-    for (i, l) in links.iter().enumerate() {
-        let socket = l.socket.clone();
-        let tx = tx.clone();
-        receivers.push(tokio::spawn(async move {
-            let mut buf = vec![0u8; 65_536];
-            loop {
-                match socket.recv_from(&mut buf).await {
-                    Ok((n, from)) => {
-                        let decoded = link::decode_datagram(&buf[..n]);
-                        if tx
-                            .send(Inbound {
-                                link: i,
-                                from,
-                                decoded,
-                            })
-                            .is_err()
-                        {
-                            return;
-                        }
-                    }
-                    // ICMP port unreachable from a silent udpout peer: keep going.
-                    Err(e) => {
-                        tracing::trace!(link = i, error = %e, "recv error");
-                        tokio::time::sleep(Duration::from_millis(1)).await;
-                    }
-                }
-            }
-        }));
     }
     let endpoint = Endpoint::new(&scenario, opts.seed, links.len());
     let shared = Arc::new(Mutex::new(Shared {
@@ -321,7 +286,8 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
     let mut server = Server {
         endpoint,
         links,
-        rx,
+        rx_buf: vec![0u8; 65_536],
+        out_buf: Vec::with_capacity(64),
         stop: stop_rx,
         stopped: false,
         clock: opts.clock,
@@ -337,8 +303,6 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
     };
     tracing::info!(scenario = %scenario.name, links = ?opts.links, bound = ?addrs, clock = ?opts.clock, "irl-sitl up");
     let task = tokio::spawn(async move {
-        // The receivers end with the server, also when it is aborted.
-        let _receivers = AbortOnDrop(receivers);
         server.run().await;
     });
     Ok(ServerHandle {
@@ -347,6 +311,43 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
         stop: Some(stop_tx),
         task: Some(task),
     })
+}
+
+/// Send `l`'s packed frames as one datagram.
+fn send_datagram(l: &mut LinkIo, stats: &mut ServerStats) {
+    if l.pending.is_empty() {
+        return;
+    }
+    if let Some(peer) = l.peer {
+        if l.socket.try_send_to(&l.pending, peer).is_err() {
+            stats.tx_errors += 1;
+        }
+    }
+    l.pending.clear();
+}
+
+/// Poll every link's socket for a datagram (registers the waker on all).
+fn poll_recv_any(
+    links: &[LinkIo],
+    buf: &mut [u8],
+    cx: &mut std::task::Context<'_>,
+) -> std::task::Poll<(usize, SocketAddr, usize)> {
+    for (i, l) in links.iter().enumerate() {
+        loop {
+            let mut rb = tokio::io::ReadBuf::new(buf);
+            match l.socket.poll_recv_from(cx, &mut rb) {
+                std::task::Poll::Ready(Ok(from)) => {
+                    return std::task::Poll::Ready((i, from, rb.filled().len()))
+                }
+                // ICMP port unreachable from a silent udpout peer: poll again
+                std::task::Poll::Ready(Err(e)) => {
+                    tracing::trace!(link = i, error = %e, "recv error")
+                }
+                std::task::Poll::Pending => break,
+            }
+        }
+    }
+    std::task::Poll::Pending
 }
 
 /// An offboard setpoint's (time_boot_ms, target system, target component):
@@ -375,7 +376,9 @@ fn status_of(e: &Endpoint) -> VehicleStatus {
 struct Server {
     endpoint: Endpoint,
     links: Vec<LinkIo>,
-    rx: mpsc::UnboundedReceiver<Inbound>,
+    rx_buf: Vec<u8>,
+    /// Reused queue of messages to send.
+    out_buf: Vec<(usize, MavMessage)>,
     stop: oneshot::Receiver<()>,
     stopped: bool,
     clock: ClockMode,
@@ -425,8 +428,13 @@ impl Server {
         self.flush();
         let mut steps_since_yield = 0u32;
         loop {
-            while let Ok(ib) = self.rx.try_recv() {
-                self.on_inbound(ib);
+            if !self.gated() || steps_since_yield == 0 {
+                // gated, the lockstep link's input is acted on at ODOMETRY
+                // instants anyway (read in `wait_for_answer`); other links are
+                // read every 50 steps
+                while let Some(ib) = self.try_recv_any() {
+                    self.on_inbound(ib);
+                }
             }
             if self.check_stop() {
                 break;
@@ -446,8 +454,12 @@ impl Server {
                     self.drain_queue();
                 }
                 self.endpoint.publish_due();
-                self.note_odometry();
+                let fresh = self.note_odometry();
                 self.flush();
+                if fresh {
+                    // the state and everything since the last one, in one datagram
+                    self.send_pending();
+                }
                 steps_since_yield += 1;
                 if boundary || steps_since_yield % 10 == 0 {
                     self.publish_shared();
@@ -486,13 +498,17 @@ impl Server {
             self.publish_shared();
             let next_sim = self.endpoint.sim().time_us() + dt;
             let wake = w0 + Duration::from_secs_f64((next_sim - s0) as f64 / speed * 1e-6);
-            tokio::select! {
-                ib = self.rx.recv() => match ib {
-                    Some(ib) => self.on_inbound(ib),
-                    None => break,
-                },
-                _ = tokio::time::sleep_until(wake) => {}
+            let links = &self.links;
+            let buf = &mut self.rx_buf;
+            let got = tokio::select! {
+                biased;
+                r = std::future::poll_fn(|cx| poll_recv_any(links, buf, cx)) => Some(r),
+                _ = tokio::time::sleep_until(wake) => None,
                 _ = &mut self.stop => { self.stopped = true; break; }
+            };
+            if let Some(r) = got {
+                let ib = self.inbound(r);
+                self.on_inbound(ib);
             }
         }
         tracing::info!(time_us = self.endpoint.sim().time_us(), "irl-sitl stopped");
@@ -505,11 +521,14 @@ impl Server {
         };
         let deadline = Instant::now() + timeout;
         while !self.answered {
+            let links = &self.links;
+            let buf = &mut self.rx_buf;
             tokio::select! {
-                ib = self.rx.recv() => match ib {
-                    Some(ib) => self.on_inbound(ib),
-                    None => return false,
-                },
+                biased;
+                r = std::future::poll_fn(|cx| poll_recv_any(links, buf, cx)) => {
+                    let ib = self.inbound(r);
+                    self.on_inbound(ib);
+                }
                 _ = tokio::time::sleep_until(deadline) => {
                     self.stats.lockstep_timeouts += 1;
                     self.consecutive_timeouts += 1;
@@ -527,6 +546,37 @@ impl Server {
         true
     }
 
+    /// A received datagram, split into frames.
+    fn inbound(&self, (link, from, n): (usize, SocketAddr, usize)) -> Inbound {
+        Inbound {
+            link,
+            from,
+            decoded: link::decode_datagram(&self.rx_buf[..n]),
+        }
+    }
+
+    /// One waiting datagram from any link, without blocking.
+    fn try_recv_any(&mut self) -> Option<Inbound> {
+        for (i, l) in self.links.iter().enumerate() {
+            loop {
+                match l.socket.try_recv_from(&mut self.rx_buf) {
+                    Ok((n, from)) => return Some(self.inbound((i, from, n))),
+                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    // ICMP port unreachable from a silent udpout peer: next datagram
+                    Err(e) => tracing::trace!(link = i, error = %e, "recv error"),
+                }
+            }
+        }
+        None
+    }
+
+    /// Send every link's packed frames.
+    fn send_pending(&mut self) {
+        for l in &mut self.links {
+            send_datagram(l, &mut self.stats);
+        }
+    }
+
     fn after_advance(&mut self) {
         for c in self.endpoint.take_link_fault_changes() {
             for (i, l) in self.links.iter_mut().enumerate() {
@@ -538,13 +588,16 @@ impl Server {
         }
     }
 
-    /// After publishing: a fresh ODOMETRY on the lockstep link awaits its answer.
-    fn note_odometry(&mut self) {
+    /// After publishing: a fresh ODOMETRY on the lockstep link awaits its
+    /// answer. True when one was just published.
+    fn note_odometry(&mut self) -> bool {
         if let Some(l) = self.lockstep_link {
             if self.endpoint.last_odometry_us(l) == Some(self.endpoint.sim().time_us()) {
                 self.answered = false;
+                return true;
             }
         }
+        false
     }
 
     fn drain_queue(&mut self) {
@@ -598,6 +651,7 @@ impl Server {
         }
         // replies (acks, params) go out at once
         self.flush();
+        self.send_pending();
         self.publish_shared();
     }
 
@@ -605,8 +659,9 @@ impl Server {
         let sys = self.endpoint.system_id() as u32;
         let gated = self.gated();
         let speed = self.speed();
-        let out: Vec<(usize, MavMessage)> = self.endpoint.take_out().collect();
-        for (li, msg) in out {
+        let mut out = std::mem::take(&mut self.out_buf);
+        self.endpoint.swap_out(&mut out);
+        for (li, msg) in out.drain(..) {
             let l = &mut self.links[li];
             let Some(peer) = l.peer else { continue };
             let header = MavHeader {
@@ -646,11 +701,18 @@ impl Server {
                 continue;
             }
             for _ in 0..fate.copies {
-                match l.socket.try_send_to(&self.buf, peer) {
-                    Ok(_) => self.stats.tx_frames += 1,
-                    Err(_) => self.stats.tx_errors += 1,
+                if l.pending.len() + self.buf.len() > MAX_DATAGRAM {
+                    send_datagram(l, &mut self.stats);
                 }
+                l.pending.extend_from_slice(&self.buf);
+                self.stats.tx_frames += 1;
             }
+        }
+        self.out_buf = out;
+        // free-running, every step's frames go out at once; in lockstep they
+        // are held until the next ODOMETRY (sent before waiting for the answer)
+        if !gated {
+            self.send_pending();
         }
     }
 
