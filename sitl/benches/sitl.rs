@@ -135,9 +135,7 @@ fn lockstep_group(c: &mut Criterion, name: &str, rt: tokio::runtime::Runtime) {
                     total += rt.block_on(lockstep_run(sim_s, hz));
                 }
                 let rtf = sim_s * iters as f64 / total.as_secs_f64();
-                eprintln!(
-                    "{name} ODOMETRY {hz} Hz, 1 kHz physics: real-time factor {rtf:.0}x"
-                );
+                eprintln!("{name} ODOMETRY {hz} Hz, 1 kHz physics: real-time factor {rtf:.0}x");
                 total
             })
         });

@@ -188,7 +188,9 @@ impl Endpoint {
 
     /// The ODOMETRY stream of `link` is on.
     pub fn odometry_enabled(&self, link: usize) -> bool {
-        self.links[link].streams[ODOMETRY_SLOT].interval_us.is_some()
+        self.links[link].streams[ODOMETRY_SLOT]
+            .interval_us
+            .is_some()
     }
 
     /// Advance the vehicle one physics step (PX4 logic, then the plant).
@@ -436,7 +438,18 @@ impl Endpoint {
                 current_consumed: -1,
                 energy_consumed: -1,
                 temperature: i16::MAX,
-                voltages: [4050, 4050, 4050, 4050, u16::MAX, u16::MAX, u16::MAX, u16::MAX, u16::MAX, u16::MAX],
+                voltages: [
+                    4050,
+                    4050,
+                    4050,
+                    4050,
+                    u16::MAX,
+                    u16::MAX,
+                    u16::MAX,
+                    u16::MAX,
+                    u16::MAX,
+                    u16::MAX,
+                ],
                 current_battery: -100,
                 id: 0,
                 battery_function: MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
@@ -790,9 +803,9 @@ impl Endpoint {
         let mut pos = rotate(pos);
         let vel = rotate(vel);
         if relative {
-            for i in 0..3 {
-                if let Some(p) = pos[i].as_mut() {
-                    *p += m.pos_ned_m[i];
+            for (p, here) in pos.iter_mut().zip(m.pos_ned_m) {
+                if let Some(p) = p.as_mut() {
+                    *p += here;
                 }
             }
         }

@@ -104,7 +104,8 @@ pub fn decode_datagram(buf: &[u8]) -> Decoded {
                 } else if crc != x25_crc(&f[1..crc_end], MavMessage::extra_crc(id)) {
                     out.malformed += 1;
                 } else {
-                    match MavMessage::parse(mavlink::MavlinkVersion::V2, id, &f[V2_HEADER..crc_end]) {
+                    match MavMessage::parse(mavlink::MavlinkVersion::V2, id, &f[V2_HEADER..crc_end])
+                    {
                         Ok(msg) => out.messages.push((
                             MavHeader {
                                 system_id: f[5] as u32,
@@ -170,7 +171,11 @@ const CRC_TABLES: [[u16; 256]; 8] = {
         let mut c = i as u16;
         let mut k = 0;
         while k < 8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0x8408 } else { c >> 1 };
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0x8408
+            } else {
+                c >> 1
+            };
             k += 1;
         }
         t[0][i] = c;
@@ -194,7 +199,10 @@ const CRC_TABLES: [[u16; 256]; 8] = {
 pub fn encode(header: MavHeader, msg: &MavMessage, out: &mut Vec<u8>) {
     out.clear();
     out.resize(V2_HEADER + 255 + 2, 0);
-    let len = msg.ser(mavlink::MavlinkVersion::V2, &mut out[V2_HEADER..V2_HEADER + 255]);
+    let len = msg.ser(
+        mavlink::MavlinkVersion::V2,
+        &mut out[V2_HEADER..V2_HEADER + 255],
+    );
     let id = msg.message_id();
     out[0] = V2_MAGIC;
     out[1] = len as u8;
@@ -348,7 +356,10 @@ mod tests {
             ..Default::default()
         };
         odo.pose_covariance[0] = f32::NAN;
-        let msgs: Vec<MavMessage> = msgs.into_iter().chain([MavMessage::ODOMETRY(odo)]).collect();
+        let msgs: Vec<MavMessage> = msgs
+            .into_iter()
+            .chain([MavMessage::ODOMETRY(odo)])
+            .collect();
         for (k, m) in msgs.iter().enumerate() {
             let h = MavHeader {
                 system_id: 7,

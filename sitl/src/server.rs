@@ -623,8 +623,7 @@ impl Server {
         for (h, m) in ib.decoded.messages {
             self.stats.rx_frames += 1;
             if lockstep {
-                if let Some((time_boot_ms, target_system, target_component)) = setpoint_stamp(&m)
-                {
+                if let Some((time_boot_ms, target_system, target_component)) = setpoint_stamp(&m) {
                     let for_us = (target_system == 0 || target_system == self.endpoint.system_id())
                         && (target_component == 0 || target_component == COMPONENT_ID);
                     if for_us {

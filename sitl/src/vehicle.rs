@@ -371,7 +371,10 @@ impl Vehicle {
             (MAIN_OFFBOARD, _) => Mode::Offboard,
             (1 | 5 | 7, _) if !sim.armed() => Mode::Manual(main),
             (1 | 5 | 7, _) => {
-                self.say(4, "Switching to manual modes is currently not available: no RC");
+                self.say(
+                    4,
+                    "Switching to manual modes is currently not available: no RC",
+                );
                 return CmdResult::TemporarilyRejected;
             }
             _ => return CmdResult::Unsupported,
@@ -400,7 +403,10 @@ impl Vehicle {
                 self.hold.descend_mps = Some(self.params.mpc_land_speed_mps);
             }
             Mode::Position | Mode::Altitude | Mode::AutoLoiter | Mode::Manual(_) => {
-                if !matches!(self.mode, Mode::Position | Mode::Altitude | Mode::AutoLoiter) {
+                if !matches!(
+                    self.mode,
+                    Mode::Position | Mode::Altitude | Mode::AutoLoiter
+                ) {
                     self.hold_here(sim);
                 }
             }

@@ -109,16 +109,14 @@ async fn irl_sitl_behaves_like_px4_sih() {
     let sitl_client = run_client(sitl_port, &sitl_json);
     std::thread::sleep(Duration::from_millis(500));
 
-    let px4 = Px4(
-        Command::new(&run_sh)
-            .args(["-i", &instance.to_string()])
-            .arg("-w")
-            .arg(work.path())
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {}: {e}", run_sh.display())),
-    );
+    let px4 = Px4(Command::new(&run_sh)
+        .args(["-i", &instance.to_string()])
+        .arg("-w")
+        .arg(work.path())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("starting {}: {e}", run_sh.display())));
     let scenario = Scenario::from_file(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/scenarios/px4-sih.yaml"

@@ -256,7 +256,9 @@ async fn offboard_entry_rule_climb_and_loss_failsafe() {
     // stop streaming: COM_OF_LOSS_T (1 s sim = 0.1 s wall) later the failsafe holds position
     let text = c
         .until(Duration::from_secs(2), |_, m| match m {
-            MavMessage::STATUSTEXT(s) if s.text.to_str().unwrap_or("").contains("offboard lost") => {
+            MavMessage::STATUSTEXT(s)
+                if s.text.to_str().unwrap_or("").contains("offboard lost") =>
+            {
                 Some((s.severity, s.text.to_str().unwrap().to_string()))
             }
             _ => None,

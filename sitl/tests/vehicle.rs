@@ -131,7 +131,11 @@ fn offboard_entry_needs_a_setpoint_within_com_of_loss_t() {
         _ => unreachable!(),
     };
     assert_eq!(hb.system_status, MavState::MAV_STATE_UNINIT);
-    assert_eq!(hb.base_mode.bits(), 17, "OFFBOARD disarmed: custom + stabilize");
+    assert_eq!(
+        hb.base_mode.bits(),
+        17,
+        "OFFBOARD disarmed: custom + stabilize"
+    );
     let arm = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
     assert_eq!(
         command(&mut e, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm),
@@ -259,8 +263,16 @@ fn heartbeat_encodes_px4_custom_modes() {
         _ => unreachable!(),
     };
     let h = hb(&mut e);
-    assert_eq!(h.custom_mode, 4 << 16 | 3 << 24, "AUTO.LOITER, as PX4 boots");
-    assert_eq!(h.base_mode.bits(), 157, "armed + custom, auto, guided, stabilize");
+    assert_eq!(
+        h.custom_mode,
+        4 << 16 | 3 << 24,
+        "AUTO.LOITER, as PX4 boots"
+    );
+    assert_eq!(
+        h.base_mode.bits(),
+        157,
+        "armed + custom, auto, guided, stabilize"
+    );
     assert_eq!(h.system_status, MavState::MAV_STATE_ACTIVE);
     command(
         &mut e,
@@ -270,7 +282,11 @@ fn heartbeat_encodes_px4_custom_modes() {
     assert_eq!(hb(&mut e).custom_mode, 4 << 16 | 3 << 24, "AUTO.LOITER");
     into_offboard(&mut e);
     assert_eq!(hb(&mut e).custom_mode, 393_216, "OFFBOARD");
-    assert_eq!(hb(&mut e).base_mode.bits(), 145, "armed + custom + stabilize");
+    assert_eq!(
+        hb(&mut e).base_mode.bits(),
+        145,
+        "armed + custom + stabilize"
+    );
     // SET_MODE (#11) works too
     e.handle(
         0,
@@ -531,4 +547,142 @@ fn global_position_is_home_plus_the_local_offset() {
         ),
         MavResult::MAV_RESULT_DENIED
     );
+}
+
+/// A SET_POSITION_TARGET_LOCAL_NED; `None` fields are masked out.
+#[allow(clippy::too_many_arguments)]
+fn local_target(
+    e: &mut Endpoint,
+    frame: MavFrame,
+    pos: [Option<f32>; 3],
+    vel: [Option<f32>; 3],
+    yaw: Option<f32>,
+) {
+    let mut mask = 0b1_1100_0000 | 2048; // no accelerations, no yaw rate
+    for i in 0..3 {
+        if pos[i].is_none() {
+            mask |= 1 << i;
+        }
+        if vel[i].is_none() {
+            mask |= 8 << i;
+        }
+    }
+    if yaw.is_none() {
+        mask |= 1024;
+    }
+    e.handle(
+        0,
+        &H,
+        &MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: (e.sim().time_us() / 1000) as u32,
+            x: pos[0].unwrap_or(f32::NAN),
+            y: pos[1].unwrap_or(f32::NAN),
+            z: pos[2].unwrap_or(f32::NAN),
+            vx: vel[0].unwrap_or(0.0),
+            vy: vel[1].unwrap_or(0.0),
+            vz: vel[2].unwrap_or(0.0),
+            yaw: yaw.unwrap_or(0.0),
+            type_mask: PositionTargetTypemask::from_bits_retain(mask),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: frame,
+            ..Default::default()
+        }),
+    );
+}
+
+#[test]
+fn position_and_velocity_setpoints_are_flown_by_the_position_controller() {
+    let mut e = airborne();
+    let fly = |e: &mut Endpoint,
+               ms: u64,
+               frame: MavFrame,
+               pos: [Option<f32>; 3],
+               vel: [Option<f32>; 3],
+               yaw: Option<f32>| {
+        for k in 0..ms {
+            if k % 50 == 0 {
+                local_target(e, frame, pos, vel, yaw);
+            }
+            e.advance();
+            e.publish_due();
+        }
+    };
+    let vel_n = [Some(1.0), Some(0.0), Some(0.0)];
+    local_target(
+        &mut e,
+        MavFrame::MAV_FRAME_LOCAL_NED,
+        [None; 3],
+        vel_n,
+        None,
+    );
+    assert_eq!(offboard(&mut e), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(e.stats().setpoints, 1);
+    // velocity control: 1 m/s north, height held
+    fly(
+        &mut e,
+        6000,
+        MavFrame::MAV_FRAME_LOCAL_NED,
+        [None; 3],
+        vel_n,
+        None,
+    );
+    let m = e.sim().truth();
+    assert!((m.vel_ned_mps[0] - 1.0).abs() < 0.05, "{m:?}");
+    assert!(
+        m.vel_ned_mps[1].abs() < 0.05 && (m.pos_ned_m[2] + 5.0).abs() < 0.2,
+        "{m:?}"
+    );
+    assert!(m.pos_ned_m[0] > 2.5, "{m:?}");
+    // position control, facing east
+    let target = [Some(2.0), Some(3.0), Some(-6.0)];
+    let east = Some(std::f32::consts::FRAC_PI_2);
+    fly(
+        &mut e,
+        10_000,
+        MavFrame::MAV_FRAME_LOCAL_NED,
+        target,
+        [None; 3],
+        east,
+    );
+    let m = e.sim().truth();
+    let err = ((m.pos_ned_m[0] - 2.0).powi(2)
+        + (m.pos_ned_m[1] - 3.0).powi(2)
+        + (m.pos_ned_m[2] + 6.0).powi(2))
+    .sqrt();
+    assert!(err < 0.05, "position error {err}: {m:?}");
+    let q = m.q_ned_frd;
+    let yaw = (2.0 * (q[0] * q[3] + q[1] * q[2])).atan2(1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]));
+    assert!(
+        (yaw - std::f64::consts::FRAC_PI_2).abs() < 0.02,
+        "yaw {yaw}"
+    );
+    // BODY_NED velocity: forward is east now
+    let fwd = [Some(1.0), Some(0.0), Some(0.0)];
+    fly(
+        &mut e,
+        3000,
+        MavFrame::MAV_FRAME_BODY_NED,
+        [None; 3],
+        fwd,
+        None,
+    );
+    let m = e.sim().truth();
+    assert!(
+        (m.vel_ned_mps[1] - 1.0).abs() < 0.1 && m.vel_ned_mps[0].abs() < 0.1,
+        "{m:?}"
+    );
+    // setpoint loss: the same failsafe as for attitude setpoints
+    run_ms(&mut e, 1_100);
+    assert_eq!(e.mode(), Mode::Position);
+    assert!(e.vehicle().failsafe());
+    // nothing given at all is refused
+    local_target(
+        &mut e,
+        MavFrame::MAV_FRAME_LOCAL_NED,
+        [None; 3],
+        [None; 3],
+        None,
+    );
+    assert_eq!(e.stats().rejected_setpoints, 1);
 }
