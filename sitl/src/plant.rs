@@ -92,15 +92,18 @@ impl BodyState {
     }
 }
 
-/// Rotate a body vector into NED with a (possibly slightly non-unit) quaternion,
-/// using the rotation matrix (7) of its normalised value.
-fn rotate(q: &Quaternion<f64>, v_frd: &Vector3<f64>) -> Vector3<f64> {
-    UnitQuaternion::new_normalize(*q) * v_frd
-}
-
 /// Translational acceleration, NED, m/s^2, of a state under an input.
 pub fn accel_ned(p: &BodyParams, s: &BodyState, u: &StepInput) -> Vector3<f64> {
-    let thrust_ned = rotate(&s.q_ned_frd, &Vector3::new(0.0, 0.0, -s.thrust_n.max(0.0)));
+    // R(q/|q|) (0, 0, -T): the third column of the rotation matrix (7) of the
+    // normalised quaternion, in closed form (R(q) of a non-unit q is |q|^2 R(q/|q|)).
+    let q = &s.q_ned_frd;
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    let k = -s.thrust_n.max(0.0) / (w * w + x * x + y * y + z * z);
+    let thrust_ned = Vector3::new(
+        2.0 * (x * z + w * y) * k,
+        2.0 * (y * z - w * x) * k,
+        (w * w - x * x - y * y + z * z) * k,
+    );
     let drag_ned = -(s.vel_ned_mps - u.wind_ned_mps) * p.drag_n_per_mps;
     (thrust_ned + drag_ned) / p.mass_kg + Vector3::new(0.0, 0.0, p.gravity_mps2)
 }

@@ -232,7 +232,8 @@ impl Sim {
         let dt_s = self.dt_us as f64 * 1e-6;
         // Gusts: exact discretisation of an Ornstein-Uhlenbeck process, held over the step.
         let tau = self.gusts.time_constant_s;
-        let a = (-dt_s / tau).exp();
+        let gusty = self.gusts.sigma_ned_mps.iter().any(|s| *s > 0.0);
+        let a = if gusty { (-dt_s / tau).exp() } else { 0.0 };
         let b = (1.0 - a * a).sqrt();
         for i in 0..3 {
             let sigma = self.gusts.sigma_ned_mps[i];
