@@ -11,7 +11,8 @@
 //! Needs `python3` with pymavlink and the PX4 peer: `IRL_PEERS_DIR` (default
 //! `../shared/peers` from the repository root) must hold `px4-sitl/run.sh`.
 //! PX4 instance `IRL_PX4_INSTANCE` (default 5; onboard link udp 14540+N).
-//! Wall time about 50 s (PX4 runs in real time).
+//! Wall time about 50 s (PX4 runs in real time). The table is printed and
+//! written to `target/tmp/conformance-px4-sih.md` (or `IRL_CONFORMANCE_TABLE`).
 
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::Scenario;
@@ -156,9 +157,11 @@ async fn irl_sitl_behaves_like_px4_sih() {
         .unwrap();
     let table = String::from_utf8_lossy(&cmp.stdout);
     println!("irl-sitl vs PX4 SIH (PX4 instance {instance}):\n{table}");
-    if let Ok(dst) = std::env::var("IRL_CONFORMANCE_TABLE") {
-        std::fs::write(dst, table.as_bytes()).unwrap();
-    }
+    // CI prints it from here (cargo captures a passing test's stdout)
+    let dst = std::env::var("IRL_CONFORMANCE_TABLE").unwrap_or_else(|_| {
+        concat!(env!("CARGO_TARGET_TMPDIR"), "/conformance-px4-sih.md").to_string()
+    });
+    std::fs::write(&dst, table.as_bytes()).unwrap();
     assert!(
         cmp.status.success(),
         "irl-sitl differs from PX4 SIH:\n{table}\n{}",
