@@ -138,61 +138,18 @@ pub fn decode_datagram(buf: &[u8]) -> Decoded {
     out
 }
 
-/// MAVLink's checksum (CRC-16/MCRF4XX, "X.25") over `data` then `extra`,
-/// slicing-by-8 (eight bytes per table round instead of one: the CRC of the
-/// frames was the largest user-space cost of a lockstep round trip after the
-/// physics).
+/// MAVLink's checksum (CRC-16/MCRF4XX, "X.25") over `data` then `extra`.
+/// The `crc` crate's 16-way sliced table: the byte-wise CRC of the frames
+/// was the largest user-space cost of a lockstep round trip after the physics.
 pub fn x25_crc(data: &[u8], extra: u8) -> u16 {
-    let t = &CRC_TABLES;
-    let mut crc: u16 = 0xFFFF;
-    let mut chunks = data.chunks_exact(8);
-    for c in &mut chunks {
-        let x = crc ^ u16::from_le_bytes([c[0], c[1]]);
-        crc = t[7][(x & 0xFF) as usize]
-            ^ t[6][(x >> 8) as usize]
-            ^ t[5][c[2] as usize]
-            ^ t[4][c[3] as usize]
-            ^ t[3][c[4] as usize]
-            ^ t[2][c[5] as usize]
-            ^ t[1][c[6] as usize]
-            ^ t[0][c[7] as usize];
-    }
-    let step = |crc: u16, b: u8| (crc >> 8) ^ t[0][((crc ^ b as u16) & 0xFF) as usize];
-    let crc = chunks.remainder().iter().fold(crc, |c, &b| step(c, b));
-    step(crc, extra)
+    let mut d = X25.digest();
+    d.update(data);
+    d.update(&[extra]);
+    d.finalize()
 }
 
-/// CRC-16/MCRF4XX tables (reflected polynomial 0x8408) for slicing-by-8:
-/// `[0]` is the byte-wise table, `[k][i]` the CRC of byte `i` followed by `k` zeros.
-const CRC_TABLES: [[u16; 256]; 8] = {
-    let mut t = [[0u16; 256]; 8];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u16;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 {
-                (c >> 1) ^ 0x8408
-            } else {
-                c >> 1
-            };
-            k += 1;
-        }
-        t[0][i] = c;
-        i += 1;
-    }
-    let mut k = 1;
-    while k < 8 {
-        let mut i = 0;
-        while i < 256 {
-            let prev = t[k - 1][i];
-            t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
-            i += 1;
-        }
-        k += 1;
-    }
-    t
-};
+const X25: crc::Crc<u16, crc::Table<16>> =
+    crc::Crc::<u16, crc::Table<16>>::new(&crc::CRC_16_MCRF4XX);
 
 /// Encode one MAVLink 2 frame (unsigned, trailing zero bytes of the payload
 /// truncated, as MAVLink 2 requires).

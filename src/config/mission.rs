@@ -16,7 +16,8 @@ pub struct MissionConfig {
     /// Give up when no vehicle heartbeat is heard for this long at start (s, wall).
     pub vehicle_timeout_s: f64,
     /// Stream setpoints for this long before asking for offboard (s, vehicle
-    /// clock; PX4 wants about 1 s of a > 2 Hz stream).
+    /// clock; PX4 accepts OFFBOARD once one fresh setpoint has arrived, the
+    /// margin lets the vehicle settle on the hold setpoints first).
     pub stream_before_offboard_s: f64,
     /// Give up entering offboard after this long (s, wall).
     pub offboard_timeout_s: f64,

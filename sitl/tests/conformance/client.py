@@ -342,6 +342,9 @@ res["offboard_loss"] = [
 ]
 log("loss", res["offboard_loss"])
 note_base("after_loss")
+# The landed state at 50 Hz from here: LANDING (4) is a transient that the
+# default rate sometimes misses on PX4, which made the sequence flaky.
+command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, (245, 20000, 0, 0, 0, 0, 0))
 acks["land"] = command(mav.MAV_CMD_NAV_LAND)
 pump(1.0)
 note_base("land")
