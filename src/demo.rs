@@ -28,13 +28,22 @@ pub enum DemoClock {
     Speed(f64),
 }
 
+/// The paper's scenario and configuration, built into the binary so that
+/// `irl-pilot demo` runs from any directory and after `cargo install`.
+const PAPER_SCENARIO: &str = include_str!("../sitl/scenarios/paper.yaml");
+const PAPER_CONFIG: &str = include_str!("../config/paper.yaml");
+
+/// Flight kept after a scenario's last event, s: the step, its detection,
+/// re-learning and switch (about 8 s) and some flight on the new policy.
+const AFTER_LAST_EVENT_S: f64 = 40.0;
+
 /// Options of a demo run.
 #[derive(Debug, Clone)]
 pub struct DemoOptions {
-    /// SITL scenario.
-    pub scenario: PathBuf,
-    /// Daemon configuration.
-    pub config: PathBuf,
+    /// SITL scenario; `None`: the paper's, built in.
+    pub scenario: Option<PathBuf>,
+    /// Daemon configuration; `None`: `config/paper.yaml`, built in.
+    pub config: Option<PathBuf>,
     /// Output directory.
     pub out: PathBuf,
     /// SITL clock.
@@ -54,8 +63,8 @@ pub struct DemoOptions {
 impl Default for DemoOptions {
     fn default() -> Self {
         Self {
-            scenario: PathBuf::from("sitl/scenarios/paper.yaml"),
-            config: PathBuf::from("config/paper.yaml"),
+            scenario: None,
+            config: None,
             out: PathBuf::from("irl-out"),
             clock: DemoClock::Lockstep,
             gcs: None,
@@ -147,10 +156,19 @@ pub fn weight_errors(summary: &serde_json::Value) -> (f64, f64, f64) {
 
 /// Runs the demo on the caller's tokio runtime.
 pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
-    let scenario = irl_sitl::Scenario::from_file(&opts.scenario)
-        .map_err(|e| DemoError::Input(format!("{}: {e}", opts.scenario.display())))?;
-    let mut cfg = Config::from_file(&opts.config)
-        .map_err(|e| DemoError::Input(format!("{}: {e}", opts.config.display())))?;
+    let scenario = match &opts.scenario {
+        Some(p) => irl_sitl::Scenario::from_file(p)
+            .map_err(|e| DemoError::Input(format!("{}: {e}", p.display())))?,
+        None => irl_sitl::Scenario::from_yaml_str(PAPER_SCENARIO)
+            .map_err(|e| DemoError::Input(format!("built-in paper scenario: {e}")))?,
+    };
+    let mut cfg = match &opts.config {
+        Some(p) => {
+            Config::from_file(p).map_err(|e| DemoError::Input(format!("{}: {e}", p.display())))?
+        }
+        None => Config::from_yaml_str(PAPER_CONFIG)
+            .map_err(|e| DemoError::Input(format!("built-in config/paper.yaml: {e}")))?,
+    };
     let clock = match opts.clock {
         DemoClock::Lockstep => irl_sitl::server::ClockMode::Lockstep {
             timeout: Duration::from_millis(500),
@@ -179,8 +197,15 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         cfg.link.gcs_url = opts.gcs.clone();
     }
     cfg.mission.arm_and_takeoff = true;
-    if let Some(d) = opts.duration_s {
-        cfg.mission.duration_s = d;
+    match opts.duration_s {
+        Some(d) => cfg.mission.duration_s = d,
+        // Every event of the scenario is flown, and what follows it.
+        None => {
+            let last = scenario.events.iter().map(|e| e.at_s).fold(0.0, f64::max);
+            if last > 0.0 {
+                cfg.mission.duration_s = cfg.mission.duration_s.max(last + AFTER_LAST_EVENT_S);
+            }
+        }
     }
     cfg.records.dir = opts.out.clone();
     std::fs::create_dir_all(&opts.out).map_err(|e| DemoError::Output(e.to_string()))?;
@@ -195,6 +220,7 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let truth = server.clone();
     ropts.truth_mass_kg = Some(Arc::new(move || truth.mass_kg()));
     ropts.solve_inline = opts.clock == DemoClock::Lockstep;
+    ropts.control_thread = opts.clock != DemoClock::Lockstep;
 
     let bar = opts.progress.then(|| {
         let b = indicatif::ProgressBar::new(duration.ceil() as u64);

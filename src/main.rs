@@ -69,12 +69,12 @@ enum Command {
     /// progress bar, summary, DIR/summary.json, DIR/flight.jsonl, figures.
     #[cfg(feature = "sim")]
     Demo {
-        /// SITL scenario (YAML).
-        #[arg(long, default_value = "sitl/scenarios/paper.yaml")]
-        scenario: PathBuf,
-        /// Daemon configuration (YAML).
-        #[arg(long, default_value = "config/paper.yaml")]
-        config: PathBuf,
+        /// SITL scenario (YAML); default: the paper's, built in.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Daemon configuration (YAML); default: config/paper.yaml, built in.
+        #[arg(long)]
+        config: Option<PathBuf>,
         /// Output directory.
         #[arg(long, default_value = "irl-out")]
         out: PathBuf,
@@ -87,7 +87,8 @@ enum Command {
         /// Ground-station link for the daemon's telemetry (e.g. udpout:127.0.0.1:14550).
         #[arg(long)]
         gcs: Option<String>,
-        /// Mission length, s of flight (default: the config's mission.duration_s).
+        /// Mission length, s of flight (default: the config's
+        /// mission.duration_s, extended to 40 s past the scenario's last event).
         #[arg(long)]
         duration: Option<f64>,
     },

@@ -58,8 +58,8 @@ async fn paper_mission_in_lockstep_over_udp() {
     let _turn = CLOSED_LOOP.lock().await;
     let dir = tempfile::tempdir().unwrap();
     let opts = DemoOptions {
-        scenario: root().join("sitl/scenarios/paper.yaml"),
-        config: root().join("config/paper.yaml"),
+        scenario: Some(root().join("sitl/scenarios/paper.yaml")),
+        config: Some(root().join("config/paper.yaml")),
         out: dir.path().to_path_buf(),
         clock: DemoClock::Lockstep,
         progress: false,

@@ -22,8 +22,8 @@ fn fly(
 ) -> (serde_json::Value, Vec<serde_json::Value>) {
     let dir = tempfile::tempdir().unwrap();
     let opts = DemoOptions {
-        scenario: root().join(scenario),
-        config: root().join(config),
+        scenario: Some(root().join(scenario)),
+        config: Some(root().join(config)),
         out: dir.path().to_path_buf(),
         clock: DemoClock::Lockstep,
         progress: false,

@@ -167,6 +167,28 @@ impl Loop {
     }
 }
 
+type EndRx = tokio::sync::oneshot::Receiver<Result<ControlEnd, super::connection::LinkError>>;
+
+/// Opens the vehicle link and runs the control loop until the pilot ends.
+async fn open_and_run(
+    url: String,
+    pilot: Pilot,
+    make_io: impl FnOnce(Link) -> ControlIo,
+) -> Result<ControlEnd, super::connection::LinkError> {
+    let link = Link::open(&url).await?;
+    let (solved_tx, _) = mpsc::unbounded_channel();
+    let lp = Loop {
+        io: make_io(link),
+        pilot,
+        t0: Instant::now(),
+        solver: Solver::new(),
+        solved_tx,
+        latency_us: Vec::with_capacity(1 << 16),
+        last_watchdog: Instant::now(),
+    };
+    Ok(lp.run().await)
+}
+
 /// Starts the control thread; the link is opened on it, so its socket
 /// belongs to the thread's own runtime. Resolves to the open error or, at
 /// the end of the run, to what the thread leaves.
@@ -175,16 +197,12 @@ pub(super) fn spawn(
     cfg_priority: u8,
     pilot: Pilot,
     make_io: impl FnOnce(Link) -> ControlIo + Send + 'static,
-) -> Result<
-    tokio::sync::oneshot::Receiver<Result<ControlEnd, super::connection::LinkError>>,
-    std::io::Error,
-> {
+) -> Result<EndRx, std::io::Error> {
     let (tx, rx) = tokio::sync::oneshot::channel();
-    let priority = cfg_priority;
     std::thread::Builder::new()
         .name("irl-control".into())
         .spawn(move || {
-            let got = raise_priority(priority);
+            let got = raise_priority(cfg_priority);
             tracing::info!(scheduling = got, "control thread");
             let rt = match tokio::runtime::Builder::new_current_thread()
                 .enable_all()
@@ -196,29 +214,24 @@ pub(super) fn spawn(
                     return;
                 }
             };
-            rt.block_on(async move {
-                let link = match Link::open(&url).await {
-                    Ok(l) => l,
-                    Err(e) => {
-                        let _ = tx.send(Err(e));
-                        return;
-                    }
-                };
-                let (solved_tx, _) = mpsc::unbounded_channel();
-                let lp = Loop {
-                    io: make_io(link),
-                    pilot,
-                    t0: Instant::now(),
-                    solver: Solver::new(),
-                    solved_tx,
-                    latency_us: Vec::with_capacity(1 << 16),
-                    last_watchdog: Instant::now(),
-                };
-                let end = lp.run().await;
-                let _ = tx.send(Ok(end));
-            });
+            let _ = tx.send(rt.block_on(open_and_run(url, pilot, make_io)));
         })?;
     Ok(rx)
+}
+
+/// The same control loop as a task on the caller's runtime: for a lockstep
+/// SITL in the same process, where the simulator waits for every setpoint
+/// and a thread of its own would only add two wake-ups to each round trip.
+pub(super) fn spawn_local(
+    url: String,
+    pilot: Pilot,
+    make_io: impl FnOnce(Link) -> ControlIo + Send + 'static,
+) -> EndRx {
+    let (tx, rx) = tokio::sync::oneshot::channel();
+    tokio::spawn(async move {
+        let _ = tx.send(open_and_run(url, pilot, make_io).await);
+    });
+    rx
 }
 
 /// Asks for SCHED_FIFO at `priority` for the calling thread (Linux: a

@@ -86,8 +86,13 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             watchdog,
         }
     };
-    let end = control_thread::spawn(cfg.link.url.clone(), cfg.link.realtime_priority, pilot, io)
-        .map_err(|e| DaemonError::Controller(format!("control thread: {e}")))?
+    let end = if opts.control_thread {
+        control_thread::spawn(cfg.link.url.clone(), cfg.link.realtime_priority, pilot, io)
+            .map_err(|e| DaemonError::Controller(format!("control thread: {e}")))?
+    } else {
+        control_thread::spawn_local(cfg.link.url.clone(), pilot, io)
+    };
+    let end = end
         .await
         .map_err(|_| DaemonError::Controller("control thread ended without a report".into()))??;
     if opts.sd_notify {

@@ -44,6 +44,10 @@ pub struct RunOptions {
     /// is the same flight every time. Never on a vehicle: there the solve
     /// stays on a blocking thread, off the control path.
     pub solve_inline: bool,
+    /// The vehicle link and the pilot on a thread of their own (SCHED_FIFO
+    /// when allowed), never behind anything else. Off only for a lockstep
+    /// SITL in the same process (the demo), which waits for each setpoint.
+    pub control_thread: bool,
 }
 
 impl RunOptions {
@@ -55,6 +59,7 @@ impl RunOptions {
             sd_notify: false,
             truth_mass_kg: None,
             solve_inline: false,
+            control_thread: true,
         }
     }
 }
