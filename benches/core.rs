@@ -25,7 +25,7 @@ fn learning_fixture(
         .controller;
     // Keep learning for the whole benchmark (never switch).
     cfg.learner.max_window_s = 1000.0;
-    cfg.learner.convergence_consecutive = 1_000_000;
+    cfg.learner.convergence_consecutive = 1_000;
     let sc = irl_sitl::Scenario::from_file(format!("{root}/{scenario}")).unwrap();
     let mut sim = irl_sitl::Sim::new(&sc, 1);
     let mut ctl = Controller::new(&cfg).unwrap();
@@ -135,7 +135,7 @@ fn flying_pilot() -> (
         position_enu_m: [0.0, 0.0, 0.0],
         anchor: irl_pilot::config::Anchor::Start,
     };
-    cfg.mission.duration_s = 1e6;
+    cfg.mission.duration_s = 86_400.0;
     let ctl = Controller::new(&cfg.controller).unwrap();
     let mut pilot = Pilot::new(std::sync::Arc::new(cfg), ctl, PilotOptions::default()).unwrap();
     let mut px4 = FakePx4::new(100.0);

@@ -94,3 +94,135 @@ fn check_config_cli_names_the_key_and_fails() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// Issue 11, item 6: a blank, truncated-to-nothing or comment-only file is
+/// refused instead of flying every default; `{}` still means the defaults.
+#[test]
+fn empty_and_comment_only_files_are_refused() {
+    for text in [
+        "",
+        "\n  \n",
+        "# irl-pilot\n# nothing else\n",
+        "---\n...\n",
+        "~\n",
+    ] {
+        let e = refused(text);
+        assert!(e.contains("no key"), "{text:?}: {e}");
+    }
+    assert!(Config::from_yaml_str("{}").is_ok());
+    // Through the file path and the CLI too.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("empty.yaml");
+    std::fs::write(&p, "# truncated\n").unwrap();
+    let e = Config::from_file(&p).unwrap_err().to_string();
+    assert!(e.contains("no key"), "{e}");
+}
+
+/// Issue 11, item 6: the values the issue measured as accepted, and an
+/// upper bound on every duration, mass, count and rate, each refused with
+/// its key path.
+#[test]
+fn absurd_magnitudes_are_refused_with_the_key_path() {
+    for (yaml, key) in [
+        ("mission:\n  duration_s: 1e308\n", "mission.duration_s"),
+        ("mission:\n  duration_s: 86401\n", "mission.duration_s"),
+        ("mission:\n  vehicle_timeout_s: 1e9\n", "mission.vehicle_timeout_s"),
+        ("mission:\n  takeoff_altitude_m: 1e4\n", "mission.takeoff_altitude_m"),
+        ("controller:\n  vehicle:\n    mass_kg: 1e300\n", "controller.vehicle.mass_kg"),
+        ("controller:\n  vehicle:\n    mass_kg: 1121\n", "controller.vehicle.mass_kg"),
+        ("controller:\n  vehicle:\n    gravity_mps2: 98\n", "controller.vehicle.gravity_mps2"),
+        (
+            "controller:\n  learner:\n    max_policy_iterations: 4000000000\n",
+            "controller.learner.max_policy_iterations",
+        ),
+        (
+            "controller:\n  learner:\n    convergence_consecutive: 1000000\n",
+            "controller.learner.convergence_consecutive",
+        ),
+        ("controller:\n  learner:\n    max_window_s: 1e6\n", "controller.learner.max_window_s"),
+        ("controller:\n  cost:\n    r: 1e300\n", "controller.cost.r"),
+        (
+            "controller:\n  behaviour:\n    k_position_n_per_m: 1e9\n",
+            "controller.behaviour.k_position_n_per_m",
+        ),
+        (
+            "controller:\n  reference:\n    kind: hover\n    position_enu_m: [0, 0, 1e7]\n    anchor: start\n",
+            "controller.reference.position_enu_m[2]",
+        ),
+        (
+            "controller:\n  mass_estimator:\n    mass_ratio_max: 1e300\n",
+            "controller.mass_estimator.mass_ratio_max",
+        ),
+        (
+            "controller:\n  mass_change:\n    rearm_s: 1e300\n",
+            "controller.mass_change.rearm_s",
+        ),
+        ("link:\n  stream_rate_hz: 1001\n", "link.stream_rate_hz"),
+        ("records:\n  log_rate_hz: 1e6\n", "records.log_rate_hz"),
+        ("failsafe:\n  state_timeout_s: 1e308\n", "failsafe.state_timeout_s"),
+        ("failsafe:\n  max_invalid_states: 4000000000\n", "failsafe.max_invalid_states"),
+        ("failsafe:\n  max_weight_abs: 1e300\n", "failsafe.max_weight_abs"),
+        ("records:\n  checkpoint_file: summary.json\n", "records.checkpoint_file"),
+    ] {
+        let e = refused(yaml);
+        assert!(e.contains(key), "{yaml}: {e}");
+    }
+    // The bounds are inclusive and the shipped values far inside them.
+    assert!(Config::from_yaml_str("mission:\n  duration_s: 86400\n").is_ok());
+    assert!(Config::from_yaml_str("controller:\n  vehicle:\n    mass_kg: 100\n    hover_thrust_norm: 0.5\n  cost:\n    kappa_n: 10\n").is_ok());
+}
+
+/// Issue 11, item 6: 200 kB of `[` (70-89 s of CPU in serde_yaml before
+/// this check) and other pathological texts are refused in well under a
+/// second, before serde_yaml sees them; the size cap holds.
+#[test]
+fn pathological_yaml_is_refused_quickly() {
+    use irl_pilot::config::{MAX_CONFIG_BYTES, MAX_FLOW_DEPTH};
+    let cases = [
+        ("200 kB of [", "[".repeat(200_000)),
+        (
+            "60 kB of [ under a key",
+            format!("link: {}", "[".repeat(60_000)),
+        ),
+        (
+            "60 kB of nested {a:",
+            format!("a: {}", "{a: ".repeat(15_000)),
+        ),
+        (
+            "depth 33",
+            format!(
+                "a: {}{}\n",
+                "[".repeat(MAX_FLOW_DEPTH + 1),
+                "]".repeat(MAX_FLOW_DEPTH + 1)
+            ),
+        ),
+        // Brackets hidden from a naive scanner behind comments: still
+        // bounded by the total count of openers.
+        ("[ # ] lines", "a: [ # ]\n".repeat(6_000)),
+        (
+            "too large",
+            format!("# {}\n{{}}\n", "x".repeat(MAX_CONFIG_BYTES)),
+        ),
+    ];
+    for (name, text) in &cases {
+        let t0 = std::time::Instant::now();
+        let e = refused(text);
+        let dt = t0.elapsed();
+        assert!(dt.as_secs_f64() < 0.2, "{name}: {dt:?}");
+        assert!(!e.is_empty(), "{name}");
+    }
+    // A file over the cap is not even read whole.
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("big.yaml");
+    std::fs::write(&p, "[".repeat(200_000)).unwrap();
+    let t0 = std::time::Instant::now();
+    let e = Config::from_file(&p).unwrap_err().to_string();
+    assert!(
+        t0.elapsed().as_secs_f64() < 0.2 && e.contains("bytes"),
+        "{e}"
+    );
+    // What a config needs still parses: a list of lists, comments with
+    // brackets, quoted brackets.
+    let ok = "# [see docs]\ncontroller:\n  reference:\n    kind: waypoints\n    points_enu_m: [[0, 0, 1], [1, 0, 1]]\n    max_speed_mps: 1\n    max_accel_mps2: 1\n    dwell_s: 0\n    anchor: start\nrecords:\n  dir: \"out[1]\"\n";
+    Config::from_yaml_str(ok).unwrap();
+}

@@ -217,7 +217,7 @@ fn daemon_config(dir: &Path, addr: &str) -> PathBuf {
     std::fs::write(
         &p,
         format!(
-            "{base}\nlink:\n  url: \"udpout:{addr}\"\n  heartbeat_timeout_s: 3\nmission:\n  duration_s: 100000\nrecords:\n  dir: \"{}\"\n",
+            "{base}\nlink:\n  url: \"udpout:{addr}\"\n  heartbeat_timeout_s: 3\nmission:\n  duration_s: 86400\nrecords:\n  dir: \"{}\"\n",
             dir.display()
         ),
     )

@@ -96,37 +96,57 @@ impl MassChangeConfig {
                 format!("must be in (0, 1), got {}", self.rel_threshold),
             );
         }
-        if !(self.sigma_threshold.is_finite() && self.sigma_threshold >= 0.0) {
+        if !(self.sigma_threshold.is_finite()
+            && self.sigma_threshold >= 0.0
+            && self.sigma_threshold <= 1000.0)
+        {
             return err(
                 "sigma_threshold",
-                format!("must be >= 0, got {}", self.sigma_threshold),
+                format!("must be in [0, 1000], got {}", self.sigma_threshold),
             );
         }
-        if !(self.max_std_rel.is_finite() && self.max_std_rel > 0.0) {
+        if !(self.max_std_rel.is_finite() && self.max_std_rel > 0.0 && self.max_std_rel <= 1.0) {
             return err(
                 "max_std_rel",
-                format!("must be > 0, got {}", self.max_std_rel),
+                format!("must be in (0, 1], got {}", self.max_std_rel),
             );
         }
-        if !(self.reference_max_std_rel.is_finite() && self.reference_max_std_rel > 0.0) {
+        if !(self.reference_max_std_rel.is_finite()
+            && self.reference_max_std_rel > 0.0
+            && self.reference_max_std_rel <= 1.0)
+        {
             return err(
                 "reference_max_std_rel",
-                format!("must be > 0, got {}", self.reference_max_std_rel),
+                format!("must be in (0, 1], got {}", self.reference_max_std_rel),
             );
         }
-        if !(self.confirm_s.is_finite() && self.confirm_s >= 0.0) {
-            return err("confirm_s", format!("must be >= 0, got {}", self.confirm_s));
+        let day = crate::config::limits::MAX_DURATION_S;
+        if !(self.confirm_s.is_finite() && self.confirm_s >= 0.0 && self.confirm_s <= day) {
+            return err(
+                "confirm_s",
+                format!("must be in [0, {day}] s, got {}", self.confirm_s),
+            );
         }
-        if !(self.rearm_s.is_finite() && self.rearm_s >= 0.0) {
-            return err("rearm_s", format!("must be >= 0, got {}", self.rearm_s));
+        if !(self.rearm_s.is_finite() && self.rearm_s >= 0.0 && self.rearm_s <= day) {
+            return err(
+                "rearm_s",
+                format!("must be in [0, {day}] s, got {}", self.rearm_s),
+            );
         }
         if let Some(t) = self.bellman_threshold {
-            if !(t.is_finite() && t > 0.0) {
-                return err("bellman_threshold", format!("must be > 0 or null, got {t}"));
+            if !(t.is_finite() && t > 0.0 && t <= 1e6) {
+                return err(
+                    "bellman_threshold",
+                    format!("must be in (0, 1e6] or null, got {t}"),
+                );
             }
         }
-        if self.bellman_consecutive == 0 {
-            return err("bellman_consecutive", "must be >= 1, got 0".into());
+        let max = crate::config::limits::MAX_CONSECUTIVE as u32;
+        if !(1..=max).contains(&self.bellman_consecutive) {
+            return err(
+                "bellman_consecutive",
+                format!("must be in [1, {max}], got {}", self.bellman_consecutive),
+            );
         }
         Ok(())
     }

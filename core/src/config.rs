@@ -70,6 +70,120 @@ pub fn finite(key: &str, x: f64) -> Result<(), ConfigError> {
     }
 }
 
+/// `key` must be a finite number in (0, max] (unit for the message).
+pub fn positive_max(key: &str, x: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+    if x.is_finite() && x > 0.0 && x <= max {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!(
+                "must be a finite number > 0 and at most {max}{}, got {}",
+                unit_sp(unit),
+                num(x)
+            ),
+        ))
+    }
+}
+
+/// `key` must be a finite number in [0, max] (unit for the message).
+pub fn non_negative_max(key: &str, x: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+    if x.is_finite() && (0.0..=max).contains(&x) {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!(
+                "must be a finite number >= 0 and at most {max}{}, got {}",
+                unit_sp(unit),
+                num(x)
+            ),
+        ))
+    }
+}
+
+/// `key` must be a finite number with |x| <= max (unit for the message).
+pub fn abs_max(key: &str, x: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
+    if x.is_finite() && x.abs() <= max {
+        Ok(())
+    } else {
+        Err(invalid(
+            key,
+            format!(
+                "must be a finite number between -{max} and {max}{}, got {}",
+                unit_sp(unit),
+                num(x)
+            ),
+        ))
+    }
+}
+
+/// A number as a human reads it: `1e308`, not 309 digits.
+pub fn num(x: f64) -> String {
+    if x.is_finite() && x != 0.0 && !(1e-4..1e9).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
+fn unit_sp(unit: &str) -> String {
+    if unit.is_empty() {
+        String::new()
+    } else {
+        format!(" {unit}")
+    }
+}
+
+/// `key` must be a count in [min, max].
+pub fn count(key: &str, n: usize, min: usize, max: usize) -> Result<(), ConfigError> {
+    if (min..=max).contains(&n) {
+        Ok(())
+    } else {
+        Err(invalid(key, format!("must be in [{min}, {max}], got {n}")))
+    }
+}
+
+/// Upper bounds on every duration, mass, count, rate and magnitude of the
+/// configuration (and of the checkpoint): far beyond any vehicle this
+/// daemon can fly, so that a typo (grams for kilograms, a stray exponent)
+/// is refused instead of flown. The reasons are in docs/daemon.md,
+/// "Limits".
+pub mod limits {
+    /// Longest duration anywhere (mission length, periods, windows of
+    /// time): one day, s. A battery multirotor flies under an hour; a
+    /// tethered one is still serviced daily.
+    pub const MAX_DURATION_S: f64 = 86_400.0;
+    /// Heaviest vehicle, kg: the largest (agricultural) multirotors stay
+    /// below 100 kg take-off mass; 1121 (grams typed as kg) is refused.
+    pub const MAX_MASS_KG: f64 = 100.0;
+    /// Highest rate, Hz: no autopilot streams state to a companion faster.
+    pub const MAX_RATE_HZ: f64 = 1000.0;
+    /// Largest distance (reference positions, radii, error bounds), m.
+    pub const MAX_DISTANCE_M: f64 = 10_000.0;
+    /// Largest speed, m/s.
+    pub const MAX_SPEED_MPS: f64 = 100.0;
+    /// Largest acceleration, m/s^2 (10 g).
+    pub const MAX_ACCEL_MPS2: f64 = 100.0;
+    /// Largest force, N: about the weight of the heaviest vehicle.
+    pub const MAX_FORCE_N: f64 = 1_000.0;
+    /// Largest linear feedback gain, N/m and N/(m/s): 1 m of error would
+    /// ask for a force the size of the heaviest vehicle's weight.
+    pub const MAX_GAIN: f64 = 1_000.0;
+    /// Largest cost weight q_position, q_velocity, r (only their ratios
+    /// shape the optimum; beyond this they only lose precision).
+    pub const MAX_COST_WEIGHT: f64 = 1e6;
+    /// Longest learning window, s (10 x the paper's 100 s): the sample
+    /// buffer is sized for it at 250 Hz (~42 MB at 1000 s).
+    pub const MAX_LEARNING_WINDOW_S: f64 = 1_000.0;
+    /// Most policy iterations per solve (the paper's converge in < 10).
+    pub const MAX_POLICY_ITERATIONS: usize = 1_000;
+    /// Most consecutive solves / samples / states any counter asks for.
+    pub const MAX_CONSECUTIVE: usize = 1_000;
+    /// Most waypoints of a `waypoints` reference.
+    pub const MAX_WAYPOINTS: usize = 1_000;
+}
+
 // ---------------------------------------------------------------------------
 // controller
 // ---------------------------------------------------------------------------
@@ -162,8 +276,21 @@ impl Default for VehicleConfig {
 
 impl VehicleConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        positive(&format!("{p}.mass_kg"), self.mass_kg)?;
-        positive(&format!("{p}.gravity_mps2"), self.gravity_mps2)?;
+        positive_max(
+            &format!("{p}.mass_kg"),
+            self.mass_kg,
+            limits::MAX_MASS_KG,
+            "kg",
+        )?;
+        if !(self.gravity_mps2.is_finite() && (9.7..=9.9).contains(&self.gravity_mps2)) {
+            return Err(invalid(
+                &format!("{p}.gravity_mps2"),
+                format!(
+                    "must be in [9.7, 9.9] m/s^2 (the Earth's surface gravity), got {}",
+                    self.gravity_mps2
+                ),
+            ));
+        }
         if !(self.hover_thrust_norm > 0.0 && self.hover_thrust_norm < 1.0) {
             return Err(invalid(
                 &format!("{p}.hover_thrust_norm"),
@@ -173,7 +300,7 @@ impl VehicleConfig {
                 ),
             ));
         }
-        non_negative(&format!("{p}.thrust_lag_s"), self.thrust_lag_s)
+        non_negative_max(&format!("{p}.thrust_lag_s"), self.thrust_lag_s, 1.0, "s")
     }
 }
 
@@ -206,10 +333,16 @@ impl Default for CostConfig {
 
 impl CostConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        positive(&format!("{p}.q_position"), self.q_position)?;
-        positive(&format!("{p}.q_velocity"), self.q_velocity)?;
-        positive(&format!("{p}.r"), self.r)?;
-        positive(&format!("{p}.kappa_n"), self.kappa_n)
+        let w = limits::MAX_COST_WEIGHT;
+        positive_max(&format!("{p}.q_position"), self.q_position, w, "")?;
+        positive_max(&format!("{p}.q_velocity"), self.q_velocity, w, "")?;
+        positive_max(&format!("{p}.r"), self.r, w, "")?;
+        positive_max(
+            &format!("{p}.kappa_n"),
+            self.kappa_n,
+            limits::MAX_FORCE_N,
+            "N",
+        )
     }
 }
 
@@ -290,7 +423,7 @@ impl ReferenceConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
         let vec3 = |k: &str, v: &[f64; 3]| -> Result<(), ConfigError> {
             for (i, x) in v.iter().enumerate() {
-                finite(&format!("{p}.{k}[{i}]"), *x)?;
+                abs_max(&format!("{p}.{k}[{i}]"), *x, limits::MAX_DISTANCE_M, "m")?;
             }
             Ok(())
         };
@@ -303,9 +436,19 @@ impl ReferenceConfig {
             } => {
                 vec3("center_enu_m", center_enu_m)?;
                 for (i, a) in amplitude_m.iter().enumerate() {
-                    non_negative(&format!("{p}.amplitude_m[{i}]"), *a)?;
+                    non_negative_max(
+                        &format!("{p}.amplitude_m[{i}]"),
+                        *a,
+                        limits::MAX_DISTANCE_M,
+                        "m",
+                    )?;
                 }
-                positive(&format!("{p}.period_s"), *period_s)
+                positive_max(
+                    &format!("{p}.period_s"),
+                    *period_s,
+                    limits::MAX_DURATION_S,
+                    "s",
+                )
             }
             ReferenceConfig::Hover { position_enu_m, .. } => vec3("position_enu_m", position_enu_m),
             ReferenceConfig::Circle {
@@ -315,8 +458,18 @@ impl ReferenceConfig {
                 ..
             } => {
                 vec3("center_enu_m", center_enu_m)?;
-                non_negative(&format!("{p}.radius_m"), *radius_m)?;
-                positive(&format!("{p}.period_s"), *period_s)
+                non_negative_max(
+                    &format!("{p}.radius_m"),
+                    *radius_m,
+                    limits::MAX_DISTANCE_M,
+                    "m",
+                )?;
+                positive_max(
+                    &format!("{p}.period_s"),
+                    *period_s,
+                    limits::MAX_DURATION_S,
+                    "s",
+                )
             }
             ReferenceConfig::Waypoints {
                 points_enu_m,
@@ -331,12 +484,33 @@ impl ReferenceConfig {
                         "needs at least one waypoint",
                     ));
                 }
+                count(
+                    &format!("{p}.points_enu_m"),
+                    points_enu_m.len(),
+                    1,
+                    limits::MAX_WAYPOINTS,
+                )?;
                 for (i, w) in points_enu_m.iter().enumerate() {
                     vec3(&format!("points_enu_m[{i}]"), w)?;
                 }
-                positive(&format!("{p}.max_speed_mps"), *max_speed_mps)?;
-                positive(&format!("{p}.max_accel_mps2"), *max_accel_mps2)?;
-                non_negative(&format!("{p}.dwell_s"), *dwell_s)
+                positive_max(
+                    &format!("{p}.max_speed_mps"),
+                    *max_speed_mps,
+                    limits::MAX_SPEED_MPS,
+                    "m/s",
+                )?;
+                positive_max(
+                    &format!("{p}.max_accel_mps2"),
+                    *max_accel_mps2,
+                    limits::MAX_ACCEL_MPS2,
+                    "m/s^2",
+                )?;
+                non_negative_max(
+                    &format!("{p}.dwell_s"),
+                    *dwell_s,
+                    limits::MAX_DURATION_S,
+                    "s",
+                )
             }
         }
     }
@@ -427,7 +601,12 @@ impl Default for OuterLoopConfig {
 impl OuterLoopConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
         if let YawConfig::Fixed { psi_enu_rad } = self.yaw {
-            finite(&format!("{p}.yaw.psi_enu_rad"), psi_enu_rad)?;
+            abs_max(
+                &format!("{p}.yaw.psi_enu_rad"),
+                psi_enu_rad,
+                2.0 * std::f64::consts::PI,
+                "rad",
+            )?;
         }
         positive(&format!("{p}.observer.delta_s"), self.observer.delta_s)?;
         if self.observer.delta_s > 1.0 {
@@ -439,14 +618,24 @@ impl OuterLoopConfig {
                 ),
             ));
         }
-        positive(&format!("{p}.observer.lambda1"), self.observer.lambda1)?;
-        positive(
+        positive_max(
+            &format!("{p}.observer.lambda1"),
+            self.observer.lambda1,
+            100.0,
+            "",
+        )?;
+        // Beyond ~pi x the highest state rate a bandwidth means nothing.
+        positive_max(
             &format!("{p}.disturbance_observer.bandwidth_radps"),
             self.disturbance_observer.bandwidth_radps,
+            1000.0,
+            "rad/s",
         )?;
-        non_negative(
+        non_negative_max(
             &format!("{p}.disturbance_observer.max_force_n"),
             self.disturbance_observer.max_force_n,
+            limits::MAX_FORCE_N,
+            "N",
         )
     }
 }
@@ -472,10 +661,17 @@ impl Default for BehaviourConfig {
 
 impl BehaviourConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        positive(&format!("{p}.k_position_n_per_m"), self.k_position_n_per_m)?;
-        positive(
+        positive_max(
+            &format!("{p}.k_position_n_per_m"),
+            self.k_position_n_per_m,
+            limits::MAX_GAIN,
+            "N/m",
+        )?;
+        positive_max(
             &format!("{p}.k_velocity_n_per_mps"),
             self.k_velocity_n_per_mps,
+            limits::MAX_GAIN,
+            "N/(m/s)",
         )
     }
 }
@@ -520,10 +716,17 @@ impl Default for ProbingConfig {
 impl ProbingConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
         for i in 0..3 {
-            non_negative(&format!("{p}.amplitude_n[{i}]"), self.amplitude_n[i])?;
-            finite(
+            non_negative_max(
+                &format!("{p}.amplitude_n[{i}]"),
+                self.amplitude_n[i],
+                limits::MAX_FORCE_N,
+                "N",
+            )?;
+            abs_max(
                 &format!("{p}.axis_time_offset_s[{i}]"),
                 self.axis_time_offset_s[i],
+                limits::MAX_DURATION_S,
+                "s",
             )?;
         }
         let f = self.monitor_fraction;
@@ -676,8 +879,9 @@ impl Default for LearnerConfig {
 
 impl LearnerConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        positive(&format!("{p}.interval_s"), self.interval_s)?;
-        positive(&format!("{p}.min_data_s"), self.min_data_s)?;
+        let window = limits::MAX_LEARNING_WINDOW_S;
+        positive_max(&format!("{p}.interval_s"), self.interval_s, window, "s")?;
+        positive_max(&format!("{p}.min_data_s"), self.min_data_s, window, "s")?;
         if self.min_data_s < 10.0 * self.interval_s {
             return Err(invalid(
                 &format!("{p}.min_data_s"),
@@ -687,57 +891,86 @@ impl LearnerConfig {
                 ),
             ));
         }
-        positive(&format!("{p}.solve_every_s"), self.solve_every_s)?;
-        positive(&format!("{p}.max_window_s"), self.max_window_s)?;
+        positive_max(
+            &format!("{p}.solve_every_s"),
+            self.solve_every_s,
+            window,
+            "s",
+        )?;
+        positive_max(&format!("{p}.max_window_s"), self.max_window_s, window, "s")?;
         if self.max_window_s < self.min_data_s {
             return Err(invalid(
                 &format!("{p}.max_window_s"),
                 "must be at least min_data_s",
             ));
         }
-        if !(self.max_condition.is_finite() && self.max_condition > 1.0) {
+        // Beyond 1e16 a double cannot tell the columns apart.
+        if !(self.max_condition.is_finite()
+            && self.max_condition > 1.0
+            && self.max_condition <= 1e16)
+        {
             return Err(invalid(
                 &format!("{p}.max_condition"),
-                "must be a finite number > 1",
+                format!(
+                    "must be a finite number in (1, 1e16], got {}",
+                    self.max_condition
+                ),
             ));
         }
-        if self.max_policy_iterations == 0 {
-            return Err(invalid(
-                &format!("{p}.max_policy_iterations"),
-                "must be at least 1",
-            ));
-        }
-        positive(&format!("{p}.policy_tolerance"), self.policy_tolerance)?;
-        positive(
+        count(
+            &format!("{p}.max_policy_iterations"),
+            self.max_policy_iterations,
+            1,
+            limits::MAX_POLICY_ITERATIONS,
+        )?;
+        positive_max(
+            &format!("{p}.policy_tolerance"),
+            self.policy_tolerance,
+            1.0,
+            "",
+        )?;
+        positive_max(
             &format!("{p}.convergence_tolerance"),
             self.convergence_tolerance,
+            1.0,
+            "",
         )?;
-        if self.convergence_consecutive == 0 {
-            return Err(invalid(
-                &format!("{p}.convergence_consecutive"),
-                "must be at least 1",
-            ));
-        }
+        count(
+            &format!("{p}.convergence_consecutive"),
+            self.convergence_consecutive,
+            1,
+            limits::MAX_CONSECUTIVE,
+        )?;
         let sm = &self.smoother;
-        positive(
+        positive_max(
             &format!("{p}.smoother.position_noise_m"),
             sm.position_noise_m,
+            100.0,
+            "m",
         )?;
-        positive(
+        positive_max(
             &format!("{p}.smoother.velocity_noise_mps"),
             sm.velocity_noise_mps,
+            limits::MAX_SPEED_MPS,
+            "m/s",
         )?;
-        positive(
+        positive_max(
             &format!("{p}.smoother.residual_accel_psd"),
             sm.residual_accel_psd,
+            1e6,
+            "(m/s^3)^2 s",
         )?;
-        positive(
+        positive_max(
             &format!("{p}.gradient.gamma_critic"),
             self.gradient.gamma_critic,
+            1e6,
+            "1/s",
         )?;
-        positive(
+        positive_max(
             &format!("{p}.gradient.gamma_actor"),
             self.gradient.gamma_actor,
+            1e6,
+            "1/s",
         )
     }
 }
@@ -784,17 +1017,48 @@ impl Default for SupervisorConfig {
 
 impl SupervisorConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        if !(self.gain_ratio_max.is_finite() && self.gain_ratio_max > 1.0) {
+        if !(self.gain_ratio_max.is_finite()
+            && self.gain_ratio_max > 1.0
+            && self.gain_ratio_max <= 100.0)
+        {
             return Err(invalid(
                 &format!("{p}.gain_ratio_max"),
-                "must be a finite number > 1",
+                format!(
+                    "must be a finite number in (1, 100], got {}",
+                    self.gain_ratio_max
+                ),
             ));
         }
-        positive(&format!("{p}.monotone_range_m"), self.monotone_range_m)?;
-        positive(&format!("{p}.monotone_range_mps"), self.monotone_range_mps)?;
-        positive(&format!("{p}.residual_max"), self.residual_max)?;
-        non_negative(&format!("{p}.switch_blend_s"), self.switch_blend_s)?;
-        positive(&format!("{p}.fallback_error_m"), self.fallback_error_m)?;
-        positive(&format!("{p}.monitor_window_s"), self.monitor_window_s)
+        positive_max(
+            &format!("{p}.monotone_range_m"),
+            self.monotone_range_m,
+            limits::MAX_DISTANCE_M,
+            "m",
+        )?;
+        positive_max(
+            &format!("{p}.monotone_range_mps"),
+            self.monotone_range_mps,
+            limits::MAX_SPEED_MPS,
+            "m/s",
+        )?;
+        positive_max(&format!("{p}.residual_max"), self.residual_max, 10.0, "")?;
+        non_negative_max(
+            &format!("{p}.switch_blend_s"),
+            self.switch_blend_s,
+            limits::MAX_DURATION_S,
+            "s",
+        )?;
+        positive_max(
+            &format!("{p}.fallback_error_m"),
+            self.fallback_error_m,
+            limits::MAX_DISTANCE_M,
+            "m",
+        )?;
+        positive_max(
+            &format!("{p}.monitor_window_s"),
+            self.monitor_window_s,
+            limits::MAX_LEARNING_WINDOW_S,
+            "s",
+        )
     }
 }

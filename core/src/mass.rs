@@ -221,9 +221,9 @@ impl MassEstimatorConfig {
             format!("must be in (0, 1), got {}", self.hover_thrust_prior_std),
         )?;
         check(
-            nonneg(self.hover_thrust_process_noise),
+            nonneg(self.hover_thrust_process_noise) && self.hover_thrust_process_noise <= 1.0,
             "hover_thrust_process_noise",
-            format!("must be >= 0, got {}", self.hover_thrust_process_noise),
+            format!("must be in [0, 1], got {}", self.hover_thrust_process_noise),
         )?;
         check(
             pos(self.accel_noise_min_mps2),
@@ -232,10 +232,11 @@ impl MassEstimatorConfig {
         )?;
         check(
             pos(self.accel_noise_max_mps2)
-                && self.accel_noise_max_mps2 >= self.accel_noise_min_mps2,
+                && self.accel_noise_max_mps2 >= self.accel_noise_min_mps2
+                && self.accel_noise_max_mps2 <= 100.0,
             "accel_noise_max_mps2",
             format!(
-                "must be finite and >= accel_noise_min_mps2 ({}), got {}",
+                "must be in [accel_noise_min_mps2 ({}), 100] m/s^2, got {}",
                 self.accel_noise_min_mps2, self.accel_noise_max_mps2
             ),
         )?;
@@ -249,14 +250,14 @@ impl MassEstimatorConfig {
             ),
         )?;
         check(
-            nonneg(self.noise_adapt_time_s),
+            nonneg(self.noise_adapt_time_s) && self.noise_adapt_time_s <= 3600.0,
             "noise_adapt_time_s",
-            format!("must be >= 0, got {}", self.noise_adapt_time_s),
+            format!("must be in [0, 3600] s, got {}", self.noise_adapt_time_s),
         )?;
         check(
-            self.gate_sigma.is_finite() && self.gate_sigma >= 1.0,
+            self.gate_sigma.is_finite() && self.gate_sigma >= 1.0 && self.gate_sigma <= 1000.0,
             "gate_sigma",
-            format!("must be >= 1, got {}", self.gate_sigma),
+            format!("must be in [1, 1000], got {}", self.gate_sigma),
         )?;
         check(
             pos(self.step_min_rel) && self.step_min_rel < 0.5,
@@ -264,24 +265,27 @@ impl MassEstimatorConfig {
             format!("must be in (0, 0.5), got {}", self.step_min_rel),
         )?;
         check(
-            nonneg(self.disturbance_accel_std_mps2),
+            nonneg(self.disturbance_accel_std_mps2) && self.disturbance_accel_std_mps2 <= 100.0,
             "disturbance_accel_std_mps2",
-            format!("must be >= 0, got {}", self.disturbance_accel_std_mps2),
+            format!(
+                "must be in [0, 100] m/s^2, got {}",
+                self.disturbance_accel_std_mps2
+            ),
         )?;
         check(
-            pos(self.disturbance_time_s),
+            pos(self.disturbance_time_s) && self.disturbance_time_s <= 3600.0,
             "disturbance_time_s",
-            format!("must be > 0, got {}", self.disturbance_time_s),
+            format!("must be in (0, 3600] s, got {}", self.disturbance_time_s),
         )?;
         check(
-            pos(self.step_threshold),
+            pos(self.step_threshold) && self.step_threshold <= 1e6,
             "step_threshold",
-            format!("must be > 0, got {}", self.step_threshold),
+            format!("must be in (0, 1e6], got {}", self.step_threshold),
         )?;
         check(
-            nonneg(self.jump_sigma),
+            nonneg(self.jump_sigma) && self.jump_sigma <= 1000.0,
             "jump_sigma",
-            format!("must be >= 0 (0 = off), got {}", self.jump_sigma),
+            format!("must be in [0, 1000] (0 = off), got {}", self.jump_sigma),
         )?;
         check(
             (1..=50).contains(&self.jump_samples),
@@ -294,9 +298,9 @@ impl MassEstimatorConfig {
             format!("must be in (0, 30], got {}", self.step_lookback_s),
         )?;
         check(
-            nonneg(self.transient_max_s),
+            nonneg(self.transient_max_s) && self.transient_max_s <= 3600.0,
             "transient_max_s",
-            format!("must be >= 0, got {}", self.transient_max_s),
+            format!("must be in [0, 3600] s, got {}", self.transient_max_s),
         )?;
         check(
             nonneg(self.motor_time_constant_s) && self.motor_time_constant_s < 1.0,
@@ -309,9 +313,9 @@ impl MassEstimatorConfig {
             format!("must be in [0, 0.5), got {}", self.thrust_delay_s),
         )?;
         check(
-            nonneg(self.drag_per_s),
+            nonneg(self.drag_per_s) && self.drag_per_s <= 100.0,
             "drag_per_s",
-            format!("must be >= 0, got {}", self.drag_per_s),
+            format!("must be in [0, 100] 1/s, got {}", self.drag_per_s),
         )?;
         check(
             nonneg(self.thrust_min_norm) && self.thrust_min_norm < 1.0,
@@ -339,9 +343,9 @@ impl MassEstimatorConfig {
             format!("must be in (0, 2], got {}", self.velocity_window_s),
         )?;
         check(
-            pos(self.max_dt_s),
+            pos(self.max_dt_s) && self.max_dt_s <= 60.0,
             "max_dt_s",
-            format!("must be > 0, got {}", self.max_dt_s),
+            format!("must be in (0, 60] s, got {}", self.max_dt_s),
         )?;
         check(
             pos(self.mass_ratio_min) && self.mass_ratio_min < 1.0,
@@ -349,9 +353,11 @@ impl MassEstimatorConfig {
             format!("must be in (0, 1), got {}", self.mass_ratio_min),
         )?;
         check(
-            self.mass_ratio_max.is_finite() && self.mass_ratio_max > 1.0,
+            self.mass_ratio_max.is_finite()
+                && self.mass_ratio_max > 1.0
+                && self.mass_ratio_max <= 10.0,
             "mass_ratio_max",
-            format!("must be > 1, got {}", self.mass_ratio_max),
+            format!("must be in (1, 10], got {}", self.mass_ratio_max),
         )?;
         Ok(())
     }

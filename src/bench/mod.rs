@@ -165,7 +165,7 @@ async fn measure(
         format!(
             "controller:\n  reference: {{kind: hover, position_enu_m: [0, 0, 0], anchor: start}}\n\
              link: {{url: \"{}\", stream_rate_hz: {rate_hz}}}\n\
-             mission: {{duration_s: 1000000, hover_thrust: config}}\n\
+             mission: {{duration_s: 86400, hover_thrust: config}}\n\
              records: {{dir: \"{}\", flight_log: true}}\n",
             fake.url(),
             dir.display()

@@ -53,27 +53,52 @@ impl Default for FailsafeConfig {
 impl FailsafeConfig {
     /// Checks ranges; `p` is the key path of this section.
     pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        let pos = |k: &str, x: f64| irl_core::config::positive(&format!("{p}.{k}"), x);
-        pos("state_timeout_s", self.state_timeout_s)?;
-        pos("max_abs_position_m", self.max_abs_position_m)?;
-        pos("max_speed_mps", self.max_speed_mps)?;
-        pos("max_rate_radps", self.max_rate_radps)?;
-        pos("max_tilt_deg", self.max_tilt_deg)?;
-        pos("tracking_fallback_m", self.tracking_fallback_m)?;
-        pos("tracking_hand_back_m", self.tracking_hand_back_m)?;
-        pos("max_weight_abs", self.max_weight_abs)?;
+        use irl_core::config::limits;
+        let within = |k: &str, x: f64, max: f64, unit: &str| {
+            irl_core::config::positive_max(&format!("{p}.{k}"), x, max, unit)
+        };
+        // PX4's own offboard-loss timeout COM_OF_LOSS_T stops at 60 s.
+        within("state_timeout_s", self.state_timeout_s, 60.0, "s")?;
+        within(
+            "max_abs_position_m",
+            self.max_abs_position_m,
+            limits::MAX_DISTANCE_M,
+            "m",
+        )?;
+        within(
+            "max_speed_mps",
+            self.max_speed_mps,
+            limits::MAX_SPEED_MPS,
+            "m/s",
+        )?;
+        // A 2000 deg/s gyro saturates at 35 rad/s.
+        within("max_rate_radps", self.max_rate_radps, 50.0, "rad/s")?;
+        within("max_tilt_deg", self.max_tilt_deg, 90.0, "deg")?;
+        within(
+            "tracking_fallback_m",
+            self.tracking_fallback_m,
+            limits::MAX_DISTANCE_M,
+            "m",
+        )?;
+        within(
+            "tracking_hand_back_m",
+            self.tracking_hand_back_m,
+            limits::MAX_DISTANCE_M,
+            "m",
+        )?;
+        within("max_weight_abs", self.max_weight_abs, 1e6, "")?;
         if self.max_tilt_deg >= 90.0 {
             return Err(ConfigError::Invalid {
                 key: format!("{p}.max_tilt_deg"),
                 reason: format!("must be below 90 deg, got {}", self.max_tilt_deg),
             });
         }
-        if self.max_invalid_states == 0 {
-            return Err(ConfigError::Invalid {
-                key: format!("{p}.max_invalid_states"),
-                reason: "must be at least 1".into(),
-            });
-        }
+        irl_core::config::count(
+            &format!("{p}.max_invalid_states"),
+            self.max_invalid_states as usize,
+            1,
+            limits::MAX_CONSECUTIVE,
+        )?;
         if self.tracking_hand_back_m <= self.tracking_fallback_m {
             return Err(ConfigError::Invalid {
                 key: format!("{p}.tracking_hand_back_m"),

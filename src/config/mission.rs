@@ -60,13 +60,22 @@ impl Default for MissionConfig {
 impl MissionConfig {
     /// Checks ranges; `p` is the key path of this section.
     pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        let pos = |k: &str, x: f64| irl_core::config::positive(&format!("{p}.{k}"), x);
-        pos("takeoff_altitude_m", self.takeoff_altitude_m)?;
-        pos("vehicle_timeout_s", self.vehicle_timeout_s)?;
-        pos("stream_before_offboard_s", self.stream_before_offboard_s)?;
-        pos("offboard_timeout_s", self.offboard_timeout_s)?;
-        pos("takeoff_timeout_s", self.takeoff_timeout_s)?;
-        pos("duration_s", self.duration_s)?;
+        use irl_core::config::limits::MAX_DURATION_S;
+        let within = |k: &str, x: f64, max: f64, unit: &str| {
+            irl_core::config::positive_max(&format!("{p}.{k}"), x, max, unit)
+        };
+        // 500 m above the take-off point is far above any legal ceiling.
+        within("takeoff_altitude_m", self.takeoff_altitude_m, 500.0, "m")?;
+        within("vehicle_timeout_s", self.vehicle_timeout_s, 3600.0, "s")?;
+        within(
+            "stream_before_offboard_s",
+            self.stream_before_offboard_s,
+            60.0,
+            "s",
+        )?;
+        within("offboard_timeout_s", self.offboard_timeout_s, 600.0, "s")?;
+        within("takeoff_timeout_s", self.takeoff_timeout_s, 3600.0, "s")?;
+        within("duration_s", self.duration_s, MAX_DURATION_S, "s")?;
         Ok(())
     }
 }

@@ -14,11 +14,13 @@ mod failsafe;
 mod link;
 mod mission;
 mod records;
+mod text;
 
 pub use failsafe::FailsafeConfig;
 pub use link::{check_url, LinkConfig};
 pub use mission::{HandBack, HoverThrustSource, MissionConfig};
 pub use records::RecordsConfig;
+pub use text::{MAX_CONFIG_BYTES, MAX_FLOW_COLLECTIONS, MAX_FLOW_DEPTH};
 
 /// The whole configuration file.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -42,8 +44,11 @@ pub struct Config {
 }
 
 impl Config {
-    /// Parse and validate a YAML document.
+    /// Parse and validate a YAML document. Refused before parsing: more
+    /// than [`MAX_CONFIG_BYTES`], no key at all (empty, comments only),
+    /// flow collections nested deeper than [`MAX_FLOW_DEPTH`].
     pub fn from_yaml_str(text: &str) -> Result<Self, ConfigError> {
+        text::check_text(text)?;
         let cfg: Config =
             serde_yaml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
         cfg.validate()?;
@@ -52,10 +57,29 @@ impl Config {
 
     /// Read, parse and validate a YAML file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        use std::io::Read;
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        let io = |source| ConfigError::Io {
             path: path.display().to_string(),
             source,
+        };
+        // Never read more than the cap (a device or a huge file).
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .map_err(io)?
+            .take(MAX_CONFIG_BYTES as u64 + 1)
+            .read_to_end(&mut bytes)
+            .map_err(io)?;
+        if bytes.len() > MAX_CONFIG_BYTES {
+            return Err(ConfigError::Parse(format!(
+                "the file has more than the {MAX_CONFIG_BYTES} bytes a configuration may have"
+            )));
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            ConfigError::Parse(format!(
+                "not UTF-8 text (byte {})",
+                e.utf8_error().valid_up_to()
+            ))
         })?;
         Self::from_yaml_str(&text)
     }

@@ -47,10 +47,20 @@ impl RecordsConfig {
                 reason: format!("must be in (0, 1000] Hz, got {}", self.log_rate_hz),
             });
         }
-        if self.checkpoint_file.is_empty() || self.checkpoint_file.contains('/') {
+        let name = self.checkpoint_file.as_str();
+        if name.is_empty()
+            || name.len() > 200
+            || name.contains('/')
+            || name.contains('\0')
+            || name.starts_with('.')
+            || ["flight.jsonl", "summary.json"].contains(&name)
+        {
             return Err(ConfigError::Invalid {
                 key: format!("{p}.checkpoint_file"),
-                reason: "must be a plain file name".into(),
+                reason: format!(
+                    "must be a plain file name of at most 200 bytes, not starting with `.` \
+                     and not flight.jsonl or summary.json, got {name:?}"
+                ),
             });
         }
         Ok(())
