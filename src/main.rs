@@ -217,6 +217,19 @@ fn main() -> Result<()> {
 /// `RestartSec`; a crash or a watchdog kill is still restarted.
 const EXIT_MISSION_ABORTED: i32 = 2;
 
+/// Exit status of `irl-pilot run` when it refuses to start: the
+/// configuration is unreadable or refused, the records directory is
+/// unusable, or a refused checkpoint cannot be moved aside. A retry would
+/// only repeat the refusal, so the unit does not restart it either
+/// (`RestartPreventExitStatus=2 3`); a crash (1) still is.
+const EXIT_START_REFUSED: i32 = 3;
+
+fn refuse_start(reason: impl std::fmt::Display) -> ! {
+    tracing::error!(%reason, "refused to start");
+    eprintln!("Error: refused to start: {reason}");
+    std::process::exit(EXIT_START_REFUSED)
+}
+
 /// `irl-pilot run`: the daemon until the mission ends or SIGTERM/SIGINT.
 fn run_daemon(
     config: PathBuf,
@@ -225,14 +238,16 @@ fn run_daemon(
     resume: bool,
 ) -> Result<()> {
     let mut cfg = irl_pilot::config::Config::from_file(&config)
-        .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
+        .unwrap_or_else(|e| refuse_start(format!("{}: {e}", config.display())));
     if let Some(l) = link {
         cfg.link.url = l;
     }
     if gcs.is_some() {
         cfg.link.gcs_url = gcs;
     }
-    cfg.validate()?;
+    if let Err(e) = cfg.validate() {
+        refuse_start(e);
+    }
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -241,7 +256,14 @@ fn run_daemon(
     let mut opts = irl_pilot::daemon::RunOptions::new(rx);
     opts.resume = resume;
     opts.sd_notify = std::env::var_os("NOTIFY_SOCKET").is_some();
-    let report = rt.block_on(irl_pilot::daemon::run_until_signal(cfg, opts))?;
+    let report = match rt.block_on(irl_pilot::daemon::run_until_signal(cfg, opts)) {
+        Ok(r) => r,
+        Err(irl_pilot::daemon::DaemonError::StartRefused(reason)) => {
+            drop(rt);
+            refuse_start(reason)
+        }
+        Err(e) => return Err(e.into()),
+    };
     tracing::info!(outcome = ?report.outcome, flight_time_s = report.flight_time_s, "done");
     println!("{}", serde_json::to_string_pretty(&report.summary)?);
     match report.outcome {

@@ -2,6 +2,12 @@
 //! weights checkpoint, written atomically (temp file, fsync, rename, fsync of
 //! the directory) so that a crash or `kill -9` at any instant leaves either
 //! the previous checkpoint or the new one, never a torn file.
+//!
+//! `--resume` reads the checkpoint through [`prepare_resume`]: every field
+//! is validated (a refused one is named by its path), and a checkpoint that
+//! is refused, or whose learned policy is not flown, is moved aside to
+//! `<name>.rejected-<UTC time>` before the run can overwrite it. Temp files
+//! of killed runs are removed at start ([`remove_stale_temp_files`]).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -69,6 +75,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), RecordError> {
 
 /// The checkpoint file: the controller's own checkpoint plus where it came from.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CheckpointFile<T> {
     /// Format version.
     pub version: u32,
@@ -94,13 +101,338 @@ pub fn save_checkpoint<T: Serialize>(
     write_atomic(path, &bytes)
 }
 
-/// Loads a checkpoint.
+/// Largest checkpoint file read, bytes (one is about 4 kB).
+pub const MAX_CHECKPOINT_BYTES: u64 = 1 << 20;
+
+/// Loads a checkpoint (at most [`MAX_CHECKPOINT_BYTES`]); a decoding error
+/// names the JSON path where it happened (`controller.learned.critic[3]`).
 pub fn load_checkpoint<T: DeserializeOwned>(path: &Path) -> Result<CheckpointFile<T>, RecordError> {
-    let bytes = std::fs::read(path).map_err(io_err(path))?;
-    serde_json::from_slice(&bytes).map_err(|e| RecordError::Corrupt {
+    use std::io::Read;
+    let corrupt = |reason: String| RecordError::Corrupt {
         path: path.display().to_string(),
-        reason: e.to_string(),
+        reason,
+    };
+    let mut bytes = Vec::new();
+    File::open(path)
+        .and_then(|f| f.take(MAX_CHECKPOINT_BYTES + 1).read_to_end(&mut bytes))
+        .map_err(io_err(path))?;
+    if bytes.len() as u64 > MAX_CHECKPOINT_BYTES {
+        return Err(corrupt(format!("larger than {MAX_CHECKPOINT_BYTES} bytes")));
+    }
+    serde_json::from_slice(&bytes).map_err(|e| {
+        let at = json_path_at(&bytes, e.line(), e.column());
+        corrupt(if at.is_empty() {
+            e.to_string()
+        } else {
+            format!("at `{at}`: {e}")
+        })
     })
+}
+
+/// The JSON path (`a.b[2].c`) of the value being read at `line`:`column`
+/// (1-based, as serde_json reports them) of `text`, from the text before it.
+fn json_path_at(text: &[u8], line: usize, column: usize) -> String {
+    enum Frame {
+        Object(Option<String>),
+        Array(usize),
+    }
+    let mut offset = 0;
+    for _ in 1..line {
+        match text[offset..].iter().position(|b| *b == b'\n') {
+            Some(n) => offset += n + 1,
+            None => break,
+        }
+    }
+    let end = (offset + column).min(text.len());
+    let mut stack: Vec<Frame> = Vec::new();
+    let mut i = 0;
+    let mut expect_key = false;
+    while i < end {
+        match text[i] {
+            b'"' => {
+                let start = i + 1;
+                i += 1;
+                while i < text.len() && text[i] != b'"' {
+                    if text[i] == b'\\' {
+                        i += 1;
+                    }
+                    i += 1;
+                }
+                if expect_key {
+                    if let Some(Frame::Object(k)) = stack.last_mut() {
+                        *k = Some(String::from_utf8_lossy(&text[start..i.min(text.len())]).into());
+                    }
+                    expect_key = false;
+                }
+            }
+            b'{' => {
+                stack.push(Frame::Object(None));
+                expect_key = true;
+            }
+            b'[' => stack.push(Frame::Array(0)),
+            b'}' | b']' => {
+                stack.pop();
+            }
+            b',' => match stack.last_mut() {
+                Some(Frame::Array(n)) => *n += 1,
+                Some(Frame::Object(k)) => {
+                    *k = None;
+                    expect_key = true;
+                }
+                None => {}
+            },
+            _ => {}
+        }
+        i += 1;
+    }
+    let mut out = String::new();
+    for f in &stack {
+        match f {
+            Frame::Object(Some(k)) => {
+                if !out.is_empty() {
+                    out.push('.');
+                }
+                out.push_str(k);
+            }
+            Frame::Object(None) => {}
+            Frame::Array(n) => out.push_str(&format!("[{n}]")),
+        }
+    }
+    out
+}
+
+/// The daemon's checkpoint file.
+pub type DaemonCheckpoint = CheckpointFile<crate::controller::Checkpoint>;
+
+/// Refuses a checkpoint file no healthy run of `cfg` can have written,
+/// naming the field by its path in the file: the envelope (`version`,
+/// `reason`, `vehicle_time_s`, the 24 `weights`, each finite and at most
+/// `failsafe.max_weight_abs`) and the controller's checkpoint
+/// ([`crate::controller::Checkpoint::validate`]).
+pub fn validate_checkpoint(
+    ck: &DaemonCheckpoint,
+    cfg: &crate::config::Config,
+) -> Result<(), crate::controller::CheckpointInvalid> {
+    use crate::controller::CheckpointInvalid;
+    let refuse = |field: &str, reason: String| {
+        Err(CheckpointInvalid {
+            field: field.into(),
+            reason,
+        })
+    };
+    if ck.version != 1 {
+        return refuse("version", format!("is {}, this build reads 1", ck.version));
+    }
+    // Logged and shown: a short word (`switch`, `failsafe:tracking_error`).
+    if ck.reason.is_empty()
+        || ck.reason.len() > 64
+        || !ck
+            .reason
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"_:-.".contains(&b))
+    {
+        return refuse(
+            "reason",
+            format!(
+                "must be 1-64 characters of [A-Za-z0-9_:.-], got {:?}",
+                ck.reason.chars().take(80).collect::<String>()
+            ),
+        );
+    }
+    let t = ck.vehicle_time_s;
+    // Vehicle time since boot: a year is far beyond any flight.
+    if !(t.is_finite() && (0.0..=3.2e7).contains(&t)) {
+        return refuse(
+            "vehicle_time_s",
+            format!("must be a time since boot in [0, 3.2e7] s, got {t}"),
+        );
+    }
+    if ck.weights.len() != 24 {
+        return refuse(
+            "weights",
+            format!("must hold 24 weights, got {}", ck.weights.len()),
+        );
+    }
+    let max = cfg.failsafe.max_weight_abs;
+    for (i, w) in ck.weights.iter().enumerate() {
+        if !(w.is_finite() && w.abs() <= max) {
+            return refuse(
+                &format!("weights[{i}]"),
+                format!(
+                    "must be a finite weight with |w| <= {max} (failsafe.max_weight_abs), got {}",
+                    crate::config::num(*w)
+                ),
+            );
+        }
+    }
+    ck.controller
+        .validate(&cfg.controller, max)
+        .map_err(|e| CheckpointInvalid {
+            field: format!("controller.{}", e.field),
+            reason: e.reason,
+        })
+}
+
+/// What `--resume` starts from.
+#[derive(Debug)]
+pub enum Resume {
+    /// No checkpoint file: a fresh start.
+    Missing,
+    /// A valid checkpoint. `refused` says why its learned policy is not
+    /// flown ([`crate::controller::Controller::resume_refusal`]); the file
+    /// was then moved aside to `aside`, so that the run does not overwrite it.
+    Valid {
+        /// The checkpoint.
+        checkpoint: Box<DaemonCheckpoint>,
+        /// Why its learned policy is not flown.
+        refused: Option<String>,
+        /// Where the file went, when it was moved aside.
+        aside: Option<PathBuf>,
+    },
+    /// Unreadable, corrupt or refused by [`validate_checkpoint`]: moved
+    /// aside to `aside`; nothing in it is used (a fresh start).
+    Rejected {
+        /// The field (`controller.mass_estimate_kg`), when one is to blame.
+        field: Option<String>,
+        /// Why, with the field.
+        reason: String,
+        /// Where the file went.
+        aside: PathBuf,
+    },
+}
+
+/// Reads and validates the checkpoint at `path` for `--resume`, moving it
+/// aside when it is refused or its learned policy will not fly. An error
+/// only when a refused file cannot be moved aside (the run must then not
+/// start: it would overwrite the file).
+pub fn prepare_resume(cfg: &crate::config::Config, path: &Path) -> Result<Resume, RecordError> {
+    let (field, reason) = match load_checkpoint::<crate::controller::Checkpoint>(path) {
+        Err(RecordError::Io { source, .. }) if source.kind() == std::io::ErrorKind::NotFound => {
+            return Ok(Resume::Missing)
+        }
+        Err(e) => (None, e.to_string()),
+        Ok(ck) => match validate_checkpoint(&ck, cfg) {
+            Err(e) => (
+                Some(e.field.clone()),
+                format!("{}: field {e}", path.display()),
+            ),
+            Ok(()) => {
+                let refused =
+                    crate::controller::Controller::resume_refusal(&cfg.controller, &ck.controller);
+                let aside = match refused {
+                    Some(_) => Some(move_aside(path)?),
+                    None => None,
+                };
+                return Ok(Resume::Valid {
+                    checkpoint: Box::new(ck),
+                    refused,
+                    aside,
+                });
+            }
+        },
+    };
+    let aside = move_aside(path)?;
+    Ok(Resume::Rejected {
+        field,
+        reason,
+        aside,
+    })
+}
+
+/// Renames `path` to `<path>.rejected-<UTC time>` (`-2`, `-3` ... when
+/// taken): never over an existing file. Returns the new path.
+pub fn move_aside(path: &Path) -> Result<PathBuf, RecordError> {
+    let stamp = utc_stamp(std::time::SystemTime::now());
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    for n in 1..1000 {
+        let suffix = if n == 1 {
+            String::new()
+        } else {
+            format!("-{n}")
+        };
+        let to = path.with_file_name(format!("{name}.rejected-{stamp}{suffix}"));
+        // hard_link fails if `to` exists: no race can overwrite a file.
+        match std::fs::hard_link(path, &to) {
+            Ok(()) => {
+                std::fs::remove_file(path).map_err(io_err(path))?;
+                sync_dir(path);
+                return Ok(to);
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            // No hard links here (vfat): a rename, after checking.
+            Err(_) if !to.exists() => {
+                std::fs::rename(path, &to).map_err(io_err(path))?;
+                sync_dir(path);
+                return Ok(to);
+            }
+            Err(e) => return Err(io_err(&to)(e)),
+        }
+    }
+    Err(io_err(path)(std::io::Error::other(
+        "no free name to move the checkpoint aside",
+    )))
+}
+
+fn sync_dir(path: &Path) {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+}
+
+/// `YYYYMMDDTHHMMSSZ` of a system time (UTC, no time-zone database).
+pub fn utc_stamp(t: std::time::SystemTime) -> String {
+    let secs = t
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    // Howard Hinnant's civil_from_days.
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// Removes the temp files [`write_atomic`] leaves behind when a run is
+/// killed between creating and renaming them (`.<name>.tmp-<pid>` in `dir`,
+/// for each of `names`), except this process's own. Returns what was removed.
+pub fn remove_stale_temp_files(dir: &Path, names: &[&str]) -> Vec<PathBuf> {
+    let own = std::process::id().to_string();
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut removed = Vec::new();
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().into_owned();
+        let stale = names.iter().any(|n| {
+            file.strip_prefix(&format!(".{n}.tmp-")).is_some_and(|pid| {
+                !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()) && pid != own
+            })
+        });
+        let is_file = e.file_type().is_ok_and(|t| t.is_file());
+        if stale && is_file && std::fs::remove_file(e.path()).is_ok() {
+            removed.push(e.path());
+        }
+    }
+    removed
 }
 
 /// What a flight-log event records; spelled in snake_case in the JSON

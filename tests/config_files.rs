@@ -226,3 +226,26 @@ fn pathological_yaml_is_refused_quickly() {
     let ok = "# [see docs]\ncontroller:\n  reference:\n    kind: waypoints\n    points_enu_m: [[0, 0, 1], [1, 0, 1]]\n    max_speed_mps: 1\n    max_accel_mps2: 1\n    dwell_s: 0\n    anchor: start\nrecords:\n  dir: \"out[1]\"\n";
     Config::from_yaml_str(ok).unwrap();
 }
+
+/// `run` refuses a bad configuration with exit status 3, which the unit
+/// does not restart (a crash, 1, would be restarted every 2 s forever).
+#[test]
+fn run_refuses_a_bad_config_with_exit_3() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, text) in [
+        ("empty.yaml", "# cut here\n"),
+        ("bad.yaml", "mission:\n  duration_s: 1e308\n"),
+    ] {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
+            .args(["run", "--resume", "--config"])
+            .arg(&p)
+            .env("RUST_LOG", "warn")
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(3), "{name}: {err}");
+        assert!(err.contains("refused to start"), "{err}");
+    }
+}

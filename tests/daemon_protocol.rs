@@ -245,7 +245,7 @@ fn aborted_mission_exits_2_and_systemd_does_not_restart_it() {
     .unwrap();
     let lines: Vec<&str> = unit.lines().map(str::trim).collect();
     assert!(lines.contains(&"Restart=on-failure"));
-    assert!(lines.contains(&"RestartPreventExitStatus=2"));
+    assert!(lines.contains(&"RestartPreventExitStatus=2 3"));
 }
 
 /// Review finding 6: `--resume` (which the systemd unit always passes) does
@@ -550,4 +550,377 @@ async fn pymavlink_decodes_the_daemon() {
         .unwrap()
         .iter()
         .any(|t| t.as_str().unwrap().contains("OFFBOARD accepted")));
+}
+
+/// A daemon checkpoint file for `cfg`, as JSON to edit: the controller's
+/// fresh checkpoint, or with the closed-form optimum flying (`learned`).
+fn checkpoint_json(cfg: &Config, learned: bool) -> serde_json::Value {
+    use irl_pilot::controller::{Controller, Phase};
+    let mut cp = Controller::new(&cfg.controller).unwrap().checkpoint();
+    if learned {
+        let c = &cfg.controller.cost;
+        cp.phase = Phase::Learned;
+        cp.learned = Some(irl_pilot::lqr::ideal_weights(
+            cfg.controller.vehicle.mass_kg,
+            c.q_position,
+            c.q_velocity,
+            c.r,
+            c.kappa_n,
+        ));
+    }
+    serde_json::to_value(irl_pilot::record::CheckpointFile {
+        version: 1,
+        reason: "switch".into(),
+        vehicle_time_s: 42.0,
+        weights: vec![0.1; 24],
+        controller: cp,
+    })
+    .unwrap()
+}
+
+fn files_in(dir: &std::path::Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+/// Issue 11, item 1: every checkpoint field is validated as strictly as
+/// the configuration. Each hand-edited or corrupt checkpoint is refused
+/// with the field named, and moved aside byte for byte (never left where
+/// the run would overwrite it); a valid one resumes and stays in place.
+#[test]
+fn bad_checkpoints_are_refused_with_the_field_and_moved_aside() {
+    use irl_pilot::record::{prepare_resume, Resume};
+    let mut cfg =
+        Config::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/config/paper.yaml")).unwrap();
+    let good = checkpoint_json(&cfg, true);
+    let edit = |ptr: &str, v: serde_json::Value| {
+        let mut j = good.clone();
+        *j.pointer_mut(ptr).unwrap_or_else(|| panic!("{ptr}")) = v;
+        serde_json::to_string_pretty(&j).unwrap()
+    };
+    let text = serde_json::to_string_pretty(&good).unwrap();
+    let cases: Vec<(&str, String, &str)> = vec![
+        (
+            "mass 50 kg",
+            edit("/controller/mass_estimate_kg", 50.0.into()),
+            "controller.mass_estimate_kg",
+        ),
+        (
+            "mass 0",
+            edit("/controller/mass_estimate_kg", 0.0.into()),
+            "controller.mass_estimate_kg",
+        ),
+        (
+            "behaviour gains -5",
+            edit(
+                "/controller/behaviour",
+                serde_json::json!({"kind": "linear", "k_position": -5.0, "k_velocity": -5.0}),
+            ),
+            "controller.behaviour.k_position",
+        ),
+        (
+            "behaviour gains 3 (not the configured 1)",
+            edit(
+                "/controller/behaviour",
+                serde_json::json!({"kind": "linear", "k_position": 3.0, "k_velocity": 1.0}),
+            ),
+            "controller.behaviour.k_position",
+        ),
+        (
+            "behaviour actor with a negative gain",
+            edit(
+                "/controller/behaviour",
+                serde_json::json!({"kind": "actor", "weights": [[0.1, 0.1, 0, 0, 0], [0.1, 0.1, 0, 0, 0], [-0.5, 0.1, 0, 0, 0]]}),
+            ),
+            "controller.behaviour.weights",
+        ),
+        // serde_json writes NaN as null; a literal NaN is not JSON at all.
+        (
+            "NaN learned weight (null)",
+            edit("/controller/learned/critic/3", serde_json::Value::Null),
+            "controller.learned.critic[3]",
+        ),
+        (
+            "NaN learned weight (literal)",
+            text.replacen("\"critic\": [\n", "\"critic\": [\n NaN,", 1),
+            "controller.learned.critic[0]",
+        ),
+        (
+            "huge learned weight",
+            edit("/controller/learned/actor/1/4", 1e300.into()),
+            "controller.learned.actor[1][4]",
+        ),
+        (
+            "huge telemetry weight",
+            edit("/weights/7", 5e3.into()),
+            "weights[7]",
+        ),
+        (
+            "hover thrust 1.5",
+            edit("/controller/hover_thrust_norm", 1.5.into()),
+            "controller.hover_thrust_norm",
+        ),
+        (
+            "hover thrust 0",
+            edit("/controller/hover_thrust_norm", 0.0.into()),
+            "controller.hover_thrust_norm",
+        ),
+        (
+            "version 7",
+            edit("/controller/version", 7.into()),
+            "controller.version",
+        ),
+        (
+            "fingerprint mass 1e300",
+            edit("/controller/fingerprint/mass_kg", 1e300.into()),
+            "controller.fingerprint.mass_kg",
+        ),
+        (
+            "vehicle time -1",
+            edit("/vehicle_time_s", (-1.0).into()),
+            "vehicle_time_s",
+        ),
+        (
+            "reason with a newline",
+            edit("/reason", "switch\nFAKE LOG LINE".into()),
+            "reason",
+        ),
+        (
+            "unknown field",
+            edit(
+                "/controller/fingerprint",
+                serde_json::json!({"mass_kg": 1.121, "evil": 1}),
+            ),
+            "controller.fingerprint",
+        ),
+        (
+            "truncated JSON",
+            text[..text.len() * 2 / 3].to_string(),
+            "controller",
+        ),
+        ("empty file", String::new(), ""),
+    ];
+    for (name, bytes, field) in &cases {
+        let dir = tempfile::tempdir().unwrap();
+        cfg.records.dir = dir.path().to_path_buf();
+        let path = cfg.records.checkpoint_path();
+        std::fs::write(&path, bytes).unwrap();
+        match prepare_resume(&cfg, &path).unwrap() {
+            Resume::Rejected { reason, aside, .. } => {
+                assert!(reason.contains(field), "{name}: `{field}` not in: {reason}");
+                assert!(!path.exists(), "{name}: still in place");
+                assert!(
+                    aside
+                        .file_name()
+                        .unwrap()
+                        .to_string_lossy()
+                        .starts_with("checkpoint.json.rejected-"),
+                    "{name}: {}",
+                    aside.display()
+                );
+                assert_eq!(
+                    std::fs::read(&aside).unwrap(),
+                    bytes.as_bytes(),
+                    "{name}: bytes changed"
+                );
+            }
+            other => panic!("{name}: accepted: {other:?}"),
+        }
+    }
+    // The good one resumes its learned policy and stays where it is.
+    let dir = tempfile::tempdir().unwrap();
+    cfg.records.dir = dir.path().to_path_buf();
+    let path = cfg.records.checkpoint_path();
+    std::fs::write(&path, &text).unwrap();
+    match prepare_resume(&cfg, &path).unwrap() {
+        Resume::Valid {
+            refused: None,
+            aside: None,
+            ..
+        } => {}
+        other => panic!("{other:?}"),
+    }
+    assert_eq!(files_in(dir.path()), ["checkpoint.json"]);
+    // A payload mass within the estimator's bounds is no reason to refuse.
+    std::fs::write(
+        &path,
+        edit("/controller/mass_estimate_kg", (1.3 * 1.121).into()),
+    )
+    .unwrap();
+    assert!(matches!(
+        prepare_resume(&cfg, &path).unwrap(),
+        Resume::Valid { refused: None, .. }
+    ));
+    // A policy learned for other parameters is valid but not flown: kept
+    // aside too, since the run would overwrite it at its next switch.
+    cfg.controller.cost.r *= 2.0;
+    match prepare_resume(&cfg, &path).unwrap() {
+        Resume::Valid {
+            refused: Some(why),
+            aside: Some(aside),
+            ..
+        } => {
+            assert!(why.contains("other parameters"), "{why}");
+            assert!(aside.exists() && !path.exists());
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A second rejection in the same second never overwrites the first, and
+/// the temp files of killed runs are removed (not this process's own, nor
+/// anything else).
+#[test]
+fn moved_aside_files_are_never_overwritten_and_stale_temp_files_go() {
+    use irl_pilot::record::{move_aside, remove_stale_temp_files};
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("checkpoint.json");
+    let mut aside = Vec::new();
+    for i in 0..3 {
+        std::fs::write(&p, format!("{i}")).unwrap();
+        aside.push(move_aside(&p).unwrap());
+    }
+    for (i, a) in aside.iter().enumerate() {
+        assert_eq!(std::fs::read_to_string(a).unwrap(), format!("{i}"));
+    }
+    let own = format!(".checkpoint.json.tmp-{}", std::process::id());
+    for f in [
+        ".checkpoint.json.tmp-4194301",
+        ".summary.json.tmp-17",
+        own.as_str(),
+        ".other.tmp-5",
+        "keep.json",
+    ] {
+        std::fs::write(dir.path().join(f), "x").unwrap();
+    }
+    let mut removed: Vec<String> =
+        remove_stale_temp_files(dir.path(), &["checkpoint.json", "summary.json"])
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+    removed.sort();
+    assert_eq!(
+        removed,
+        [".checkpoint.json.tmp-4194301", ".summary.json.tmp-17"]
+    );
+    let left = files_in(dir.path());
+    assert!(
+        left.contains(&own)
+            && left.contains(&".other.tmp-5".to_string())
+            && left.contains(&"keep.json".to_string()),
+        "{left:?}"
+    );
+}
+
+/// Issue 11, item 1 under systemd: `run --resume` with a corrupt checkpoint
+/// and the temp files of killed runs no longer exits 1 (restarted every 2 s
+/// forever): the checkpoint is moved aside, the temp files removed, the
+/// reason logged, and the run goes on fresh (here to an aborted mission, as
+/// no vehicle answers: exit 2, which the unit does not restart).
+#[test]
+fn corrupt_checkpoint_under_resume_is_moved_aside_not_a_restart_loop() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg_path = dir.path().join("d.yaml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "link: {{url: \"udpin:127.0.0.1:0\"}}\nmission: {{vehicle_timeout_s: 0.3}}\n\
+             records: {{dir: \"{}\"}}\n",
+            dir.path().display()
+        ),
+    )
+    .unwrap();
+    let torn = b"{\n  \"version\": 1,\n  \"reason\": \"switch\",\n  \"vehicle_ti";
+    std::fs::write(dir.path().join("checkpoint.json"), torn).unwrap();
+    for f in [".checkpoint.json.tmp-4194302", ".summary.json.tmp-4194303"] {
+        std::fs::write(dir.path().join(f), "partial").unwrap();
+    }
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
+        .args(["run", "--resume", "--config", cfg_path.to_str().unwrap()])
+        .env("RUST_LOG", "warn")
+        .env("RUST_BACKTRACE", "0")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("checkpoint rejected") && err.contains("vehicle_ti"),
+        "{err}"
+    );
+    assert!(
+        err.contains("removed the temp file of a killed run"),
+        "{err}"
+    );
+    let files = files_in(dir.path());
+    assert!(!files.iter().any(|f| f.contains(".tmp-")), "{files:?}");
+    let aside: Vec<_> = files
+        .iter()
+        .filter(|f| f.starts_with("checkpoint.json.rejected-"))
+        .collect();
+    assert_eq!(aside.len(), 1, "{files:?}");
+    assert_eq!(std::fs::read(dir.path().join(aside[0])).unwrap(), torn);
+    let unit = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/systemd/irl-pilot.service"
+    ))
+    .unwrap();
+    assert!(unit
+        .lines()
+        .any(|l| l.trim() == "RestartPreventExitStatus=2 3"));
+}
+
+/// The rejection is announced (STATUSTEXT naming the field), the run learns
+/// afresh from the configuration, and the checkpoint it writes at shutdown
+/// does not overwrite the rejected one.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn rejected_checkpoint_is_announced_and_kept_while_flying_fresh() {
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config(&fake, dir.path());
+    let mut bad = checkpoint_json(&cfg, true);
+    bad["controller"]["mass_estimate_kg"] = 50.0.into();
+    let bytes = serde_json::to_vec_pretty(&bad).unwrap();
+    std::fs::write(cfg.records.checkpoint_path(), &bytes).unwrap();
+    let (tx, rx) = watch::channel(false);
+    let mut opts = RunOptions::new(rx);
+    opts.resume = true;
+    let h = tokio::spawn(daemon::run(cfg.clone(), opts));
+    wait_offboard(&fake).await;
+    wait_setpoints(&fake, 20).await;
+    tx.send(true).unwrap();
+    let report = h.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    let texts = fake.log().texts;
+    assert!(
+        texts
+            .iter()
+            .any(|t| t == "IRL: checkpoint rejected (mass_estimate_kg)"),
+        "{texts:?}"
+    );
+    assert!(
+        !texts.iter().any(|t| t.contains("resumed learned policy")),
+        "{texts:?}"
+    );
+    let files = files_in(dir.path());
+    let aside: Vec<_> = files
+        .iter()
+        .filter(|f| f.starts_with("checkpoint.json.rejected-"))
+        .collect();
+    assert_eq!(aside.len(), 1, "{files:?}");
+    assert_eq!(std::fs::read(dir.path().join(aside[0])).unwrap(), bytes);
+    // The fresh run's own checkpoint: the nominal mass, learning again.
+    let fresh: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(cfg.records.checkpoint_path()).unwrap()).unwrap();
+    assert_eq!(fresh["reason"], "shutdown");
+    assert!(
+        (fresh["controller"]["mass_estimate_kg"].as_f64().unwrap()
+            - cfg.controller.vehicle.mass_kg)
+            .abs()
+            < 0.5
+    );
+    assert!(fresh["controller"]["learned"].is_null());
 }

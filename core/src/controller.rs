@@ -167,6 +167,7 @@ pub struct Telemetry {
 
 /// What survives a restart: the policies and the mass estimate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Checkpoint {
     /// Format version.
     pub version: u32,
@@ -191,6 +192,7 @@ pub struct Checkpoint {
 /// The configuration a learned policy depends on: a policy learned for
 /// another mass, cost or behaviour policy is not the optimum of this one.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Fingerprint {
     /// Configured (nominal) mass, kg.
     pub mass_kg: f64,
@@ -220,6 +222,223 @@ impl Fingerprint {
                 cfg.behaviour.k_velocity_n_per_mps,
             ],
         }
+    }
+}
+
+/// A checkpoint field refused by [`Checkpoint::validate`]: its path inside
+/// the checkpoint (e.g. `mass_estimate_kg`, `learned.actor[2][0]`) and why.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{field}`: {reason}")]
+pub struct CheckpointInvalid {
+    /// Path of the field inside the checkpoint.
+    pub field: String,
+    /// Why it was refused.
+    pub reason: String,
+}
+
+fn refuse(field: impl Into<String>, reason: impl Into<String>) -> Result<(), CheckpointInvalid> {
+    Err(CheckpointInvalid {
+        field: field.into(),
+        reason: reason.into(),
+    })
+}
+
+/// Every weight finite and at most `max_abs` in magnitude.
+fn check_weights(field: &str, w: &Weights, max_abs: f64) -> Result<(), CheckpointInvalid> {
+    for (i, x) in w.critic.iter().enumerate() {
+        check_weight(&format!("{field}.critic[{i}]"), *x, max_abs)?;
+    }
+    check_actor(&format!("{field}.actor"), &w.actor, max_abs)
+}
+
+fn check_actor(field: &str, a: &ActorWeights, max_abs: f64) -> Result<(), CheckpointInvalid> {
+    for (i, axis) in a.iter().enumerate() {
+        for (k, x) in axis.iter().enumerate() {
+            check_weight(&format!("{field}[{i}][{k}]"), *x, max_abs)?;
+        }
+    }
+    Ok(())
+}
+
+fn check_weight(field: &str, x: f64, max_abs: f64) -> Result<(), CheckpointInvalid> {
+    if x.is_finite() && x.abs() <= max_abs {
+        Ok(())
+    } else {
+        refuse(
+            field,
+            format!(
+                "must be a finite weight with |w| <= {max_abs}, got {}",
+                crate::config::num(x)
+            ),
+        )
+    }
+}
+
+impl Checkpoint {
+    /// Refuses what no healthy run can have written for `cfg`, naming the
+    /// field: another format version; a fingerprint that is not a valid
+    /// configuration; a mass estimate outside the mass estimator's bounds
+    /// (`mass_ratio_min` .. `mass_ratio_max` x the nominal mass the
+    /// checkpoint was written for); a hover thrust outside (0, 1), at the
+    /// estimate or at the nominal mass; a linear behaviour policy other
+    /// than the configured gains it was learned with; an actor behaviour
+    /// policy (a learned actor kept by re-learning) that the safety gate's
+    /// gain and monotonicity tests refuse against them; any weight (learned,
+    /// behaviour, last solve) not finite or above `max_weight_abs` (the
+    /// daemon's learner-divergence bound); a last solve with a negative
+    /// residual or condition number.
+    ///
+    /// A valid checkpoint may still have its learned policy refused for
+    /// flight ([`Controller::resume_refusal`]): learned for other parameters,
+    /// or refused by the full safety gate.
+    pub fn validate(
+        &self,
+        cfg: &ControllerConfig,
+        max_weight_abs: f64,
+    ) -> Result<(), CheckpointInvalid> {
+        use crate::config::limits;
+        if self.version != CHECKPOINT_VERSION {
+            return refuse(
+                "version",
+                format!("is {}, this build reads {CHECKPOINT_VERSION}", self.version),
+            );
+        }
+        // The nominal mass, control bound and behaviour gains the contents
+        // are relative to: the fingerprint's (when present) else the config's.
+        let own = Fingerprint::of(cfg);
+        let fp = self.fingerprint.as_ref().unwrap_or(&own);
+        if let Some(f) = &self.fingerprint {
+            let pos = |k: &str, x: f64, max: f64| {
+                if x.is_finite() && x > 0.0 && x <= max {
+                    Ok(())
+                } else {
+                    refuse(
+                        format!("fingerprint.{k}"),
+                        format!(
+                            "must be a finite number in (0, {max}], got {}",
+                            crate::config::num(x)
+                        ),
+                    )
+                }
+            };
+            pos("mass_kg", f.mass_kg, limits::MAX_MASS_KG)?;
+            pos("q_position", f.q_position, limits::MAX_COST_WEIGHT)?;
+            pos("q_velocity", f.q_velocity, limits::MAX_COST_WEIGHT)?;
+            pos("r", f.r, limits::MAX_COST_WEIGHT)?;
+            pos("kappa_n", f.kappa_n, limits::MAX_FORCE_N)?;
+            pos("behaviour_gains[0]", f.behaviour_gains[0], limits::MAX_GAIN)?;
+            pos("behaviour_gains[1]", f.behaviour_gains[1], limits::MAX_GAIN)?;
+        }
+        let m0 = fp.mass_kg;
+        let me = &cfg.mass_estimator;
+        let (lo, hi) = (me.mass_ratio_min * m0, me.mass_ratio_max * m0);
+        let m = self.mass_estimate_kg;
+        // The estimator clamps to exactly these bounds: allow rounding.
+        let slack = 1e-9 * hi;
+        if !(m.is_finite() && m >= lo - slack && m <= hi + slack) {
+            return refuse(
+                "mass_estimate_kg",
+                format!(
+                    "{} kg is outside the mass estimator's bounds [{lo:.4}, {hi:.4}] kg \
+                     (mass_estimator.mass_ratio_min/max {} / {} x the nominal {m0} kg)",
+                    crate::config::num(m),
+                    me.mass_ratio_min,
+                    me.mass_ratio_max
+                ),
+            );
+        }
+        let ht = self.hover_thrust_norm;
+        if !(ht > 0.0 && ht < 1.0) {
+            return refuse(
+                "hover_thrust_norm",
+                format!("must lie strictly between 0 and 1, got {ht}"),
+            );
+        }
+        let ht_nominal = ht * m0 / m;
+        if !(ht_nominal > 0.0 && ht_nominal < 1.0) {
+            return refuse(
+                "hover_thrust_norm",
+                format!(
+                    "{ht} at {m} kg means {ht_nominal:.4} at the nominal {m0} kg, \
+                     which must lie strictly between 0 and 1"
+                ),
+            );
+        }
+        let [g_p, g_v] = fp.behaviour_gains;
+        match &self.behaviour {
+            BehaviourPolicy::Linear {
+                k_position,
+                k_velocity,
+            } => {
+                for (k, x, configured, unit) in [
+                    ("k_position", *k_position, g_p, "N/m"),
+                    ("k_velocity", *k_velocity, g_v, "N/(m/s)"),
+                ] {
+                    if !(x.is_finite() && x > 0.0 && x <= limits::MAX_GAIN) {
+                        return refuse(
+                            format!("behaviour.{k}"),
+                            format!(
+                                "must be a finite gain in (0, {}] {unit}, got {x}",
+                                limits::MAX_GAIN
+                            ),
+                        );
+                    }
+                    if (x - configured).abs() > 1e-9 * configured {
+                        return refuse(
+                            format!("behaviour.{k}"),
+                            format!(
+                                "{x} {unit} is not the behaviour gain the checkpoint was \
+                                 learned with ({configured} {unit})"
+                            ),
+                        );
+                    }
+                }
+            }
+            BehaviourPolicy::Actor { weights } => {
+                check_actor("behaviour.weights", weights, max_weight_abs)?;
+                let reference = BehaviourPolicy::Linear {
+                    k_position: g_p,
+                    k_velocity: g_v,
+                };
+                if let Err(e) =
+                    crate::supervisor::actor_gate(weights, &reference, &cfg.supervisor, fp.kappa_n)
+                {
+                    return refuse("behaviour.weights", format!("safety gate: {e}"));
+                }
+            }
+        }
+        if let Some(w) = &self.learned {
+            check_weights("learned", w, max_weight_abs)?;
+        }
+        if let Some(s) = &self.last_solution {
+            check_weights("last_solution.weights", &s.weights, max_weight_abs)?;
+            for i in 0..3 {
+                // NaN: not computed (written as null).
+                if s.residual_rel[i] < 0.0 || s.residual_rel[i].is_infinite() {
+                    return refuse(
+                        format!("last_solution.residual_rel[{i}]"),
+                        format!("must be a finite number >= 0, got {}", s.residual_rel[i]),
+                    );
+                }
+                if s.condition[i] < 0.0 || s.condition[i].is_infinite() {
+                    return refuse(
+                        format!("last_solution.condition[{i}]"),
+                        format!("must be a finite number >= 0, got {}", s.condition[i]),
+                    );
+                }
+            }
+            if s.iterations > limits::MAX_POLICY_ITERATIONS && s.iterations > s.rows {
+                return refuse(
+                    "last_solution.iterations",
+                    format!(
+                        "must be at most {} (or the rows of a gradient solve), got {}",
+                        limits::MAX_POLICY_ITERATIONS,
+                        s.iterations
+                    ),
+                );
+            }
+        }
+        Ok(())
     }
 }
 
@@ -325,32 +544,12 @@ impl Controller {
     /// Restore the policies and the mass estimate from a checkpoint. A
     /// learned policy in use resumes in the `Learned` phase; otherwise
     /// learning starts again from the saved behaviour policy.
+    /// The checkpoint must pass [`Checkpoint::validate`] (weights only
+    /// checked finite here; the daemon bounds them by its
+    /// `failsafe.max_weight_abs`).
     pub fn resume(cfg: &ControllerConfig, cp: &Checkpoint) -> Result<Self, ControllerError> {
-        if cp.version != CHECKPOINT_VERSION {
-            return Err(ControllerError::Checkpoint(format!(
-                "version {} (expected {CHECKPOINT_VERSION})",
-                cp.version
-            )));
-        }
-        if !(cp.mass_estimate_kg.is_finite() && cp.mass_estimate_kg > 0.0) {
-            return Err(ControllerError::Checkpoint(format!(
-                "mass_estimate_kg {} is not a positive number",
-                cp.mass_estimate_kg
-            )));
-        }
-        if !(cp.hover_thrust_norm > 0.0 && cp.hover_thrust_norm < 1.0) {
-            return Err(ControllerError::Checkpoint(format!(
-                "hover_thrust_norm {} outside (0, 1)",
-                cp.hover_thrust_norm
-            )));
-        }
-        if let BehaviourPolicy::Actor { weights } = &cp.behaviour {
-            if !weights.iter().flatten().all(|x| x.is_finite()) {
-                return Err(ControllerError::Checkpoint(
-                    "behaviour weights not finite".into(),
-                ));
-            }
-        }
+        cp.validate(cfg, f64::MAX)
+            .map_err(|e| ControllerError::Checkpoint(e.to_string()))?;
         let mut c = Controller::new(cfg)?;
         if cp.fingerprint.as_ref() != Some(&Fingerprint::of(cfg)) {
             // Learned for other parameters: nothing in it is ours; learn afresh.

@@ -32,7 +32,7 @@ pub enum Phase {
 /// The behaviour policy: fixed gains, or (after re-learning) a previously
 /// learned actor.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum BehaviourPolicy {
     /// u_c = -k_position p~ - k_velocity v~.
     Linear {
@@ -166,35 +166,13 @@ pub fn safety_gate(
     }
     for axis in 0..3 {
         let a = w.actor[axis];
-        let (k_p, k_v) = (kappa * a[0], kappa * a[1]);
-        if !(k_p > 0.0 && k_v > 0.0) {
-            return Err(GateFailure::GainNotPositive { axis, k_p, k_v });
-        }
-        let (b_p, b_v) = behaviour.gains(axis, kappa);
-        for ratio in [k_p / b_p, k_v / b_v] {
-            if ratio > cfg.gain_ratio_max || ratio < 1.0 / cfg.gain_ratio_max {
-                return Err(GateFailure::GainRatio {
-                    axis,
-                    ratio,
-                    max: cfg.gain_ratio_max,
-                });
-            }
-        }
+        gate_gains(axis, &a, behaviour, cfg, kappa)?;
         let c = w.axis(axis);
         let p = Matrix2::new(c[0], 0.5 * c[2], 0.5 * c[2], c[1]);
         if !(p[(0, 0)] > 0.0 && p.determinant() > 0.0) {
             return Err(GateFailure::CriticNotPositive { axis });
         }
-        // dD/dp = a0 + 2 a2 p + a3 v and dD/dv = a1 + a3 p + 2 a4 v are affine
-        // in (p, v): positive on the box iff positive at its corners.
-        let (pm, vm) = (cfg.monotone_range_m, cfg.monotone_range_mps);
-        for (p, v) in [(pm, vm), (pm, -vm), (-pm, vm), (-pm, -vm)] {
-            let dp = a[0] + 2.0 * a[2] * p + a[3] * v;
-            let dv = a[1] + a[3] * p + 2.0 * a[4] * v;
-            if !(dp > 0.0 && dv > 0.0) {
-                return Err(GateFailure::NotMonotone { axis });
-            }
-        }
+        gate_monotone(axis, &a, cfg)?;
         let res = sol.residual_rel[axis];
         if res.is_nan() || res > cfg.residual_max {
             return Err(GateFailure::Residual {
@@ -202,6 +180,65 @@ pub fn safety_gate(
                 residual: sol.residual_rel[axis],
                 max: cfg.residual_max,
             });
+        }
+    }
+    Ok(())
+}
+
+/// The safety gate's tests of an actor alone (no critic, no residual): a
+/// behaviour policy restored from a checkpoint (a previously learned actor,
+/// after re-learning) must have positive linearised gains within
+/// `gain_ratio_max` of `reference` (the configured behaviour policy) and be
+/// monotone over the expected error range, as it was when it was switched in.
+pub fn actor_gate(
+    actor: &ActorWeights,
+    reference: &BehaviourPolicy,
+    cfg: &SupervisorConfig,
+    kappa: f64,
+) -> Result<(), GateFailure> {
+    if !actor.iter().flatten().all(|x| x.is_finite()) {
+        return Err(GateFailure::NonFinite);
+    }
+    for (axis, a) in actor.iter().enumerate() {
+        gate_gains(axis, a, reference, cfg, kappa)?;
+        gate_monotone(axis, a, cfg)?;
+    }
+    Ok(())
+}
+
+fn gate_gains(
+    axis: usize,
+    a: &[f64; 5],
+    behaviour: &BehaviourPolicy,
+    cfg: &SupervisorConfig,
+    kappa: f64,
+) -> Result<(), GateFailure> {
+    let (k_p, k_v) = (kappa * a[0], kappa * a[1]);
+    if !(k_p > 0.0 && k_v > 0.0) {
+        return Err(GateFailure::GainNotPositive { axis, k_p, k_v });
+    }
+    let (b_p, b_v) = behaviour.gains(axis, kappa);
+    for ratio in [k_p / b_p, k_v / b_v] {
+        if ratio > cfg.gain_ratio_max || ratio < 1.0 / cfg.gain_ratio_max {
+            return Err(GateFailure::GainRatio {
+                axis,
+                ratio,
+                max: cfg.gain_ratio_max,
+            });
+        }
+    }
+    Ok(())
+}
+
+fn gate_monotone(axis: usize, a: &[f64; 5], cfg: &SupervisorConfig) -> Result<(), GateFailure> {
+    // dD/dp = a0 + 2 a2 p + a3 v and dD/dv = a1 + a3 p + 2 a4 v are affine
+    // in (p, v): positive on the box iff positive at its corners.
+    let (pm, vm) = (cfg.monotone_range_m, cfg.monotone_range_mps);
+    for (p, v) in [(pm, vm), (pm, -vm), (-pm, vm), (-pm, -vm)] {
+        let dp = a[0] + 2.0 * a[2] * p + a[3] * v;
+        let dv = a[1] + a[3] * p + 2.0 * a[4] * v;
+        if !(dp > 0.0 && dv > 0.0) {
+            return Err(GateFailure::NotMonotone { axis });
         }
     }
     Ok(())

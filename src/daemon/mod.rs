@@ -33,7 +33,7 @@ use tokio::sync::{mpsc, watch};
 use crate::config::Config;
 use crate::controller::Controller;
 use crate::pilot::{Pilot, PilotOptions};
-use crate::record::{self, CheckpointFile, RecordError};
+use crate::record::{self, RecordError};
 
 use control_thread::ControlIo;
 use writer::{flush_writer, spawn_writer};
@@ -47,9 +47,8 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         Some(u) => Some(Link::open(u).await?),
         None => None,
     };
-    std::fs::create_dir_all(&cfg.records.dir).map_err(|source| RecordError::Io {
-        path: cfg.records.dir.display().to_string(),
-        source,
+    std::fs::create_dir_all(&cfg.records.dir).map_err(|e| {
+        DaemonError::StartRefused(format!("records.dir {}: {e}", cfg.records.dir.display()))
     })?;
     let checkpoint_path = cfg.records.checkpoint_path();
     let (controller, popts) = start_controller(&cfg, &opts, &checkpoint_path)?;
@@ -155,7 +154,11 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
 }
 
 /// A fresh controller, or the checkpoint's with its learned policy when
-/// `--resume` finds one the configuration still accepts.
+/// `--resume` finds one the configuration still accepts. Stale temp files
+/// of killed runs are removed first. A checkpoint that is refused (corrupt,
+/// a field out of range), or whose learned policy is not flown, is moved
+/// aside (never overwritten) and the reason logged and announced; a refused
+/// one starts fresh. Refuses to start only when it cannot move it aside.
 fn start_controller(
     cfg: &Config,
     opts: &RunOptions,
@@ -165,22 +168,62 @@ fn start_controller(
         truth_mass_kg: opts.truth_mass_kg.clone(),
         ..PilotOptions::default()
     };
-    if opts.resume && !checkpoint_path.exists() {
-        tracing::warn!(path = %checkpoint_path.display(), "--resume: no checkpoint, starting fresh");
+    for p in record::remove_stale_temp_files(
+        &cfg.records.dir,
+        &[cfg.records.checkpoint_file.as_str(), "summary.json"],
+    ) {
+        tracing::warn!(path = %p.display(), "removed the temp file of a killed run");
     }
-    if !(opts.resume && checkpoint_path.exists()) {
-        let c =
-            Controller::new(&cfg.controller).map_err(|e| DaemonError::Controller(e.to_string()))?;
-        return Ok((c, popts));
+    let fresh =
+        || Controller::new(&cfg.controller).map_err(|e| DaemonError::Controller(e.to_string()));
+    if !opts.resume {
+        return Ok((fresh()?, popts));
     }
-    let ck: CheckpointFile<crate::controller::Checkpoint> =
-        record::load_checkpoint(checkpoint_path)?;
-    tracing::info!(reason = %ck.reason, t_s = ck.vehicle_time_s, "resuming from checkpoint");
-    popts.resumed = true;
-    popts.resume_refused = Controller::resume_refusal(&cfg.controller, &ck.controller);
-    let c = Controller::resume(&cfg.controller, &ck.controller)
-        .map_err(|e| DaemonError::Controller(e.to_string()))?;
-    Ok((c, popts))
+    let resume = record::prepare_resume(cfg, checkpoint_path).map_err(|e| {
+        DaemonError::StartRefused(format!(
+            "--resume: cannot move the refused checkpoint aside: {e}"
+        ))
+    })?;
+    match resume {
+        record::Resume::Missing => {
+            tracing::warn!(path = %checkpoint_path.display(), "--resume: no checkpoint, starting fresh");
+            Ok((fresh()?, popts))
+        }
+        record::Resume::Rejected {
+            field,
+            reason,
+            aside,
+        } => {
+            tracing::error!(%reason, moved_to = %aside.display(), "--resume: checkpoint rejected, starting fresh");
+            let leaf = field
+                .as_deref()
+                .map(|f| f.rsplit('.').next().unwrap_or(f))
+                .unwrap_or("corrupt");
+            let mut text = format!("IRL: checkpoint rejected ({leaf})");
+            text.truncate(50);
+            popts.resume_refused = Some(format!(
+                "checkpoint rejected ({reason}), moved to {}",
+                aside.display()
+            ));
+            popts.resume_statustext = Some(text);
+            Ok((fresh()?, popts))
+        }
+        record::Resume::Valid {
+            checkpoint: ck,
+            refused,
+            aside,
+        } => {
+            tracing::info!(reason = %ck.reason, t_s = ck.vehicle_time_s, "resuming from checkpoint");
+            if let Some(a) = &aside {
+                tracing::warn!(moved_to = %a.display(), "--resume: the checkpoint's learned policy is refused; the file is kept aside");
+            }
+            popts.resumed = true;
+            popts.resume_refused = refused;
+            let c = Controller::resume(&cfg.controller, &ck.controller)
+                .map_err(|e| DaemonError::Controller(e.to_string()))?;
+            Ok((c, popts))
+        }
+    }
 }
 
 /// Runs the daemon with SIGTERM/SIGINT wired to a clean shutdown.

@@ -25,6 +25,11 @@ pub enum DaemonError {
     /// The controller refused its configuration or checkpoint.
     #[error("controller: {0}")]
     Controller(String),
+    /// The daemon refused to start (records directory unusable, a refused
+    /// checkpoint that cannot be moved aside): `irl-pilot run` exits 3,
+    /// which the systemd unit does not restart.
+    #[error("refused to start: {0}")]
+    StartRefused(String),
 }
 
 /// Options of one run.

@@ -101,6 +101,9 @@ pub struct PilotOptions {
     pub resumed: bool,
     /// `--resume` was asked but the checkpoint's policy was refused (why).
     pub resume_refused: Option<String>,
+    /// The STATUSTEXT announcing `resume_refused` (default: "IRL:
+    /// checkpoint policy refused, learning").
+    pub resume_statustext: Option<String>,
     /// The true mass, for the flight log (in-process SITL only).
     pub truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
 }
@@ -160,7 +163,9 @@ impl Pilot {
             out.announce(
                 0.0,
                 MavSeverity::MAV_SEVERITY_WARNING,
-                "IRL: checkpoint policy refused, learning".into(),
+                opts.resume_statustext
+                    .clone()
+                    .unwrap_or_else(|| "IRL: checkpoint policy refused, learning".into()),
             );
         }
         Ok(Self {

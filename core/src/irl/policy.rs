@@ -10,6 +10,7 @@ pub type ActorWeights = [[f64; 5]; 3];
 
 /// All 24 weights of (35).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Weights {
     /// Critic (54): [p11 x3, p22 x3, 2 p12 x3] at the optimum.
     pub critic: [f64; 9],

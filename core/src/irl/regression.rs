@@ -84,6 +84,7 @@ pub enum LearnError {
 
 /// The outcome of a learning solve.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Solution {
     /// The learned critic and actor weights.
     pub weights: Weights,
@@ -92,11 +93,21 @@ pub struct Solution {
     /// True when policy iteration met its tolerance on every axis.
     pub policy_converged: bool,
     /// RMS(Phi W - Y) / RMS(Y) per axis for the final weights.
+    #[serde(deserialize_with = "f64x3_or_null")]
     pub residual_rel: [f64; 3],
-    /// Condition number of the column-scaled regression per axis.
+    /// Condition number of the column-scaled regression per axis (NaN for
+    /// the gradient law).
+    #[serde(deserialize_with = "f64x3_or_null")]
     pub condition: [f64; 3],
     /// Intervals (rows) per axis.
     pub rows: usize,
+}
+
+/// serde_json writes a non-finite number as `null`: read it back as NaN, so
+/// that a checkpoint holding a gradient solve (no condition number) loads.
+fn f64x3_or_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<[f64; 3], D::Error> {
+    let v: [Option<f64>; 3] = Deserialize::deserialize(d)?;
+    Ok(v.map(|x| x.unwrap_or(f64::NAN)))
 }
 
 /// Split the samples into intervals of length T: (first, last) sample
