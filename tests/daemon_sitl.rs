@@ -215,7 +215,7 @@ fn daemon_config(dir: &Path, addr: &str) -> PathBuf {
     let mut cfg = Config::from_file(root().join("config/paper.yaml")).unwrap();
     cfg.link.url = format!("udpout:{addr}");
     cfg.link.heartbeat_timeout_s = 3.0;
-    cfg.mission.duration_s = 100_000.0;
+    cfg.mission.duration_s = 86_400.0; // the upper bound: a day
     cfg.records.dir = dir.to_path_buf();
     let p = dir.join("daemon.yaml");
     std::fs::write(&p, serde_yaml::to_string(&cfg).unwrap()).unwrap();
