@@ -700,7 +700,8 @@ fn refused_odometry_falls_back_to_local_position_and_attitude() {
             .log
             .texts
             .iter()
-            .any(|t| t.contains("ODOMETRY DENIED")),
+            .any(|t| t
+                == "IRL: ODOMETRY DENIED, state from LOCAL_POSITION_NED + ATTITUDE_QUATERNION"),
         "{:?}",
         f.px4.log.texts
     );

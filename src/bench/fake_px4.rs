@@ -94,6 +94,8 @@ pub struct FakePx4 {
     last_setpoint: Option<Duration>,
     odom_sent_at: HashMap<u32, Duration>,
     seq: u8,
+    /// A chunked STATUSTEXT being reassembled: (id, text so far).
+    text_chunks: Option<(u16, String)>,
 }
 
 /// The vehicle's header: system 1, component 1 (PX4's autopilot).
@@ -131,6 +133,7 @@ impl FakePx4 {
             last_setpoint: None,
             odom_sent_at: HashMap::new(),
             seq: 0,
+            text_chunks: None,
         }
     }
 
@@ -314,7 +317,7 @@ impl FakePx4 {
                     param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
                 }));
             }
-            MavMessage::STATUSTEXT(t) => self.log.texts.push(char_array_str(&t.text[..])),
+            MavMessage::STATUSTEXT(t) => self.on_statustext(t),
             MavMessage::NAMED_VALUE_FLOAT(v) => {
                 self.log.named_values.push(char_array_str(&v.name[..]))
             }
@@ -371,6 +374,26 @@ impl FakePx4 {
                 MavResult::MAV_RESULT_ACCEPTED
             }
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        }
+    }
+
+    /// Logs a STATUSTEXT, reassembling MAVLink 2 chunks (same non-zero `id`,
+    /// `chunk_seq` from 0, the text ends at the first NUL).
+    fn on_statustext(&mut self, t: &mavlink::dialects::common::STATUSTEXT_DATA) {
+        let part = char_array_str(&t.text[..]);
+        if t.id == 0 {
+            self.log.texts.push(part);
+            return;
+        }
+        let mut acc = match self.text_chunks.take() {
+            Some((id, s)) if id == t.id && t.chunk_seq > 0 => s,
+            _ => String::new(),
+        };
+        acc.push_str(&part);
+        if t.text.contains(&0) {
+            self.log.texts.push(acc);
+        } else {
+            self.text_chunks = Some((t.id, acc));
         }
     }
 

@@ -26,17 +26,42 @@ pub fn heartbeat(status: MavState) -> MavMessage {
     })
 }
 
-/// STATUSTEXT, truncated to the 50 characters the message holds.
-pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
-    let mut bytes = [0u8; 50];
-    let t = truncate_utf8(text, 50);
-    bytes[..t.len()].copy_from_slice(t.as_bytes());
+/// Bytes of text one STATUSTEXT holds.
+const STATUSTEXT_LEN: usize = 50;
+
+/// One STATUSTEXT chunk.
+fn statustext_chunk(severity: MavSeverity, text: &str, id: u16, chunk_seq: u8) -> MavMessage {
+    let mut bytes = [0u8; STATUSTEXT_LEN];
+    bytes[..text.len()].copy_from_slice(text.as_bytes());
     MavMessage::STATUSTEXT(STATUSTEXT_DATA {
         severity,
         text: bytes.into(),
-        id: 0,
-        chunk_seq: 0,
+        id,
+        chunk_seq,
     })
+}
+
+/// STATUSTEXT as MAVLink 2 sends a long text: up to 50 bytes in one
+/// message with `id` 0; longer, in chunks of at most 50 bytes (cut on
+/// character boundaries) sharing the non-zero `id`, `chunk_seq` counting
+/// from 0, the last one ended by a NUL (an empty chunk when the text fills
+/// the last one exactly). At most 255 chunks; the rest is cut.
+pub fn statustexts(severity: MavSeverity, text: &str, id: u16) -> Vec<MavMessage> {
+    if text.len() <= STATUSTEXT_LEN {
+        return vec![statustext_chunk(severity, text, 0, 0)];
+    }
+    let id = id.max(1);
+    let mut out = Vec::new();
+    let mut rest = text;
+    while !rest.is_empty() && out.len() < 255 {
+        let chunk = truncate_utf8(rest, STATUSTEXT_LEN);
+        out.push(statustext_chunk(severity, chunk, id, out.len() as u8));
+        rest = &rest[chunk.len()..];
+    }
+    if text.len() % STATUSTEXT_LEN == 0 && out.len() < 256 && rest.is_empty() {
+        out.push(statustext_chunk(severity, "", id, out.len() as u8));
+    }
+    out
 }
 
 /// NAMED_VALUE_FLOAT with a name of at most 10 characters.
@@ -99,15 +124,36 @@ mod tests {
         assert!(h.base_mode.is_empty(), "generated default would say ARMED");
     }
 
+    fn chunks(text: &str) -> Vec<(u16, u8, String)> {
+        statustexts(MavSeverity::MAV_SEVERITY_INFO, text, 7)
+            .into_iter()
+            .map(|m| match m {
+                MavMessage::STATUSTEXT(s) => (s.id, s.chunk_seq, char_array_str(&s.text[..])),
+                _ => panic!(),
+            })
+            .collect()
+    }
+
     #[test]
-    fn statustext_truncates_at_50_bytes_on_a_char_boundary() {
-        let long = "é".repeat(40); // 80 bytes
-        let MavMessage::STATUSTEXT(s) = statustext(MavSeverity::MAV_SEVERITY_INFO, &long) else {
-            panic!()
-        };
-        let text = char_array_str(&s.text[..]);
-        assert_eq!(text.len(), 50);
-        assert_eq!(text, "é".repeat(25));
+    fn long_statustexts_go_in_chunks_that_reassemble() {
+        assert_eq!(chunks("short"), vec![(0, 0, "short".to_string())]);
+        let gate = "IRL: gate refused: axis 0: linearised gains (0.6442, -1.0948) not positive";
+        let c = chunks(gate);
+        assert_eq!(c.len(), 2);
+        assert!(c
+            .iter()
+            .enumerate()
+            .all(|(i, x)| x.0 == 7 && x.1 as usize == i));
+        assert_eq!(c.iter().map(|x| x.2.as_str()).collect::<String>(), gate);
+        // Cut on character boundaries: 80 bytes of 2-byte characters.
+        let e = "é".repeat(40);
+        let c = chunks(&e);
+        assert_eq!(c[0].2, "é".repeat(25));
+        assert_eq!(c.iter().map(|x| x.2.as_str()).collect::<String>(), e);
+        // Exactly 100 bytes: a third, empty chunk carries the end.
+        let c = chunks(&"x".repeat(100));
+        assert_eq!(c.len(), 3);
+        assert_eq!(c[2], (7, 2, String::new()));
     }
 
     #[test]

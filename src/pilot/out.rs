@@ -33,6 +33,8 @@ pub enum Output {
 #[derive(Debug, Default)]
 pub(crate) struct Out {
     queue: VecDeque<Output>,
+    /// `id` of the last chunked STATUSTEXT (MAVLink 2 long texts).
+    text_id: u16,
 }
 
 impl Out {
@@ -60,7 +62,10 @@ impl Out {
     /// holds), logged and kept in the flight log. `t_s`: vehicle time.
     pub(crate) fn announce(&mut self, t_s: f64, severity: MavSeverity, text: String) {
         tracing::info!(%text, "statustext");
-        self.push(Output::AllLinks(telemetry::statustext(severity, &text)));
+        self.text_id = self.text_id.wrapping_add(1).max(1);
+        for m in telemetry::statustexts(severity, &text, self.text_id) {
+            self.push(Output::AllLinks(m));
+        }
         self.record(t_s, EventKind::Statustext, text);
     }
 }
