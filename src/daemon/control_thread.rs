@@ -118,6 +118,9 @@ impl Loop {
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         let mut shutdown = self.io.shutdown.clone();
         let mut shutdown_open = true;
+        // A link that failed for good is not read again (it would answer
+        // every read at once with the same error).
+        let mut link_open = true;
         let link = self.io.link.clone();
         if *shutdown.borrow() {
             self.feed(Input::Shutdown, None).await;
@@ -125,13 +128,16 @@ impl Loop {
         while self.pilot.outcome().is_none() {
             tokio::select! {
                 biased;
-                r = link.recv() => match r {
+                r = link.recv(), if link_open => match r {
                     Ok(Received::Message(h, m)) => {
                         let t = Instant::now();
                         self.feed(Input::Vehicle(&h, &m), Some(t)).await;
                     }
                     Ok(Received::Malformed) => self.feed(Input::Tick, None).await,
-                    Err(e) => self.feed(Input::LinkClosed(e.to_string()), None).await,
+                    Err(e) => {
+                        link_open = false;
+                        self.feed(Input::LinkClosed(e.to_string()), None).await;
+                    }
                 },
                 r = solved_rx.recv() => if let Some(r) = r {
                     self.feed(Input::Solved(Box::new(r)), None).await;

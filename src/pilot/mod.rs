@@ -253,12 +253,6 @@ impl Pilot {
         self.control.status()
     }
 
-    /// The next wall time at which the pilot wants a [`Input::Tick`] even if
-    /// nothing arrives (a retry, a timeout, a heartbeat).
-    pub fn next_deadline(&self) -> Duration {
-        self.telemetry.next_heartbeat()
-    }
-
     /// Ends the run: the final checkpoint and the end record are queued
     /// (drain them with [`Pilot::poll_output`] before dropping the queue),
     /// and the report is returned.

@@ -30,10 +30,6 @@ impl Telemetry {
         }
     }
 
-    pub(crate) fn next_heartbeat(&self) -> Duration {
-        self.next_heartbeat
-    }
-
     pub(crate) fn poll(&mut self, now: Duration, st: &Status, out: &mut Out) {
         if now >= self.next_heartbeat {
             out.push(Output::AllLinks(telemetry::heartbeat(
