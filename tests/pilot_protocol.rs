@@ -776,3 +776,46 @@ fn a_refused_hold_lands() {
         .iter()
         .any(|t| t.contains("hand back to Land accepted")));
 }
+
+/// A start-up announcement (a refused checkpoint) waits for the vehicle:
+/// on a `udpin` link nothing can be sent before the vehicle has spoken.
+#[test]
+fn startup_announcements_wait_for_the_vehicle() {
+    let cfg = Arc::new(config());
+    let ctl = Controller::new(&cfg.controller).unwrap();
+    let opts = PilotOptions {
+        resume_refused: Some("other parameters".into()),
+        ..PilotOptions::default()
+    };
+    let mut pilot = Pilot::new(cfg, ctl, opts).unwrap();
+    let texts = |p: &mut Pilot| {
+        let mut v = Vec::new();
+        while let Some(o) = p.poll_output() {
+            if let Output::AllLinks(MavMessage::STATUSTEXT(s)) = o {
+                v.push(irl_pilot::link::telemetry::char_array_str(&s.text[..]));
+            }
+        }
+        v
+    };
+    pilot.handle(Duration::ZERO, Input::Tick);
+    assert!(
+        texts(&mut pilot).is_empty(),
+        "sent before anyone could hear it"
+    );
+    let mut px4 = FakePx4::new(100.0);
+    px4.on_message(
+        Duration::ZERO,
+        &companion(1),
+        &MavMessage::HEARTBEAT(Default::default()),
+    );
+    let (h, m) = (1..=40)
+        .flat_map(|k| px4.poll(Duration::from_millis(10 * k)))
+        .find(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_)))
+        .expect("a heartbeat within 0.4 s");
+    pilot.handle(Duration::from_millis(200), Input::Vehicle(&h, &m));
+    let said = texts(&mut pilot);
+    assert_eq!(
+        said[0], "IRL: checkpoint policy refused, learning",
+        "{said:?}"
+    );
+}

@@ -120,7 +120,7 @@ impl MassChangeConfig {
                 format!("must be in (0, 1], got {}", self.reference_max_std_rel),
             );
         }
-        let day = crate::config::limits::MAX_DURATION_S;
+        let day = crate::limits::MAX_DURATION_S;
         if !(self.confirm_s.is_finite() && self.confirm_s >= 0.0 && self.confirm_s <= day) {
             return err(
                 "confirm_s",
@@ -141,7 +141,7 @@ impl MassChangeConfig {
                 );
             }
         }
-        let max = crate::config::limits::MAX_CONSECUTIVE as u32;
+        let max = crate::limits::MAX_CONSECUTIVE as u32;
         if !(1..=max).contains(&self.bellman_consecutive) {
             return err(
                 "bellman_consecutive",

@@ -9,7 +9,8 @@
 //! State in -> setpoint out (see `docs/learning.md`):
 //! - [`state`]: `VehicleState` (NED/FRD in) and `AttitudeSetpoint` (NED/FRD out).
 //! - [`config`]: the `controller:` section, typed and validated, and the
-//!   `ConfigError` every section of the application's file reports with.
+//!   `ConfigError` every section of the application's file reports with;
+//!   [`limits`]: the upper bound of every configured quantity.
 //! - [`frames`]: ENU/FLU <-> NED/FRD, quaternion helpers (the only place).
 //! - [`mod@reference`]: p_d, p_d', p_d'' (figure-8 (52), hover, circle, waypoints).
 //! - [`outer_loop`], [`observer`], [`disturbance`]: u_c -> thrust (12) and
@@ -34,6 +35,7 @@ pub mod controller;
 pub mod disturbance;
 pub mod frames;
 pub mod irl;
+pub mod limits;
 pub mod lqr;
 pub mod mass;
 pub mod observer;

@@ -134,6 +134,8 @@ pub struct Pilot {
     out: Out,
     /// Wall time of the input being handled.
     now: Duration,
+    /// A start-up announcement waiting for the vehicle to be heard.
+    first_words: Option<(MavSeverity, String)>,
 }
 
 impl Pilot {
@@ -158,15 +160,17 @@ impl Pilot {
                 }
             ),
         );
+        // Said once the vehicle is heard: before that a `udpin` vehicle link
+        // has no peer to send to. Recorded now.
+        let mut first_words = None;
         if let Some(why) = &opts.resume_refused {
             tracing::warn!(%why, "--resume: not flying the checkpoint's learned policy");
-            out.announce(
-                0.0,
-                MavSeverity::MAV_SEVERITY_WARNING,
-                opts.resume_statustext
-                    .clone()
-                    .unwrap_or_else(|| "IRL: checkpoint policy refused, learning".into()),
-            );
+            let text = opts
+                .resume_statustext
+                .clone()
+                .unwrap_or_else(|| "IRL: checkpoint policy refused, learning".into());
+            out.record(0.0, crate::record::EventKind::Statustext, text.clone());
+            first_words = Some((MavSeverity::MAV_SEVERITY_WARNING, text));
         }
         Ok(Self {
             vehicle: Vehicle::new(&cfg.link),
@@ -176,6 +180,7 @@ impl Pilot {
             cfg,
             out,
             now: Duration::ZERO,
+            first_words,
         })
     }
 
@@ -190,6 +195,9 @@ impl Pilot {
         match input {
             Input::Vehicle(h, m) => {
                 if let Some(from) = self.vehicle.route(h, m) {
+                    if let Some((sev, text)) = self.first_words.take() {
+                        self.out.send_text(sev, &text);
+                    }
                     self.control.on_message(now, m, from, &mut self.out);
                     self.mission.on_message(now, m, from.0);
                 }

@@ -62,10 +62,15 @@ impl Out {
     /// holds), logged and kept in the flight log. `t_s`: vehicle time.
     pub(crate) fn announce(&mut self, t_s: f64, severity: MavSeverity, text: String) {
         tracing::info!(%text, "statustext");
+        self.send_text(severity, &text);
+        self.record(t_s, EventKind::Statustext, text);
+    }
+
+    /// The STATUSTEXT messages of `text` on every link, not recorded.
+    pub(crate) fn send_text(&mut self, severity: MavSeverity, text: &str) {
         self.text_id = self.text_id.wrapping_add(1).max(1);
-        for m in telemetry::statustexts(severity, &text, self.text_id) {
+        for m in telemetry::statustexts(severity, text, self.text_id) {
             self.push(Output::AllLinks(m));
         }
-        self.record(t_s, EventKind::Statustext, text);
     }
 }
