@@ -14,6 +14,8 @@
 //! Wall time about 50 s (PX4 runs in real time). The table is printed and
 //! written to `target/tmp/conformance-px4-sih.md` (or `IRL_CONFORMANCE_TABLE`).
 
+mod common;
+use common::python_with_pymavlink;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::Scenario;
 use std::path::{Path, PathBuf};
@@ -43,20 +45,6 @@ impl Drop for Px4 {
         }
         let _ = self.0.kill();
         let _ = self.0.wait();
-    }
-}
-
-fn python_with_pymavlink() {
-    let out = Command::new("python3")
-        .args(["-c", "import pymavlink"])
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "pymavlink is missing: run `pip install pymavlink==2.4.50` ({})",
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
     }
 }
 

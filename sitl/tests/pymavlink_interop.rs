@@ -3,26 +3,14 @@
 //! the OFFBOARD entry rule, a climb and hover on attitude/thrust setpoints,
 //! and the offboard-loss failsafe. Needs `python3` with `pip install pymavlink`.
 
+mod common;
+use common::python_with_pymavlink;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::vehicle::Mode;
 use irl_sitl::Scenario;
 use std::process::Command;
 
 const SPEED: f64 = 4.0;
-
-fn python_with_pymavlink() {
-    let out = Command::new("python3")
-        .args(["-c", "import pymavlink"])
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "pymavlink is missing: run `pip install pymavlink` ({})",
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
-    }
-}
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pymavlink_flies_the_sitl() {
