@@ -99,7 +99,16 @@ def landed_seq(r):
     return seq
 
 
-exact("landed state", "sequence over the flight", landed_seq(px4), landed_seq(sitl))
+px4_seq, sitl_seq = landed_seq(px4), landed_seq(sitl)
+if px4_seq != sitl_seq and px4_seq == [v for v in sitl_seq if v != 4] and 4 in sitl_seq:
+    # LANDING (4) is a transient on PX4: it is reported only if the land
+    # setpoint reaches the EXTENDED_SYS_STATE stream before the land detector
+    # flips, which on a loaded machine it sometimes does not (seen on CI,
+    # even at 50 Hz). Every other state and the order must still match.
+    row("landed state", "sequence over the flight", px4_seq, sitl_seq, "known",
+        "PX4 skipped the transient LANDING (4) this run")
+else:
+    exact("landed state", "sequence over the flight", px4_seq, sitl_seq)
 
 # --- streams
 names = sorted(set(px4["streams"]) | set(sitl["streams"]))
