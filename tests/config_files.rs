@@ -50,6 +50,13 @@ fn bad_daemon_values_are_refused_with_the_key_path() {
     assert!(e.contains("mission.duration_s"), "{e}");
     let e = refused("failsafe:\n  tracking_fallback_m: 3\n  tracking_hand_back_m: 2\n");
     assert!(e.contains("failsafe.tracking_hand_back_m"), "{e}");
+    let e =
+        refused("link:\n  signing:\n    key_file: k\n    vehicle_link_id: 3\n    gcs_link_id: 3\n");
+    assert!(e.contains("link.signing.gcs_link_id"), "{e}");
+    let e = refused("link:\n  signing:\n    key_file: k\n    timestamp_file: ../t\n");
+    assert!(e.contains("link.signing.timestamp_file"), "{e}");
+    let e = refused("link:\n  signing:\n    vehicle_link_id: 1\n");
+    assert!(e.contains("key_file"), "{e}");
     let e = refused("records:\n  log_rate_hz: .nan\n");
     assert!(e.contains("records.log_rate_hz"), "{e}");
     let e = refused("controller:\n  probing:\n    monitor_fraction: 1.5\n");

@@ -12,6 +12,7 @@ use std::time::Duration;
 use irl_pilot::bench::FakeVehicle;
 use irl_pilot::config::{Anchor, Config, ReferenceConfig};
 use irl_pilot::daemon::{self, Outcome, RunOptions, RunReport};
+use irl_pilot::failsafe::TriggerName;
 use irl_pilot::link::profile::px4;
 use tokio::sync::watch;
 
@@ -464,18 +465,22 @@ async fn sd_notify_ready_watchdog_stopping() {
     }
 }
 
-/// pymavlink (an independent MAVLink implementation) plays PX4 and decodes
-/// everything the daemon sends: identity, setpoints stamped with the state
-/// they answer, telemetry names, the `irl_w` array, the offboard handshake.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn pymavlink_decodes_the_daemon() {
+/// Runs the daemon for `seconds` against `tests/pymavlink/fake_px4_for_daemon.py`
+/// (with `key_hex`: a signed link); the script's JSON report and the daemon's.
+async fn fly_pymavlink_px4(
+    seconds: u32,
+    key_hex: Option<&str>,
+    edit: impl FnOnce(&mut Config),
+) -> (serde_json::Value, RunReport) {
     use std::io::{BufRead, BufReader};
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/tests/pymavlink/fake_px4_for_daemon.py"
     );
+    let mut args = vec![script.to_string(), seconds.to_string()];
+    args.extend(key_hex.map(str::to_string));
     let mut py = match std::process::Command::new("python3")
-        .args([script, "4"])
+        .args(&args)
         .stdout(std::process::Stdio::piped())
         .spawn()
     {
@@ -501,6 +506,7 @@ async fn pymavlink_decodes_the_daemon() {
     c.link.stream_rate_hz = 50.0;
     c.link.telemetry_rate_hz = 10.0;
     c.records.dir = dir.path().to_path_buf();
+    edit(&mut c);
     let (stop, rx) = watch::channel(false);
     let h = tokio::spawn(daemon::run(c, RunOptions::new(rx)));
     let report = tokio::task::spawn_blocking(move || {
@@ -511,10 +517,25 @@ async fn pymavlink_decodes_the_daemon() {
     })
     .await
     .unwrap();
-    stop.send(true).unwrap();
-    let _ = tokio::time::timeout(Duration::from_secs(5), h).await;
+    // The run may have ended by itself (a failsafe).
+    let _ = stop.send(true);
+    // The peer is gone by now: the hand-back is retried, then given up.
+    let run = tokio::time::timeout(Duration::from_secs(30), h)
+        .await
+        .expect("the daemon stops within 30 s")
+        .unwrap()
+        .expect("the daemon's run");
     let r: serde_json::Value =
         serde_json::from_str(&report).unwrap_or_else(|e| panic!("{e}: {report}"));
+    (r, run)
+}
+
+/// pymavlink (an independent MAVLink implementation) plays PX4 and decodes
+/// everything the daemon sends: identity, setpoints stamped with the state
+/// they answer, telemetry names, the `irl_w` array, the offboard handshake.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_decodes_the_daemon() {
+    let (r, _) = fly_pymavlink_px4(4, None, |_| {}).await;
     assert_eq!(r["bad"], 0, "{r}");
     let hb = &r["heartbeats"][0];
     // sysid 1, comp 191, ONBOARD_CONTROLLER (18), autopilot INVALID (8), base_mode 0, ACTIVE (4)
@@ -551,6 +572,67 @@ async fn pymavlink_decodes_the_daemon() {
         .unwrap()
         .iter()
         .any(|t| t.as_str().unwrap().contains("OFFBOARD accepted")));
+}
+
+/// MAVLink 2 signing checked by pymavlink: with `link.signing`, every frame
+/// the daemon sends verifies with the shared key (none unsigned, none bad),
+/// the vehicle's signed frames fly it, and the unsigned and wrongly signed
+/// HEARTBEATs the script forges (saying MANUAL: believed, they would end the
+/// flight) are refused and counted.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn signed_link_verified_by_pymavlink_refuses_forgeries() {
+    use std::os::unix::fs::PermissionsExt;
+    let key = "3c".repeat(32);
+    let kdir = tempfile::tempdir().unwrap();
+    let key_file = kdir.path().join("signing.key");
+    std::fs::write(&key_file, &key).unwrap();
+    std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let (r, run) = fly_pymavlink_px4(4, Some(&key), |c| {
+        c.link.signing = Some(irl_pilot::config::SigningConfig {
+            key_file,
+            vehicle_link_id: 1,
+            gcs_link_id: 2,
+            allow_unsigned: false,
+            timestamp_file: "signing-timestamp".into(),
+        });
+    })
+    .await;
+    assert_eq!(r["bad"], 0, "pymavlink refused frames of the daemon: {r}");
+    assert_eq!(r["badsig"], 0, "{r}");
+    assert!(r["goodsig"].as_u64().unwrap() > 100, "{r}");
+    assert_eq!(r["offboard"], true, "{r}");
+    assert!(r["setpoints"].as_u64().unwrap() > 50, "{r}");
+    let forged = r["forged"].as_u64().unwrap();
+    assert!(forged >= 10, "{r}");
+    // Half unsigned, half signed with another key: all refused.
+    assert_eq!(run.link.unsigned_refused, forged / 2, "{:?}", run.link);
+    assert_eq!(run.link.bad_signature, forged / 2, "{:?}", run.link);
+    // (The script stops first, so the state goes stale before the stop.)
+    assert_eq!(
+        run.outcome,
+        Outcome::Shutdown,
+        "a forged MANUAL must not end the flight"
+    );
+
+    // The same with `allow_unsigned`: the unsigned forgery gets through
+    // and ends the flight, so the check above can fail.
+    let (r, run) = fly_pymavlink_px4(4, Some(&key), |c| {
+        c.link.signing = Some(irl_pilot::config::SigningConfig {
+            key_file: kdir.path().join("signing.key"),
+            vehicle_link_id: 1,
+            gcs_link_id: 2,
+            allow_unsigned: true,
+            timestamp_file: "signing-timestamp".into(),
+        });
+    })
+    .await;
+    assert!(run.link.unsigned_accepted > 0, "{:?} {r}", run.link);
+    assert_eq!(
+        run.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::OffboardLost
+        }
+    );
 }
 
 /// A daemon checkpoint file for `cfg`, as JSON to edit: the controller's

@@ -4,6 +4,8 @@ use serde::{Deserialize, Serialize};
 
 use irl_core::config::ConfigError;
 
+use super::signing::SigningConfig;
+
 /// `link:` section of the daemon configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -43,6 +45,8 @@ pub struct LinkConfig {
     /// companion computer cannot delay a setpoint; 0 = ordinary scheduling.
     /// Refused (no CAP_SYS_NICE, no `LimitRTPRIO`): nice -10, else as is.
     pub realtime_priority: u8,
+    /// MAVLink 2 message signing on both links; `null` (default) = off.
+    pub signing: Option<SigningConfig>,
 }
 
 impl Default for LinkConfig {
@@ -59,6 +63,7 @@ impl Default for LinkConfig {
             realtime_priority: 10,
             state_source: StateSourceConfig::Auto,
             body_rates: BodyRatesConfig::Auto,
+            signing: None,
         }
     }
 }
@@ -102,6 +107,9 @@ impl LinkConfig {
             60.0,
             "s",
         )?;
+        if let Some(s) = &self.signing {
+            s.validate(&format!("{p}.signing"))?;
+        }
         Ok(())
     }
 }

@@ -14,12 +14,14 @@ mod failsafe;
 mod link;
 mod mission;
 mod records;
+mod signing;
 mod text;
 
 pub use failsafe::FailsafeConfig;
 pub use link::{check_url, BodyRatesConfig, LinkConfig, StateSourceConfig};
 pub use mission::{HandBack, HoverThrustSource, MissionConfig};
 pub use records::RecordsConfig;
+pub use signing::SigningConfig;
 pub use text::{MAX_CONFIG_BYTES, MAX_FLOW_COLLECTIONS, MAX_FLOW_DEPTH};
 
 /// The whole configuration file.

@@ -15,7 +15,7 @@ use tokio::sync::{mpsc, watch};
 use crate::controller::SolveResult;
 use crate::pilot::{Input, Output, Pilot, PilotReport};
 
-use super::connection::{Link, LinkCounts, Received};
+use super::connection::{Link, LinkCounts, LinkSigning, Received};
 use super::solver::Solver;
 use super::writer::WriterMsg;
 
@@ -178,10 +178,11 @@ type EndRx = tokio::sync::oneshot::Receiver<Result<ControlEnd, super::connection
 /// Opens the vehicle link and runs the control loop until the pilot ends.
 async fn open_and_run(
     url: String,
+    signing: Option<LinkSigning>,
     pilot: Pilot,
     make_io: impl FnOnce(Link) -> ControlIo,
 ) -> Result<ControlEnd, super::connection::LinkError> {
-    let link = Link::open(&url).await?;
+    let link = Link::open_with(&url, signing).await?;
     let (solved_tx, _) = mpsc::unbounded_channel();
     let lp = Loop {
         io: make_io(link),
@@ -200,6 +201,7 @@ async fn open_and_run(
 /// the end of the run, to what the thread leaves.
 pub(super) fn spawn(
     url: String,
+    signing: Option<LinkSigning>,
     cfg_priority: u8,
     pilot: Pilot,
     make_io: impl FnOnce(Link) -> ControlIo + Send + 'static,
@@ -220,7 +222,7 @@ pub(super) fn spawn(
                     return;
                 }
             };
-            let _ = tx.send(rt.block_on(open_and_run(url, pilot, make_io)));
+            let _ = tx.send(rt.block_on(open_and_run(url, signing, pilot, make_io)));
         })?;
     Ok(rx)
 }
@@ -230,12 +232,13 @@ pub(super) fn spawn(
 /// and a thread of its own would only add two wake-ups to each round trip.
 pub(super) fn spawn_local(
     url: String,
+    signing: Option<LinkSigning>,
     pilot: Pilot,
     make_io: impl FnOnce(Link) -> ControlIo + Send + 'static,
 ) -> EndRx {
     let (tx, rx) = tokio::sync::oneshot::channel();
     tokio::spawn(async move {
-        let _ = tx.send(open_and_run(url, pilot, make_io).await);
+        let _ = tx.send(open_and_run(url, signing, pilot, make_io).await);
     });
     rx
 }

@@ -17,6 +17,7 @@
 mod connection;
 mod control_thread;
 mod options;
+mod signing;
 mod solver;
 mod writer;
 
@@ -36,6 +37,7 @@ use crate::pilot::{Pilot, PilotOptions};
 use crate::record::{self, RecordError};
 
 use control_thread::ControlIo;
+use signing::Signing;
 use writer::{flush_writer, spawn_writer};
 
 /// Runs the daemon until the mission ends, a failsafe ends control, or
@@ -43,13 +45,18 @@ use writer::{flush_writer, spawn_writer};
 /// it), writes the checkpoint and the summary, and flushes the log.
 pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError> {
     let cfg = Arc::new(cfg);
-    let gcs = match &cfg.link.gcs_url {
-        Some(u) => Some(Link::open(u).await?),
-        None => None,
-    };
     std::fs::create_dir_all(&cfg.records.dir).map_err(|e| {
         DaemonError::StartRefused(format!("records.dir {}: {e}", cfg.records.dir.display()))
     })?;
+    let signing = match &cfg.link.signing {
+        Some(s) => Some(Arc::new(Signing::start(s, &cfg.records.dir)?)),
+        None => None,
+    };
+    let gcs = match &cfg.link.gcs_url {
+        Some(u) => Some(Link::open_with(u, signing.as_ref().map(|s| s.gcs())).await?),
+        None => None,
+    };
+    let renewal = signing.clone().map(Signing::spawn_renewal);
     let checkpoint_path = cfg.records.checkpoint_path();
     let (controller, popts) = start_controller(&cfg, &opts, &checkpoint_path)?;
     let pilot = Pilot::new(cfg.clone(), controller, popts).map_err(DaemonError::Controller)?;
@@ -85,11 +92,18 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             watchdog,
         }
     };
+    let vehicle_signing = signing.as_ref().map(|s| s.vehicle());
     let end = if opts.control_thread {
-        control_thread::spawn(cfg.link.url.clone(), cfg.link.realtime_priority, pilot, io)
-            .map_err(|e| DaemonError::Controller(format!("control thread: {e}")))?
+        control_thread::spawn(
+            cfg.link.url.clone(),
+            vehicle_signing,
+            cfg.link.realtime_priority,
+            pilot,
+            io,
+        )
+        .map_err(|e| DaemonError::Controller(format!("control thread: {e}")))?
     } else {
-        control_thread::spawn_local(cfg.link.url.clone(), pilot, io)
+        control_thread::spawn_local(cfg.link.url.clone(), vehicle_signing, pilot, io)
     };
     let end = end
         .await
@@ -99,6 +113,9 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     }
     if let Some(t) = gcs_task {
         let _ = t.await;
+    }
+    if let Some(r) = renewal {
+        r.abort();
     }
 
     let report = finish(&cfg, end, checkpoint_path)?;
@@ -145,6 +162,20 @@ fn finish(
     let latency = LatencyStats::of(end.latency_us);
     let mut summary = pilot.summary;
     summary["flight"]["control_latency_us"] = serde_json::to_value(latency).unwrap_or_default();
+    let link = LinkCounts {
+        wrong_sysid: pilot.wrong_sysid,
+        sequence_gaps: pilot.sequence_gaps,
+        ..end.link
+    };
+    summary["flight"]["vehicle_link"] = serde_json::to_value(link).unwrap_or_default();
+    if link.received == 0 && link.bad_signature + link.unsigned_refused > 0 {
+        tracing::error!(
+            bad_signature = link.bad_signature,
+            unsigned_refused = link.unsigned_refused,
+            "signing refused every frame from the vehicle: is link.signing.key_file the key the \
+             vehicle was set up with (SETUP_SIGNING), and does the vehicle sign?"
+        );
+    }
     record::write_atomic(
         &cfg.records.summary_path(),
         serde_json::to_string_pretty(&summary)
@@ -159,11 +190,7 @@ fn finish(
         setpoints_sent: st.setpoints_sent,
         states_dropped: st.states_dropped,
         state_rate_hz: st.state_rate_hz,
-        link: LinkCounts {
-            wrong_sysid: pilot.wrong_sysid,
-            sequence_gaps: pilot.sequence_gaps,
-            ..end.link
-        },
+        link,
         failsafes: st.failsafes,
         latency,
         summary,
@@ -188,7 +215,14 @@ fn start_controller(
     };
     for p in record::remove_stale_temp_files(
         &cfg.records.dir,
-        &[cfg.records.checkpoint_file.as_str(), "summary.json"],
+        &[
+            cfg.records.checkpoint_file.as_str(),
+            "summary.json",
+            cfg.link
+                .signing
+                .as_ref()
+                .map_or("signing-timestamp", |s| s.timestamp_file.as_str()),
+        ],
     ) {
         tracing::warn!(path = %p.display(), "removed the temp file of a killed run");
     }

@@ -4,6 +4,7 @@
 
 pub mod profile;
 pub mod setpoint;
+pub mod signing;
 pub mod state;
 pub mod telemetry;
 

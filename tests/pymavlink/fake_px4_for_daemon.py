@@ -4,7 +4,13 @@ EXTENDED_SYS_STATE and ODOMETRY (body-frame velocity, as PX4), answers
 commands and MPC_THR_HOVER, accepts OFFBOARD after 1 s of setpoints, decodes
 everything the daemon sends and prints a JSON report on stdout.
 
-Usage: python3 fake_px4_for_daemon.py SECONDS  (prints "PORT <n>" first)
+Usage: python3 fake_px4_for_daemon.py SECONDS [KEYHEX]  (prints "PORT <n>" first)
+
+With KEYHEX (64 hex digits) the link is signed as ArduPilot signs it:
+everything sent is signed, unsigned or wrongly signed frames are refused
+(and counted in the report), and every 0.5 s the script also forges a
+HEARTBEAT saying MANUAL, unsigned and signed with a wrong key, which the
+daemon must refuse (it would end its flight on a mode change).
 """
 import json
 import os
@@ -15,9 +21,22 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
 seconds = float(sys.argv[1])
+key = bytes.fromhex(sys.argv[2]) if len(sys.argv) > 2 else None
 conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1, dialect="common")
 print("PORT", conn.port.getsockname()[1], flush=True)
 m = conn.mav
+forgers = []
+if key:
+    conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None, link_id=0)
+    unsigned = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    wrong = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    wrong.signing.secret_key = bytes(31) + b"\x01"
+    wrong.signing.sign_outgoing = True
+    wrong.signing.link_id = 0
+    wrong.signing.timestamp = m.signing.timestamp + 1000
+    forgers = [unsigned, wrong]
+next_forge = 1.0
+forged = 0
 t0 = time.time()
 offboard = False
 first_sp = None
@@ -45,6 +64,14 @@ while time.time() - t0 < seconds:
                             0.0, 0.0, -1.5, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                             [nan] * 21, [nan] * 21, 0, mavutil.mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
             sent_stamps.add(t_us // 1000)
+            if forgers and now >= next_forge:
+                next_forge = now + 0.5
+                for f in forgers:
+                    hb = f.heartbeat_encode(mavutil.mavlink.MAV_TYPE_QUADROTOR, mavutil.mavlink.MAV_AUTOPILOT_PX4,
+                                            mavutil.mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | 128, 1 << 16,
+                                            mavutil.mavlink.MAV_STATE_ACTIVE)
+                    conn.write(hb.pack(f))
+                    forged += 1
     msg = conn.recv_match(blocking=True, timeout=0.005)
     if msg is None:
         continue
@@ -87,4 +114,9 @@ while time.time() - t0 < seconds:
     elif t == "DEBUG_FLOAT_ARRAY":
         rep["arrays"].append([msg.name, msg.array_id, len(msg.data), list(msg.data[:24])])
 rep["offboard"] = offboard
+rep["forged"] = forged
+if key:
+    rep["goodsig"] = m.signing.goodsig_count
+    rep["badsig"] = m.signing.badsig_count
+    rep["unsigned_rejected"] = m.signing.reject_count
 print(json.dumps(rep), flush=True)
