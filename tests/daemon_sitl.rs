@@ -4,7 +4,7 @@
 //! Release mode: `cargo test --release --test daemon_sitl`.
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -13,16 +13,15 @@ use irl_pilot::daemon::{self, Outcome, RunOptions};
 use irl_pilot::demo::{self, DemoClock, DemoOptions};
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::vehicle::Mode;
+
+mod common;
+use common::{checkpoint, daemon_config, root, signal, sitl_in_process, spawn_daemon, wait_for};
 use tokio::sync::watch;
 
 /// The closed-loop tests each run a SITL and a daemon against wall-clock
 /// limits; on a 2-core CI machine several at once starve each other, so they
 /// take turns.
 static CLOSED_LOOP: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
 
 /// Tolerances of the learning-core issue: actor linear weights within 1%,
 /// quadratic actor terms below 0.005, critic within 2%.
@@ -211,69 +210,10 @@ async fn against_the_sitl_binary_at_speed_10() {
     assert_eq!(r.link.malformed, 0);
 }
 
-fn daemon_config(dir: &Path, addr: &str) -> PathBuf {
-    let mut cfg = Config::from_file(root().join("config/paper.yaml")).unwrap();
-    cfg.link.url = format!("udpout:{addr}");
-    cfg.link.heartbeat_timeout_s = 3.0;
-    cfg.mission.duration_s = 86_400.0; // the upper bound: a day
-    cfg.records.dir = dir.to_path_buf();
-    let p = dir.join("daemon.yaml");
-    std::fs::write(&p, serde_yaml::to_string(&cfg).unwrap()).unwrap();
-    p
-}
-
-fn spawn_daemon(cfg: &Path, resume: bool) -> Child {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_irl-pilot"));
-    c.args(["run", "--config"]).arg(cfg);
-    if resume {
-        c.arg("--resume");
-    }
-    c.env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap()
-}
-
-async fn wait_for(what: &str, timeout_s: f64, mut f: impl FnMut() -> bool) {
-    let t0 = Instant::now();
-    while !f() {
-        assert!(t0.elapsed().as_secs_f64() < timeout_s, "timed out: {what}");
-        tokio::time::sleep(Duration::from_millis(20)).await;
-    }
-}
-
-fn signal(child: &Child, sig: &str) {
-    let st = Command::new("kill")
-        .args([sig, &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
-}
-
-fn checkpoint(dir: &Path) -> Option<serde_json::Value> {
-    serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).ok()?).ok()
-}
-
-async fn sitl_in_process(clock: ClockMode, idle_speed: f64) -> server::ServerHandle {
-    let scenario = irl_sitl::Scenario::from_file(root().join("sitl/scenarios/paper.yaml")).unwrap();
-    server::spawn(
-        scenario,
-        ServerOptions {
-            links: vec!["udpin:127.0.0.1:0".into()],
-            clock,
-            seed: 1,
-            idle_speed,
-        },
-    )
-    .await
-    .unwrap()
-}
-
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sigterm_hands_back_saves_and_exits_zero() {
     let _turn = CLOSED_LOOP.lock().await;
-    let sitl = sitl_in_process(ClockMode::Speed(4.0), 4.0).await;
+    let sitl = sitl_in_process("paper.yaml", ClockMode::Speed(4.0), 4.0).await;
     let dir = tempfile::tempdir().unwrap();
     let cfg = daemon_config(dir.path(), &sitl.local_addrs()[0].to_string());
     let mut child = spawn_daemon(&cfg, false);
@@ -304,6 +244,7 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
     // Lockstep: learning and the switch take ~0.1 s of wall time; after the
     // kill the SITL times out of lockstep and runs on at 5x.
     let sitl = sitl_in_process(
+        "paper.yaml",
         ClockMode::Lockstep {
             timeout: Duration::from_millis(200),
         },

@@ -14,25 +14,42 @@ pub use profile::{Autopilot, HandBack};
 
 pub use crate::config::{check_url, LinkConfig};
 
-/// Tracks the autopilot's sequence numbers to count missing frames.
+/// Tracks the autopilot's sequence numbers to count missing frames on a
+/// link that may reorder and duplicate them: a frame that arrives late
+/// (behind the highest seen) was counted missing when its successor came,
+/// and is taken back; a second copy counts nothing.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct SequenceTracker {
-    last: Option<u8>,
+    highest: Option<u8>,
+    /// Bit i: frame `highest - i` arrived (the last 128).
+    seen: u128,
 }
 
 impl SequenceTracker {
-    /// Records a sequence number; returns how many frames were skipped.
-    pub fn record(&mut self, seq: u8) -> u64 {
-        let gap = match self.last {
-            Some(last) => seq.wrapping_sub(last).wrapping_sub(1) as u64,
-            None => 0,
+    /// Records a sequence number; returns the change in the count of
+    /// missing frames (+n: n skipped, -1: a late one arrived, 0 otherwise).
+    pub fn record(&mut self, seq: u8) -> i64 {
+        let Some(highest) = self.highest else {
+            self.highest = Some(seq);
+            self.seen = 1;
+            return 0;
         };
-        self.last = Some(seq);
-        // A duplicate or reordered frame shows as a gap of ~255: not a loss.
-        if gap > 128 {
-            0
+        let ahead = seq.wrapping_sub(highest);
+        if ahead == 0 {
+            return 0;
+        }
+        if ahead < 128 {
+            self.seen = (self.seen << ahead) | 1;
+            self.highest = Some(seq);
+            return ahead as i64 - 1;
+        }
+        let behind = highest.wrapping_sub(seq) as u32;
+        let bit = 1u128 << behind.min(127);
+        if behind < 128 && self.seen & bit == 0 {
+            self.seen |= bit;
+            -1
         } else {
-            gap
+            0
         }
     }
 }
@@ -78,13 +95,20 @@ mod tests {
     }
 
     #[test]
-    fn sequence_gaps_count_losses_not_duplicates() {
+    fn sequence_gaps_count_losses_not_duplicates_or_late_frames() {
         let mut s = SequenceTracker::default();
         assert_eq!(s.record(250), 0);
         assert_eq!(s.record(251), 0);
         assert_eq!(s.record(254), 2);
         assert_eq!(s.record(1), 2); // wraps: 255, 0 missing
         assert_eq!(s.record(1), 0); // duplicate
+        assert_eq!(s.record(0), -1); // late: it was not lost after all
+        assert_eq!(s.record(0), 0); // and its copy counts nothing
+        assert_eq!(s.record(251), 0); // an old duplicate
+                                      // A reordering link loses nothing: net zero over a shuffled run.
+        let mut t = SequenceTracker::default();
+        let order = [0u8, 2, 1, 3, 5, 4, 4, 6, 9, 7, 8, 10];
+        assert_eq!(order.iter().map(|&q| t.record(q)).sum::<i64>(), 0);
     }
 
     #[test]

@@ -23,7 +23,7 @@ pub struct Vehicle {
     seq: SequenceTracker,
     /// Frames from other systems, ignored.
     pub wrong_sysid: u64,
-    /// Frames missing from the autopilot's sequence (lost, or dropped for CRC).
+    /// Frames missing from the autopilot's sequence (lost, or dropped for CRC), net of late arrivals.
     pub sequence_gaps: u64,
 }
 
@@ -72,7 +72,9 @@ impl Vehicle {
         if h.component_id != id.1 {
             return None;
         }
-        self.sequence_gaps += self.seq.record(h.sequence);
+        self.sequence_gaps = self
+            .sequence_gaps
+            .saturating_add_signed(self.seq.record(h.sequence));
         Some(id)
     }
 }
