@@ -205,3 +205,171 @@ async fn sigkill_at_random_moments_loses_nothing() {
     );
     eprintln!("{kills} SIGKILLs: {after_term} after SIGTERM, {mid_write} inside a checkpoint or summary write");
 }
+
+/// One fuzzed datagram's worth of frames: random bytes; CRC-valid MAVLink 2
+/// frames with random ids and payloads from other systems; COMMAND_LONG to
+/// the daemon's component 191 with random contents; frames with the
+/// vehicle's ids and a broken CRC; MAVLink 1 garbage.
+fn fuzz_frame(rng: &mut impl Rng, out: &mut Vec<u8>) {
+    use mavlink::Message;
+    let v2 = |out: &mut Vec<u8>, sys: u8, comp: u8, id: u32, payload: &[u8], break_crc: bool| {
+        let start = out.len();
+        out.extend_from_slice(&[0xFD, payload.len() as u8, 0, 0, 0, sys, comp]);
+        out.extend_from_slice(&id.to_le_bytes()[..3]);
+        out.extend_from_slice(payload);
+        let extra = mavlink::dialects::common::MavMessage::extra_crc(id);
+        let crc = mavlink::calculate_crc(&out[start + 1..], extra) ^ u16::from(break_crc);
+        out.extend_from_slice(&crc.to_le_bytes());
+    };
+    let mut payload = vec![0u8; rng.random_range(0..=255)];
+    rng.fill(&mut payload[..]);
+    let foreign = rng.random_range(2..=254u8);
+    match rng.random_range(0..5) {
+        0 => out.extend_from_slice(&payload),
+        1 => {
+            // Ids the dialect knows (HEARTBEAT, ODOMETRY, COMMAND_ACK, ...)
+            // as often as any.
+            let ids = [0u32, 1, 22, 30, 31, 32, 33, 76, 77, 105, 245, 253, 331];
+            let id = if rng.random_bool(0.5) {
+                ids[rng.random_range(0..ids.len())]
+            } else {
+                rng.random_range(0..20_000)
+            };
+            v2(out, foreign, rng.random(), id, &payload, false)
+        }
+        2 => {
+            let mut cmd = [0u8; 33];
+            rng.fill(&mut cmd[..]);
+            cmd[31] = rng.random_range(0..3); // target system: 0, 1 or ours? any
+            cmd[32] = 191;
+            v2(out, foreign, 190, 76, &cmd, false)
+        }
+        3 => v2(out, 1, 1, rng.random_range(0..400), &payload, true),
+        _ => {
+            out.extend_from_slice(&[0xFE, payload.len() as u8, 0, 1, 1, 0]);
+            out.extend_from_slice(&payload);
+            out.extend_from_slice(&[0, 0]);
+        }
+    }
+}
+
+/// A free UDP port on 127.0.0.1 (bound, read, released).
+fn free_port() -> u16 {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.local_addr().unwrap().port()
+}
+
+fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        .unwrap_or(0)
+}
+
+/// A stranger on the daemon's `udpin` port while it flies: `IRL_FUZZ_FRAMES`
+/// (default 10^5) fuzzed frames, and HEARTBEATs with the vehicle's own ids
+/// saying MANUAL. The flight is unaffected (learns, switches, completes, no
+/// failsafe), everything is counted, the daemon's replies stay with the
+/// vehicle (pinned), and its memory stays flat.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_stranger_fuzzing_and_spoofing_the_link_changes_nothing() {
+    let _turn = CLOSED_LOOP.lock().await;
+    let frames = env_or("IRL_FUZZ_FRAMES", 100_000.0) as u64;
+    let port = free_port();
+    let scenario = std::fs::read_to_string(root().join("sitl/scenarios/paper.yaml")).unwrap();
+    let sitl = irl_sitl::server::spawn(
+        irl_sitl::Scenario::from_yaml_str(&scenario).unwrap(),
+        irl_sitl::server::ServerOptions {
+            links: vec![format!("udpout:127.0.0.1:{port}")],
+            clock: ClockMode::Speed(4.0),
+            seed: 1,
+            idle_speed: 4.0,
+        },
+    )
+    .await
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = Config::from_file(root().join("config/paper.yaml")).unwrap();
+    cfg.link.url = format!("udpin:127.0.0.1:{port}");
+    cfg.mission.duration_s = 80.0; // 20 s of wall time at 4x
+    cfg.records.dir = dir.path().to_path_buf();
+    let path = dir.path().join("daemon.yaml");
+    std::fs::write(&path, serde_yaml::to_string(&cfg).unwrap()).unwrap();
+    let mut child = spawn_daemon(&path, false);
+    wait_for("offboard", 15.0, || sitl.status().mode == Mode::Offboard).await;
+
+    let pid = child.id();
+    let stranger = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let (sent, rss) = tokio::task::spawn_blocking(move || {
+        use mavlink::dialects::common::{MavMessage, HEARTBEAT_DATA};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut spoof = Vec::new();
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 1 << 16, // MANUAL
+            mavtype: mavlink::dialects::common::MavType::MAV_TYPE_QUADROTOR,
+            autopilot: mavlink::dialects::common::MavAutopilot::MAV_AUTOPILOT_PX4,
+            base_mode: mavlink::dialects::common::MavModeFlag::from_bits_truncate(129),
+            system_status: mavlink::dialects::common::MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        });
+        let header = mavlink::MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 0,
+        };
+        mavlink::write_v2_msg(&mut spoof, header, &hb).unwrap();
+        let (mut sent, mut rss) = (0u64, Vec::new());
+        let t0 = Instant::now();
+        let mut buf = Vec::with_capacity(1500);
+        while sent < frames {
+            buf.clear();
+            while buf.len() < 900 && sent < frames {
+                fuzz_frame(&mut rng, &mut buf);
+                sent += 1;
+            }
+            if sent % 500 < 8 {
+                buf.extend_from_slice(&spoof);
+            }
+            let _ = stranger.send_to(&buf, ("127.0.0.1", port));
+            if sent % 20_000 < 8 {
+                rss.push(rss_kib(pid));
+            }
+            // About 10^4 frames a second, within the flight.
+            let due = Duration::from_secs_f64(sent as f64 / 10_000.0);
+            if let Some(w) = due.checked_sub(t0.elapsed()) {
+                std::thread::sleep(w);
+            }
+        }
+        (sent, rss)
+    })
+    .await
+    .unwrap();
+    let status = tokio::task::spawn_blocking(move || child.wait().unwrap())
+        .await
+        .unwrap();
+    let vehicle = sitl.status();
+    sitl.shutdown().await;
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
+    let f = &summary["flight"];
+    assert!(status.success(), "exit {status:?}: {f}");
+    assert_eq!(f["outcome"]["outcome"], "completed", "{f}");
+    assert_eq!(f["failsafes"], serde_json::json!([]), "{f}");
+    assert!(!vehicle.failsafe, "{vehicle:?}");
+    let (actor, quad, _) = irl_pilot::demo::weight_errors(&summary);
+    assert!(actor <= 0.01 && quad < 0.005, "actor {actor}, quad {quad}");
+    let link = &f["vehicle_link"];
+    let dropped = link["malformed"].as_u64().unwrap()
+        + link["wrong_sysid"].as_u64().unwrap()
+        + link["wrong_peer"].as_u64().unwrap_or(0);
+    assert!(dropped > sent / 4, "{sent} fuzzed: {link}");
+    assert!(link["wrong_peer"].as_u64().unwrap_or(0) > 0, "spoofed heartbeats counted: {link}");
+    let (first, last) = (rss[0], *rss.last().unwrap());
+    assert!(
+        last < first + 4096,
+        "RSS grew from {first} to {last} kB while fuzzed: {rss:?}"
+    );
+    eprintln!("fuzz: {sent} frames, RSS {rss:?} kB, link {link}");
+}
