@@ -110,6 +110,10 @@ enum Command {
         /// (one per core: `--load 2` on a 2-core board); 0 = quiet.
         #[arg(long, default_value_t = 0)]
         load: usize,
+        /// Run the daemon with `link.cpu_dma_latency_us` = N (PM QoS: no
+        /// idle state slower than N us to wake; needs /dev/cpu_dma_latency).
+        #[arg(long)]
+        cpu_dma_latency_us: Option<u32>,
         /// Write the results as JSON here.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -199,10 +203,16 @@ fn main() -> Result<()> {
             seconds,
             rate,
             load,
+            cpu_dma_latency_us,
             out,
         } => {
             let rt = tokio::runtime::Runtime::new()?;
-            let r = rt.block_on(irl_pilot::bench::run_bench(seconds, rate, load))?;
+            let r = rt.block_on(irl_pilot::bench::run_bench(
+                seconds,
+                rate,
+                load,
+                cpu_dma_latency_us,
+            ))?;
             println!("{}", r.table());
             if let Some(p) = out {
                 std::fs::write(&p, serde_json::to_string_pretty(&r)?)?;

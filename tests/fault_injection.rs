@@ -365,7 +365,10 @@ async fn a_stranger_fuzzing_and_spoofing_the_link_changes_nothing() {
         + link["wrong_sysid"].as_u64().unwrap()
         + link["wrong_peer"].as_u64().unwrap_or(0);
     assert!(dropped > sent / 4, "{sent} fuzzed: {link}");
-    assert!(link["wrong_peer"].as_u64().unwrap_or(0) > 0, "spoofed heartbeats counted: {link}");
+    assert!(
+        link["wrong_peer"].as_u64().unwrap_or(0) > 0,
+        "spoofed heartbeats counted: {link}"
+    );
     let (first, last) = (rss[0], *rss.last().unwrap());
     assert!(
         last < first + 4096,

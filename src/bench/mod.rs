@@ -142,11 +142,12 @@ pub async fn run_bench(
     seconds: f64,
     rate_hz: f64,
     load_threads: usize,
+    cpu_dma_latency_us: Option<u32>,
 ) -> Result<BenchReport, BenchError> {
     // The load runs for the daemon's whole life, so every latency sample in
     // its summary was taken under it.
     let load = spawn_load(load_threads);
-    let r = measure(seconds, rate_hz, load_threads).await;
+    let r = measure(seconds, rate_hz, load_threads, cpu_dma_latency_us).await;
     load.store(true, std::sync::atomic::Ordering::Relaxed);
     r
 }
@@ -155,6 +156,7 @@ async fn measure(
     seconds: f64,
     rate_hz: f64,
     load_threads: usize,
+    cpu_dma_latency_us: Option<u32>,
 ) -> Result<BenchReport, BenchError> {
     let fake = FakeVehicle::start(rate_hz).await?;
     let dir = std::env::temp_dir().join(format!("irl-bench-{}", std::process::id()));
@@ -164,10 +166,11 @@ async fn measure(
         &cfg_path,
         format!(
             "controller:\n  reference: {{kind: hover, position_enu_m: [0, 0, 0], anchor: start}}\n\
-             link: {{url: \"{}\", stream_rate_hz: {rate_hz}}}\n\
+             link: {{url: \"{}\", stream_rate_hz: {rate_hz}, cpu_dma_latency_us: {}}}\n\
              mission: {{duration_s: 86400, hover_thrust: config}}\n\
              records: {{dir: \"{}\", flight_log: true}}\n",
             fake.url(),
+            cpu_dma_latency_us.map_or("null".to_string(), |us| us.to_string()),
             dir.display()
         ),
     )?;

@@ -45,6 +45,13 @@ pub struct LinkConfig {
     /// companion computer cannot delay a setpoint; 0 = ordinary scheduling.
     /// Refused (no CAP_SYS_NICE, no `LimitRTPRIO`): nice -10, else as is.
     pub realtime_priority: u8,
+    /// While the daemon runs, ask the kernel (PM QoS, `/dev/cpu_dma_latency`,
+    /// as cyclictest does) to keep every CPU out of idle states that take
+    /// longer than this to wake (us; 0 = poll, never halt). Shortens the
+    /// wake-ups a setpoint's send causes, at the cost of idle power; `null`
+    /// (default) = the kernel's choice. Needs write access to the device
+    /// (root, or a udev rule); refused, it is logged and the run goes on.
+    pub cpu_dma_latency_us: Option<u32>,
     /// MAVLink 2 message signing on both links; `null` (default) = off.
     pub signing: Option<SigningConfig>,
 }
@@ -64,6 +71,7 @@ impl Default for LinkConfig {
             state_source: StateSourceConfig::Auto,
             body_rates: BodyRatesConfig::Auto,
             signing: None,
+            cpu_dma_latency_us: None,
         }
     }
 }
@@ -107,6 +115,12 @@ impl LinkConfig {
             60.0,
             "s",
         )?;
+        if let Some(us) = self.cpu_dma_latency_us.filter(|&us| us > 1_000_000) {
+            return Err(bad(
+                "cpu_dma_latency_us",
+                format!("must be at most 1000000 us (1 s), got {us}"),
+            ));
+        }
         if let Some(s) = &self.signing {
             s.validate(&format!("{p}.signing"))?;
         }

@@ -203,6 +203,7 @@ pub(super) fn spawn(
     url: String,
     signing: Option<LinkSigning>,
     cfg_priority: u8,
+    cpu_dma_latency_us: Option<u32>,
     pilot: Pilot,
     make_io: impl FnOnce(Link) -> ControlIo + Send + 'static,
 ) -> Result<EndRx, std::io::Error> {
@@ -212,6 +213,17 @@ pub(super) fn spawn(
         .spawn(move || {
             let got = raise_priority(cfg_priority);
             tracing::info!(scheduling = got, "control thread");
+            // Held until the thread ends.
+            let _qos = cpu_dma_latency_us.and_then(|us| match hold_cpu_latency(us) {
+                Ok(f) => {
+                    tracing::info!(us, "cpu_dma_latency held");
+                    Some(f)
+                }
+                Err(e) => {
+                    tracing::warn!(us, error = %e, "cpu_dma_latency refused; idle states as the kernel chooses");
+                    None
+                }
+            });
             let rt = match tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()
@@ -241,6 +253,19 @@ pub(super) fn spawn_local(
         let _ = tx.send(open_and_run(url, signing, pilot, make_io).await);
     });
     rx
+}
+
+/// A PM QoS request, cyclictest's technique: while the returned file is
+/// open, no CPU enters an idle state that takes longer than `us` to leave,
+/// so the wake-ups of a setpoint's send (the peer's CPU, ours after a wait)
+/// do not pay for a deep idle exit (on a VM: a halted vCPU).
+fn hold_cpu_latency(us: u32) -> std::io::Result<std::fs::File> {
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/cpu_dma_latency")?;
+    f.write_all(&(us as i32).to_ne_bytes())?;
+    Ok(f)
 }
 
 /// Asks for SCHED_FIFO at `priority` for the calling thread (Linux: a

@@ -98,6 +98,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             cfg.link.url.clone(),
             vehicle_signing,
             cfg.link.realtime_priority,
+            cfg.link.cpu_dma_latency_us,
             pilot,
             io,
         )
