@@ -461,87 +461,12 @@ pub fn run_compare(
         ));
     }
     let run = learn(cfg, scenario, opts)?;
-    let sup = run.ctl.supervisor();
-    let kappa = cfg.cost.kappa_n;
-    let learned_w = sup
-        .learned()
-        .copied()
-        .or_else(|| sup.last_solution().map(|s| s.weights))
-        .unwrap_or(Weights {
-            critic: [0.0; 9],
-            actor: sup.behaviour().as_actor(kappa),
-        });
+    let (learned, learned_w) = learned_summary(cfg, &run.ctl);
     let m = run.ctl.mass_estimate_kg();
     let (qp, qv, r) = (cfg.cost.q_position, cfg.cost.q_velocity, cfg.cost.r);
-    let ideal = lqr::ideal_weights(m, qp, qv, r, kappa);
+    let ideal = lqr::ideal_weights(m, qp, qv, r, cfg.cost.kappa_n);
     let opt = lqr::axis_optimum(m, qp, qv, r);
-    let (a_rel, quad, c_rel) = actor_errors(&learned_w, &ideal);
-    let last = sup.last_solution();
-    let learned = LearnedSummary {
-        actor: learned_w.actor,
-        critic: learned_w.critic,
-        converged_at_s: sup.converged_at_s(),
-        switched_at_s: sup.switched_at_s(),
-        iterations: last.map(|s| s.iterations).unwrap_or(0),
-        solves: sup.solves(),
-        residual: last
-            .map(|s| s.residual_rel.iter().cloned().fold(0.0, f64::max))
-            .unwrap_or(f64::NAN),
-        actor_max_rel_error: a_rel,
-        actor_max_quadratic: quad,
-        critic_max_rel_error: c_rel,
-    };
-    let e = opts.initial_error_m;
-    let err = [e, e, -e];
-    let behaviour = BehaviourPolicy::Linear {
-        k_position: cfg.behaviour.k_position_n_per_m,
-        k_velocity: cfg.behaviour.k_velocity_n_per_mps,
-    };
-    let ev_b = evaluate(&run.sim, &run.ctl, EvalPolicy::Fixed(behaviour), err, opts);
-    let ev_l = evaluate(
-        &run.sim,
-        &run.ctl,
-        EvalPolicy::Fixed(BehaviourPolicy::Actor {
-            weights: learned_w.actor,
-        }),
-        err,
-        opts,
-    );
-    let ev_o = evaluate(
-        &run.sim,
-        &run.ctl,
-        EvalPolicy::Fixed(BehaviourPolicy::Linear {
-            k_position: opt.k_position,
-            k_velocity: opt.k_velocity,
-        }),
-        err,
-        opts,
-    );
-    let ev_p = evaluate(
-        &run.sim,
-        &run.ctl,
-        EvalPolicy::Px4(Px4Gains::default()),
-        err,
-        opts,
-    );
-    let cost = Costs {
-        behaviour: ev_b.cost,
-        learned: ev_l.cost,
-        optimal: ev_o.cost,
-        px4_default: ev_p.cost,
-    };
-    let ratio = Costs {
-        behaviour: ev_b.cost / ev_o.cost,
-        learned: ev_l.cost / ev_o.cost,
-        optimal: 1.0,
-        px4_default: ev_p.cost / ev_o.cost,
-    };
-    let rmse_m = Costs {
-        behaviour: ev_b.rmse_m,
-        learned: ev_l.rmse_m,
-        optimal: ev_o.rmse_m,
-        px4_default: ev_p.rmse_m,
-    };
+    let (cost, ratio, rmse_m) = evaluate_policies(cfg, &run, &learned_w, &opt, opts);
     let gradient_vs_least_squares = match opts.gradient_window_s {
         Some(w) => Some(gradient_comparison(cfg, scenario, opts, w)?),
         None => None,
@@ -560,6 +485,86 @@ pub fn run_compare(
         rmse_m,
         gradient_vs_least_squares,
     })
+}
+
+/// What was learned (or, before a solve, the behaviour policy as weights)
+/// against the closed-form optimum for the mass estimate in use.
+fn learned_summary(cfg: &ControllerConfig, ctl: &Controller) -> (LearnedSummary, Weights) {
+    let sup = ctl.supervisor();
+    let kappa = cfg.cost.kappa_n;
+    let learned_w = sup
+        .learned()
+        .copied()
+        .or_else(|| sup.last_solution().map(|s| s.weights))
+        .unwrap_or(Weights {
+            critic: [0.0; 9],
+            actor: sup.behaviour().as_actor(kappa),
+        });
+    let (qp, qv, r) = (cfg.cost.q_position, cfg.cost.q_velocity, cfg.cost.r);
+    let ideal = lqr::ideal_weights(ctl.mass_estimate_kg(), qp, qv, r, kappa);
+    let (a_rel, quad, c_rel) = actor_errors(&learned_w, &ideal);
+    let last = sup.last_solution();
+    let summary = LearnedSummary {
+        actor: learned_w.actor,
+        critic: learned_w.critic,
+        converged_at_s: sup.converged_at_s(),
+        switched_at_s: sup.switched_at_s(),
+        iterations: last.map(|s| s.iterations).unwrap_or(0),
+        solves: sup.solves(),
+        residual: last
+            .map(|s| s.residual_rel.iter().cloned().fold(0.0, f64::max))
+            .unwrap_or(f64::NAN),
+        actor_max_rel_error: a_rel,
+        actor_max_quadratic: quad,
+        critic_max_rel_error: c_rel,
+    };
+    (summary, learned_w)
+}
+
+/// The behaviour, learned, optimal and PX4-default policies flown from the
+/// same post-learning state with the same fresh error: costs, cost ratios
+/// to the optimum, RMS errors.
+fn evaluate_policies(
+    cfg: &ControllerConfig,
+    run: &LearnRun,
+    learned_w: &Weights,
+    opt: &lqr::AxisOptimum,
+    opts: &CompareOptions,
+) -> (Costs, Costs, Costs) {
+    let e = opts.initial_error_m;
+    let err = [e, e, -e];
+    let fly = |p: EvalPolicy| evaluate(&run.sim, &run.ctl, p, err, opts);
+    let ev_b = fly(EvalPolicy::Fixed(BehaviourPolicy::Linear {
+        k_position: cfg.behaviour.k_position_n_per_m,
+        k_velocity: cfg.behaviour.k_velocity_n_per_mps,
+    }));
+    let ev_l = fly(EvalPolicy::Fixed(BehaviourPolicy::Actor {
+        weights: learned_w.actor,
+    }));
+    let ev_o = fly(EvalPolicy::Fixed(BehaviourPolicy::Linear {
+        k_position: opt.k_position,
+        k_velocity: opt.k_velocity,
+    }));
+    let ev_p = fly(EvalPolicy::Px4(Px4Gains::default()));
+    let cost = Costs {
+        behaviour: ev_b.cost,
+        learned: ev_l.cost,
+        optimal: ev_o.cost,
+        px4_default: ev_p.cost,
+    };
+    let ratio = Costs {
+        behaviour: ev_b.cost / ev_o.cost,
+        learned: ev_l.cost / ev_o.cost,
+        optimal: 1.0,
+        px4_default: ev_p.cost / ev_o.cost,
+    };
+    let rmse_m = Costs {
+        behaviour: ev_b.rmse_m,
+        learned: ev_l.rmse_m,
+        optimal: ev_o.rmse_m,
+        px4_default: ev_p.rmse_m,
+    };
+    (cost, ratio, rmse_m)
 }
 
 /// The human-readable table.

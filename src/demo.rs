@@ -156,64 +156,9 @@ pub fn weight_errors(summary: &serde_json::Value) -> (f64, f64, f64) {
 
 /// Runs the demo on the caller's tokio runtime.
 pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
-    let scenario = match &opts.scenario {
-        Some(p) => irl_sitl::Scenario::from_file(p)
-            .map_err(|e| DemoError::Input(format!("{}: {e}", p.display())))?,
-        None => irl_sitl::Scenario::from_yaml_str(PAPER_SCENARIO)
-            .map_err(|e| DemoError::Input(format!("built-in paper scenario: {e}")))?,
-    };
-    let mut cfg = match &opts.config {
-        Some(p) => {
-            Config::from_file(p).map_err(|e| DemoError::Input(format!("{}: {e}", p.display())))?
-        }
-        None => Config::from_yaml_str(PAPER_CONFIG)
-            .map_err(|e| DemoError::Input(format!("built-in config/paper.yaml: {e}")))?,
-    };
-    let clock = match opts.clock {
-        DemoClock::Lockstep => irl_sitl::server::ClockMode::Lockstep {
-            timeout: Duration::from_millis(500),
-        },
-        DemoClock::Speed(x) => irl_sitl::server::ClockMode::Speed(x),
-    };
-    let server = irl_sitl::server::spawn(
-        scenario.clone(),
-        irl_sitl::server::ServerOptions {
-            links: vec!["udpin:127.0.0.1:0".into()],
-            clock,
-            seed: opts.seed,
-            idle_speed: match opts.clock {
-                DemoClock::Lockstep => 5.0,
-                DemoClock::Speed(x) => x,
-            },
-        },
-    )
-    .await
-    .map_err(|e| DemoError::Sitl(e.to_string()))?;
-    let addr = server.local_addrs()[0];
-    let server = Arc::new(server);
-
-    cfg.link.url = format!("udpout:{addr}");
-    if opts.gcs.is_some() {
-        cfg.link.gcs_url = opts.gcs.clone();
-    }
-    cfg.mission.arm_and_takeoff = true;
-    match opts.duration_s {
-        Some(d) => cfg.mission.duration_s = d,
-        // Every event of the scenario is flown, and what follows it.
-        None => {
-            let last = scenario.events.iter().map(|e| e.at_s).fold(0.0, f64::max);
-            if last > 0.0 {
-                cfg.mission.duration_s = cfg.mission.duration_s.max(last + AFTER_LAST_EVENT_S);
-            }
-        }
-    }
-    cfg.records.dir = opts.out.clone();
-    std::fs::create_dir_all(&opts.out).map_err(|e| DemoError::Output(e.to_string()))?;
-    // A fresh flight: the log appends, so start it empty.
-    for f in ["flight.jsonl", "summary.json", &cfg.records.checkpoint_file] {
-        let _ = std::fs::remove_file(opts.out.join(f));
-    }
-    let duration = cfg.mission.duration_s;
+    let (scenario, cfg) = load_inputs(opts)?;
+    let server = Arc::new(start_sitl(opts, &scenario).await?);
+    let cfg = flight_config(cfg, opts, server.local_addrs()[0], &scenario)?;
 
     let (_stop_tx, stop_rx) = watch::channel(false);
     let mut ropts = RunOptions::new(stop_rx);
@@ -222,39 +167,14 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     ropts.solve_inline = opts.clock == DemoClock::Lockstep;
     ropts.control_thread = opts.clock != DemoClock::Lockstep;
 
-    let bar = opts.progress.then(|| {
-        let b = indicatif::ProgressBar::new(duration.ceil() as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} sim {pos:>3}/{len} s of flight [{bar:40}] {msg}",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
-        );
-        b
-    });
-    let progress_task = bar.clone().map(|b| {
-        let server = server.clone();
-        tokio::spawn(async move {
-            let t0 = Instant::now();
-            let s0 = server.sim_time_us();
-            loop {
-                tokio::time::sleep(Duration::from_millis(100)).await;
-                let sim_s = server.sim_time_us().saturating_sub(s0) as f64 * 1e-6;
-                b.set_position(sim_s as u64);
-                let x = sim_s / t0.elapsed().as_secs_f64().max(1e-3);
-                b.set_message(format!("{x:.1}x real time"));
-            }
-        })
-    });
-
+    let bar = opts
+        .progress
+        .then(|| progress_bar(server.clone(), cfg.mission.duration_s));
     let t0 = Instant::now();
     let result = daemon::run(cfg.clone(), ropts).await;
     let wall_s = t0.elapsed().as_secs_f64();
-    if let Some(t) = progress_task {
-        t.abort();
-    }
-    if let Some(b) = &bar {
+    if let Some((b, task)) = bar {
+        task.abort();
         b.finish_and_clear();
     }
     let sim_s = server.sim_time_us() as f64 * 1e-6;
@@ -268,79 +188,20 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let recs = record::read_flight_log(&cfg.records.flight_log_path())
         .map_err(|e| DemoError::Output(e.to_string()))?;
     let learned_rmse_m = learned_rmse(&recs);
-    // Each re-learned policy against the closed-form optimum for the true
-    // mass after the change, from the same fresh error (cost (14)).
-    if let Some(rl) = report.summary["relearn"].as_array().cloned() {
-        for (i, r) in rl.iter().enumerate() {
-            if let Some(c) = relearn_cost(&cfg, &scenario, r, &recs, opts.seed) {
-                report.summary["relearn"][i]["cost"] = c;
-            }
-        }
-        record::write_atomic(
-            &cfg.records.summary_path(),
-            serde_json::to_string_pretty(&report.summary)
-                .unwrap_or_default()
-                .as_bytes(),
-        )
-        .map_err(|e| DemoError::Output(e.to_string()))?;
-    }
+    annotate_relearn_costs(&cfg, &scenario, &mut report.summary, &recs, opts.seed)?;
     let mut files = vec![
         cfg.records.summary_path(),
         cfg.records.flight_log_path(),
         cfg.records.checkpoint_path(),
     ];
     if opts.plots {
-        let costs = cost_comparison(&cfg, &scenario, &report.summary, opts.seed);
-        // Record the comparison in summary.json (the `compare` keys).
-        let mut summary = report.summary.clone();
-        if let Some((_, c)) = &costs {
-            summary["cost"] = serde_json::to_value(c).unwrap_or_default();
-            summary["cost"]["unit"] = "cost (14) over the evaluation flight".into();
-            summary["cost"]["flight_mean_rate"] = report.summary["cost"].clone();
-        }
-        record::write_atomic(
-            &cfg.records.summary_path(),
-            serde_json::to_string_pretty(&summary)
-                .unwrap_or_default()
-                .as_bytes(),
-        )
-        .map_err(|e| DemoError::Output(e.to_string()))?;
-        report.summary = summary;
-        let series = crate::plots::Series::from_records(&recs);
-        // The optimum for the mass actually flown at each record (the
-        // configured mass without a payload scenario's truth).
-        let c = &cfg.controller;
-        let optimal: crate::plots::OptimumSeries = series
-            .true_mass_kg
-            .iter()
-            .map(|m| {
-                crate::lqr::ideal_weights(
-                    m.unwrap_or(c.vehicle.mass_kg),
-                    c.cost.q_position,
-                    c.cost.q_velocity,
-                    c.cost.r,
-                    c.cost.kappa_n,
-                )
-                .to_vec24()
-            })
-            .collect();
-        let bars: Vec<(String, f64)> = match &costs {
-            Some((_, c)) => vec![
-                ("behaviour".into(), c.behaviour),
-                ("learned".into(), c.learned),
-                ("optimal".into(), c.optimal),
-                ("PX4 default".into(), c.px4_default),
-            ],
-            None => Vec::new(),
-        };
-        let unit = match &costs {
-            Some((e, _)) => format!("cost (14), {e} m initial error"),
-            None => String::new(),
-        };
-        files.extend(
-            crate::plots::write_all(&opts.out, &series, &optimal, &bars, &unit)
-                .map_err(|e| DemoError::Output(e.to_string()))?,
-        );
+        files.extend(write_figures(
+            &cfg,
+            &scenario,
+            &mut report.summary,
+            &recs,
+            opts,
+        )?);
     }
     Ok(DemoReport {
         daemon: report,
@@ -353,6 +214,192 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         true_mass_kg,
         files,
     })
+}
+
+/// The scenario and the configuration: the given files, else the built-in
+/// paper ones.
+fn load_inputs(opts: &DemoOptions) -> Result<(irl_sitl::Scenario, Config), DemoError> {
+    let scenario = match &opts.scenario {
+        Some(p) => irl_sitl::Scenario::from_file(p)
+            .map_err(|e| DemoError::Input(format!("{}: {e}", p.display())))?,
+        None => irl_sitl::Scenario::from_yaml_str(PAPER_SCENARIO)
+            .map_err(|e| DemoError::Input(format!("built-in paper scenario: {e}")))?,
+    };
+    let cfg = match &opts.config {
+        Some(p) => {
+            Config::from_file(p).map_err(|e| DemoError::Input(format!("{}: {e}", p.display())))?
+        }
+        None => Config::from_yaml_str(PAPER_CONFIG)
+            .map_err(|e| DemoError::Input(format!("built-in config/paper.yaml: {e}")))?,
+    };
+    Ok((scenario, cfg))
+}
+
+/// The bundled SITL in this process, on a loopback port of its own.
+async fn start_sitl(
+    opts: &DemoOptions,
+    scenario: &irl_sitl::Scenario,
+) -> Result<irl_sitl::server::ServerHandle, DemoError> {
+    let clock = match opts.clock {
+        DemoClock::Lockstep => irl_sitl::server::ClockMode::Lockstep {
+            timeout: Duration::from_millis(500),
+        },
+        DemoClock::Speed(x) => irl_sitl::server::ClockMode::Speed(x),
+    };
+    irl_sitl::server::spawn(
+        scenario.clone(),
+        irl_sitl::server::ServerOptions {
+            links: vec!["udpin:127.0.0.1:0".into()],
+            clock,
+            seed: opts.seed,
+            idle_speed: match opts.clock {
+                DemoClock::Lockstep => 5.0,
+                DemoClock::Speed(x) => x,
+            },
+        },
+    )
+    .await
+    .map_err(|e| DemoError::Sitl(e.to_string()))
+}
+
+/// The daemon's configuration for this flight: the SITL's address, take-off
+/// by the daemon, a duration that flies every event of the scenario, and a
+/// fresh output directory (the log appends).
+fn flight_config(
+    mut cfg: Config,
+    opts: &DemoOptions,
+    sitl: std::net::SocketAddr,
+    scenario: &irl_sitl::Scenario,
+) -> Result<Config, DemoError> {
+    cfg.link.url = format!("udpout:{sitl}");
+    if opts.gcs.is_some() {
+        cfg.link.gcs_url = opts.gcs.clone();
+    }
+    cfg.mission.arm_and_takeoff = true;
+    match opts.duration_s {
+        Some(d) => cfg.mission.duration_s = d,
+        None => {
+            let last = scenario.events.iter().map(|e| e.at_s).fold(0.0, f64::max);
+            if last > 0.0 {
+                cfg.mission.duration_s = cfg.mission.duration_s.max(last + AFTER_LAST_EVENT_S);
+            }
+        }
+    }
+    cfg.records.dir = opts.out.clone();
+    std::fs::create_dir_all(&opts.out).map_err(|e| DemoError::Output(e.to_string()))?;
+    for f in ["flight.jsonl", "summary.json", &cfg.records.checkpoint_file] {
+        let _ = std::fs::remove_file(opts.out.join(f));
+    }
+    Ok(cfg)
+}
+
+/// A progress bar in simulation seconds, updated every 100 ms until aborted.
+fn progress_bar(
+    server: Arc<irl_sitl::server::ServerHandle>,
+    duration_s: f64,
+) -> (indicatif::ProgressBar, tokio::task::JoinHandle<()>) {
+    let b = indicatif::ProgressBar::new(duration_s.ceil() as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} sim {pos:>3}/{len} s of flight [{bar:40}] {msg}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    let bar = b.clone();
+    let task = tokio::spawn(async move {
+        let t0 = Instant::now();
+        let s0 = server.sim_time_us();
+        loop {
+            tokio::time::sleep(Duration::from_millis(100)).await;
+            let sim_s = server.sim_time_us().saturating_sub(s0) as f64 * 1e-6;
+            bar.set_position(sim_s as u64);
+            let x = sim_s / t0.elapsed().as_secs_f64().max(1e-3);
+            bar.set_message(format!("{x:.1}x real time"));
+        }
+    });
+    (b, task)
+}
+
+/// Each re-learned policy against the closed-form optimum for the true
+/// mass after the change, from the same fresh error (cost (14)), into the
+/// summary (and `summary.json`).
+fn annotate_relearn_costs(
+    cfg: &Config,
+    scenario: &irl_sitl::Scenario,
+    summary: &mut serde_json::Value,
+    recs: &[record::FlightRecord],
+    seed: u64,
+) -> Result<(), DemoError> {
+    let Some(rl) = summary["relearn"].as_array().cloned() else {
+        return Ok(());
+    };
+    for (i, r) in rl.iter().enumerate() {
+        if let Some(c) = relearn_cost(cfg, scenario, r, recs, seed) {
+            summary["relearn"][i]["cost"] = c;
+        }
+    }
+    write_summary_file(cfg, summary)
+}
+
+fn write_summary_file(cfg: &Config, summary: &serde_json::Value) -> Result<(), DemoError> {
+    record::write_atomic(
+        &cfg.records.summary_path(),
+        serde_json::to_string_pretty(summary)
+            .unwrap_or_default()
+            .as_bytes(),
+    )
+    .map_err(|e| DemoError::Output(e.to_string()))
+}
+
+/// The cost comparison (into the summary) and the figures; the files written.
+fn write_figures(
+    cfg: &Config,
+    scenario: &irl_sitl::Scenario,
+    summary: &mut serde_json::Value,
+    recs: &[record::FlightRecord],
+    opts: &DemoOptions,
+) -> Result<Vec<std::path::PathBuf>, DemoError> {
+    let costs = cost_comparison(cfg, scenario, summary, opts.seed);
+    if let Some((_, c)) = &costs {
+        let flight_mean_rate = summary["cost"].clone();
+        summary["cost"] = serde_json::to_value(c).unwrap_or_default();
+        summary["cost"]["unit"] = "cost (14) over the evaluation flight".into();
+        summary["cost"]["flight_mean_rate"] = flight_mean_rate;
+    }
+    write_summary_file(cfg, summary)?;
+    let series = crate::plots::Series::from_records(recs);
+    // The optimum for the mass actually flown at each record (the
+    // configured mass without a payload scenario's truth).
+    let c = &cfg.controller;
+    let optimal: crate::plots::OptimumSeries = series
+        .true_mass_kg
+        .iter()
+        .map(|m| {
+            crate::lqr::ideal_weights(
+                m.unwrap_or(c.vehicle.mass_kg),
+                c.cost.q_position,
+                c.cost.q_velocity,
+                c.cost.r,
+                c.cost.kappa_n,
+            )
+            .to_vec24()
+        })
+        .collect();
+    let (bars, unit) = match &costs {
+        Some((e, c)) => (
+            vec![
+                ("behaviour".to_string(), c.behaviour),
+                ("learned".into(), c.learned),
+                ("optimal".into(), c.optimal),
+                ("PX4 default".into(), c.px4_default),
+            ],
+            format!("cost (14), {e} m initial error"),
+        ),
+        None => (Vec::new(), String::new()),
+    };
+    crate::plots::write_all(&opts.out, &series, &optimal, &bars, &unit)
+        .map_err(|e| DemoError::Output(e.to_string()))
 }
 
 /// RMS position error while the learned policy flew, m.
