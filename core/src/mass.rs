@@ -786,17 +786,7 @@ impl MassEstimator {
             self.was_airborne = airborne;
             return self.skip(time_us, SkipReason::TimeGap);
         }
-        let tau = self.cfg.motor_time_constant_s;
-        let prev = self.motor_thrust_norm.unwrap_or(thrust_norm_applied);
-        let (motor_now, motor_avg) = if tau > 0.0 {
-            let a = (-dt_s / tau).exp();
-            let now = thrust_norm_applied + (prev - thrust_norm_applied) * a;
-            let avg = thrust_norm_applied + (prev - thrust_norm_applied) * tau / dt_s * (1.0 - a);
-            (now, avg)
-        } else {
-            (thrust_norm_applied, thrust_norm_applied)
-        };
-        self.motor_thrust_norm = Some(motor_now);
+        let (motor_now, motor_avg) = self.motor_lag(thrust_norm_applied, dt_s);
 
         // Random walk of the hover thrust, mapped to x = 1/T (sigma_x = sigma_T x^2).
         let q_x = (self.cfg.hover_thrust_process_noise * self.x * self.x).powi(2);
@@ -846,31 +836,77 @@ impl MassEstimator {
             )
         });
         let vel = if imu.is_none() || self.cfg.fuse_velocity {
-            match self.vel_window.as_mut() {
-                None => {
-                    // This sample starts the window; integrate from here on.
-                    self.vel_window = Some(VelocityWindow::starting_at(v_up));
-                    None
-                }
-                Some(w) => {
-                    w.dt_s += dt_s;
-                    w.h_int += g * cos_tilt * motor_avg * dt_s;
-                    w.v_up_int += v_up * dt_s;
-                    if w.dt_s + 1e-9 < self.cfg.velocity_window_s {
-                        None
-                    } else {
-                        let y = (v_up - w.v_up_start_mps) / w.dt_s + g + c * w.v_up_int / w.dt_s;
-                        let h = w.h_int / w.dt_s;
-                        let span_s = w.dt_s;
-                        *w = VelocityWindow::starting_at(v_up);
-                        Some((MeasurementSource::Velocity, h, y, span_s))
-                    }
-                }
-            }
+            self.velocity_window(v_up, g * cos_tilt * motor_avg, dt_s)
         } else {
             self.vel_window = None;
             None
         };
+        let out = self.fuse(time_us, imu, vel, v_up);
+        match out {
+            Some(u) => {
+                self.last = u;
+                u
+            }
+            None => self.skip(time_us, SkipReason::Accumulating),
+        }
+    }
+
+    /// The motor-lag model: the thrust produced now and averaged over the
+    /// last `dt_s`, from the thrust applied (first order, `motor_time_constant_s`).
+    fn motor_lag(&mut self, thrust_norm_applied: f64, dt_s: f64) -> (f64, f64) {
+        let tau = self.cfg.motor_time_constant_s;
+        let prev = self.motor_thrust_norm.unwrap_or(thrust_norm_applied);
+        let (now, avg) = if tau > 0.0 {
+            let a = (-dt_s / tau).exp();
+            let now = thrust_norm_applied + (prev - thrust_norm_applied) * a;
+            let avg = thrust_norm_applied + (prev - thrust_norm_applied) * tau / dt_s * (1.0 - a);
+            (now, avg)
+        } else {
+            (thrust_norm_applied, thrust_norm_applied)
+        };
+        self.motor_thrust_norm = Some(now);
+        (now, avg)
+    }
+
+    /// One sample into the velocity-difference window (`h_rate` = g cos(tilt)
+    /// times the mean motor thrust over `dt_s`); a measurement when the
+    /// window is full, which then restarts here.
+    fn velocity_window(
+        &mut self,
+        v_up: f64,
+        h_rate: f64,
+        dt_s: f64,
+    ) -> Option<(MeasurementSource, f64, f64, f64)> {
+        let g = self.gravity_mps2;
+        let c = self.cfg.drag_per_s;
+        let Some(w) = self.vel_window.as_mut() else {
+            // This sample starts the window; integrate from here on.
+            self.vel_window = Some(VelocityWindow::starting_at(v_up));
+            return None;
+        };
+        w.dt_s += dt_s;
+        w.h_int += h_rate * dt_s;
+        w.v_up_int += v_up * dt_s;
+        if w.dt_s + 1e-9 < self.cfg.velocity_window_s {
+            return None;
+        }
+        let y = (v_up - w.v_up_start_mps) / w.dt_s + g + c * w.v_up_int / w.dt_s;
+        let h = w.h_int / w.dt_s;
+        let span_s = w.dt_s;
+        *w = VelocityWindow::starting_at(v_up);
+        Some((MeasurementSource::Velocity, h, y, span_s))
+    }
+
+    /// The measurement updates of this sample (IMU, then the velocity
+    /// window), reported as one update; a velocity window that began before
+    /// a step just detected is dropped (or restarted, if still open).
+    fn fuse(
+        &mut self,
+        time_us: u64,
+        imu: Option<(MeasurementSource, f64, f64, f64)>,
+        vel: Option<(MeasurementSource, f64, f64, f64)>,
+        v_up: f64,
+    ) -> Option<MassUpdate> {
         let mut out: Option<MassUpdate> = None;
         let n_sources = if imu.is_some() && self.cfg.fuse_velocity {
             2
@@ -914,13 +950,7 @@ impl MassEstimator {
                 *w = VelocityWindow::starting_at(v_up);
             }
         }
-        match out {
-            Some(u) => {
-                self.last = u;
-                u
-            }
-            None => self.skip(time_us, SkipReason::Accumulating),
-        }
+        out
     }
 
     /// Sums (sum h y / r, sum h^2 / r) over the samples after the most
