@@ -243,6 +243,12 @@ impl Failsafe {
         }
     }
 
+    /// Lets `name` fire again: control was given back and then taken again
+    /// (re-engaged after a link loss), so its next occurrence is a new one.
+    pub fn rearm(&mut self, name: TriggerName) {
+        self.fired.retain(|n| *n != name);
+    }
+
     /// Why a state is not usable, or `None` when it is.
     pub fn invalid_reason(&self, s: &VehicleState) -> Option<String> {
         if !s.is_finite() {

@@ -263,3 +263,42 @@ fn monitoring_residual_is_small_on_policy_and_rises_after_a_mass_step() {
     assert!(after > 2.5 * before, "residual {before} -> {after}");
     assert_eq!(run.ctl.phase(), Phase::Learned);
 }
+
+/// Control given back after a gap (link loss, the pilot flew): the
+/// reference's clock stops over the gap, the reference moves to where the
+/// vehicle is, and no learning interval spans the gap.
+#[test]
+fn after_a_gap_the_reference_continues_from_the_vehicle() {
+    let (cfg, _) = paper();
+    let mut ctl = Controller::new(&cfg).unwrap();
+    let last_us = 1_000_000 + 99 * 10_000;
+    for i in 0..100 {
+        ctl.update(&hover_state(1_000_000 + i * 10_000, true));
+    }
+    let before = ctl.reference_at(last_us);
+    let n = ctl.buffer().len();
+    ctl.resume_after_gap();
+    let mut s = hover_state(last_us + 10_000_000, true);
+    s.pos_ned_m = Vector3::new(2.0, -1.0, -3.0);
+    ctl.update(&s);
+    let r = ctl.reference_at(s.time_us);
+    // NED (2, -1, -3) is ENU (-1, 2, 3).
+    assert!(
+        (r.pos_enu_m - Vector3::new(-1.0, 2.0, 3.0)).norm() < 1e-9,
+        "{:?}",
+        r.pos_enu_m
+    );
+    assert!(
+        (r.vel_enu_mps - before.vel_enu_mps).norm() < 1e-12,
+        "the reference clock stopped over the gap"
+    );
+    assert_eq!(ctl.buffer().len(), n + 1);
+    // Without the call, 10 s later, the figure-8 reference has moved on.
+    let mut other = Controller::new(&cfg).unwrap();
+    for i in 0..100 {
+        other.update(&hover_state(1_000_000 + i * 10_000, true));
+    }
+    other.update(&s);
+    let moved = other.reference_at(s.time_us);
+    assert!((moved.vel_enu_mps - before.vel_enu_mps).norm() > 1e-3);
+}

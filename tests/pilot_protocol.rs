@@ -330,25 +330,16 @@ fn offboard_loss_stops_setpoints_and_does_not_fight_the_pilot() {
 }
 
 #[test]
-fn stale_state_hands_back_after_exactly_its_timeout() {
+fn stale_state_hands_back_after_exactly_its_timeout_and_stays_up() {
     let mut f = Flight::new(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(300));
     f.px4.ctl.odometry = false;
     let t_stop = f.now;
     let n_at_stop = f.px4.log.setpoints.len();
-    let (report, f) = f.end(Duration::from_secs(3));
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::StateStale
-        }
-    );
-    assert_eq!(
-        f.px4.log.setpoints.len(),
-        n_at_stop,
-        "no setpoint without a state"
-    );
+    f.run_until("hand-back", Duration::from_secs(2), |f| {
+        !f.mode_commands_after(t_stop).is_empty()
+    });
     let hand_back = f.mode_commands_after(t_stop)[0];
     assert_eq!(hand_back.1, px4::MAIN_AUTO as f32);
     // failsafe.state_timeout_s is 0.5 s after the last valid state (at most
@@ -358,7 +349,24 @@ fn stale_state_hands_back_after_exactly_its_timeout() {
         delay >= Duration::from_millis(490) && delay <= Duration::from_millis(502),
         "{delay:?}"
     );
+    // The daemon stays up (standby): the stream may come back.
+    f.run_for(Duration::from_secs(5));
+    assert!(!f.done(), "{:?}", f.pilot().outcome());
+    assert_eq!(
+        f.px4.log.setpoints.len(),
+        n_at_stop,
+        "no setpoint without a state"
+    );
     assert!(f.px4.log.texts.iter().any(|t| t.contains("state stale")));
+    assert!(f.px4.log.texts.iter().any(|t| t.contains("standby")));
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert_eq!(report.status.failsafes, vec![TriggerName::StateStale]);
+    assert_eq!(
+        f.mode_commands_after(t_stop).len(),
+        1,
+        "no second mode command at the shutdown of a standby"
+    );
 }
 
 #[test]
@@ -414,7 +422,12 @@ fn a_flood_of_strangers_does_not_hold_off_the_stale_check() {
     f.px4.ctl.odometry = false;
     let t_stop = f.now;
     let far = FakePx4::odometry(5_000_000, [0.0, 0.0, -1.5], [0.0; 3]);
-    while !f.done() {
+    let handed_back = |f: &Flight| {
+        f.mode_commands_after(t_stop)
+            .iter()
+            .any(|c| c.1 == px4::MAIN_AUTO as f32)
+    };
+    while !handed_back(&f) {
         for _ in 0..100 {
             f.inject(2, 1, &far);
         }
@@ -424,14 +437,14 @@ fn a_flood_of_strangers_does_not_hold_off_the_stale_check() {
             "no failsafe under the flood"
         );
     }
-    let (report, f) = f.shutdown_now();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::StateStale
-        }
-    );
-    assert!(f.mode_commands_after(t_stop)[0].0 - t_stop <= Duration::from_millis(502));
+    let (report, f) = f.stop();
+    assert_eq!(report.status.failsafes, vec![TriggerName::StateStale]);
+    let cmd = f
+        .mode_commands_after(t_stop)
+        .into_iter()
+        .find(|c| c.1 == px4::MAIN_AUTO as f32)
+        .unwrap();
+    assert!(cmd.0 - t_stop <= Duration::from_millis(502));
     assert!(report.wrong_sysid > 10_000);
 }
 
@@ -485,7 +498,7 @@ fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
     let t_stop = f.now;
     let base_us = FakePx4::time_us(t_stop) - 400_000;
     let mut i = 0;
-    while !f.done() {
+    while f.mode_commands_after(t_stop).is_empty() {
         f.inject(
             1,
             1,
@@ -493,14 +506,10 @@ fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
         );
         i += 1;
         f.run_for(Duration::from_millis(10));
+        assert!(i < 100, "no hand-back");
     }
-    let (report, f) = f.shutdown_now();
-    assert_eq!(
-        report.outcome,
-        Outcome::Failsafe {
-            trigger: TriggerName::StateStale
-        }
-    );
+    let (report, f) = f.stop();
+    assert_eq!(report.status.failsafes, vec![TriggerName::StateStale]);
     assert!(f.mode_commands_after(t_stop)[0].0 - t_stop <= Duration::from_millis(502));
     assert!(
         f.px4.log.setpoints.iter().all(|s| s.0 <= t_stop),
@@ -591,14 +600,37 @@ fn no_landed_state_aborts_instead_of_flying() {
     assert_eq!(report.status.setpoints_sent, 0);
 }
 
+/// Any frame of the vehicle's autopilot proves it alive, not only its
+/// heartbeat (at 30% loss the 1 Hz heartbeat alone once missed 3 s).
 #[test]
-fn vehicle_heartbeat_loss_stops_setpoints() {
+fn heartbeats_missing_while_states_flow_is_not_vehicle_lost() {
     let mut cfg = config();
     cfg.link.heartbeat_timeout_s = 0.6;
     let mut f = Flight::new(cfg);
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(200));
     f.px4.ctl.heartbeat = false;
+    let n0 = f.px4.log.setpoints.len();
+    f.run_for(Duration::from_secs(3));
+    assert!(!f.done(), "{:?}", f.pilot().outcome());
+    // 3 s of states at 100 Hz, every one answered.
+    assert!(f.px4.log.setpoints.len() - n0 >= 299);
+    let (report, f) = f.stop();
+    assert!(report.status.failsafes.is_empty());
+    assert!(!f.px4.log.texts.iter().any(|t| t.contains("heartbeat lost")));
+}
+
+/// Nothing at all heard (a cut link) for `heartbeat_timeout_s`, with a
+/// longer stale-state timeout: the vehicle is lost.
+#[test]
+fn vehicle_silence_stops_setpoints() {
+    let mut cfg = config();
+    cfg.link.heartbeat_timeout_s = 0.6;
+    cfg.failsafe.state_timeout_s = 2.0;
+    let mut f = Flight::new(cfg);
+    f.fly_into_offboard();
+    f.run_for(Duration::from_millis(200));
+    f.px4.ctl.link_cut = true;
     let t_off = f.now;
     let (report, f) = f.end(Duration::from_secs(2));
     assert_eq!(
@@ -607,11 +639,11 @@ fn vehicle_heartbeat_loss_stops_setpoints() {
             trigger: TriggerName::VehicleLost
         }
     );
-    // The last heartbeat came at most 200 ms before; lost 0.6 s after it.
-    let last_sp = f.px4.log.setpoints.last().unwrap().0;
-    assert!(last_sp >= t_off + Duration::from_millis(400), "{last_sp:?}");
-    assert!(last_sp <= t_off + Duration::from_millis(601), "{last_sp:?}");
-    assert!(f.px4.log.texts.iter().any(|t| t.contains("heartbeat lost")));
+    // The last frame came at most 10 ms before; lost 0.6 s after it.
+    let (first, last) = (&f.px4.log, f.now);
+    assert!(first.setpoints.last().unwrap().0 <= t_off);
+    assert!(last >= t_off + Duration::from_millis(590), "{last:?}");
+    assert!(last <= t_off + Duration::from_millis(601), "{last:?}");
 }
 
 /// Lost answers (COMMAND_ACK, PARAM_VALUE) are asked for again after
@@ -817,5 +849,220 @@ fn startup_announcements_wait_for_the_vehicle() {
     assert_eq!(
         said[0], "IRL: checkpoint policy refused, learning",
         "{said:?}"
+    );
+}
+
+/// A request that is never answered is tried 5 times, 500 ms apart, and
+/// the give-up is announced; the mission goes on without it.
+#[test]
+fn an_unanswered_request_is_given_up_and_announced() {
+    let mut cfg = config();
+    // (`auto` would take the state from LOCAL_POSITION_NED instead.)
+    cfg.link.state_source = irl_pilot::config::StateSourceConfig::Odometry;
+    let mut f = Flight::new(cfg);
+    // The 5 answers to the first stream request (ODOMETRY, 331) are lost.
+    f.px4.ctl.drop_answers = 5;
+    f.fly_into_offboard();
+    let log = &f.px4.log;
+    let odom: Vec<_> = log
+        .commands
+        .iter()
+        .filter(|c| c.1 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && c.2 == 10_000.0)
+        .collect();
+    // ODOMETRY 5 times, HIGHRES_IMU once (same interval, accepted).
+    assert_eq!(odom.len(), 6, "{odom:?}");
+    for w in odom[..5].windows(2) {
+        assert_eq!(w[1].0 - w[0].0, Duration::from_millis(500));
+    }
+    assert!(
+        log.texts
+            .iter()
+            .any(|t| t == "IRL: no answer to SET_MESSAGE_INTERVAL 331 (5 tries)"),
+        "{:?}",
+        log.texts
+    );
+    let (report, _) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+}
+
+fn offboard_requests_after(f: &Flight, t: Duration) -> usize {
+    f.mode_commands_after(t)
+        .iter()
+        .filter(|c| c.1 == px4::MAIN_OFFBOARD as f32)
+        .count()
+}
+
+/// Link cut 0.5 s, 2 s and 10 s mid-flight with `mission.reengage`: the
+/// stale-state failsafe hands back (or the vehicle's own offboard loss
+/// does, when the command cannot get through), the daemon waits, and when
+/// the link returns it takes the vehicle again from AUTO.LOITER with the
+/// same controller: learning carried on, reference where the vehicle is.
+#[test]
+fn a_cut_link_is_survived_and_reengaged() {
+    for cut_ms in [500u64, 2000, 10_000] {
+        let mut cfg = config();
+        cfg.mission.reengage = true;
+        let mut f = Flight::new(cfg);
+        f.fly_into_offboard();
+        f.run_for(Duration::from_secs(3));
+        let before = f.pilot().status().clone();
+        assert!(before.learn.iteration > 0 || before.flight_time_s > 2.9);
+        f.px4.ctl.link_cut = true;
+        let t_cut = f.now;
+        f.run_for(Duration::from_millis(cut_ms));
+        // The vehicle is 3 m away when the link returns (beyond the
+        // 2.5 m fallback bound, were the reference not moved to it).
+        f.px4.ctl.pos_ned_m = [3.0, 0.0, -1.5];
+        f.px4.ctl.link_cut = false;
+        let t_back = f.now;
+        f.run_until("re-engaged", Duration::from_secs(10), |f| {
+            f.offboard() && f.px4.log.texts.iter().any(|t| t.contains("re-engaged"))
+        });
+        let took = f.now - t_back;
+        // 10 states, the 1 s stream before offboard, the handshake (PX4
+        // wants 0.9 s of stream), a hand-back first after a short cut.
+        assert!(took <= Duration::from_millis(3500), "{cut_ms} ms: {took:?}");
+        f.run_for(Duration::from_secs(2));
+        let st = f.pilot().status().clone();
+        assert!(!f.done());
+        assert_eq!(st.failsafes, vec![TriggerName::StateStale], "{cut_ms}");
+        assert!(st.learn.iteration >= before.learn.iteration);
+        // Learning carried on: the flight time counts on from the first
+        // engagement, the reference was moved to the vehicle (no fallback).
+        assert!(st.flight_time_s > before.flight_time_s + 2.0);
+        let (report, f) = f.stop();
+        assert_eq!(report.outcome, Outcome::Shutdown, "{cut_ms}");
+        assert!(
+            report.status.failsafes.len() == 1,
+            "{:?}",
+            report.status.failsafes
+        );
+        assert!(offboard_requests_after(&f, t_cut) >= 1);
+        let texts = &f.px4.log.texts;
+        assert!(texts.iter().any(|t| t.contains("re-engaging")), "{texts:?}");
+    }
+}
+
+/// Without `mission.reengage` the daemon stays up after the stale-state
+/// hand-back but never asks for offboard again.
+#[test]
+fn without_reengage_the_standby_never_takes_the_vehicle() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_secs(1));
+    f.px4.ctl.link_cut = true;
+    let t_cut = f.now;
+    f.run_for(Duration::from_secs(2));
+    f.px4.ctl.link_cut = false;
+    f.run_for(Duration::from_secs(5));
+    assert!(!f.done());
+    assert_eq!(offboard_requests_after(&f, t_cut), 0);
+    assert!(f
+        .px4
+        .log
+        .texts
+        .iter()
+        .any(|t| t == "IRL: state back, not re-engaging (reengage off)"));
+    assert_eq!(
+        px4::sub_mode(f.px4.ctl.custom_mode),
+        px4::SUB_LOITER,
+        "left in the hold"
+    );
+    let (report, _) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+}
+
+/// A mode the pilot chose while the daemon was in standby is never
+/// overridden, even with `mission.reengage`.
+#[test]
+fn a_mode_the_pilot_chose_is_never_overridden() {
+    let mut cfg = config();
+    cfg.mission.reengage = true;
+    let mut f = Flight::new(cfg);
+    f.fly_into_offboard();
+    f.run_for(Duration::from_secs(1));
+    // State stream stops (heartbeats still flow): hand-back to LOITER.
+    f.px4.ctl.odometry = false;
+    let t_stop = f.now;
+    f.run_for(Duration::from_secs(2));
+    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LOITER);
+    // The pilot switches to POSCTL, then back to LOITER on the radio.
+    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
+    f.run_for(Duration::from_millis(500));
+    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, px4::SUB_LOITER);
+    f.px4.ctl.odometry = true;
+    f.run_for(Duration::from_secs(5));
+    assert_eq!(offboard_requests_after(&f, t_stop), 0);
+    assert_eq!(f.mode_commands_after(t_stop).len(), 1, "the hand-back only");
+    assert!(f
+        .px4
+        .log
+        .texts
+        .iter()
+        .any(|t| t == "IRL: state back, not re-engaging (mode changed)"));
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert_eq!(f.mode_commands_after(t_stop).len(), 1);
+}
+
+/// `engage: pilot`: the daemon commands no mode; hold setpoints stream
+/// while airborne; it flies while the pilot has OFFBOARD and holds when
+/// the pilot switches away, three times, learning carried over.
+#[test]
+fn the_pilot_engages_and_disengages_from_the_radio() {
+    let mut cfg = config();
+    cfg.mission.engage = irl_pilot::config::Engage::Pilot;
+    let mut f = Flight::new(cfg);
+    f.run_until("hold stream", Duration::from_secs(10), |f| {
+        f.px4.log.setpoints.len() > 100
+    });
+    assert!(f.pilot().status().fly_since_us.is_none(), "not flying yet");
+    let hover = f.px4.log.setpoints.last().unwrap().1.thrust;
+    assert!(
+        (hover - 0.42).abs() < 1e-6,
+        "hold at the hover thrust: {hover}"
+    );
+    let mut flown = 0.0;
+    let mut iterations = 0;
+    for round in 0..3 {
+        f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
+        f.run_for(Duration::from_secs(3));
+        let st = f.pilot().status().clone();
+        assert!(st.fly_since_us.is_some(), "round {round}");
+        assert!(st.flight_time_s > flown, "round {round}: flying");
+        assert!(st.learn.iteration >= iterations, "learning kept");
+        (flown, iterations) = (st.flight_time_s, st.learn.iteration);
+        f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
+        f.run_for(Duration::from_millis(500));
+        let n = f.px4.log.setpoints.len();
+        f.run_for(Duration::from_secs(1));
+        // Hold setpoints stream on (so the pilot can switch back).
+        let holds = &f.px4.log.setpoints[n..];
+        assert!(holds.len() >= 99, "round {round}: {}", holds.len());
+        // Level, at one thrust (the hover thrust at the mass estimate).
+        assert!(holds
+            .iter()
+            .all(|s| s.1.thrust == holds[0].1.thrust && s.1.q[0] > 0.999));
+        assert_eq!(f.pilot().status().learn.iteration, iterations);
+    }
+    let texts = &f.px4.log.texts;
+    assert_eq!(
+        texts.iter().filter(|t| t.contains("by pilot")).count(),
+        3,
+        "{texts:?}"
+    );
+    assert_eq!(
+        texts
+            .iter()
+            .filter(|t| t.contains("pilot took over"))
+            .count(),
+        3
+    );
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert!(report.status.failsafes.is_empty());
+    assert!(
+        f.mode_commands_after(Duration::ZERO).is_empty(),
+        "a mode command with engage: pilot"
     );
 }

@@ -476,6 +476,11 @@ pub struct Controller {
     t0_us: Option<u64>,
     psi_d: f64,
     last: Option<LastStep>,
+    /// The next update follows a gap in control ([`Controller::resume_after_gap`]).
+    gap_pending: bool,
+    /// The first update anchors the reference at the vehicle whatever its
+    /// `anchor` (a resumed flight: [`Controller::resume`]).
+    anchor_here: bool,
     data_at_last_request_s: f64,
     solve_due: bool,
     in_flight_since_s: Option<f64>,
@@ -524,6 +529,8 @@ impl Controller {
             t0_us: None,
             psi_d: 0.0,
             last: None,
+            gap_pending: false,
+            anchor_here: false,
             data_at_last_request_s: 0.0,
             solve_due: false,
             in_flight_since_s: None,
@@ -703,6 +710,15 @@ impl Controller {
         if let Some(l) = self.last.as_mut() {
             l.recorded = false;
         }
+    }
+
+    /// Control resumes after a gap (the link was lost and came back, or the
+    /// pilot flew the vehicle): the next update continues the reference
+    /// where it stopped (its clock does not run during the gap), translated
+    /// so that it starts at the vehicle's position, and no learning interval
+    /// spans the gap. The policy, the learning phase and the data are kept.
+    pub fn resume_after_gap(&mut self) {
+        self.gap_pending = true;
     }
 
     /// Events since the last call (phase changes, solves, switches,
@@ -915,9 +931,22 @@ impl Controller {
         let pos = frames::enu_from_ned(&s.pos_ned_m);
         let vel = frames::enu_from_ned(&s.vel_ned_mps);
         let q = frames::q_enu_flu_from_ned_frd(&s.q_ned_frd);
+        let gap = std::mem::take(&mut self.gap_pending);
+        if let (true, Some(t0), Some(l)) = (gap, self.t0_us, self.last.as_mut()) {
+            // The reference's clock stops over the gap: this update is at
+            // the time of the last one (dt = 0), not recorded as contiguous.
+            self.t0_us = Some(t0 + s.time_us.saturating_sub(l.time_us));
+            l.recorded = false;
+            let t_now = self.time_s(s.time_us);
+            self.reference.anchor_at_time(&pos, t_now);
+        }
         if self.t0_us.is_none() {
             self.t0_us = Some(s.time_us);
-            self.reference.anchor_at(&pos);
+            if std::mem::take(&mut self.anchor_here) {
+                self.reference.anchor_at_time(&pos, 0.0);
+            } else {
+                self.reference.anchor_at(&pos);
+            }
             self.psi_d = match self.cfg.outer_loop.yaw {
                 YawConfig::Fixed { psi_enu_rad } => psi_enu_rad,
                 YawConfig::HoldInitial => outer_loop::psi_xyz(&q),

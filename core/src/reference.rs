@@ -151,6 +151,15 @@ impl Reference {
         }
     }
 
+    /// Translate the trajectory so that p_d(`t_s`) is `here_enu_m`, whatever
+    /// the anchor: a flight that resumes (a restarted daemon, control given
+    /// back after a gap) starts where the vehicle is.
+    pub fn anchor_at_time(&mut self, here_enu_m: &Vector3<f64>, t_s: f64) {
+        self.offset_enu_m = Vector3::zeros();
+        let p = self.sample(t_s).pos_enu_m;
+        self.offset_enu_m = here_enu_m - p;
+    }
+
     /// p_d, p_d', p_d'' at time `t_s` seconds since the reference started.
     pub fn sample(&self, t_s: f64) -> RefSample {
         let z = Vector3::zeros();

@@ -77,6 +77,11 @@ pub struct FakeControl {
     pub no_odometry: bool,
     /// Refuse AUTO.LOITER (as a vehicle without a position estimate does).
     pub refuse_hold: bool,
+    /// The radio link is cut: nothing arrives either way (the vehicle runs
+    /// on: its offboard-loss failsafe still switches to AUTO.LOITER).
+    pub link_cut: bool,
+    /// Time stamps of the states are this far ahead (us; one-off spoofs).
+    pub time_offset_us: u64,
 }
 
 /// The stand-in; see the module docs.
@@ -123,6 +128,8 @@ impl FakePx4 {
                 drop_answers: 0,
                 no_odometry: false,
                 refuse_hold: false,
+                link_cut: false,
+                time_offset_us: 0,
             },
             log: FakeLog::default(),
             period: Duration::from_secs_f64(1.0 / rate_hz),
@@ -184,6 +191,9 @@ impl FakePx4 {
             self.next_tick += self.period;
             self.tick(t, now, &mut out);
         }
+        if self.ctl.link_cut {
+            out.clear();
+        }
         out
     }
 
@@ -227,7 +237,7 @@ impl FakePx4 {
             }
         }
         if self.ctl.odometry {
-            let time_us = Self::time_us(now);
+            let time_us = Self::time_us(now) + self.ctl.time_offset_us;
             let v = if self.ctl.nan_state { f32::NAN } else { 0.0 };
             let p = self.ctl.pos_ned_m;
             if self.ctl.no_odometry {
@@ -264,6 +274,9 @@ impl FakePx4 {
         h: &MavHeader,
         msg: &MavMessage,
     ) -> Vec<(MavHeader, MavMessage)> {
+        if self.ctl.link_cut {
+            return Vec::new();
+        }
         self.talking = true;
         let mut replies = Vec::new();
         match msg {

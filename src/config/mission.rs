@@ -30,6 +30,26 @@ pub struct MissionConfig {
     /// Hover thrust: `vehicle` reads MPC_THR_HOVER (PX4), `config` uses the
     /// controller's configured value.
     pub hover_thrust: HoverThrustSource,
+    /// Who puts the vehicle under the learning controller: `daemon` asks
+    /// for OFFBOARD / GUIDED_NOGPS itself and hands back at the end; `pilot`
+    /// never commands a mode: it streams hold setpoints while airborne and
+    /// flies while the pilot has the vehicle in OFFBOARD / GUIDED_NOGPS.
+    pub engage: Engage,
+    /// After a stale-state hand-back (`engage: daemon`), take the vehicle
+    /// again when the state stream returns, if it is still in the mode the
+    /// daemon handed back to. Off by default: a failsafe stays final unless
+    /// the operator asked otherwise.
+    pub reengage: bool,
+}
+
+/// Who engages the learning controller; see [`MissionConfig::engage`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Engage {
+    /// The daemon commands OFFBOARD / GUIDED_NOGPS and the hand-back mode.
+    Daemon,
+    /// The pilot switches the mode on the radio; the daemon commands none.
+    Pilot,
 }
 
 /// Where the hover thrust (the thrust model's anchor) comes from.
@@ -54,6 +74,8 @@ impl Default for MissionConfig {
             duration_s: 200.0,
             hand_back: HandBack::Hold,
             hover_thrust: HoverThrustSource::Vehicle,
+            engage: Engage::Daemon,
+            reengage: false,
         }
     }
 }
@@ -77,6 +99,12 @@ impl MissionConfig {
         within("offboard_timeout_s", self.offboard_timeout_s, 600.0, "s")?;
         within("takeoff_timeout_s", self.takeoff_timeout_s, 3600.0, "s")?;
         within("duration_s", self.duration_s, MAX_DURATION_S, "s")?;
+        if self.engage == Engage::Pilot && self.arm_and_takeoff {
+            return Err(ConfigError::Invalid {
+                key: format!("{p}.arm_and_takeoff"),
+                reason: "must be false with `engage: pilot` (the daemon commands no mode)".into(),
+            });
+        }
         Ok(())
     }
 }
@@ -93,6 +121,22 @@ mod tests {
         };
         let e = m.validate("mission").unwrap_err().to_string();
         assert!(e.contains("mission.duration_s"), "{e}");
+    }
+
+    #[test]
+    fn engage_pilot_never_takes_off() {
+        let m = MissionConfig {
+            engage: Engage::Pilot,
+            arm_and_takeoff: true,
+            ..Default::default()
+        };
+        let e = m.validate("mission").unwrap_err().to_string();
+        assert!(e.contains("mission.arm_and_takeoff"), "{e}");
+        let yaml = "engage: pilot\nreengage: true\n";
+        let m: MissionConfig = serde_yaml::from_str(yaml).unwrap();
+        assert_eq!((m.engage, m.reengage), (Engage::Pilot, true));
+        assert!(m.validate("mission").is_ok());
+        assert!(serde_yaml::from_str::<MissionConfig>("engage: radio\n").is_err());
     }
 }
 

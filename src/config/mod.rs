@@ -18,7 +18,7 @@ mod text;
 
 pub use failsafe::FailsafeConfig;
 pub use link::{check_url, BodyRatesConfig, LinkConfig, StateSourceConfig};
-pub use mission::{HandBack, HoverThrustSource, MissionConfig};
+pub use mission::{Engage, HandBack, HoverThrustSource, MissionConfig};
 pub use records::RecordsConfig;
 pub use text::{MAX_CONFIG_BYTES, MAX_FLOW_COLLECTIONS, MAX_FLOW_DEPTH};
 

@@ -34,6 +34,9 @@ pub(crate) enum ControlMode {
     /// the stream alive until the autopilot confirms the mode (or a
     /// timeout), so its own offboard-loss failsafe never decides first.
     HandingBack,
+    /// No setpoints for now: handed back after a stale state stream, the
+    /// mission waits for the stream (and maybe re-engages).
+    Standby,
     /// No setpoints ever again (handed back or lost).
     Stopped,
 }
@@ -56,6 +59,9 @@ pub(crate) struct Control {
     /// A solve is out (at most one at a time).
     pub(super) solving: bool,
     pub(super) learning_stopped: bool,
+    /// The stale-state failsafe stopped learning that was running: a
+    /// re-engagement learns on.
+    stale_stopped_learning: bool,
     /// Triggers fired since the mission last looked.
     fired: Vec<Trigger>,
     /// The state whose setpoint just left, and its thrust: the bookkeeping
@@ -96,6 +102,7 @@ impl Control {
             payload,
             solving: false,
             learning_stopped: false,
+            stale_stopped_learning: false,
             fired: Vec::new(),
             after: None,
         })
@@ -117,6 +124,24 @@ impl Control {
             self.failsafe.arm_stale_check(now.as_secs_f64());
         }
         self.mode = m;
+    }
+
+    /// The mode in force.
+    pub(crate) fn mode(&self) -> ControlMode {
+        self.mode
+    }
+
+    /// Control is taken again after a gap (re-engaged after a stale-state
+    /// hand-back, or the pilot switched back to offboard): the stale-state
+    /// failsafe can fire again, learning stopped by it runs on, and the
+    /// controller continues its reference from where the vehicle is.
+    pub(crate) fn reengage(&mut self) {
+        self.failsafe
+            .rearm(crate::failsafe::TriggerName::StateStale);
+        if std::mem::take(&mut self.stale_stopped_learning) {
+            self.learning_stopped = false;
+        }
+        self.ctl.resume_after_gap();
     }
 
     /// States from now on come from `source`.
@@ -219,6 +244,7 @@ impl Control {
             }
         }
         self.rate.record(s.time_us);
+        self.st.valid_states += 1;
         self.st.last_state = Some(s);
         self.st.state_rate_hz = self.rate.rate_hz();
         let Some(sp) = self.setpoint(&s) else {
@@ -258,7 +284,7 @@ impl Control {
 
     fn setpoint(&mut self, s: &VehicleState) -> Option<AttitudeSetpoint> {
         match self.mode {
-            ControlMode::Idle | ControlMode::Stopped => None,
+            ControlMode::Idle | ControlMode::Standby | ControlMode::Stopped => None,
             ControlMode::Hold | ControlMode::HandingBack => {
                 if self.mode == ControlMode::Hold {
                     self.st.hold_since_us.get_or_insert(s.time_us);
@@ -286,6 +312,10 @@ impl Control {
         let t_s = self.st.vehicle_time_s();
         out.announce(t_s, MavSeverity::MAV_SEVERITY_CRITICAL, t.statustext());
         self.st.failsafes.push(t.name());
+        let stale = matches!(t, Trigger::StateStale { .. });
+        if stale && !self.learning_stopped {
+            self.stale_stopped_learning = true;
+        }
         for a in t.actions(self.failsafe.config()) {
             match a {
                 Action::StopLearning => self.learning_stopped = true,
@@ -306,6 +336,11 @@ impl Control {
                     // the mission commands the hand-back mode; it stops the
                     // stream once the mode is confirmed.
                     self.mode = ControlMode::HandingBack;
+                }
+                Action::HandBack(_) if stale => {
+                    // No state to answer; the stream may come back (a link
+                    // cut): the mission hands back and waits in standby.
+                    self.mode = ControlMode::Standby;
                 }
                 Action::HandBack(_) | Action::StopSetpoints => {
                     // No valid state to answer (stale / invalid) or the

@@ -36,6 +36,9 @@ enum Expect {
 pub(crate) struct Request {
     msg: MavMessage,
     expect: Expect,
+    /// What is asked, for the give-up announcement.
+    what: String,
+    tries: u32,
     tries_left: u32,
     next_send: Duration,
 }
@@ -43,7 +46,16 @@ pub(crate) struct Request {
 impl Request {
     /// A command, sent up to `tries` times.
     pub(crate) fn command(cmd: COMMAND_LONG_DATA, tries: u32) -> Self {
+        let name = format!("{:?}", cmd.command);
+        let name = name.trim_start_matches("MAV_CMD_");
+        let what = match cmd.command {
+            // Which stream: the message id.
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => format!("{name} {}", cmd.param1),
+            _ => name.to_string(),
+        };
         Self {
+            what,
+            tries,
             expect: Expect::Ack(cmd.command),
             msg: MavMessage::COMMAND_LONG(cmd),
             tries_left: tries,
@@ -53,12 +65,24 @@ impl Request {
 
     /// A parameter read or set (`msg`) answered by PARAM_VALUE of `name`.
     pub(crate) fn param(name: &str, msg: MavMessage, tries: u32) -> Self {
+        let what = match &msg {
+            MavMessage::PARAM_SET(_) => format!("PARAM_SET {name}"),
+            _ => format!("PARAM {name}"),
+        };
         Self {
+            what,
+            tries,
             expect: Expect::Param(name.into()),
             msg,
             tries_left: tries,
             next_send: Duration::ZERO,
         }
+    }
+
+    /// The give-up announcement (STATUSTEXT and log), when the request had
+    /// more than one try (a single-try request is retried by its step).
+    pub(crate) fn give_up_text(&self) -> Option<String> {
+        (self.tries > 1).then(|| format!("IRL: no answer to {} ({} tries)", self.what, self.tries))
     }
 
     /// The message to send now, if a (re)send is due; `Err(GaveUp)` when the

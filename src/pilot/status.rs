@@ -64,6 +64,8 @@ pub struct Status {
     pub flight_time_s: f64,
     /// Setpoints sent.
     pub setpoints_sent: u64,
+    /// Valid states received.
+    pub valid_states: u64,
     /// States dropped as invalid or uninterpretable.
     pub states_dropped: u64,
     /// The learning status after the last update.

@@ -32,6 +32,9 @@ impl Mission {
                     mode,
                     confirm_until: Some(c.now + HAND_BACK_CONFIRM_TIMEOUT),
                 }),
+                // Unanswered (a cut link): a land would be unanswered too;
+                // the vehicle's own offboard-loss failsafe acts.
+                Some(Answer::GaveUp) => self.handed_back(c, to, mode, false),
                 // No position hold (no position estimate): land instead.
                 Some(_) if to == HandBack::Hold => {
                     let land = c.ap.hand_back_custom_mode(HandBack::Land);
@@ -47,7 +50,7 @@ impl Mission {
                         confirm_until: None,
                     })
                 }
-                Some(_) => self.handed_back(c, to, false),
+                Some(_) => self.handed_back(c, to, mode, false),
             },
             Some(until) => {
                 if self
@@ -55,10 +58,10 @@ impl Mission {
                     .as_ref()
                     .is_some_and(|(_, h)| c.ap.is_mode(h, mode))
                 {
-                    self.handed_back(c, to, true)
+                    self.handed_back(c, to, mode, true)
                 } else if c.now >= until {
                     tracing::warn!(?to, "hand-back acked but no heartbeat in the mode");
-                    self.handed_back(c, to, true)
+                    self.handed_back(c, to, mode, true)
                 } else {
                     Flow::Stay
                 }
@@ -66,14 +69,28 @@ impl Mission {
         }
     }
 
-    fn handed_back(&mut self, c: &mut Ctx, to: HandBack, acked: bool) -> Flow {
-        c.control.set_mode(ControlMode::Stopped, c.now);
+    fn handed_back(&mut self, c: &mut Ctx, to: HandBack, mode: u32, acked: bool) -> Flow {
         let (sev, what) = if acked {
             (MavSeverity::MAV_SEVERITY_NOTICE, "accepted")
         } else {
             (MavSeverity::MAV_SEVERITY_ERROR, "NOT acked")
         };
         c.say(sev, format!("IRL: hand back to {to:?} {what}"));
+        if std::mem::take(&mut self.stay_up) {
+            // The outcome waits: standby may end the run, or re-engage.
+            c.say(
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                "IRL: standby, waiting for the state stream",
+            );
+            return Flow::Next(Step::Standby {
+                to,
+                mode,
+                states_at: c.status().valid_states,
+                overridden: false,
+                said: false,
+            });
+        }
+        c.control.set_mode(ControlMode::Stopped, c.now);
         self.outcome = self.ending.take();
         self.step = Step::Done;
         Flow::Stay

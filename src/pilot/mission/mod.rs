@@ -9,6 +9,7 @@
 //! dead link), then (re)sends the request in flight, then lets the current
 //! step act until it has to wait.
 
+mod engage;
 mod hand_back;
 mod offboard;
 mod startup;
@@ -18,7 +19,7 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavMessage, MavSeverity, HEARTBEAT_DATA};
 
-use crate::config::{Config, HandBack};
+use crate::config::{Config, Engage, HandBack};
 use crate::failsafe::TriggerName;
 use crate::link::profile::Autopilot;
 
@@ -62,6 +63,9 @@ enum Step {
     TakeoffMode,
     StreamBeforeOffboard {
         until: Duration,
+        /// Vehicle time the stream counts from (a re-engagement); `None`:
+        /// the first hold setpoint.
+        from_us: Option<u64>,
     },
     Offboard {
         until: Duration,
@@ -71,6 +75,28 @@ enum Step {
         until: Duration,
     },
     Flying,
+    /// Handed back after a stale state stream: the daemon stays up and
+    /// waits for the stream (and maybe re-engages, `mission.reengage`).
+    Standby {
+        to: HandBack,
+        mode: u32,
+        /// Valid states counted when standby began.
+        states_at: u64,
+        /// The vehicle was seen in a mode the daemon did not choose.
+        overridden: bool,
+        /// "State back, not re-engaging" was said.
+        said: bool,
+    },
+    /// `engage: pilot`: hold setpoints while airborne, the learning
+    /// controller while the pilot has the vehicle in offboard.
+    PilotEngage {
+        flying: bool,
+        /// Valid states counted when a stale stream stopped the setpoints.
+        stale_at: Option<u64>,
+    },
+    /// `engage: pilot`, mission time over while engaged: hold setpoints
+    /// until the pilot switches away.
+    PilotDone,
     HandBack {
         to: HandBack,
         mode: u32,
@@ -123,6 +149,13 @@ pub(crate) struct Mission {
     req: Option<Request>,
     answer: Option<Answer>,
     last_hb: Option<(Duration, HEARTBEAT_DATA)>,
+    /// When anything was last heard from the vehicle (any valid frame of
+    /// its autopilot proves it alive, not only its 1 Hz heartbeat).
+    last_heard: Option<Duration>,
+    /// After the hand-back, stay up in standby (a stale-state hand-back).
+    stay_up: bool,
+    /// A re-engagement after a standby is under way.
+    reengaging: bool,
     /// A heartbeat arrived that the flight step has not looked at.
     hb_unseen: bool,
     shutdown: bool,
@@ -142,6 +175,9 @@ impl Mission {
             req: None,
             answer: None,
             last_hb: None,
+            last_heard: None,
+            stay_up: false,
+            reengaging: false,
             hb_unseen: false,
             shutdown: false,
             link_closed: None,
@@ -166,6 +202,7 @@ impl Mission {
 
     /// Heartbeats and answers from the vehicle `sysid`.
     pub(crate) fn on_message(&mut self, now: Duration, m: &MavMessage, sysid: u8) {
+        self.last_heard = Some(now);
         match m {
             MavMessage::HEARTBEAT(hb) => {
                 self.last_hb = Some((now, hb.clone()));
@@ -224,6 +261,10 @@ impl Mission {
                     Ok(Some(m)) => out.vehicle(m),
                     Ok(None) => {}
                     Err(a) => {
+                        if let Some(text) = r.give_up_text() {
+                            tracing::warn!(%text, "request given up");
+                            Self::say(control, out, MavSeverity::MAV_SEVERITY_WARNING, text);
+                        }
                         self.answer = Some(a);
                         self.req = None;
                     }
@@ -240,6 +281,13 @@ impl Mission {
     /// What ends the run from any step.
     fn run_ending(&mut self, cfg: &Config, control: &mut Control) -> Option<Outcome> {
         for t in control.take_fired() {
+            if cfg.mission.engage == Engage::Pilot
+                && matches!(t, crate::failsafe::Trigger::StateStale { .. })
+            {
+                // The setpoints stopped; the pilot step takes up the stream
+                // again when it returns.
+                continue;
+            }
             // Only a trigger that ends control ends the mission; a fallback
             // (tracking error, learner divergence) keeps flying the
             // behaviour policy.
@@ -285,10 +333,21 @@ impl Mission {
             Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),
             Step::Takeoff { z0 } => self.takeoff(c, z0),
             Step::Climb { z0, t0_us, until } => self.climb(c, z0, t0_us, until),
-            Step::StreamBeforeOffboard { until } => self.stream_before_offboard(c, until),
+            Step::StreamBeforeOffboard { until, from_us } => {
+                self.stream_before_offboard(c, until, from_us)
+            }
             Step::Offboard { until, retry_at } => self.offboard(c, until, retry_at),
             Step::ConfirmOffboard { until } => self.confirm_offboard(c, until),
             Step::Flying => self.fly(c),
+            Step::Standby {
+                to,
+                mode,
+                states_at,
+                overridden,
+                said,
+            } => self.standby(c, to, mode, states_at, overridden, said),
+            Step::PilotEngage { flying, stale_at } => self.pilot_engage(c, flying, stale_at),
+            Step::PilotDone => self.pilot_done(c),
             Step::HandBack {
                 to,
                 mode,
@@ -310,7 +369,26 @@ impl Mission {
         tracing::info!(outcome = ?o, "mission ended");
         self.req = None;
         self.answer = None;
-        let had_control = control.status().hold_since_us.is_some();
+        // Handed back already (standby), or the pilot engages: no mode
+        // command now, whatever ended the run.
+        let had_control = control.status().hold_since_us.is_some()
+            && !matches!(self.step, Step::Standby { .. })
+            && cfg.mission.engage == Engage::Daemon;
+        if cfg.mission.engage == Engage::Pilot
+            && control.mode() != ControlMode::Idle
+            && self
+                .last_hb
+                .as_ref()
+                .zip(control.status().vehicle)
+                .is_some_and(|((_, h), v)| v.2.is_offboard(h))
+        {
+            Self::say(
+                control,
+                out,
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                "IRL: stopped, take the vehicle",
+            );
+        }
         let lost = matches!(
             o,
             Outcome::Failsafe {
@@ -329,6 +407,13 @@ impl Mission {
                     now,
                     out,
                 );
+                // A stale stream may come back (a link cut): stay up.
+                self.stay_up = matches!(
+                    o,
+                    Outcome::Failsafe {
+                        trigger: TriggerName::StateStale
+                    }
+                );
                 self.ending = Some(o);
                 self.step = Step::HandBack {
                     to,
@@ -338,6 +423,7 @@ impl Mission {
             }
             _ => {
                 control.set_mode(ControlMode::Stopped, now);
+                self.ending = None;
                 self.outcome = Some(o);
                 self.step = Step::Done;
             }

@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavResult, MavSeverity};
 
+use crate::config::Engage;
 use crate::failsafe::Trigger;
 
 use super::super::control::ControlMode;
@@ -13,24 +14,38 @@ use super::super::Outcome;
 use super::{abort, Ctx, Flow, Mission, Step};
 
 /// How long the setpoint stream may take to run its time (wall).
-const STREAM_TIMEOUT: Duration = Duration::from_secs(30);
+pub(super) const STREAM_TIMEOUT: Duration = Duration::from_secs(30);
 /// Between two offboard requests that were refused (wall).
 const OFFBOARD_RETRY: Duration = Duration::from_millis(300);
 /// How long to wait for a heartbeat in the offboard mode after its ACK (wall).
 const OFFBOARD_CONFIRM: Duration = Duration::from_secs(3);
 
 impl Mission {
-    pub(super) fn stream_step(now: Duration) -> Step {
-        Step::StreamBeforeOffboard {
-            until: now + STREAM_TIMEOUT,
+    /// The step once the vehicle is airborne: the stream before offboard,
+    /// or (`engage: pilot`) the pilot's.
+    pub(super) fn stream_step(now: Duration, engage: Engage) -> Step {
+        match engage {
+            Engage::Daemon => Step::StreamBeforeOffboard {
+                until: now + STREAM_TIMEOUT,
+                from_us: None,
+            },
+            Engage::Pilot => Step::PilotEngage {
+                flying: false,
+                stale_at: None,
+            },
         }
     }
 
     /// 7. The setpoint stream has run long enough (vehicle clock).
-    pub(super) fn stream_before_offboard(&mut self, c: &mut Ctx, until: Duration) -> Flow {
+    pub(super) fn stream_before_offboard(
+        &mut self,
+        c: &mut Ctx,
+        until: Duration,
+        from_us: Option<u64>,
+    ) -> Flow {
         let need = c.cfg.mission.stream_before_offboard_s;
         let st = c.status();
-        let streamed = match (st.hold_since_us, st.last_state) {
+        let streamed = match (from_us.or(st.hold_since_us), st.last_state) {
             (Some(t0), Some(s)) => s.time_us.saturating_sub(t0) as f64 * 1e-6 >= need,
             _ => false,
         };
@@ -40,6 +55,9 @@ impl Mission {
                 retry_at: Some(c.now),
             })
         } else if c.now >= until {
+            if self.reengaging {
+                return self.reengage_failed(c, "no state stream");
+            }
             abort(format!(
                 "setpoint stream did not run {need:.1} s (vehicle clock) within 30 s"
             ))
@@ -61,6 +79,9 @@ impl Mission {
                 return Flow::Stay;
             }
             if c.now >= until {
+                if self.reengaging {
+                    return self.reengage_failed(c, "refused");
+                }
                 return abort(format!("{} refused", ap.offboard_name()));
             }
             let cmd = ap.set_mode_command(c.target, ap.offboard_custom_mode());
@@ -75,7 +96,11 @@ impl Mission {
             None => Flow::Stay,
             Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED)) => {
                 c.control.set_mode(ControlMode::Fly, c.now);
-                let what = if self.resumed {
+                let what = if std::mem::take(&mut self.reengaging) {
+                    // The run goes on; its end is decided afresh.
+                    self.ending = None;
+                    "re-engaged"
+                } else if self.resumed {
                     "resumed learned policy"
                 } else {
                     "learning"
@@ -131,9 +156,10 @@ impl Mission {
                 .is_some_and(|(_, h)| !c.ap.is_offboard(h))
                 .then_some(Trigger::OffboardLost)
         } else {
-            self.last_hb
-                .as_ref()
-                .is_some_and(|(t, _)| c.now.saturating_sub(*t) > hb_timeout)
+            // Any frame of the vehicle's autopilot proves it alive: at 30%
+            // loss the 1 Hz heartbeat alone missed 3 s once in a 40 s flight.
+            self.last_heard
+                .is_some_and(|t| c.now.saturating_sub(t) > hb_timeout)
                 .then_some(Trigger::VehicleLost)
         };
         let Some(t) = lost else {

@@ -18,6 +18,10 @@ use super::super::control::ControlMode;
 use super::super::request::{Answer, Request};
 use super::{abort, Ctx, Flow, Mission, Step};
 
+/// Tries of a stream request or a parameter read (500 ms apart): with 20%
+/// loss each way a try goes unanswered 36% of the time, three tries 4.7%,
+/// five 0.6%.
+pub(super) const REQUEST_TRIES: u32 = 5;
 /// How long to wait for the state stream to flow once asked for (wall).
 pub(super) const STATE_STREAM_TIMEOUT: Duration = Duration::from_secs(5);
 /// How long to wait for the first landed state (EXTENDED_SYS_STATE, asked
@@ -76,7 +80,7 @@ fn param_read(target: (u8, u8), name: &str) -> Request {
         target_component: target.1,
         param_id: id.into(),
     });
-    Request::param(name, msg, 3)
+    Request::param(name, msg, REQUEST_TRIES)
 }
 
 fn hover_param(ap: Autopilot) -> &'static str {
@@ -131,7 +135,7 @@ impl Mission {
         Flow::Next(Step::Streams { next: 0 })
     }
 
-    /// 2. Streams, each asked for up to 3 times; a refusal is logged. PX4
+    /// 2. Streams, each asked for up to 5 times; a refusal is logged. PX4
     ///    refusing ODOMETRY (with `state_source: auto`) switches the state to
     ///    LOCAL_POSITION_NED + ATTITUDE_QUATERNION, which are then asked for.
     pub(super) fn streams(&mut self, c: &mut Ctx, next: usize) -> Flow {
@@ -169,7 +173,7 @@ impl Mission {
         }
         let Stream { id, hz, .. } = self.streams[next];
         let cmd = profile::message_interval_command(c.target, id, hz);
-        self.start(Request::command(cmd, 3), c.now, c.out);
+        self.start(Request::command(cmd, REQUEST_TRIES), c.now, c.out);
         self.step = Step::Streams { next: next + 1 };
         Flow::Stay
     }
@@ -306,7 +310,7 @@ impl Mission {
                 .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
         });
         if airborne && armed {
-            return Flow::Next(Self::stream_step(c.now));
+            return Flow::Next(Self::stream_step(c.now, c.cfg.mission.engage));
         }
         if let Some(mode) = c.ap.takeoff_mode() {
             let cmd = c.ap.set_mode_command(c.target, mode);

@@ -23,7 +23,7 @@ impl Mission {
     /// `arm_and_takeoff` off: someone else takes off.
     pub(super) fn wait_airborne(&mut self, c: &mut Ctx, until: Duration) -> Flow {
         if c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR) {
-            Flow::Next(Self::stream_step(c.now))
+            Flow::Next(Self::stream_step(c.now, c.cfg.mission.engage))
         } else if c.now >= until {
             abort("vehicle on the ground and arm_and_takeoff is off")
         } else {
@@ -60,7 +60,11 @@ impl Mission {
                 match c.ap.takeoff_altitude_param() {
                     Some(param) => {
                         let set = profile::param_set_real32(c.target, param, alt);
-                        let req = Request::param(param, MavMessage::PARAM_SET(set), 3);
+                        let req = Request::param(
+                            param,
+                            MavMessage::PARAM_SET(set),
+                            super::startup::REQUEST_TRIES,
+                        );
                         self.start(req, c.now, c.out);
                         Flow::Next(Step::TakeoffAltitude { z0 })
                     }
@@ -127,7 +131,7 @@ impl Mission {
         let settled = last.is_some_and(|s| climbed >= 0.9 * alt && s.vel_ned_mps.norm() < 0.3);
         let late = last.is_some_and(|s| s.time_us.saturating_sub(t0_us) as f64 * 1e-6 > timeout_s);
         if settled {
-            Flow::Next(Self::stream_step(c.now))
+            Flow::Next(Self::stream_step(c.now, c.cfg.mission.engage))
         } else if late || c.now >= until {
             abort(format!(
                 "take-off did not reach {alt:.1} m (climbed {climbed:.2} m)"
