@@ -28,6 +28,16 @@ use crate::state::VehicleState;
 /// autopilot rebooted), not a reordered frame.
 pub const CLOCK_RESET_S: f64 = 1.0;
 
+/// A state stamped more than this (s) ahead of the last valid one is not
+/// believed until the states after it confirm it (100 state periods at
+/// 100 Hz; a link cut of any length is such a jump, and is confirmed).
+pub const FUTURE_JUMP_S: f64 = 1.0;
+
+/// States in a row, each newer than the one before and within
+/// [`FUTURE_JUMP_S`] of it, that make a jump ahead believed (the jumped
+/// state included): 30 ms at 100 Hz.
+pub const FUTURE_CONFIRM_STATES: u32 = 3;
+
 /// A trigger's name, as summary.json, the flight log and `Outcome` spell it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -213,6 +223,9 @@ pub struct Failsafe {
     active: bool,
     invalid_run: u32,
     fired: Vec<TriggerName>,
+    /// A jump ahead not yet believed: (vehicle time of its newest state, us,
+    /// states that agree so far).
+    ahead: Option<(u64, u32)>,
 }
 
 impl Failsafe {
@@ -225,6 +238,7 @@ impl Failsafe {
             active: false,
             invalid_run: 0,
             fired: Vec::new(),
+            ahead: None,
         }
     }
 
@@ -296,6 +310,9 @@ impl Failsafe {
                         };
                     }
                 }
+                if let Some(d) = self.unconfirmed_jump(s.time_us) {
+                    return StateVerdict::Drop(d);
+                }
                 self.last_time_us = Some(s.time_us);
                 self.invalid_run = 0;
                 self.last_valid_s = Some(now_s);
@@ -313,6 +330,33 @@ impl Failsafe {
                 StateVerdict::Drop(reason)
             }
         }
+    }
+
+    /// Why a state stamped far ahead of the last valid one is not (yet)
+    /// believed: one plausible ODOMETRY 1000 s ahead would otherwise make
+    /// every real state after it look old (a clock-reset hand-back). A jump
+    /// is believed once [`FUTURE_CONFIRM_STATES`] states in a row agree with
+    /// it; a state that agrees with the old clock again forgets it.
+    fn unconfirmed_jump(&mut self, t_us: u64) -> Option<String> {
+        let jump_us = (FUTURE_JUMP_S * 1e6) as u64;
+        let last = self.last_time_us?;
+        if t_us <= last + jump_us {
+            self.ahead = None;
+            return None;
+        }
+        let n = match self.ahead {
+            Some((prev, n)) if t_us > prev && t_us - prev <= jump_us => n + 1,
+            _ => 1,
+        };
+        if n >= FUTURE_CONFIRM_STATES {
+            self.ahead = None;
+            return None;
+        }
+        self.ahead = Some((t_us, n));
+        Some(format!(
+            "{:.3} s ahead, not confirmed",
+            (t_us - last) as f64 * 1e-6
+        ))
     }
 
     /// Starts the stale-state clock and the invalid-state trigger (call
@@ -380,6 +424,50 @@ mod tests {
             specific_force_frd_mps2: None,
             airborne: true,
         }
+    }
+
+    #[test]
+    fn a_jump_ahead_is_believed_only_when_confirmed() {
+        let mut f = Failsafe::new(FailsafeConfig::default());
+        f.arm_stale_check(0.0);
+        let at = |t_us: u64| VehicleState {
+            time_us: t_us,
+            ..state()
+        };
+        assert_eq!(f.check_state(&at(10_000_000), 0.0), StateVerdict::Valid);
+        // One state 1000 s ahead: dropped; the next real one is valid.
+        assert!(matches!(
+            f.check_state(&at(1_010_000_000), 0.01),
+            StateVerdict::Drop(_)
+        ));
+        assert_eq!(f.check_state(&at(10_010_000), 0.02), StateVerdict::Valid);
+        // 1.0 s ahead is not a jump; 1.2 s ahead needs 3 states in a row.
+        assert_eq!(f.check_state(&at(11_010_000), 0.03), StateVerdict::Valid);
+        let base = 12_210_000;
+        assert!(matches!(
+            f.check_state(&at(base), 0.04),
+            StateVerdict::Drop(_)
+        ));
+        assert!(matches!(
+            f.check_state(&at(base + 10_000), 0.05),
+            StateVerdict::Drop(_)
+        ));
+        assert_eq!(
+            f.check_state(&at(base + 20_000), 0.06),
+            StateVerdict::Valid,
+            "confirmed by the third"
+        );
+        assert_eq!(f.check_state(&at(base + 30_000), 0.07), StateVerdict::Valid);
+        // Two spoofed states far ahead, far apart: never confirmed.
+        assert!(matches!(
+            f.check_state(&at(900_000_000), 0.08),
+            StateVerdict::Drop(_)
+        ));
+        assert!(matches!(
+            f.check_state(&at(950_000_000), 0.09),
+            StateVerdict::Drop(_)
+        ));
+        assert_eq!(f.check_state(&at(base + 40_000), 0.1), StateVerdict::Valid);
     }
 
     #[test]

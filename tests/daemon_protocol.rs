@@ -925,3 +925,72 @@ async fn rejected_checkpoint_is_announced_and_kept_while_flying_fresh() {
     );
     assert!(fresh["controller"]["learned"].is_null());
 }
+
+/// `udpin`: the vehicle's peer is pinned to the address of its first
+/// heartbeat. A stranger sending HEARTBEATs (POSCTL: would be
+/// `offboard_lost`) and far-away ODOMETRY with the vehicle's ids is
+/// dropped and counted, and gets nothing back (replies used to go to
+/// whoever sent last).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
+    use mavlink::dialects::common::*;
+    // A free port for the daemon's `udpin` (the vehicle sends first).
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let daemon_addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&fake, dir.path());
+    cfg.link.url = format!("udpin:{daemon_addr}");
+    let (stop, h) = start_daemon(cfg).await;
+    fake.connect(daemon_addr);
+    wait_offboard(&fake).await;
+    let stranger = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let frame = |m: &MavMessage| {
+        let mut b = Vec::new();
+        let h = mavlink::MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: 3,
+        };
+        mavlink::write_v2_msg(&mut b, h, m).unwrap();
+        b
+    };
+    let hb = frame(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: px4::custom_mode(px4::MAIN_POSCTL, 0),
+        mavtype: MavType::MAV_TYPE_QUADROTOR,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_PX4,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    }));
+    let mut injected = HashSet::new();
+    for i in 0..50u64 {
+        let t_us = 900_000_000 + i * 10_000;
+        injected.insert((t_us / 1000) as u32);
+        let far = frame(&FakeVehicle::odometry(t_us, [3.0, 0.0, -1.5], [0.0; 3]));
+        stranger.send_to(&hb, daemon_addr).await.unwrap();
+        stranger.send_to(&far, daemon_addr).await.unwrap();
+        wait_setpoints(&fake, 1).await;
+    }
+    wait_setpoints(&fake, 20).await;
+    let mut buf = [0u8; 512];
+    assert!(
+        stranger.try_recv_from(&mut buf).is_err(),
+        "the daemon sent to the stranger"
+    );
+    assert!(offboard(&fake), "a spoofed heartbeat ended the flight");
+    stop.send(true).unwrap();
+    let report = h.await.unwrap().unwrap();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert!(report.failsafes.is_empty(), "{:?}", report.failsafes);
+    assert_eq!(report.link.foreign_peer, 100, "{:?}", report.link);
+    assert_eq!(
+        report.summary["flight"]["vehicle_link"]["foreign_peer"],
+        100
+    );
+    assert_setpoints_answer_states(&fake, &injected);
+}

@@ -302,3 +302,28 @@ fn after_a_gap_the_reference_continues_from_the_vehicle() {
     let moved = other.reference_at(s.time_us);
     assert!((moved.vel_enu_mps - before.vel_enu_mps).norm() > 1e-3);
 }
+
+/// A resumed flight starts where the vehicle is, `anchor: absolute` too:
+/// one of 20 resumes fell back at once (2.14 m from the absolute reference).
+#[test]
+fn a_resumed_flight_starts_at_the_vehicle() {
+    use irl_pilot::config::{Anchor, ReferenceConfig};
+    let (mut cfg, _) = paper();
+    cfg.reference = ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 1.0],
+        anchor: Anchor::Absolute,
+    };
+    let cp = Controller::new(&cfg).unwrap().checkpoint();
+    let mut s = hover_state(5_000_000, true);
+    s.pos_ned_m = Vector3::new(2.14, 0.0, -1.0);
+    let mut fresh = Controller::new(&cfg).unwrap();
+    fresh.update(&s);
+    let r = fresh.reference_at(s.time_us).pos_enu_m;
+    assert!((r - Vector3::new(0.0, 0.0, 1.0)).norm() < 1e-12, "absolute");
+    let mut resumed = Controller::resume(&cfg, &cp).unwrap();
+    resumed.update(&s);
+    let r = resumed.reference_at(s.time_us).pos_enu_m;
+    // NED (2.14, 0, -1) is ENU (0, 2.14, 1).
+    assert!((r - Vector3::new(0.0, 2.14, 1.0)).norm() < 1e-12, "{r:?}");
+    assert!(resumed.telemetry().position_error_m < 1e-12);
+}

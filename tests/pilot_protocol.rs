@@ -1066,3 +1066,32 @@ fn the_pilot_engages_and_disengages_from_the_radio() {
         "a mode command with engage: pilot"
     );
 }
+
+/// One plausible ODOMETRY stamped 1000 s ahead (a spoof, a corrupt frame
+/// with a good CRC) is not believed: no clock-reset hand-back, no setpoint
+/// for it, the flight time stays the real one.
+#[test]
+fn a_state_far_in_the_future_is_not_believed() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.run_for(Duration::from_secs(1));
+    let t_us = FakePx4::time_us(f.now) + 1_000_000_000;
+    let n0 = f.px4.log.setpoints.len();
+    f.inject(1, 1, &FakePx4::odometry(t_us, [0.0, 0.0, -1.5], [0.0; 3]));
+    assert_eq!(f.px4.log.setpoints.len(), n0, "answered the future state");
+    f.run_for(Duration::from_secs(2));
+    let st = f.pilot().status().clone();
+    assert!(st.failsafes.is_empty(), "{:?}", st.failsafes);
+    assert!(st.flight_time_s < 3.1, "{}", st.flight_time_s);
+    assert!(f.px4.log.setpoints.len() - n0 >= 199);
+    // A real jump of the vehicle's clock (here 5 s) is believed on the third
+    // state: two states get no setpoint, then the flight goes on.
+    f.px4.ctl.time_offset_us = 5_000_000;
+    let n1 = f.px4.log.setpoints.len();
+    f.run_for(Duration::from_millis(100));
+    let n = f.px4.log.setpoints.len() - n1;
+    assert!((8..=9).contains(&n), "{n}");
+    let (report, _) = f.stop();
+    assert!(report.status.failsafes.is_empty());
+    assert_eq!(report.outcome, Outcome::Shutdown);
+}

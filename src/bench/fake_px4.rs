@@ -144,6 +144,12 @@ impl FakePx4 {
         }
     }
 
+    /// Starts publishing before the companion has spoken (a `udpin`
+    /// companion waits for the vehicle's first datagram).
+    pub fn start_talking(&mut self) {
+        self.talking = true;
+    }
+
     /// Vehicle time of a state published at `now`: 1 s after the fake's start.
     pub fn time_us(now: Duration) -> u64 {
         now.as_micros() as u64 + 1_000_000

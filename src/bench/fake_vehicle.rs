@@ -65,6 +65,14 @@ impl FakeVehicle {
         format!("udpout:{}", self.addr)
     }
 
+    /// Sends to a companion listening on `addr` (its `udpin` link) from
+    /// now on, without waiting for it to speak first.
+    pub fn connect(&self, addr: SocketAddr) {
+        let mut s = self.shared.lock().unwrap();
+        s.peer = Some(addr);
+        s.px4.start_talking();
+    }
+
     /// A copy of the log.
     pub fn log(&self) -> FakeLog {
         self.shared.lock().unwrap().px4.log.clone()

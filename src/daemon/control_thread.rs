@@ -121,6 +121,8 @@ impl Loop {
         // A link that failed for good is not read again (it would answer
         // every read at once with the same error).
         let mut link_open = true;
+        // The vehicle's peer is pinned (`udpin`; the other transports have one peer).
+        let mut pinned = false;
         let link = self.io.link.clone();
         if *shutdown.borrow() {
             self.feed(Input::Shutdown, None).await;
@@ -132,6 +134,12 @@ impl Loop {
                     Ok(Received::Message(h, m)) => {
                         let t = Instant::now();
                         self.feed(Input::Vehicle(&h, &m), Some(t)).await;
+                        if !pinned {
+                            // The frame that chose the vehicle pins its peer.
+                            if let Some((sys, comp, _)) = self.pilot.status().vehicle {
+                                pinned = link.pin_vehicle((sys, comp));
+                            }
+                        }
                     }
                     Ok(Received::Malformed) => self.feed(Input::Tick, None).await,
                     Err(e) => {

@@ -145,6 +145,12 @@ fn finish(
     let latency = LatencyStats::of(end.latency_us);
     let mut summary = pilot.summary;
     summary["flight"]["control_latency_us"] = serde_json::to_value(latency).unwrap_or_default();
+    let link = LinkCounts {
+        wrong_sysid: pilot.wrong_sysid,
+        sequence_gaps: pilot.sequence_gaps,
+        ..end.link
+    };
+    summary["flight"]["vehicle_link"] = serde_json::to_value(link).unwrap_or_default();
     record::write_atomic(
         &cfg.records.summary_path(),
         serde_json::to_string_pretty(&summary)
@@ -159,11 +165,7 @@ fn finish(
         setpoints_sent: st.setpoints_sent,
         states_dropped: st.states_dropped,
         state_rate_hz: st.state_rate_hz,
-        link: LinkCounts {
-            wrong_sysid: pilot.wrong_sysid,
-            sequence_gaps: pilot.sequence_gaps,
-            ..end.link
-        },
+        link,
         failsafes: st.failsafes,
         latency,
         summary,
