@@ -39,6 +39,10 @@ struct Flight {
     now: Duration,
     records: Vec<FlightRecord>,
     checkpoints: Vec<serde_json::Value>,
+    /// What the pilot sent to the ground-station link only.
+    gcs: Vec<MavMessage>,
+    /// Solves asked for.
+    solve_count: usize,
 }
 
 fn companion(sysid: u8) -> MavHeader {
@@ -59,6 +63,8 @@ impl Flight {
             now: Duration::ZERO,
             records: Vec::new(),
             checkpoints: Vec::new(),
+            gcs: Vec::new(),
+            solve_count: 0,
         };
         f.input(Input::Tick);
         f
@@ -81,12 +87,16 @@ impl Flight {
         let mut solved = Vec::new();
         while let Some(o) = pilot.poll_output() {
             match o {
+                Output::Gcs(m) => self.gcs.push(m),
                 Output::Setpoint(m) | Output::Vehicle(m) | Output::AllLinks(m) => {
                     answers.extend(self.px4.on_message(self.now, &companion(pilot.sysid()), &m));
                 }
                 Output::Record(r) => self.records.push(r),
                 Output::Checkpoint(b) => self.checkpoints.push(serde_json::from_slice(&b).unwrap()),
-                Output::Solve(req) => solved.push(req.solve()),
+                Output::Solve(req) => {
+                    self.solve_count += 1;
+                    solved.push(req.solve())
+                }
             }
         }
         for (h, m) in answers {
@@ -1093,5 +1103,150 @@ fn a_state_far_in_the_future_is_not_believed() {
     assert!((8..=9).contains(&n), "{n}");
     let (report, _) = f.stop();
     assert!(report.status.failsafes.is_empty());
+    assert_eq!(report.outcome, Outcome::Shutdown);
+}
+
+fn gcs_command(cmd: MavCmd, p1: f32, comp: u8) -> MavMessage {
+    MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
+        command: cmd,
+        param1: p1,
+        target_system: 1,
+        target_component: comp,
+        ..Default::default()
+    })
+}
+
+impl Flight {
+    /// A command from QGroundControl (255, 190) on the ground-station link;
+    /// the result of its ACK.
+    fn command(&mut self, cmd: MavCmd, p1: f32) -> Option<MavResult> {
+        let h = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        let n = self.gcs.len();
+        self.input(Input::Gcs(&h, &gcs_command(cmd, p1, 191)));
+        let acks: Vec<_> = self.gcs[n..]
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) => Some(a.clone()),
+                _ => None,
+            })
+            .collect();
+        assert!(acks.len() <= 1, "{acks:?}");
+        acks.first().map(|a| {
+            assert_eq!(
+                (a.command, a.target_system, a.target_component),
+                (cmd, 255, 190)
+            );
+            a.result
+        })
+    }
+
+    fn solves(&self) -> usize {
+        self.solve_count
+    }
+}
+
+/// The documented command set on the ground-station link: every command to
+/// component 191 is acked with what it did.
+#[test]
+fn ground_station_commands_are_acked_and_obeyed() {
+    let mut f = Flight::new(config());
+    f.run_until("vehicle", Duration::from_secs(1), |f| {
+        f.pilot().status().vehicle.is_some()
+    });
+    use MavResult::*;
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_USER_1, 0.0),
+        Some(MAV_RESULT_TEMPORARILY_REJECTED),
+        "not flying yet"
+    );
+    f.fly_into_offboard();
+    f.run_for(Duration::from_secs(1));
+    // Not ours (the autopilot's component): no answer from us.
+    let h = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: 0,
+    };
+    let n = f.gcs.len();
+    f.input(Input::Gcs(&h, &gcs_command(MavCmd::MAV_CMD_USER_1, 0.0, 1)));
+    assert_eq!(f.gcs.len(), n);
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0),
+        Some(MAV_RESULT_UNSUPPORTED)
+    );
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_USER_3, 7.0),
+        Some(MAV_RESULT_DENIED)
+    );
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_USER_2, 9.0),
+        Some(MAV_RESULT_DENIED)
+    );
+    // Re-learn now.
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_USER_1, 0.0),
+        Some(MAV_RESULT_ACCEPTED)
+    );
+    assert!(f.records.iter().any(|r| matches!(
+        r,
+        FlightRecord::Event { text, .. } if text.contains("re-learning (ground station)")
+    )));
+    // Pause: no learning record (a solve) for 3 s; resume: solves again.
+    // (`learner.min_data_s` 3 s of new data, then a solve every second.)
+    f.run_for(Duration::from_secs(5));
+    assert!(f.solves() > 0, "the fake flight learns");
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_USER_3, 1.0),
+        Some(MAV_RESULT_ACCEPTED)
+    );
+    let n = f.solves();
+    f.run_for(Duration::from_secs(3));
+    assert_eq!(f.solves(), n, "solved while paused");
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_USER_3, 0.0),
+        Some(MAV_RESULT_ACCEPTED)
+    );
+    f.run_for(Duration::from_secs(3));
+    assert!(f.solves() > n, "no solve after resume");
+    // Hand back to land, commanded: the run ends `commanded`.
+    let t = f.now;
+    assert_eq!(
+        f.command(MavCmd::MAV_CMD_USER_2, 2.0),
+        Some(MAV_RESULT_ACCEPTED)
+    );
+    let (report, f) = f.end(Duration::from_secs(3));
+    assert_eq!(report.outcome, Outcome::Commanded);
+    let cmd = f.mode_commands_after(t)[0];
+    assert_eq!(cmd.1, px4::MAIN_AUTO as f32);
+    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LAND);
+}
+
+/// A command to us forwarded on the vehicle link is answered there.
+#[test]
+fn a_command_on_the_vehicle_link_is_acked_there() {
+    let mut f = Flight::new(config());
+    f.fly_into_offboard();
+    f.inject(255, 190, &gcs_command(MavCmd::MAV_CMD_USER_3, 1.0, 191));
+    f.inject(
+        255,
+        190,
+        &gcs_command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 191),
+    );
+    assert_eq!(
+        f.px4.log.acks,
+        vec![
+            (MavCmd::MAV_CMD_USER_3, MavResult::MAV_RESULT_ACCEPTED),
+            (
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                MavResult::MAV_RESULT_UNSUPPORTED
+            )
+        ]
+    );
+    assert!(f.gcs.is_empty());
+    let (report, _) = f.stop();
     assert_eq!(report.outcome, Outcome::Shutdown);
 }

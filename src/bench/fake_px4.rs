@@ -48,6 +48,8 @@ pub struct FakeLog {
     pub odometry_sent: u64,
     /// TIMESYNC answers received.
     pub timesync_answers: u64,
+    /// COMMAND_ACKs from the companion (of commands sent to it): (command, result).
+    pub acks: Vec<(MavCmd, MavResult)>,
 }
 
 /// Knobs the test turns while the vehicle runs.
@@ -342,6 +344,7 @@ impl FakePx4 {
             }
             MavMessage::DEBUG_FLOAT_ARRAY(a) => self.log.arrays.push(char_array_str(&a.name[..])),
             MavMessage::TIMESYNC(t) if t.tc1 != 0 => self.log.timesync_answers += 1,
+            MavMessage::COMMAND_ACK(a) => self.log.acks.push((a.command, a.result)),
             _ => {}
         }
         let mut out = Vec::with_capacity(replies.len());

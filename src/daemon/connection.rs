@@ -211,6 +211,18 @@ impl Link {
         }
     }
 
+    /// True when the last frame came from the pinned vehicle peer (`udpin`;
+    /// always on the other transports, which have one peer).
+    pub fn last_from_vehicle_peer(&self) -> bool {
+        match &self.conn {
+            Transport::Mav(_) => true,
+            Transport::UdpIn(u) => {
+                let st = u.st.lock().expect("link state");
+                st.pin.pinned().is_some() && st.pin.pinned() == st.last_from
+            }
+        }
+    }
+
     /// Receives the next frame. Parse failures are counted and reported as
     /// [`Received::Malformed`]; transport failures end the link.
     pub async fn recv(&self) -> Result<Received, LinkError> {

@@ -26,6 +26,8 @@ const TICK: Duration = Duration::from_millis(20);
 pub(super) struct ControlIo {
     pub(super) link: Link,
     pub(super) gcs: Option<mpsc::UnboundedSender<(u8, MavMessage)>>,
+    /// Commands from the ground-station link.
+    pub(super) gcs_in: Option<mpsc::UnboundedReceiver<(mavlink::MavHeader, MavMessage)>>,
     pub(super) writer: std_mpsc::Sender<WriterMsg>,
     pub(super) checkpoint_path: PathBuf,
     pub(super) shutdown: watch::Receiver<bool>,
@@ -72,6 +74,11 @@ impl Loop {
                 }
                 Output::Vehicle(m) => {
                     self.io.link.send(sysid, &m).await;
+                }
+                Output::Gcs(m) => {
+                    if let Some(g) = &self.io.gcs {
+                        let _ = g.send((sysid, m));
+                    }
                 }
                 Output::AllLinks(m) => {
                     self.io.link.send(sysid, &m).await;
@@ -123,6 +130,7 @@ impl Loop {
         let mut link_open = true;
         // The vehicle's peer is pinned (`udpin`; the other transports have one peer).
         let mut pinned = false;
+        let mut gcs_in = self.io.gcs_in.take();
         let link = self.io.link.clone();
         if *shutdown.borrow() {
             self.feed(Input::Shutdown, None).await;
@@ -131,6 +139,11 @@ impl Loop {
             tokio::select! {
                 biased;
                 r = link.recv(), if link_open => match r {
+                    Ok(Received::Message(_, m)) if is_command(&m) && !link.last_from_vehicle_peer() => {
+                        // A command on a `udpin` link from anyone but the
+                        // pinned vehicle peer (its router) is not obeyed.
+                        link.stats.foreign_peer.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    }
                     Ok(Received::Message(h, m)) => {
                         let t = Instant::now();
                         self.feed(Input::Vehicle(&h, &m), Some(t)).await;
@@ -146,6 +159,10 @@ impl Loop {
                         link_open = false;
                         self.feed(Input::LinkClosed(e.to_string()), None).await;
                     }
+                },
+                g = recv_gcs(&mut gcs_in), if gcs_in.is_some() => match g {
+                    Some((h, m)) => self.feed(Input::Gcs(&h, &m), None).await,
+                    None => gcs_in = None,
                 },
                 r = solved_rx.recv() => if let Some(r) = r {
                     self.feed(Input::Solved(Box::new(r)), None).await;
@@ -178,6 +195,19 @@ impl Loop {
             latency_us: self.latency_us,
             link: self.io.link.stats.snapshot(),
         }
+    }
+}
+
+fn is_command(m: &MavMessage) -> bool {
+    matches!(m, MavMessage::COMMAND_LONG(_) | MavMessage::COMMAND_INT(_))
+}
+
+async fn recv_gcs(
+    rx: &mut Option<mpsc::UnboundedReceiver<(mavlink::MavHeader, MavMessage)>>,
+) -> Option<(mavlink::MavHeader, MavMessage)> {
+    match rx {
+        Some(r) => r.recv().await,
+        None => std::future::pending().await,
     }
 }
 

@@ -68,7 +68,9 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
     }
 
-    let (gcs_tx, gcs_task) = gcs.map(gcs_link).unzip();
+    let (gcs_in_tx, gcs_in) = mpsc::unbounded_channel();
+    let gcs_in = gcs.is_some().then_some(gcs_in);
+    let (gcs_tx, gcs_task) = gcs.map(|g| gcs_link(g, gcs_in_tx)).unzip();
 
     let io = {
         let writer = writer.clone();
@@ -78,6 +80,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         move |link| ControlIo {
             link,
             gcs: gcs_tx,
+            gcs_in,
             writer,
             checkpoint_path,
             shutdown,
@@ -114,17 +117,30 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     Ok(report)
 }
 
-/// The ground-station link's task: the pilot's telemetry out, whatever
-/// comes in drained (a udpin GCS link learns its peer by reading).
+/// The ground-station link's task: the pilot's telemetry and ACKs out;
+/// commands in go to the control thread (the pilot answers them), the rest
+/// is drained (a udpin GCS link learns its peer by reading).
 fn gcs_link(
     g: Link,
+    commands: mpsc::UnboundedSender<(mavlink::MavHeader, mavlink::dialects::common::MavMessage)>,
 ) -> (
     mpsc::UnboundedSender<(u8, mavlink::dialects::common::MavMessage)>,
     tokio::task::JoinHandle<()>,
 ) {
     let (tx, mut rx) = mpsc::unbounded_channel::<(u8, mavlink::dialects::common::MavMessage)>();
     let rd = g.clone();
-    let drain = tokio::spawn(async move { while rd.recv().await.is_ok() {} });
+    let drain = tokio::spawn(async move {
+        use mavlink::dialects::common::MavMessage;
+        while let Ok(r) = rd.recv().await {
+            if let Received::Message(h, m) = r {
+                if matches!(m, MavMessage::COMMAND_LONG(_) | MavMessage::COMMAND_INT(_))
+                    && commands.send((h, m)).is_err()
+                {
+                    return;
+                }
+            }
+        }
+    });
     let task = tokio::spawn(async move {
         while let Some((sysid, m)) = rx.recv().await {
             g.send(sysid, &m).await;

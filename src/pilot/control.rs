@@ -59,6 +59,8 @@ pub(crate) struct Control {
     /// A solve is out (at most one at a time).
     pub(super) solving: bool,
     pub(super) learning_stopped: bool,
+    /// Learning paused by a ground-station command (MAV_CMD_USER_3).
+    pub(super) paused: bool,
     /// The stale-state failsafe stopped learning that was running: a
     /// re-engagement learns on.
     stale_stopped_learning: bool,
@@ -102,6 +104,7 @@ impl Control {
             payload,
             solving: false,
             learning_stopped: false,
+            paused: false,
             stale_stopped_learning: false,
             fired: Vec::new(),
             after: None,
@@ -142,6 +145,50 @@ impl Control {
             self.learning_stopped = false;
         }
         self.ctl.resume_after_gap();
+    }
+
+    /// MAV_CMD_USER_1: re-learn now (Remark 4), while the learning
+    /// controller flies and no failsafe stopped learning.
+    pub(crate) fn relearn_now(&mut self, out: &mut Out) -> mavlink::dialects::common::MavResult {
+        use mavlink::dialects::common::MavResult;
+        if self.mode != ControlMode::Fly {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        if self.learning_stopped {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let now_us = self.st.last_state.map(|s| s.time_us).unwrap_or(0);
+        self.ctl.request_relearn("ground station", now_us);
+        // A solve in flight is of the old data: its result is ignored.
+        out.announce(
+            self.st.vehicle_time_s(),
+            MavSeverity::MAV_SEVERITY_NOTICE,
+            "IRL: re-learning (ground station)".into(),
+        );
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// MAV_CMD_USER_3: learning paused (no solve, no switch; the policy
+    /// flying flies on) or resumed.
+    pub(crate) fn pause_learning(
+        &mut self,
+        pause: bool,
+        out: &mut Out,
+    ) -> mavlink::dialects::common::MavResult {
+        if self.paused != pause {
+            self.paused = pause;
+            let text = if pause {
+                "IRL: learning paused (ground station)"
+            } else {
+                "IRL: learning resumed (ground station)"
+            };
+            out.announce(
+                self.st.vehicle_time_s(),
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                text.into(),
+            );
+        }
+        mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// States from now on come from `source`.

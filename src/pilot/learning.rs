@@ -96,7 +96,7 @@ impl Control {
 
     /// After a control update in flight (the setpoint has left).
     pub(super) fn after_update(&mut self, s: &VehicleState, thrust_norm: f64, out: &mut Out) {
-        if !self.solving && !self.learning_stopped {
+        if !self.solving && !self.learning_stopped && !self.paused {
             if let Some(req) = self.ctl.take_solve_request() {
                 self.solving = true;
                 out.push(Output::Solve(Box::new(req)));

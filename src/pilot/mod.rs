@@ -26,6 +26,7 @@
 //! `time_usec`); timeouts, retries, the stale-state check and heartbeats on
 //! the wall time passed in.
 
+mod commands;
 mod control;
 mod events;
 mod learning;
@@ -72,6 +73,8 @@ pub enum Outcome {
         /// Which one.
         trigger: TriggerName,
     },
+    /// A ground station commanded the hand-back (MAV_CMD_USER_2).
+    Commanded,
     /// The mission could not start (no vehicle, offboard refused...).
     Aborted {
         /// Why.
@@ -92,6 +95,8 @@ pub enum Input<'a> {
     Shutdown,
     /// The vehicle link failed for good (TCP peer gone, serial unplugged).
     LinkClosed(String),
+    /// A decoded frame from the ground-station link.
+    Gcs(&'a MavHeader, &'a MavMessage),
 }
 
 /// What a pilot starts with besides its configuration.
@@ -193,6 +198,16 @@ impl Pilot {
         }
         self.now = now;
         match input {
+            Input::Vehicle(h, m) if self.is_command(m) => {
+                let ack = self.command(h, m);
+                self.out.vehicle(ack);
+            }
+            Input::Gcs(h, m) => {
+                if self.is_command(m) {
+                    let ack = self.command(h, m);
+                    self.out.push(Output::Gcs(ack));
+                }
+            }
             Input::Vehicle(h, m) => {
                 if let Some(from) = self.vehicle.route(h, m) {
                     if let Some((sev, text)) = self.first_words.take() {
@@ -212,6 +227,32 @@ impl Pilot {
         if !self.control.has_deferred() {
             self.after_input();
         }
+    }
+
+    fn is_command(&self, m: &MavMessage) -> bool {
+        commands::addressed_to_us(m, self.sysid()).is_some()
+    }
+
+    /// A command addressed to us (see `commands`): done, and its ACK.
+    fn command(&mut self, h: &MavHeader, m: &MavMessage) -> MavMessage {
+        use mavlink::dialects::common::{MavCmd, MavResult};
+        let Some((cmd, p1)) = commands::addressed_to_us(m, self.sysid()) else {
+            unreachable!("checked by is_command");
+        };
+        let result = match cmd {
+            MavCmd::MAV_CMD_USER_1 => self.control.relearn_now(&mut self.out),
+            MavCmd::MAV_CMD_USER_2 => {
+                self.mission
+                    .request_hand_back(p1, &self.cfg, &self.control, &mut self.out)
+            }
+            MavCmd::MAV_CMD_USER_3 if p1 == 1.0 || p1 == 0.0 => {
+                self.control.pause_learning(p1 == 1.0, &mut self.out)
+            }
+            MavCmd::MAV_CMD_USER_3 => MavResult::MAV_RESULT_DENIED,
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        };
+        tracing::info!(command = ?cmd, param1 = p1, ?result, from = h.system_id, "command");
+        commands::ack(h, cmd, result)
     }
 
     /// What follows every input: failsafe and mission timers, telemetry.

@@ -16,6 +16,8 @@ pub enum Output {
     Setpoint(MavMessage),
     /// A message for the vehicle only (commands, requests, TIMESYNC).
     Vehicle(MavMessage),
+    /// A message for the ground-station link only (the ACK of its command).
+    Gcs(MavMessage),
     /// A message for every link, vehicle and ground station (heartbeat,
     /// telemetry, STATUSTEXT).
     AllLinks(MavMessage),

@@ -152,6 +152,8 @@ pub(crate) struct Mission {
     /// When anything was last heard from the vehicle (any valid frame of
     /// its autopilot proves it alive, not only its 1 Hz heartbeat).
     last_heard: Option<Duration>,
+    /// A ground station commanded the hand-back, to this mode.
+    commanded: Option<HandBack>,
     /// After the hand-back, stay up in standby (a stale-state hand-back).
     stay_up: bool,
     /// A re-engagement after a standby is under way.
@@ -177,6 +179,7 @@ impl Mission {
             last_hb: None,
             last_heard: None,
             stay_up: false,
+            commanded: None,
             reengaging: false,
             hb_unseen: false,
             shutdown: false,
@@ -198,6 +201,45 @@ impl Mission {
 
     pub(crate) fn link_closed(&mut self, reason: String) {
         self.link_closed = Some(reason);
+    }
+
+    /// MAV_CMD_USER_2 (param1 0 = `mission.hand_back`, 1 = hold, 2 = land):
+    /// hand back now and end the run, while the daemon has the vehicle.
+    pub(crate) fn request_hand_back(
+        &mut self,
+        p1: f32,
+        cfg: &Config,
+        control: &Control,
+        out: &mut Out,
+    ) -> mavlink::dialects::common::MavResult {
+        use mavlink::dialects::common::MavResult;
+        let to = match p1 {
+            0.0 => cfg.mission.hand_back,
+            1.0 => HandBack::Hold,
+            2.0 => HandBack::Land,
+            _ => return MavResult::MAV_RESULT_DENIED,
+        };
+        if cfg.mission.engage == Engage::Pilot {
+            return MavResult::MAV_RESULT_DENIED;
+        }
+        let ours = matches!(
+            self.step,
+            Step::Flying
+                | Step::ConfirmOffboard { .. }
+                | Step::Offboard { .. }
+                | Step::StreamBeforeOffboard { .. }
+        );
+        if !ours || self.commanded.is_some() {
+            return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        self.commanded = Some(to);
+        Self::say(
+            control,
+            out,
+            MavSeverity::MAV_SEVERITY_NOTICE,
+            format!("IRL: hand back to {to:?} (ground station)"),
+        );
+        MavResult::MAV_RESULT_ACCEPTED
     }
 
     /// Heartbeats and answers from the vehicle `sysid`.
@@ -299,6 +341,9 @@ impl Mission {
         if self.shutdown {
             return Some(Outcome::Shutdown);
         }
+        if self.commanded.is_some() {
+            return Some(Outcome::Commanded);
+        }
         self.link_closed
             .take()
             .map(|reason| Outcome::Aborted { reason })
@@ -399,6 +444,7 @@ impl Mission {
             Some((vs, vc, ap)) if had_control && !lost => {
                 let to = match o {
                     Outcome::Failsafe { .. } => cfg.failsafe.hand_back,
+                    Outcome::Commanded => self.commanded.unwrap_or(cfg.mission.hand_back),
                     _ => cfg.mission.hand_back,
                 };
                 let mode = ap.hand_back_custom_mode(to);
