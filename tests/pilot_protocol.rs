@@ -929,6 +929,7 @@ fn a_cut_link_is_survived_and_reengaged() {
             f.offboard() && f.px4.log.texts.iter().any(|t| t.contains("re-engaged"))
         });
         let took = f.now - t_back;
+        eprintln!("link cut {cut_ms} ms: re-engaged {took:?} after the link returned");
         // 10 states, the 1 s stream before offboard, the handshake (PX4
         // wants 0.9 s of stream), a hand-back first after a short cut.
         assert!(took <= Duration::from_millis(3500), "{cut_ms} ms: {took:?}");
@@ -1249,4 +1250,54 @@ fn a_command_on_the_vehicle_link_is_acked_there() {
     assert!(f.gcs.is_empty());
     let (report, _) = f.stop();
     assert_eq!(report.outcome, Outcome::Shutdown);
+}
+
+/// `engage: pilot`: a cut link stops the setpoints (no mode command); the
+/// stream starts again when the states return, and the run ends
+/// `vehicle_lost` only after `mission.vehicle_timeout_s` of silence.
+#[test]
+fn engaged_by_the_pilot_a_cut_link_stops_and_resumes_the_stream() {
+    let mut cfg = config();
+    cfg.mission.engage = irl_pilot::config::Engage::Pilot;
+    cfg.mission.vehicle_timeout_s = 5.0;
+    let mut f = Flight::new(cfg);
+    f.run_until("hold stream", Duration::from_secs(10), |f| {
+        f.px4.log.setpoints.len() > 100
+    });
+    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
+    f.run_for(Duration::from_secs(2));
+    f.px4.ctl.link_cut = true;
+    f.run_for(Duration::from_secs(3));
+    f.px4.ctl.link_cut = false;
+    // PX4 left OFFBOARD after 1 s without setpoints (AUTO.LOITER): hold.
+    let n = f.px4.log.setpoints.len();
+    f.run_for(Duration::from_secs(1));
+    assert!(f.px4.log.setpoints.len() - n >= 85, "stream not back");
+    assert!(f
+        .px4
+        .log
+        .texts
+        .iter()
+        .any(|t| t == "IRL: state back, holding"));
+    // The pilot engages again: flying.
+    let flown = f.pilot().status().flight_time_s;
+    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
+    f.run_for(Duration::from_secs(1));
+    assert!(f.pilot().status().flight_time_s > flown + 0.9);
+    // Silence for longer than vehicle_timeout_s ends the run.
+    f.px4.ctl.link_cut = true;
+    let t_cut = f.now;
+    let (report, f) = f.end(Duration::from_secs(7));
+    assert_eq!(
+        report.outcome,
+        Outcome::Failsafe {
+            trigger: TriggerName::VehicleLost
+        }
+    );
+    assert!(f.now - t_cut >= Duration::from_secs(5));
+    assert!(f.mode_commands_after(Duration::ZERO).is_empty());
+    assert_eq!(
+        report.status.failsafes,
+        vec![TriggerName::StateStale, TriggerName::StateStale]
+    );
 }

@@ -25,7 +25,8 @@ pub struct LinkConfig {
     /// Telemetry (NAMED_VALUE_FLOAT, `irl_w`) rate to vehicle and GCS (Hz of
     /// vehicle time, so a lockstep SITL shows every learning step).
     pub telemetry_rate_hz: f64,
-    /// The vehicle is lost when no heartbeat arrives for this long (s, wall clock).
+    /// The vehicle is lost when nothing (no frame of its autopilot, any
+    /// message) arrives for this long (s, wall clock).
     pub heartbeat_timeout_s: f64,
     /// Where the vehicle state comes from: `auto` = ODOMETRY on PX4 (and
     /// LOCAL_POSITION_NED + ATTITUDE_QUATERNION if PX4 refuses ODOMETRY),

@@ -180,6 +180,16 @@ impl Mission {
             );
             return Flow::Next(Step::PilotDone);
         }
+        let silent = Duration::from_secs_f64(c.cfg.mission.vehicle_timeout_s);
+        if self
+            .last_heard
+            .is_some_and(|t| c.now.saturating_sub(t) > silent)
+        {
+            c.control.set_mode(ControlMode::Stopped, c.now);
+            return Flow::End(Outcome::Failsafe {
+                trigger: crate::failsafe::TriggerName::VehicleLost,
+            });
+        }
         let mut flying = flying;
         if c.control.mode() == ControlMode::Standby {
             // A stale stream stopped the setpoints: wait for it.
