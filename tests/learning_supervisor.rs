@@ -263,3 +263,67 @@ fn monitoring_residual_is_small_on_policy_and_rises_after_a_mass_step() {
     assert!(after > 2.5 * before, "residual {before} -> {after}");
     assert_eq!(run.ctl.phase(), Phase::Learned);
 }
+
+/// Control given back after a gap (link loss, the pilot flew): the
+/// reference's clock stops over the gap, the reference moves to where the
+/// vehicle is, and no learning interval spans the gap.
+#[test]
+fn after_a_gap_the_reference_continues_from_the_vehicle() {
+    let (cfg, _) = paper();
+    let mut ctl = Controller::new(&cfg).unwrap();
+    let last_us = 1_000_000 + 99 * 10_000;
+    for i in 0..100 {
+        ctl.update(&hover_state(1_000_000 + i * 10_000, true));
+    }
+    let before = ctl.reference_at(last_us);
+    let n = ctl.buffer().len();
+    ctl.resume_after_gap();
+    let mut s = hover_state(last_us + 10_000_000, true);
+    s.pos_ned_m = Vector3::new(2.0, -1.0, -3.0);
+    ctl.update(&s);
+    let r = ctl.reference_at(s.time_us);
+    // NED (2, -1, -3) is ENU (-1, 2, 3).
+    assert!(
+        (r.pos_enu_m - Vector3::new(-1.0, 2.0, 3.0)).norm() < 1e-9,
+        "{:?}",
+        r.pos_enu_m
+    );
+    assert!(
+        (r.vel_enu_mps - before.vel_enu_mps).norm() < 1e-12,
+        "the reference clock stopped over the gap"
+    );
+    assert_eq!(ctl.buffer().len(), n + 1);
+    // Without the call, 10 s later, the figure-8 reference has moved on.
+    let mut other = Controller::new(&cfg).unwrap();
+    for i in 0..100 {
+        other.update(&hover_state(1_000_000 + i * 10_000, true));
+    }
+    other.update(&s);
+    let moved = other.reference_at(s.time_us);
+    assert!((moved.vel_enu_mps - before.vel_enu_mps).norm() > 1e-3);
+}
+
+/// A resumed flight starts where the vehicle is, `anchor: absolute` too:
+/// one of 20 resumes fell back at once (2.14 m from the absolute reference).
+#[test]
+fn a_resumed_flight_starts_at_the_vehicle() {
+    use irl_pilot::config::{Anchor, ReferenceConfig};
+    let (mut cfg, _) = paper();
+    cfg.reference = ReferenceConfig::Hover {
+        position_enu_m: [0.0, 0.0, 1.0],
+        anchor: Anchor::Absolute,
+    };
+    let cp = Controller::new(&cfg).unwrap().checkpoint();
+    let mut s = hover_state(5_000_000, true);
+    s.pos_ned_m = Vector3::new(2.14, 0.0, -1.0);
+    let mut fresh = Controller::new(&cfg).unwrap();
+    fresh.update(&s);
+    let r = fresh.reference_at(s.time_us).pos_enu_m;
+    assert!((r - Vector3::new(0.0, 0.0, 1.0)).norm() < 1e-12, "absolute");
+    let mut resumed = Controller::resume(&cfg, &cp).unwrap();
+    resumed.update(&s);
+    let r = resumed.reference_at(s.time_us).pos_enu_m;
+    // NED (2.14, 0, -1) is ENU (0, 2.14, 1).
+    assert!((r - Vector3::new(0.0, 2.14, 1.0)).norm() < 1e-12, "{r:?}");
+    assert!(resumed.telemetry().position_error_m < 1e-12);
+}

@@ -48,6 +48,8 @@ pub struct FakeLog {
     pub odometry_sent: u64,
     /// TIMESYNC answers received.
     pub timesync_answers: u64,
+    /// COMMAND_ACKs from the companion (of commands sent to it): (command, result).
+    pub acks: Vec<(MavCmd, MavResult)>,
 }
 
 /// Knobs the test turns while the vehicle runs.
@@ -77,6 +79,11 @@ pub struct FakeControl {
     pub no_odometry: bool,
     /// Refuse AUTO.LOITER (as a vehicle without a position estimate does).
     pub refuse_hold: bool,
+    /// The radio link is cut: nothing arrives either way (the vehicle runs
+    /// on: its offboard-loss failsafe still switches to AUTO.LOITER).
+    pub link_cut: bool,
+    /// Time stamps of the states are this far ahead (us; one-off spoofs).
+    pub time_offset_us: u64,
 }
 
 /// The stand-in; see the module docs.
@@ -123,6 +130,8 @@ impl FakePx4 {
                 drop_answers: 0,
                 no_odometry: false,
                 refuse_hold: false,
+                link_cut: false,
+                time_offset_us: 0,
             },
             log: FakeLog::default(),
             period: Duration::from_secs_f64(1.0 / rate_hz),
@@ -135,6 +144,12 @@ impl FakePx4 {
             seq: 0,
             text_chunks: None,
         }
+    }
+
+    /// Starts publishing before the companion has spoken (a `udpin`
+    /// companion waits for the vehicle's first datagram).
+    pub fn start_talking(&mut self) {
+        self.talking = true;
     }
 
     /// Vehicle time of a state published at `now`: 1 s after the fake's start.
@@ -184,6 +199,9 @@ impl FakePx4 {
             self.next_tick += self.period;
             self.tick(t, now, &mut out);
         }
+        if self.ctl.link_cut {
+            out.clear();
+        }
         out
     }
 
@@ -227,7 +245,7 @@ impl FakePx4 {
             }
         }
         if self.ctl.odometry {
-            let time_us = Self::time_us(now);
+            let time_us = Self::time_us(now) + self.ctl.time_offset_us;
             let v = if self.ctl.nan_state { f32::NAN } else { 0.0 };
             let p = self.ctl.pos_ned_m;
             if self.ctl.no_odometry {
@@ -264,6 +282,9 @@ impl FakePx4 {
         h: &MavHeader,
         msg: &MavMessage,
     ) -> Vec<(MavHeader, MavMessage)> {
+        if self.ctl.link_cut {
+            return Vec::new();
+        }
         self.talking = true;
         let mut replies = Vec::new();
         match msg {
@@ -323,6 +344,7 @@ impl FakePx4 {
             }
             MavMessage::DEBUG_FLOAT_ARRAY(a) => self.log.arrays.push(char_array_str(&a.name[..])),
             MavMessage::TIMESYNC(t) if t.tc1 != 0 => self.log.timesync_answers += 1,
+            MavMessage::COMMAND_ACK(a) => self.log.acks.push((a.command, a.result)),
             _ => {}
         }
         let mut out = Vec::with_capacity(replies.len());

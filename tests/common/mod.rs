@@ -1,5 +1,6 @@
-//! What the closed-loop tests share: the daemon as a process beside the
-//! bundled SITL in-process, and waiting on either without fixed sleeps.
+//! What the daemon tests share: the daemon as a process beside the bundled
+//! SITL in-process, waiting on either without fixed sleeps, and the check
+//! for the Python client some of them drive.
 #![allow(dead_code)] // each test file uses a part
 
 use std::path::{Path, PathBuf};
@@ -87,4 +88,20 @@ pub async fn sitl_in_process(
     )
     .await
     .unwrap()
+}
+
+/// Fails with the install command when python3 or pymavlink is missing
+/// (these tests must not pass by skipping).
+pub fn python_with_pymavlink() {
+    let out = Command::new("python3")
+        .args(["-c", "import pymavlink"])
+        .output();
+    match out {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => panic!(
+            "pymavlink is missing: run `pip install pymavlink==2.4.50` ({})",
+            String::from_utf8_lossy(&o.stderr).trim()
+        ),
+        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
+    }
 }
