@@ -1,7 +1,7 @@
 //! Fault injection, daemon against the bundled SITL over UDP on 127.0.0.1:
 //! a bad radio (loss, jitter that reorders, duplicates: the SITL's own
 //! `link_faults`, in simulation time, seeded), and SIGKILLs at random moments
-//! (some of them inside the shutdown checkpoint write). What each case does
+//! (half of them inside the shutdown checkpoint or summary write). What each case does
 //! and the figures: docs/reliability.md. Longer runs than CI's, from the
 //! environment: `IRL_FAULT_SECONDS` (bad radio, default 60 s of real time),
 //! `IRL_FAULT_KILLS` (default 20).
@@ -109,9 +109,9 @@ fn temp_files(dir: &std::path::Path) -> Vec<String> {
         .collect()
 }
 
-/// SIGKILL at random moments of a learned flight, every other one a few
-/// milliseconds after a SIGTERM, inside the hand-back and the shutdown
-/// checkpoint write: after every kill the checkpoint is complete and holds
+/// SIGKILL at random moments of a learned flight, every other one after a
+/// SIGTERM the moment the shutdown checkpoint's (or summary's) temp file
+/// appears, inside the write: after every kill the checkpoint is complete and holds
 /// the learned weights, the next start removes the killed run's temp file,
 /// and every resumed flight flies the learned policy from its first state.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -140,13 +140,25 @@ async fn sigkill_at_random_moments_loses_nothing() {
     let (mut mid_write, mut after_term) = (0, 0);
     for i in 0..kills {
         if i % 2 == 1 {
+            // SIGTERM: the hand-back, then the shutdown checkpoint and the
+            // summary are written (temp file, fsync, rename). The kill
+            // follows the moment a temp file shows.
             signal(&child, "-TERM");
             after_term += 1;
-            tokio::time::sleep(Duration::from_micros(rng.random_range(0..20_000))).await;
+            let t0 = Instant::now();
+            while temp_files(dir.path()).is_empty()
+                && child.try_wait().unwrap().is_none()
+                && t0.elapsed() < Duration::from_secs(5)
+            {
+                std::hint::spin_loop();
+            }
         } else {
             tokio::time::sleep(Duration::from_millis(rng.random_range(0..1500))).await;
         }
-        signal(&child, "-KILL");
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe {
+            libc::kill(child.id() as libc::pid_t, libc::SIGKILL);
+        }
         let _ = child.wait();
         if !temp_files(dir.path()).is_empty() {
             mid_write += 1;
@@ -293,7 +305,8 @@ async fn a_stranger_fuzzing_and_spoofing_the_link_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = Config::from_file(root().join("config/paper.yaml")).unwrap();
     cfg.link.url = format!("udpin:127.0.0.1:{port}");
-    cfg.mission.duration_s = 80.0; // 20 s of wall time at 4x
+    // 20 s of wall time at 4x, or as long as the fuzzing (10^4 frames/s) lasts.
+    cfg.mission.duration_s = 80.0f64.max(frames as f64 / 10_000.0 * 4.0 + 20.0);
     cfg.records.dir = dir.path().to_path_buf();
     let path = dir.path().join("daemon.yaml");
     std::fs::write(&path, serde_yaml::to_string(&cfg).unwrap()).unwrap();
@@ -361,14 +374,14 @@ async fn a_stranger_fuzzing_and_spoofing_the_link_changes_nothing() {
     let (actor, quad, _) = irl_pilot::demo::weight_errors(&summary);
     assert!(actor <= 0.01 && quad < 0.005, "actor {actor}, quad {quad}");
     let link = &f["vehicle_link"];
-    let dropped = link["malformed"].as_u64().unwrap()
-        + link["wrong_sysid"].as_u64().unwrap()
-        + link["foreign_peer"].as_u64().unwrap_or(0);
-    assert!(dropped > sent / 4, "{sent} fuzzed: {link}");
-    assert!(
-        link["foreign_peer"].as_u64().unwrap_or(0) > 0,
-        "spoofed heartbeats counted: {link}"
-    );
+    // Every kind was seen and dropped: undecodable frames, other systems,
+    // the vehicle's ids from the stranger's address.
+    for k in ["malformed", "wrong_sysid", "foreign_peer"] {
+        assert!(
+            link[k].as_u64().unwrap() > 100,
+            "{k}: {sent} fuzzed: {link}"
+        );
+    }
     let (first, last) = (rss[0], *rss.last().unwrap());
     assert!(
         last < first + 4096,

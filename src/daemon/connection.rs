@@ -416,7 +416,7 @@ impl Link {
             };
             let mut reader = mavlink::MavlinkReader::new(&buf[..n]);
             let mut frames = Vec::new();
-            let mut malformed = false;
+            let mut malformed = 0;
             loop {
                 let next = match &self.signing {
                     Some(s) => reader
@@ -427,12 +427,12 @@ impl Link {
                 match next {
                     Ok(Some((h, m))) => frames.push((h, m, from)),
                     Ok(None) => {} // refused by the signature check (counted)
-                    Err(mavlink::error::MessageReadError::Parse(_)) => malformed = true,
+                    Err(mavlink::error::MessageReadError::Parse(_)) => malformed += 1,
                     Err(mavlink::error::MessageReadError::Io(_)) => break,
                 }
             }
-            if malformed {
-                self.stats.malformed.fetch_add(1, Ordering::Relaxed);
+            if malformed > 0 {
+                self.stats.malformed.fetch_add(malformed, Ordering::Relaxed);
             }
             if frames.is_empty() {
                 return Ok(Received::Malformed);

@@ -30,37 +30,19 @@ pub(super) fn spawn_writer(
         .name("irl-writer".into())
         .spawn(move || {
             let mut errors = Vec::new();
-            for m in rx {
-                match m {
-                    WriterMsg::Record(r) => {
-                        if let Some(l) = log.as_mut() {
-                            if let Err(e) = l.write(&r) {
-                                errors.push(e.to_string());
-                            }
-                        }
-                    }
-                    WriterMsg::Checkpoint(p, bytes) => {
-                        if let Err(e) = record::write_atomic(&p, &bytes) {
-                            tracing::error!(error = %e, "checkpoint write failed");
-                            errors.push(e.to_string());
-                        }
-                    }
-                    WriterMsg::Flush(done) => {
-                        let r = match log.as_mut() {
-                            Some(l) => l.flush().map_err(|e| e.to_string()),
-                            None => Ok(()),
-                        };
-                        let r = match (r, errors.is_empty()) {
-                            (Err(e), _) => Err(e),
-                            (Ok(()), true) => Ok(()),
-                            (Ok(()), false) => Err(errors.join("; ")),
-                        };
-                        let _ = done.send(r);
+            // Whatever has queued up is written, then flushed: a crash (or a
+            // SIGKILL) loses at most the lines still in the channel.
+            while let Ok(first) = rx.recv() {
+                let mut next = Some(first);
+                while let Some(m) = next {
+                    handle(m, &mut log, &mut errors);
+                    next = rx.try_recv().ok();
+                }
+                if let Some(l) = log.as_mut() {
+                    if let Err(e) = l.flush() {
+                        errors.push(e.to_string());
                     }
                 }
-            }
-            if let Some(l) = log.as_mut() {
-                let _ = l.flush();
             }
         })
         .map_err(|e| RecordError::Io {
@@ -68,6 +50,36 @@ pub(super) fn spawn_writer(
             source: e,
         })?;
     Ok((tx, h))
+}
+
+fn handle(m: WriterMsg, log: &mut Option<FlightLog>, errors: &mut Vec<String>) {
+    match m {
+        WriterMsg::Record(r) => {
+            if let Some(l) = log.as_mut() {
+                if let Err(e) = l.write(&r) {
+                    errors.push(e.to_string());
+                }
+            }
+        }
+        WriterMsg::Checkpoint(p, bytes) => {
+            if let Err(e) = record::write_atomic(&p, &bytes) {
+                tracing::error!(error = %e, "checkpoint write failed");
+                errors.push(e.to_string());
+            }
+        }
+        WriterMsg::Flush(done) => {
+            let r = match log.as_mut() {
+                Some(l) => l.flush().map_err(|e| e.to_string()),
+                None => Ok(()),
+            };
+            let r = match (r, errors.is_empty()) {
+                (Err(e), _) => Err(e),
+                (Ok(()), true) => Ok(()),
+                (Ok(()), false) => Err(errors.join("; ")),
+            };
+            let _ = done.send(r);
+        }
+    }
 }
 
 pub(super) fn flush_writer(tx: &std::sync::mpsc::Sender<WriterMsg>) -> Result<(), String> {
