@@ -16,10 +16,10 @@ link:
   telemetry_rate_hz: 4
   heartbeat_timeout_s: 3
 mission:
-  arm_and_takeoff: false
+  arm_and_takeoff: true
   takeoff_altitude_m: 2.0
   vehicle_timeout_s: 30
-  stream_before_offboard_s: 1.0
+  stream_before_offboard_s: 3.0
   offboard_timeout_s: 10
   takeoff_timeout_s: 120
   duration_s: 200
@@ -65,6 +65,10 @@ controller:
     observer:
       delta_s: 0.05
       lambda1: 2.0
+    disturbance_observer:
+      enabled: true
+      bandwidth_radps: 2.0
+      max_force_n: 3.0
     body_rate_feed_forward: true
   behaviour:
     k_position_n_per_m: 1.0
@@ -89,6 +93,11 @@ controller:
     gradient:
       gamma_critic: 50.0
       gamma_actor: 5.0
+    smoother:
+      enabled: true
+      position_noise_m: 0.01
+      velocity_noise_mps: 0.02
+      residual_accel_psd: 1.0
   supervisor:
     gain_ratio_max: 4.0
     monotone_range_m: 1.0

@@ -111,6 +111,20 @@ impl Autopilot {
         }
     }
 
+    /// Whether the daemon may send setpoints outside the offboard mode: PX4
+    /// wants the stream running before OFFBOARD and until the hand-back mode
+    /// is confirmed. ArduPilot must not get any: GUIDED takes
+    /// SET_ATTITUDE_TARGET as its own angle target (measured on ArduCopter
+    /// SITL: the level hold at MOT_THST_HOVER streamed during the GUIDED
+    /// take-off climbed 255 m; one arriving after the hand-back to GUIDED
+    /// ends its position hold), and GUIDED_NOGPS needs no stream before it.
+    pub fn streams_outside_offboard(self) -> bool {
+        match self {
+            Self::Px4 => true,
+            Self::Ardupilot => false,
+        }
+    }
+
     /// True when the heartbeat says the vehicle is in this profile's offboard mode.
     pub fn is_offboard(self, hb: &HEARTBEAT_DATA) -> bool {
         match self {

@@ -62,6 +62,9 @@ pub(crate) struct Control {
     /// after it waits until the shell has sent the setpoint.
     after: Option<(VehicleState, f64)>,
     pub(super) learning: super::learning::Learning,
+    /// ATTITUDE_TARGET.thrust the autopilot flies in its own hover (sum,
+    /// count), collected while the mission asks for it (ArduPilot GUIDED).
+    flown_thrust: Option<(f64, u32)>,
 }
 
 impl Control {
@@ -98,7 +101,26 @@ impl Control {
             learning_stopped: false,
             fired: Vec::new(),
             after: None,
+            flown_thrust: None,
         })
+    }
+
+    /// From now on, average the thrust the autopilot reports flying
+    /// (ATTITUDE_TARGET.thrust, in SET_ATTITUDE_TARGET's units).
+    pub(crate) fn measure_flown_thrust(&mut self) {
+        self.flown_thrust = Some((0.0, 0));
+    }
+
+    /// The mean thrust flown since `measure_flown_thrust`, and its count.
+    pub(crate) fn flown_thrust(&self) -> Option<(f64, u32)> {
+        self.flown_thrust
+            .filter(|&(_, n)| n > 0)
+            .map(|(sum, n)| (sum / n as f64, n))
+    }
+
+    /// The learning controller has the vehicle (offboard accepted).
+    pub(crate) fn flying(&self) -> bool {
+        self.mode == ControlMode::Fly
     }
 
     pub(crate) fn status(&self) -> &Status {
@@ -188,6 +210,14 @@ impl Control {
         }
         match m {
             MavMessage::HIGHRES_IMU(i) => self.assembler.on_highres_imu(i),
+            MavMessage::ATTITUDE_TARGET(a) => {
+                if let Some((sum, n)) = self.flown_thrust.as_mut() {
+                    if a.thrust.is_finite() {
+                        *sum += a.thrust as f64;
+                        *n += 1;
+                    }
+                }
+            }
             MavMessage::EXTENDED_SYS_STATE(e) => {
                 self.assembler.on_extended_sys_state(e);
                 self.st.landed = Some(e.landed_state);

@@ -31,7 +31,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 PEERS = os.environ.get("PEERS_DIR", "/work/shared/peers")
-ALLOWED_INSTANCES = (8, 9)
+ALLOWED_INSTANCES = (1, 2, 3, 8, 9)
 
 mavlink = mavutil.mavlink
 

@@ -44,7 +44,11 @@ enum Step {
     LandedState {
         until: Duration,
     },
-    Arm,
+    /// Arming; a refusal is retried at `retry_at` until `until` (wall).
+    Arm {
+        until: Duration,
+        retry_at: Option<Duration>,
+    },
     TakeoffAltitude {
         z0: f64,
     },
@@ -60,8 +64,10 @@ enum Step {
         until: Duration,
     },
     TakeoffMode,
+    /// `since_us`: vehicle time the wait started (ArduPilot, no stream).
     StreamBeforeOffboard {
         until: Duration,
+        since_us: Option<u64>,
     },
     Offboard {
         until: Duration,
@@ -281,11 +287,13 @@ impl Mission {
             Step::LandedState { until } => self.landed_state(c, until),
             Step::WaitAirborne { until } => self.wait_airborne(c, until),
             Step::TakeoffMode => self.takeoff_mode(c),
-            Step::Arm => self.armed(c),
+            Step::Arm { until, retry_at } => self.armed(c, until, retry_at),
             Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),
             Step::Takeoff { z0 } => self.takeoff(c, z0),
             Step::Climb { z0, t0_us, until } => self.climb(c, z0, t0_us, until),
-            Step::StreamBeforeOffboard { until } => self.stream_before_offboard(c, until),
+            Step::StreamBeforeOffboard { until, since_us } => {
+                self.stream_before_offboard(c, until, since_us)
+            }
             Step::Offboard { until, retry_at } => self.offboard(c, until, retry_at),
             Step::ConfirmOffboard { until } => self.confirm_offboard(c, until),
             Step::Flying => self.fly(c),
@@ -310,7 +318,11 @@ impl Mission {
         tracing::info!(outcome = ?o, "mission ended");
         self.req = None;
         self.answer = None;
-        let had_control = control.status().hold_since_us.is_some();
+        // Setpoints have left (hold stream, or ArduPilot straight in
+        // GUIDED_NOGPS): the vehicle is ours to hand back.
+        let had_control = control.status().hold_since_us.is_some()
+            || control.status().fly_since_us.is_some()
+            || control.flying();
         let lost = matches!(
             o,
             Outcome::Failsafe {
@@ -324,6 +336,12 @@ impl Mission {
                     _ => cfg.mission.hand_back,
                 };
                 let mode = ap.hand_back_custom_mode(to);
+                if !ap.streams_outside_offboard() {
+                    // ArduPilot: no setpoint after the mode command (GUIDED
+                    // would fly it as an angle target); GUIDED_NOGPS holds
+                    // the last one for GUID_TIMEOUT meanwhile.
+                    control.set_mode(ControlMode::Stopped, now);
+                }
                 self.start(
                     Request::command(ap.set_mode_command((vs, vc), mode), 5),
                     now,

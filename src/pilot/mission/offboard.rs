@@ -20,21 +20,63 @@ const OFFBOARD_RETRY: Duration = Duration::from_millis(300);
 const OFFBOARD_CONFIRM: Duration = Duration::from_secs(3);
 
 impl Mission {
-    pub(super) fn stream_step(now: Duration) -> Step {
+    /// After take-off: the setpoint stream (PX4), or, on ArduPilot (no
+    /// setpoints outside GUIDED_NOGPS, see
+    /// `Autopilot::streams_outside_offboard`), the same time in the
+    /// autopilot's own hover while the thrust it flies is measured.
+    pub(super) fn stream_step(c: &mut Ctx) -> Step {
+        if !c.ap.streams_outside_offboard() {
+            c.control.measure_flown_thrust();
+        }
+        let since_us = c.status().last_state.map(|s| s.time_us);
         Step::StreamBeforeOffboard {
-            until: now + STREAM_TIMEOUT,
+            until: c.now + STREAM_TIMEOUT,
+            since_us,
         }
     }
 
-    /// 7. The setpoint stream has run long enough (vehicle clock).
-    pub(super) fn stream_before_offboard(&mut self, c: &mut Ctx, until: Duration) -> Flow {
+    /// 7. The setpoint stream has run long enough (vehicle clock). On
+    ///    ArduPilot the hover thrust becomes the one flown in GUIDED
+    ///    (ATTITUDE_TARGET.thrust: measured 0.366 where MOT_THST_HOVER, which
+    ///    MOT_HOVER_LEARN did not move in flight, says 0.39).
+    pub(super) fn stream_before_offboard(
+        &mut self,
+        c: &mut Ctx,
+        until: Duration,
+        since_us: Option<u64>,
+    ) -> Flow {
         let need = c.cfg.mission.stream_before_offboard_s;
         let st = c.status();
-        let streamed = match (st.hold_since_us, st.last_state) {
-            (Some(t0), Some(s)) => s.time_us.saturating_sub(t0) as f64 * 1e-6 >= need,
-            _ => false,
+        let t0 = if c.ap.streams_outside_offboard() {
+            st.hold_since_us
+        } else {
+            since_us.or(st.last_state.map(|s| s.time_us))
         };
+        if since_us.is_none() && !c.ap.streams_outside_offboard() {
+            self.step = Step::StreamBeforeOffboard {
+                until,
+                since_us: t0,
+            };
+        }
+        let elapsed_s = match (t0, st.last_state) {
+            (Some(t0), Some(s)) => s.time_us.saturating_sub(t0) as f64 * 1e-6,
+            _ => 0.0,
+        };
+        let streamed = elapsed_s >= need;
+        if !c.ap.streams_outside_offboard() && elapsed_s < 0.5 * need {
+            // Only the second half counts: the climb's end still brakes.
+            c.control.measure_flown_thrust();
+        }
         if streamed {
+            if let Some((x, n)) = c.control.flown_thrust() {
+                if x > 0.05 && x < 0.95 && n >= 3 {
+                    c.control.set_hover_thrust_norm(x);
+                    c.say(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        format!("IRL: hover thrust flown {x:.3}"),
+                    );
+                }
+            }
             Flow::Next(Step::Offboard {
                 until: c.now + Duration::from_secs_f64(c.cfg.mission.offboard_timeout_s),
                 retry_at: Some(c.now),

@@ -5,8 +5,8 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{
     MavLandedState, MavMessage, MavModeFlag, MavResult, MavSeverity, ATTITUDE_QUATERNION_DATA,
-    EXTENDED_SYS_STATE_DATA, HIGHRES_IMU_DATA, LOCAL_POSITION_NED_DATA, ODOMETRY_DATA,
-    PARAM_REQUEST_READ_DATA,
+    ATTITUDE_TARGET_DATA, EXTENDED_SYS_STATE_DATA, HIGHRES_IMU_DATA, LOCAL_POSITION_NED_DATA,
+    ODOMETRY_DATA, PARAM_REQUEST_READ_DATA,
 };
 use mavlink::MessageData;
 
@@ -124,6 +124,14 @@ impl Mission {
             "EXTENDED_SYS_STATE",
             5.0,
         ));
+        if ap == Autopilot::Ardupilot {
+            // The thrust GUIDED flies in its hover (see stream_before_offboard).
+            self.streams.push(Stream::new(
+                ATTITUDE_TARGET_DATA::ID,
+                "ATTITUDE_TARGET",
+                10.0,
+            ));
+        }
         c.say(
             MavSeverity::MAV_SEVERITY_INFO,
             format!("IRL: found {ap:?} sys {vs}, requesting streams"),
@@ -294,7 +302,9 @@ impl Mission {
             );
             return abort("no landed state (EXTENDED_SYS_STATE) from the vehicle");
         }
-        c.control.set_mode(ControlMode::Hold, c.now);
+        if c.ap.streams_outside_offboard() {
+            c.control.set_mode(ControlMode::Hold, c.now);
+        }
         if !c.cfg.mission.arm_and_takeoff {
             return Flow::Next(Step::WaitAirborne {
                 until: c.now + Duration::from_secs_f64(c.cfg.mission.takeoff_timeout_s),
@@ -306,7 +316,7 @@ impl Mission {
                 .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED)
         });
         if airborne && armed {
-            return Flow::Next(Self::stream_step(c.now));
+            return Flow::Next(Self::stream_step(c));
         }
         if let Some(mode) = c.ap.takeoff_mode() {
             let cmd = c.ap.set_mode_command(c.target, mode);

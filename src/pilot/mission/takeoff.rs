@@ -23,7 +23,7 @@ impl Mission {
     /// `arm_and_takeoff` off: someone else takes off.
     pub(super) fn wait_airborne(&mut self, c: &mut Ctx, until: Duration) -> Flow {
         if c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR) {
-            Flow::Next(Self::stream_step(c.now))
+            Flow::Next(Self::stream_step(c))
         } else if c.now >= until {
             abort("vehicle on the ground and arm_and_takeoff is off")
         } else {
@@ -44,14 +44,44 @@ impl Mission {
         c.say(MavSeverity::MAV_SEVERITY_INFO, "IRL: arming");
         let arm = profile::arm_command(c.target, true);
         self.start(Request::command(arm, 5), c.now, c.out);
-        Step::Arm
+        Step::Arm {
+            until: c.now + Duration::from_secs_f64(c.cfg.mission.takeoff_timeout_s),
+            retry_at: None,
+        }
     }
 
     /// The arm command's answer; then the take-off altitude (PX4) or the
-    /// take-off itself.
-    pub(super) fn armed(&mut self, c: &mut Ctx) -> Flow {
+    /// take-off itself. A refusal is retried every second until the
+    /// take-off timeout: right after boot both stacks refuse (PX4
+    /// TEMPORARILY_REJECTED, ArduPilot FAILED until its EKF uses GPS,
+    /// ~40 s), so a daemon started with the vehicle waits for it.
+    pub(super) fn armed(
+        &mut self,
+        c: &mut Ctx,
+        until: Duration,
+        retry_at: Option<Duration>,
+    ) -> Flow {
+        if let Some(at) = retry_at {
+            if c.now < at {
+                return Flow::Stay;
+            }
+            let arm = profile::arm_command(c.target, true);
+            self.start(Request::command(arm, 5), c.now, c.out);
+            self.step = Step::Arm {
+                until,
+                retry_at: None,
+            };
+            return Flow::Stay;
+        }
         match self.take_answer() {
             None => Flow::Stay,
+            Some(Answer::Ack(r)) if r != MavResult::MAV_RESULT_ACCEPTED && c.now < until => {
+                tracing::info!(answer = ?r, "arm refused, retrying");
+                Flow::Next(Step::Arm {
+                    until,
+                    retry_at: Some(c.now + Duration::from_secs(1)),
+                })
+            }
             Some(Answer::Ack(MavResult::MAV_RESULT_ACCEPTED)) => {
                 let z0 = c.status().last_state.map(|s| s.pos_ned_m.z).unwrap_or(0.0);
                 let alt = c.cfg.mission.takeoff_altitude_m as f32;
@@ -127,7 +157,7 @@ impl Mission {
         let settled = last.is_some_and(|s| climbed >= 0.9 * alt && s.vel_ned_mps.norm() < 0.3);
         let late = last.is_some_and(|s| s.time_us.saturating_sub(t0_us) as f64 * 1e-6 > timeout_s);
         if settled {
-            Flow::Next(Self::stream_step(c.now))
+            Flow::Next(Self::stream_step(c))
         } else if late || c.now >= until {
             abort(format!(
                 "take-off did not reach {alt:.1} m (climbed {climbed:.2} m)"
