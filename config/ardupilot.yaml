@@ -48,7 +48,7 @@ controller:
     hover_thrust_norm: 0.4994
     thrust_lag_s: 0.0
   cost:
-    q_position: 1.0
+    q_position: 25.0
     q_velocity: 1.0
     r: 1.0
     kappa_n: 10.0
@@ -71,18 +71,18 @@ controller:
       max_force_n: 3.0
     body_rate_feed_forward: true
   behaviour:
-    k_position_n_per_m: 1.0
-    k_velocity_n_per_mps: 1.0
+    k_position_n_per_m: 3.0
+    k_velocity_n_per_mps: 2.0
   probing:
     enabled: true
-    amplitude_n: [0.3, 0.3, 0.15]
+    amplitude_n: [2.0, 2.0, 2.0]
     independent_axes: false
     axis_time_offset_s: [0.0, 1.7, 3.1]
   learner:
     method: least_squares
     applied_control: total_force
     interval_s: 0.1
-    min_data_s: 3.0
+    min_data_s: 5.0
     solve_every_s: 1.0
     max_window_s: 100.0
     max_condition: 1.0e6

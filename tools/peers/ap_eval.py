@@ -54,7 +54,7 @@ def daemon_config(instance, records, duration):
     return cfg
 
 
-def analyse(out_dir, watch_rows, t_handback_wall):
+def analyse(out_dir, watch_rows, cfg):
     with open(os.path.join(out_dir, "summary.json")) as f:
         s = json.load(f)
     ev, states = [], []
@@ -71,7 +71,14 @@ def analyse(out_dir, watch_rows, t_handback_wall):
     res["entry_t_s"] = entry
     if learned.get("switched_at_s") is not None and entry is not None:
         res["switch_after_entry_s"] = round(learned["switched_at_s"], 2)
-    a, o = learned.get("actor"), s["optimal"]["actor"]
+    a = learned.get("actor")
+    # the closed-form optimum (core/src/lqr.rs) for the mass estimate in use
+    c = cfg["controller"]["cost"]
+    m = s["flight"]["mass_estimate_kg"]
+    k1 = (c["q_position"] / c["r"]) ** 0.5
+    k2 = ((2 * m * (c["q_position"] * c["r"]) ** 0.5 + c["q_velocity"]) / c["r"]) ** 0.5
+    o = [[k1 / c["kappa_n"], k2 / c["kappa_n"], 0, 0, 0]] * 3
+    res["optimal_actor_for_mass_in_use"] = {"mass_kg": m, "actor_row": o[0][:2]}
     if a:
         rel = [max(abs(a[i][j] - o[i][j]) / abs(o[i][j]) for j in (0, 1)) for i in range(3)]
         res["actor_rel_err_max"] = max(rel)
@@ -176,7 +183,7 @@ def main():
             rows.append((lp.time_boot_ms * 1e-3, lp.z))
             if lp.time_boot_ms >= t_end:
                 break
-        result.update(analyse(records, rows, None))
+        result.update(analyse(records, rows, cfg))
         if "after_hand_back" in result:
             result["after_hand_back"]["mode"] = peer.mode_name("ardupilot", gcs.heartbeat_mode or 0)
         gcs.close()
