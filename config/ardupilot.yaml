@@ -1,30 +1,46 @@
-# irl-pilot beside ArduPilot Copter on a companion computer.
+# irl-pilot beside ArduPilot Copter on a companion computer
+# (docs/autopilots.md "Beside ArduPilot Copter", checked on ArduCopter 4.7
+# SITL; tests/real_ardupilot.rs flies this file).
 #
-# ArduPilot side (see docs/daemon.md): SERIALn_PROTOCOL = 2 (MAVLink2) on the
-# companion UART, SERIALn_BAUD = 921; GUID_OPTIONS bit 3 (value 8) set so that
-# SET_ATTITUDE_TARGET.thrust is thrust, not a climb-rate stick (the daemon
-# checks it and refuses to fly otherwise); GUID_TIMEOUT ~3 s (attitude
-# target timeout). The daemon flies in GUIDED_NOGPS (mode 20) and hands back
-# to LOITER or LAND. Hover thrust from MOT_THST_HOVER.
+# ArduPilot parameters the user sets (in the GCS):
+#   SERIALn_PROTOCOL = 2 (MAVLink 2) on the companion port, SERIALn_BAUD = 921
+#   GUID_OPTIONS = 8 (bit 3): SET_ATTITUDE_TARGET.thrust is thrust, not a
+#     climb-rate stick. Required: the daemon reads it and refuses to fly
+#     without it.
+#   GUID_TIMEOUT = 3 (default, s): GUIDED_NOGPS holds the last setpoint this
+#     long if the daemon falls silent, then levels (altitude held, no
+#     position hold). Keep failsafe.state_timeout_s well below it.
+#   No RC is needed; do not use LOITER/ALT_HOLD as hand-back modes without
+#   one (they follow the throttle stick: with none they descend at 2 m/s).
+# Start the daemon once the vehicle has a position (LOCAL_POSITION_NED);
+# arming refusals (EKF not yet on GPS) are retried until takeoff_timeout_s.
+#
+# What the daemon does: take-off in GUIDED (arm, NAV_TAKEOFF), hover there
+# for stream_before_offboard_s while it measures the thrust GUIDED flies
+# (ATTITUDE_TARGET.thrust; MOT_THST_HOVER, read first, was 6.5% high in
+# SITL), then GUIDED_NOGPS with attitude + thrust setpoints (body rates
+# masked). No setpoint leaves outside GUIDED_NOGPS: GUIDED would fly it as
+# its own angle target. Hand-back: GUIDED (holds position without sticks),
+# LAND if refused; the stream stops when the mode command leaves.
 link:
   url: "serial:/dev/serial0:921600"
   gcs_url: null
   vehicle_sysid: 0
   vehicle_compid: 1
   stream_rate_hz: 100
-  min_rate_fraction: 0.5           # ArduPilot's ODOMETRY rate is bounded by the loop and the UART
+  min_rate_fraction: 0.5           # state rate bounded by the loop and the UART
   telemetry_rate_hz: 4
   heartbeat_timeout_s: 3
 mission:
-  arm_and_takeoff: true
+  arm_and_takeoff: true            # GUIDED, arm (retried), NAV_TAKEOFF; false: the pilot takes off
   takeoff_altitude_m: 2.0
   vehicle_timeout_s: 30
-  stream_before_offboard_s: 3.0
+  stream_before_offboard_s: 3.0    # GUIDED hover before GUIDED_NOGPS; hover thrust from its 2nd half
   offboard_timeout_s: 10
   takeoff_timeout_s: 120
   duration_s: 200
-  hand_back: hold                  # LOITER
-  hover_thrust: vehicle            # read MOT_THST_HOVER
+  hand_back: hold                  # GUIDED (LAND if refused)
+  hover_thrust: vehicle            # MOT_THST_HOVER, then the thrust flown in GUIDED
 failsafe:
   state_timeout_s: 0.5
   max_invalid_states: 5
@@ -47,6 +63,16 @@ controller:
     gravity_mps2: 9.8
     hover_thrust_norm: 0.4994
     thrust_lag_s: 0.0
+  # Cost weights: what the learner optimises. Per axis K1 = sqrt(q_position
+  # / r) N/m, K2 = sqrt((2 m sqrt(q_position r) + q_velocity) / r) N/(m/s).
+  # q_position/r buys stiffness: the figure-8 error here is mostly the steady
+  # offset K2 b / K1 from ArduCopter's 1.8 cm/s velocity-estimate bias (b,
+  # measured), so a stiffer position weight tracks closer (q 1: 4.4 cm RMS,
+  # 25: 1.9 cm, 100: 1.2 cm; ArduCopter's own controller 2.4 cm) but costs
+  # larger, noisier actor weights (quadratic terms 0.007 at 25, 0.02 at 100,
+  # over the 0.01 bound) and more force; q_velocity adds damping; r prices
+  # force (thrust and tilt). Behaviour gains are kept within
+  # supervisor.gain_ratio_max of the learned ones.
   cost:
     q_position: 25.0
     q_velocity: 1.0
@@ -75,6 +101,9 @@ controller:
     k_velocity_n_per_mps: 2.0
   probing:
     enabled: true
+    # Large enough that the quadratic actor terms are determined (0.3 N:
+    # 0.23, 1 N: 0.023, 2 N: 0.007 at q_position 100/100/25); the learned
+    # policy keeps monitor_fraction (5%) of it.
     amplitude_n: [2.0, 2.0, 2.0]
     independent_axes: false
     axis_time_offset_s: [0.0, 1.7, 3.1]

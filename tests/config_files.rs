@@ -28,7 +28,14 @@ fn all_shipped_configs_load_and_validate() {
     // The controller sections match the paper's except the anchoring.
     let paper = Config::from_file(root().join("config/paper.yaml")).unwrap();
     assert_eq!(px4.controller.cost, paper.controller.cost);
-    assert_eq!(ap.controller.learner, paper.controller.learner);
+    // ArduPilot (docs/autopilots.md): the paper's learner with the smoother
+    // and 5 s of data before the first solve (steadier quadratic terms).
+    let mut learner = paper.controller.learner.clone();
+    learner.min_data_s = 5.0;
+    learner.smoother = ap.controller.learner.smoother.clone();
+    assert!(learner.smoother.enabled);
+    assert_eq!(ap.controller.learner, learner);
+    assert!(ap.mission.arm_and_takeoff);
 }
 
 fn refused(yaml: &str) -> String {
