@@ -45,7 +45,11 @@ enum Step {
     LandedState {
         until: Duration,
     },
-    Arm,
+    /// Arming; a refusal is retried at `retry_at` until `until` (wall).
+    Arm {
+        until: Duration,
+        retry_at: Option<Duration>,
+    },
     TakeoffAltitude {
         z0: f64,
     },
@@ -63,7 +67,8 @@ enum Step {
     TakeoffMode,
     StreamBeforeOffboard {
         until: Duration,
-        /// Vehicle time the stream counts from (a re-engagement); `None`:
+        /// Vehicle time the stream counts from (a re-engagement, or the
+        /// first state of an ArduPilot hover, which has no stream); `None`:
         /// the first hold setpoint.
         from_us: Option<u64>,
     },
@@ -374,7 +379,7 @@ impl Mission {
             Step::LandedState { until } => self.landed_state(c, until),
             Step::WaitAirborne { until } => self.wait_airborne(c, until),
             Step::TakeoffMode => self.takeoff_mode(c),
-            Step::Arm => self.armed(c),
+            Step::Arm { until, retry_at } => self.armed(c, until, retry_at),
             Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),
             Step::Takeoff { z0 } => self.takeoff(c, z0),
             Step::Climb { z0, t0_us, until } => self.climb(c, z0, t0_us, until),
@@ -414,9 +419,13 @@ impl Mission {
         tracing::info!(outcome = ?o, "mission ended");
         self.req = None;
         self.answer = None;
-        // Handed back already (standby), or the pilot engages: no mode
-        // command now, whatever ended the run.
-        let had_control = control.status().hold_since_us.is_some()
+        // Setpoints have left (hold stream, or ArduPilot straight in
+        // GUIDED_NOGPS): the vehicle is ours to hand back; not when handed
+        // back already (standby), nor when the pilot engages: no mode
+        // command then, whatever ended the run.
+        let had_control = (control.status().hold_since_us.is_some()
+            || control.status().fly_since_us.is_some()
+            || control.flying())
             && !matches!(self.step, Step::Standby { .. })
             && cfg.mission.engage == Engage::Daemon;
         if cfg.mission.engage == Engage::Pilot
@@ -448,6 +457,12 @@ impl Mission {
                     _ => cfg.mission.hand_back,
                 };
                 let mode = ap.hand_back_custom_mode(to);
+                if !ap.streams_outside_offboard() {
+                    // ArduPilot: no setpoint after the mode command (GUIDED
+                    // would fly it as an angle target); GUIDED_NOGPS holds
+                    // the last one for GUID_TIMEOUT meanwhile.
+                    control.set_mode(ControlMode::Stopped, now);
+                }
                 self.start(
                     Request::command(ap.set_mode_command((vs, vc), mode), 5),
                     now,

@@ -21,14 +21,22 @@ const OFFBOARD_RETRY: Duration = Duration::from_millis(300);
 const OFFBOARD_CONFIRM: Duration = Duration::from_secs(3);
 
 impl Mission {
-    /// The step once the vehicle is airborne: the stream before offboard,
-    /// or (`engage: pilot`) the pilot's.
-    pub(super) fn stream_step(now: Duration, engage: Engage) -> Step {
-        match engage {
-            Engage::Daemon => Step::StreamBeforeOffboard {
-                until: now + STREAM_TIMEOUT,
-                from_us: None,
-            },
+    /// The step once the vehicle is airborne: the stream before offboard
+    /// (PX4), or on ArduPilot (no setpoints outside GUIDED_NOGPS, see
+    /// `Autopilot::streams_outside_offboard`) the same time in the
+    /// autopilot's own hover while the thrust it flies is measured; with
+    /// `engage: pilot`, the pilot's step.
+    pub(super) fn stream_step(c: &mut Ctx) -> Step {
+        match c.cfg.mission.engage {
+            Engage::Daemon => {
+                if !c.ap.streams_outside_offboard() {
+                    c.control.measure_flown_thrust();
+                }
+                Step::StreamBeforeOffboard {
+                    until: c.now + STREAM_TIMEOUT,
+                    from_us: None,
+                }
+            }
             Engage::Pilot => Step::PilotEngage {
                 flying: false,
                 stale_at: None,
@@ -36,7 +44,13 @@ impl Mission {
         }
     }
 
-    /// 7. The setpoint stream has run long enough (vehicle clock).
+    /// 7. The setpoint stream has run long enough (vehicle clock), counted
+    ///    from `from_us` (a re-engagement, or the first state of an
+    ///    ArduPilot hover) or the first hold setpoint. On ArduPilot the
+    ///    hover thrust becomes the one flown in GUIDED (ATTITUDE_TARGET.thrust:
+    ///    measured 0.366 where MOT_THST_HOVER, which MOT_HOVER_LEARN did not
+    ///    move in flight, says 0.39); not on a re-engagement, which keeps
+    ///    what the flight has estimated.
     pub(super) fn stream_before_offboard(
         &mut self,
         c: &mut Ctx,
@@ -45,11 +59,34 @@ impl Mission {
     ) -> Flow {
         let need = c.cfg.mission.stream_before_offboard_s;
         let st = c.status();
-        let streamed = match (from_us.or(st.hold_since_us), st.last_state) {
-            (Some(t0), Some(s)) => s.time_us.saturating_sub(t0) as f64 * 1e-6 >= need,
-            _ => false,
+        let t0 = if c.ap.streams_outside_offboard() {
+            from_us.or(st.hold_since_us)
+        } else {
+            from_us.or(st.last_state.map(|s| s.time_us))
         };
+        if from_us.is_none() && !c.ap.streams_outside_offboard() {
+            self.step = Step::StreamBeforeOffboard { until, from_us: t0 };
+        }
+        let elapsed_s = match (t0, st.last_state) {
+            (Some(t0), Some(s)) => s.time_us.saturating_sub(t0) as f64 * 1e-6,
+            _ => 0.0,
+        };
+        let streamed = elapsed_s >= need;
+        let measure = !c.ap.streams_outside_offboard() && !self.reengaging;
+        if measure && elapsed_s < 0.5 * need {
+            // Only the second half counts: the climb's end still brakes.
+            c.control.measure_flown_thrust();
+        }
         if streamed {
+            if let Some((x, n)) = c.control.flown_thrust().filter(|_| measure) {
+                if x > 0.05 && x < 0.95 && n >= 3 {
+                    c.control.set_hover_thrust_norm(x);
+                    c.say(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        format!("IRL: hover thrust flown {x:.3}"),
+                    );
+                }
+            }
             Flow::Next(Step::Offboard {
                 until: c.now + Duration::from_secs_f64(c.cfg.mission.offboard_timeout_s),
                 retry_at: Some(c.now),
