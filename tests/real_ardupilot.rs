@@ -106,7 +106,16 @@ fn wait_for(what: &str, secs: u64, mut f: impl FnMut() -> bool) {
     }
 }
 
-/// The shipped config, changed only in url, records dir and duration.
+/// `IRL_AP_SIGNED=1`: the same flight with MAVLink 2 signing set up on the
+/// vehicle and `link.signing` on (an evaluation run, not CI's).
+fn signed() -> bool {
+    std::env::var("IRL_AP_SIGNED").is_ok_and(|v| v == "1")
+}
+
+const SIGNING_KEY_HEX: &str = "c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5c5";
+
+/// The shipped config, changed only in url, records dir and duration (and
+/// signing with `IRL_AP_SIGNED`).
 fn config(records: &Path) -> String {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/ardupilot.yaml");
     let mut v: serde_yaml::Value = serde_yaml::from_str(&std::fs::read_to_string(path).unwrap())
@@ -115,6 +124,15 @@ fn config(records: &Path) -> String {
     v["link"]["url"] = url.into();
     v["records"]["dir"] = records.to_str().unwrap().into();
     v["mission"]["duration_s"] = MISSION_S.into();
+    if signed() {
+        let key = records.join("signing.key");
+        std::fs::write(&key, SIGNING_KEY_HEX).unwrap();
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+        let mut s = serde_yaml::Mapping::new();
+        s.insert("key_file".into(), key.to_str().unwrap().into());
+        v["link"]["signing"] = serde_yaml::Value::Mapping(s);
+    }
     serde_yaml::to_string(&v).unwrap()
 }
 
@@ -239,6 +257,28 @@ fn daemon_learns_and_hands_back_beside_arducopter() {
         !seen.lock().unwrap().lpn.is_empty()
     });
 
+    if signed() {
+        // As MAVProxy's `signing setup`: the key and the signing time, on SERIAL0.
+        let mut key = [0u8; 32];
+        for (i, b) in key.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&SIGNING_KEY_HEX[2 * i..2 * i + 2], 16).unwrap();
+        }
+        let now = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .unwrap()
+            .as_micros() as u64;
+        send(
+            &conn,
+            MavMessage::SETUP_SIGNING(mavlink::dialects::common::SETUP_SIGNING_DATA {
+                initial_timestamp: (now - 1_420_070_400_000_000) / 10,
+                target_system: 1,
+                target_component: 1,
+                secret_key: key,
+            }),
+        );
+        std::thread::sleep(Duration::from_millis(500));
+    }
+
     // The daemon, with the shipped config.
     let cfg_path = work.path().join("ardupilot-sitl.yaml");
     std::fs::File::create(&cfg_path)
@@ -310,6 +350,13 @@ fn daemon_learns_and_hands_back_beside_arducopter() {
             .unwrap();
     let flight = &summary["flight"];
     let learned = &summary["learned"];
+    let link = &flight["vehicle_link"];
+    eprintln!("vehicle link: {link}");
+    if signed() {
+        assert!(link["received"].as_u64().unwrap() > 1000, "{link}");
+        assert_eq!(link["bad_signature"], 0, "{link}");
+        assert_eq!(link["unsigned_refused"], 0, "{link}");
+    }
     let mass = flight["mass_estimate_kg"].as_f64().unwrap();
     let cfg: irl_pilot::config::Config =
         irl_pilot::config::Config::from_yaml_str(&config(&records)).unwrap();

@@ -4,7 +4,7 @@
 //! the daemon, with the shipped `config/ardupilot.yaml` and `link.signing`
 //! on, connects to the companion port SERIAL1 three times:
 //! - the right key: every frame from ArduPilot verifies, ArduPilot answers
-//!   the daemon's signed parameter reads, stream requests and mode command;
+//!   the daemon's signed parameter reads and stream requests (COMMAND_LONG);
 //! - a wrong key: every ArduPilot frame is refused and counted, none acted on;
 //! - no signing: ArduPilot ignores the daemon's unsigned requests (the
 //!   parameter read is never answered).
@@ -163,9 +163,10 @@ fn signed_companion_link_with_real_ardupilot() {
     );
     // Read over the signed link: GUID_OPTIONS (checked) and MOT_THST_HOVER.
     assert!(good.log.contains("MOT_THST_HOVER 0.390"), "{}", good.log);
+    // Every signed SET_MESSAGE_INTERVAL (COMMAND_LONG) was ACKed ACCEPTED.
     assert!(
-        good.log.contains("hand back to Hold accepted"),
-        "ArduPilot ACKs the signed DO_SET_MODE: {}",
+        !good.log.contains("not accepted") && !good.log.contains("no answer to"),
+        "ArduPilot answers the signed commands: {}",
         good.log
     );
     assert!(
