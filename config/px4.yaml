@@ -1,15 +1,27 @@
 # irl-pilot beside PX4 on a companion computer (Raspberry Pi / Jetson).
 #
-# PX4 side (see docs/daemon.md): an onboard MAVLink instance on the companion
-# port, e.g. `mavlink start -d /dev/ttyS2 -b 921600 -m onboard` (TELEM2:
-# MAV_1_CONFIG = TELEM2, MAV_1_MODE = Onboard, SER_TEL2_BAUD = 921600) or, in
-# PX4 SITL, the default `-u 14580 -m onboard -o 14540` (this file's default
-# link). Offboard loss: COM_OF_LOSS_T (1 s) then COM_OBL_RC_ACT.
+# PX4 side (see docs/daemon.md and docs/autopilots.md, "Beside PX4"): an
+# onboard MAVLink instance on the companion port, e.g. `mavlink start -d
+# /dev/ttyS2 -b 921600 -m onboard` (TELEM2: MAV_1_CONFIG = TELEM2,
+# MAV_1_MODE = Onboard, SER_TEL2_BAUD = 921600) or, in PX4 SITL, the default
+# `-u 14580 -m onboard -o 14540` (this file's default link). Offboard loss:
+# COM_OF_LOSS_T (1 s) then COM_OBL_RC_ACT; set COM_OBL_RC_ACT = 5 (Hold)
+# when no RC is bound: the default (0, Position) descends and lands without
+# sticks (measured on PX4 SIH: 2.6 m in 4 s).
 #
-# The controller section is the paper's (config/paper.yaml) with the
-# figure-8 anchored where the vehicle is when offboard starts.
 # Replace vehicle.mass_kg with your vehicle's mass; the hover thrust is read
-# from MPC_THR_HOVER (mission.hover_thrust: vehicle).
+# from MPC_THR_HOVER (mission.hover_thrust: vehicle) and the mass estimator
+# corrects both in flight.
+#
+# The controller section is tuned beside real PX4 SIH (PX4 main 2025, SIH
+# quad, accelerometer noise 0.4/1.2/1.0 m/s^2 in the hover), not the paper's
+# literal one (config/paper.yaml): the pipeline of config/realistic.yaml
+# (smoothed regression on the total force, external-force observer) with
+# stiffer cost weights and stronger probing. Measured with
+# tools/peers/px4_eval.py (docs/autopilots.md has the numbers): switch
+# ~10-13 s after the OFFBOARD entry, actor within 1% of the closed form for
+# the estimated mass, figure-8 RMS 0.31-0.35 m against PX4's own position
+# controller's 0.44 m on the same figure-8 and SIH.
 link:
   url: "udpin:0.0.0.0:14540"      # PX4 SITL onboard link; serial:/dev/ttyAMA0:921600 on TELEM2
   gcs_url: null                    # e.g. "udpout:192.168.1.10:14550" for QGroundControl
@@ -48,11 +60,24 @@ records:
 controller:
   vehicle:
     mass_kg: 1.121
-    gravity_mps2: 9.8
-    hover_thrust_norm: 0.4994
+    gravity_mps2: 9.80665          # PX4's CONSTANTS_ONE_G
+    hover_thrust_norm: 0.4994      # replaced by MPC_THR_HOVER at start
     thrust_lag_s: 0.0
+  # What the learner optimises, per axis: the integral of
+  # q_position p~^2 + q_velocity v~^2 + the control cost of r (u_c in N,
+  # saturated at kappa_n). Closed form (core/src/lqr.rs): K_p =
+  # sqrt(q_position / r) N/m, K_v = sqrt((2 m sqrt(q_position r) +
+  # q_velocity) / r) N/(m/s). q_position / r trades tracking error for
+  # control effort: 16 gives K_p = 4 N/m, K_v = 3.1 N/(m/s) at 1.1 kg
+  # (natural frequency 1.9 rad/s, damping 0.74) - stiff enough to hold the
+  # slow wander that SIH's vibration noise drives (0.31-0.35 m RMS; the
+  # paper's q = r = 1, K_p = 1 N/m, tracked 0.72 m, q_position 4: 0.59 m,
+  # 9: 0.41 m), soft enough for PX4's attitude loop, and the thrust noise it
+  # passes from the state noise stays small (tilt commands ~1 deg). Higher
+  # q_velocity damps more and tracks less; a larger r does the opposite of
+  # q_position. kappa_n bounds |u_c| (about 0.9 g at 1.1 kg).
   cost:
-    q_position: 1.0
+    q_position: 16.0
     q_velocity: 1.0
     r: 1.0
     kappa_n: 10.0
@@ -61,35 +86,64 @@ controller:
     center_enu_m: [0.0, 0.0, 0.0]
     amplitude_m: [1.0, 1.0]
     period_s: 120.0
-    anchor: start
+    anchor: start                  # the figure-8 starts where OFFBOARD finds the vehicle
   outer_loop:
     yaw:
-      mode: fixed
-      psi_enu_rad: 0.0
+      # psi_d is free in (13): keep the heading PX4 had at the take-over (a
+      # fixed heading yaws the vehicle at the entry, in the first seconds of
+      # learning data, and biased the x-axis quadratic actor terms to 0.02).
+      mode: hold_initial
     observer:
       delta_s: 0.05
       lambda1: 2.0
     body_rate_feed_forward: true
+    # The force the thrust model does not explain (hover-thrust error, drag,
+    # the slow part of SIH's vibration) cancelled in (12).
+    disturbance_observer:
+      enabled: true
+      bandwidth_radps: 2.0
+      max_force_n: 3.0
+  # Flown while learning; the gate keeps the learned gains within
+  # supervisor.gain_ratio_max (4) of these: 1.5 leaves the learned 4 N/m and
+  # 3.1 N/(m/s) inside it and lets the probing move the vehicle enough for
+  # the regression (stiffer behaviour gains, 2: quadratic terms 0.02).
   behaviour:
-    k_position_n_per_m: 1.0
-    k_velocity_n_per_mps: 1.0
+    k_position_n_per_m: 1.5
+    k_velocity_n_per_mps: 1.5
+  # Probing while learning (5% of it while monitoring): 1.2 N horizontal,
+  # 0.6 N vertical excite the regression above SIH's noise. The quadratic
+  # actor terms (p^2, p v, v^2) are fitted to noise only, and their spread
+  # falls with the square of the excursions: 0.3 N left them at 0.025,
+  # 0.8 N at 0.011-0.016.
   probing:
     enabled: true
-    amplitude_n: [0.3, 0.3, 0.15]
+    amplitude_n: [1.2, 1.2, 0.6]
     independent_axes: false
     axis_time_offset_s: [0.0, 1.7, 3.1]
   learner:
     method: least_squares
     applied_control: total_force
     interval_s: 0.1
-    min_data_s: 3.0
+    # At least 6 s of data in the first solve (the paper: 3 s): with 3 s a
+    # flight converged after 7.5 s with a quadratic actor term of 0.037.
+    min_data_s: 6.0
     solve_every_s: 1.0
     max_window_s: 100.0
     max_condition: 1.0e6
     max_policy_iterations: 30
     policy_tolerance: 1.0e-6
+    # Three solves in a row within 0.5% (the paper: two): one more second of
+    # data before the switch. 0.2% x 3 switched 15-18 s after the entry.
     convergence_tolerance: 0.005
-    convergence_consecutive: 2
+    convergence_consecutive: 3
+    # Offline smoothing of the stored state before the regression: without
+    # it SIH's noise made every solve fail the gate ("linearised gains not
+    # positive").
+    smoother:
+      enabled: true
+      position_noise_m: 0.01
+      velocity_noise_mps: 0.02
+      residual_accel_psd: 1.0
     gradient:
       gamma_critic: 50.0
       gamma_actor: 5.0
@@ -104,6 +158,9 @@ controller:
   # motor_time_constant_s to your motors' lag and thrust_delay_s to the
   # link + autopilot delay (a few ms over a UART); raise
   # disturbance_accel_std_mps2 in gusty air (steadier, slower after a step).
+  # On PX4 SIH it estimates 1.09-1.10 kg for SIH_MASS 1.0: the mass in the
+  # units of the thrust model anchored on MPC_THR_HOVER 0.5 (SIH hovers at
+  # 0.490), which is the mass (12) and the closed form need.
   mass_estimator:
     enabled: true
     motor_time_constant_s: 0.05
@@ -111,6 +168,8 @@ controller:
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
   # Mass-change detection, which starts re-learning (src/change_detect.rs).
+  # SIH_MASS 1.0 -> 1.3 in flight: step in (12) 0.16 s after, confirmed
+  # 2.5 s after, re-learned and switched 10 s after.
   mass_change:
     enabled: true
     rel_threshold: 0.10

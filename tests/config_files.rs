@@ -25,9 +25,16 @@ fn all_shipped_configs_load_and_validate() {
     assert_eq!(px4.link.stream_rate_hz, 100.0);
     let ap = Config::from_file(root().join("config/ardupilot.yaml")).unwrap();
     assert!(ap.link.url.starts_with("serial:"));
-    // The controller sections match the paper's except the anchoring.
+    // The paper's config stays the literal reproduction; the PX4 one is
+    // tuned beside real PX4 SIH (tests/real_px4.rs, docs/autopilots.md):
+    // smoother and external-force observer on, stiffer cost weights.
     let paper = Config::from_file(root().join("config/paper.yaml")).unwrap();
-    assert_eq!(px4.controller.cost, paper.controller.cost);
+    assert_eq!(paper.controller.cost.q_position, 1.0);
+    assert!(!paper.controller.learner.smoother.enabled);
+    assert!(!paper.controller.outer_loop.disturbance_observer.enabled);
+    assert!(px4.controller.learner.smoother.enabled);
+    assert!(px4.controller.outer_loop.disturbance_observer.enabled);
+    assert_eq!(px4.controller.cost.q_position, 16.0);
     assert_eq!(ap.controller.learner, paper.controller.learner);
 }
 

@@ -8,8 +8,9 @@ talk to them as a companion computer would (pymavlink, MAVLink 2).
         ...
                                           # leaving the block stops the stack
 
-Only instance numbers 8 and 9 are meant for these tools (others belong to
-colleagues). The stacks run under `nice -n 5`. Every process started here is
+Only instance numbers 1, 2, 3, 8 and 9 are meant for these tools (others
+belong to colleagues and CI; tests/real_px4.rs flies PX4 instance 2). The
+stacks run under `nice -n 5`. Every process started here is
 stopped by its process-group id in Stack.stop() (also on exceptions and on
 SIGINT/SIGTERM of the script).
 """
@@ -31,7 +32,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 PEERS = os.environ.get("PEERS_DIR", "/work/shared/peers")
-ALLOWED_INSTANCES = (8, 9)
+ALLOWED_INSTANCES = (1, 2, 3, 8, 9)
 
 mavlink = mavutil.mavlink
 
@@ -76,7 +77,7 @@ class Stack:
         if kind not in ("px4", "ardupilot"):
             raise ValueError(kind)
         if instance not in ALLOWED_INSTANCES and not os.environ.get("PEER_ANY_INSTANCE"):
-            raise ValueError("instance %d: use 8 or 9 (others are in use)" % instance)
+            raise ValueError("instance %d: use one of %s (others are in use)" % (instance, ALLOWED_INSTANCES))
         self.kind, self.instance, self.speedup = kind, instance, speedup
         self.workdir = workdir or tempfile.mkdtemp(prefix="peer-%s-%d-" % (kind, instance))
         self.env = dict(os.environ, **(env or {}))
