@@ -53,6 +53,8 @@ pub(crate) struct Control {
     pub(super) payload: Option<PayloadMonitor>,
     /// The last normalised thrust sent (the mass estimator's fallback).
     last_thrust_norm: f64,
+    /// The hand-back was commanded: the thrust sent may no longer act.
+    mass_frozen: bool,
     /// A solve is out (at most one at a time).
     pub(super) solving: bool,
     pub(super) learning_stopped: bool,
@@ -85,6 +87,7 @@ impl Control {
         Ok(Self {
             failsafe: Failsafe::new(cfg.failsafe.clone()),
             last_thrust_norm: v.hover_thrust_norm,
+            mass_frozen: false,
             learning: super::learning::Learning::new(truth_mass_kg),
             cfg,
             ctl,
@@ -117,6 +120,12 @@ impl Control {
             self.failsafe.arm_stale_check(now.as_secs_f64());
         }
         self.mode = m;
+    }
+
+    /// The hand-back mode was commanded: from here the autopilot may fly
+    /// its own mode, so the mass estimate stops where it is.
+    pub(crate) fn freeze_mass_estimate(&mut self) {
+        self.mass_frozen = true;
     }
 
     /// States from now on come from `source`.
@@ -273,7 +282,9 @@ impl Control {
             ControlMode::Fly => {
                 let t0 = *self.st.fly_since_us.get_or_insert(s.time_us);
                 self.st.flight_time_s = (s.time_us.saturating_sub(t0)) as f64 * 1e-6;
-                self.update_mass(s, self.last_thrust_norm);
+                if !self.mass_frozen {
+                    self.update_mass(s, self.last_thrust_norm);
+                }
                 let mut sp = self.ctl.update(s);
                 sp.time_boot_ms = (s.time_us / 1000) as u32;
                 Some(sp)
