@@ -18,10 +18,11 @@
 # literal one (config/paper.yaml): the pipeline of config/realistic.yaml
 # (smoothed regression on the total force, external-force observer) with
 # stiffer cost weights and stronger probing. Measured with
-# tools/peers/px4_eval.py (docs/autopilots.md has the numbers): switch
-# ~10-13 s after the OFFBOARD entry, actor within 1% of the closed form for
-# the estimated mass, figure-8 RMS 0.31-0.35 m against PX4's own position
-# controller's 0.44 m on the same figure-8 and SIH.
+# tools/peers/px4_eval.py and tests/real_px4.rs (docs/autopilots.md,
+# "Flying the daemon beside PX4"): switch 10.5 s after the OFFBOARD entry,
+# actor within 1.3% of the closed form for the estimated mass, figure-8 RMS
+# 0.29-0.34 m against PX4's own position controller's 0.39-0.44 m on the
+# same figure-8 and SIH. Every value that differs from paper.yaml says why.
 link:
   url: "udpin:0.0.0.0:14540"      # PX4 SITL onboard link; serial:/dev/ttyAMA0:921600 on TELEM2
   gcs_url: null                    # e.g. "udpout:192.168.1.10:14550" for QGroundControl
@@ -89,9 +90,10 @@ controller:
     anchor: start                  # the figure-8 starts where OFFBOARD finds the vehicle
   outer_loop:
     yaw:
-      # psi_d is free in (13): keep the heading PX4 had at the take-over (a
+      # psi_d is free in (13): keep the heading PX4 had at the take-over. A
       # fixed heading yaws the vehicle at the entry, in the first seconds of
-      # learning data, and biased the x-axis quadratic actor terms to 0.02).
+      # learning data (nose east: quadratic actor terms 0.011-0.024 on SIH,
+      # 0.005-0.011 with the heading held).
       mode: hold_initial
     observer:
       delta_s: 0.05
@@ -112,9 +114,9 @@ controller:
     k_velocity_n_per_mps: 1.5
   # Probing while learning (5% of it while monitoring): 1.2 N horizontal,
   # 0.6 N vertical excite the regression above SIH's noise. The quadratic
-  # actor terms (p^2, p v, v^2) are fitted to noise only, and their spread
-  # falls with the square of the excursions: 0.3 N left them at 0.025,
-  # 0.8 N at 0.011-0.016.
+  # actor terms (p^2, p v, v^2) are fitted to noise: 0.3 N left them at
+  # 0.025, 0.8 N at 0.011-0.016, 1.2 N at 0.006-0.011 (1.5 N: no better,
+  # 0.006-0.011).
   probing:
     enabled: true
     amplitude_n: [1.2, 1.2, 0.6]
