@@ -395,6 +395,19 @@ fn learns_and_switches_beside_px4_sih() {
         "actor {:.2}% from the optimum\n{ctx}",
         worst * 100.0
     );
+    // No mass step after the hand-back command: from there PX4 flies its
+    // own mode and its thrust is not the daemon's.
+    let end_mass = summary["flight"]["mass_estimate_kg"].as_f64().unwrap();
+    assert!(
+        (end_mass / mass - 1.0).abs() < 0.03,
+        "mass estimate {end_mass:.3} kg at the end, {mass:.3} kg at the switch\n{ctx}"
+    );
+    assert!(
+        !log.iter().any(|r| r["type"] == "event"
+            && r["kind"] == "mass_step"
+            && r["t_s"].as_f64().unwrap() >= hand_back),
+        "a mass step after the hand-back\n{ctx}"
+    );
     assert!(
         quad <= QUADRATIC_MAX,
         "quadratic actor terms up to {quad}\n{ctx}"
