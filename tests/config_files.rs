@@ -25,9 +25,10 @@ fn all_shipped_configs_load_and_validate() {
     assert_eq!(px4.link.stream_rate_hz, 100.0);
     let ap = Config::from_file(root().join("config/ardupilot.yaml")).unwrap();
     assert!(ap.link.url.starts_with("serial:"));
-    // The controller sections match the paper's except the anchoring.
+    // The paper's config stays the literal reproduction; the PX4 one is
+    // tuned beside real PX4 SIH (tests/real_px4.rs, docs/autopilots.md):
+    // smoother and external-force observer on, stiffer cost weights.
     let paper = Config::from_file(root().join("config/paper.yaml")).unwrap();
-    assert_eq!(px4.controller.cost, paper.controller.cost);
     // ArduPilot (docs/autopilots.md): the paper's learner with the smoother
     // and 5 s of data before the first solve (steadier quadratic terms).
     let mut learner = paper.controller.learner.clone();
@@ -36,6 +37,12 @@ fn all_shipped_configs_load_and_validate() {
     assert!(learner.smoother.enabled);
     assert_eq!(ap.controller.learner, learner);
     assert!(ap.mission.arm_and_takeoff);
+    assert_eq!(paper.controller.cost.q_position, 1.0);
+    assert!(!paper.controller.learner.smoother.enabled);
+    assert!(!paper.controller.outer_loop.disturbance_observer.enabled);
+    assert!(px4.controller.learner.smoother.enabled);
+    assert!(px4.controller.outer_loop.disturbance_observer.enabled);
+    assert_eq!(px4.controller.cost.q_position, 16.0);
 }
 
 fn refused(yaml: &str) -> String {
