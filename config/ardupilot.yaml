@@ -31,6 +31,7 @@ link:
   min_rate_fraction: 0.5           # state rate bounded by the loop and the UART
   telemetry_rate_hz: 4
   heartbeat_timeout_s: 3
+  cpu_dma_latency_us: 0            # PM QoS: no deep CPU idle while flying (docs/daemon.md)
 mission:
   arm_and_takeoff: true            # GUIDED, arm (retried), NAV_TAKEOFF; false: the pilot takes off
   takeoff_altitude_m: 2.0

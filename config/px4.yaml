@@ -32,6 +32,7 @@ link:
   min_rate_fraction: 0.8
   telemetry_rate_hz: 4
   heartbeat_timeout_s: 3
+  cpu_dma_latency_us: 0            # PM QoS: no deep CPU idle while flying (docs/daemon.md)
 mission:
   arm_and_takeoff: false           # the pilot arms and takes off; the daemon takes over when airborne
   takeoff_altitude_m: 2.0

@@ -182,7 +182,16 @@ fn main() -> Result<()> {
                 duration_s: duration,
                 ..Default::default()
             };
-            let rt = tokio::runtime::Runtime::new()?;
+            // Lockstep: the SITL and the daemon's loop share one thread, so
+            // no round trip pays for waking another core.
+            let rt = match opts.clock {
+                irl_pilot::demo::DemoClock::Lockstep => {
+                    tokio::runtime::Builder::new_current_thread()
+                        .enable_all()
+                        .build()?
+                }
+                irl_pilot::demo::DemoClock::Speed(_) => tokio::runtime::Runtime::new()?,
+            };
             let r = rt.block_on(irl_pilot::demo::run(&opts))?;
             print!("{}", irl_pilot::demo::format_report(&r, &out));
             Ok(())
