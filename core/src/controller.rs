@@ -460,6 +460,26 @@ struct LastStep {
     setpoint: AttitudeSetpoint,
 }
 
+/// What one control step hands to the learning buffer.
+#[derive(Clone, Copy)]
+struct StepData {
+    t: f64,
+    dt: f64,
+    time_us: u64,
+    airborne: bool,
+    external: bool,
+    xi: [f64; 6],
+    u: Vector3<f64>,
+    b3: Vector3<f64>,
+    b3_dot: Vector3<f64>,
+    thrust_before: f64,
+    /// The thrust commanded this step, N.
+    thrust_cmd_n: f64,
+    u_left_applied: [f64; 3],
+    u_right_applied: [f64; 3],
+    mass_kg: f64,
+}
+
 /// The learning outer-loop controller.
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -935,27 +955,7 @@ impl Controller {
         let pos = frames::enu_from_ned(&s.pos_ned_m);
         let vel = frames::enu_from_ned(&s.vel_ned_mps);
         let q = frames::q_enu_flu_from_ned_frd(&s.q_ned_frd);
-        let gap = std::mem::take(&mut self.gap_pending);
-        if let (true, Some(t0), Some(l)) = (gap, self.t0_us, self.last.as_mut()) {
-            // The reference's clock stops over the gap: this update is at
-            // the time of the last one (dt = 0), not recorded as contiguous.
-            self.t0_us = Some(t0 + s.time_us.saturating_sub(l.time_us));
-            l.recorded = false;
-            let t_now = self.time_s(s.time_us);
-            self.reference.anchor_at_time(&pos, t_now);
-        }
-        if self.t0_us.is_none() {
-            self.t0_us = Some(s.time_us);
-            if std::mem::take(&mut self.anchor_here) {
-                self.reference.anchor_at_time(&pos, 0.0);
-            } else {
-                self.reference.anchor_at(&pos);
-            }
-            self.psi_d = match self.cfg.outer_loop.yaw {
-                YawConfig::Fixed { psi_enu_rad } => psi_enu_rad,
-                YawConfig::HoldInitial => outer_loop::psi_xyz(&q),
-            };
-        }
+        self.anchor_clock(&pos, &q, s.time_us);
         let t = self.time_s(s.time_us);
         let dt = self.last.map(|l| t - l.t_s).unwrap_or(0.0);
         let r = self.reference.sample(t);
@@ -968,25 +968,10 @@ impl Controller {
         // The thrust that acted up to now, and the applied control just
         // before this sample.
         let lag = self.cfg.vehicle.thrust_lag_s;
-        let thrust_before = match self.last {
-            Some(l) if lag > 0.0 => {
-                l.thrust_cmd_n + (l.thrust_est_n - l.thrust_cmd_n) * (-dt / lag).exp()
-            }
-            Some(l) => l.thrust_cmd_n,
-            None => m * g,
-        };
-        let mode = self.cfg.learner.applied_control;
+        let thrust_before = self.thrust_before(dt, m * g);
 
         // Policy.
-        let probe = if !s.airborne {
-            [0.0; 3]
-        } else if self.sup.phase() == Phase::Learned {
-            // Remark 4's monitor: a little excitation keeps the Bellman
-            // residual of the learned weights determined.
-            probing_noise(&self.cfg.probing, t).map(|p| p * self.cfg.probing.monitor_fraction)
-        } else {
-            probing_noise(&self.cfg.probing, t)
-        };
+        let probe = self.probe_force(s.airborne, t);
         let u = match external.as_mut() {
             Some(f) => f(&xi, &r, dt),
             None => self.sup.control(&xi, &probe, t, s.time_us),
@@ -994,19 +979,8 @@ impl Controller {
         let u = outer_loop::saturate(&u, kappa);
         // External-force estimate over the step that just ended, then the
         // command that cancels it (the sum stays within kappa).
-        let d_prev = self.last.map(|l| l.d_hat_n).unwrap_or_else(Vector3::zeros);
         let f_left = b3 * thrust_before - Vector3::new(0.0, 0.0, m * g);
-        let d_hat = if self.cfg.outer_loop.disturbance_observer.enabled {
-            let f_right = self.last.map(|l| l.f_net_right_n).unwrap_or(f_left);
-            self.dob.step(&vel, &(0.5 * (f_left + f_right)), m, dt);
-            if external.is_some() {
-                Vector3::zeros()
-            } else {
-                self.dob.estimate_n()
-            }
-        } else {
-            Vector3::zeros()
-        };
+        let (d_prev, d_hat) = self.disturbance(&vel, &f_left, m, dt, external.is_some());
         let u_cmd = outer_loop::saturate(&(u - d_hat), kappa);
         let out = self
             .outer
@@ -1025,30 +999,184 @@ impl Controller {
         let u_left_applied = recon(thrust_before, &d_prev);
         let u_right_applied = recon(thrust_after, &d_hat);
 
+        let step = StepData {
+            t,
+            dt,
+            time_us: s.time_us,
+            airborne: s.airborne,
+            external: external.is_some(),
+            xi,
+            u,
+            b3,
+            b3_dot,
+            thrust_before,
+            thrust_cmd_n: out.thrust_n,
+            u_left_applied,
+            u_right_applied,
+            mass_kg: m,
+        };
+        let recorded = self.record_sample(&step);
+        self.supervise(&xi, &u, s);
+        self.finish_step(&step, &out, thrust_after, d_hat, u_cmd, recorded)
+    }
+
+    /// The setpoint of this step, and what the next step needs of it.
+    fn finish_step(
+        &mut self,
+        d: &StepData,
+        out: &outer_loop::OuterOutput,
+        thrust_after: f64,
+        d_hat: Vector3<f64>,
+        u_cmd: Vector3<f64>,
+        recorded: bool,
+    ) -> AttitudeSetpoint {
+        let g = self.cfg.vehicle.gravity_mps2;
+        let sp = AttitudeSetpoint {
+            time_boot_ms: (d.time_us / 1000) as u32,
+            q_ned_frd: frames::q_ned_frd_from_enu_flu(&out.q_enu_flu),
+            body_rates_frd_radps: frames::frd_from_flu(&out.body_rates_flu_radps),
+            thrust_norm: (out.thrust_n / self.newtons_per_norm).clamp(0.0, 1.0),
+        };
+        self.last = Some(LastStep {
+            time_us: d.time_us,
+            t_s: d.t,
+            thrust_cmd_n: out.thrust_n,
+            thrust_est_n: d.thrust_before,
+            u_c: d.u,
+            d_hat_n: d_hat,
+            u_cmd,
+            f_net_right_n: d.b3 * thrust_after - Vector3::new(0.0, 0.0, d.mass_kg * g),
+            recorded,
+            setpoint: sp,
+        });
+        sp
+    }
+
+    /// The controller's clock and the reference's anchor: at the first
+    /// state (anchored at the vehicle, or where configured), and after a gap
+    /// in control (the reference's clock stops over it and moves to the
+    /// vehicle; no interval spans it).
+    fn anchor_clock(&mut self, pos: &Vector3<f64>, q: &UnitQuaternion<f64>, time_us: u64) {
+        let gap = std::mem::take(&mut self.gap_pending);
+        if let (true, Some(t0), Some(l)) = (gap, self.t0_us, self.last.as_mut()) {
+            // The reference's clock stops over the gap: this update is at
+            // the time of the last one (dt = 0), not recorded as contiguous.
+            self.t0_us = Some(t0 + time_us.saturating_sub(l.time_us));
+            l.recorded = false;
+            let t_now = self.time_s(time_us);
+            self.reference.anchor_at_time(pos, t_now);
+        }
+        if self.t0_us.is_none() {
+            self.t0_us = Some(time_us);
+            if std::mem::take(&mut self.anchor_here) {
+                self.reference.anchor_at_time(pos, 0.0);
+            } else {
+                self.reference.anchor_at(pos);
+            }
+            self.psi_d = match self.cfg.outer_loop.yaw {
+                YawConfig::Fixed { psi_enu_rad } => psi_enu_rad,
+                YawConfig::HoldInitial => outer_loop::psi_xyz(q),
+            };
+        }
+    }
+
+    /// The thrust that acted up to now (N): the last command through the
+    /// configured lag, or `hover_n` before the first step.
+    fn thrust_before(&self, dt: f64, hover_n: f64) -> f64 {
+        let lag = self.cfg.vehicle.thrust_lag_s;
+        match self.last {
+            Some(l) if lag > 0.0 => {
+                l.thrust_cmd_n + (l.thrust_est_n - l.thrust_cmd_n) * (-dt / lag).exp()
+            }
+            Some(l) => l.thrust_cmd_n,
+            None => hover_n,
+        }
+    }
+
+    /// The probing force of this step (N): none on the ground, a little
+    /// while the learned policy flies (Remark 4's monitor), full while learning.
+    fn probe_force(&self, airborne: bool, t: f64) -> [f64; 3] {
+        if !airborne {
+            [0.0; 3]
+        } else if self.sup.phase() == Phase::Learned {
+            // Remark 4's monitor: a little excitation keeps the Bellman
+            // residual of the learned weights determined.
+            probing_noise(&self.cfg.probing, t).map(|p| p * self.cfg.probing.monitor_fraction)
+        } else {
+            probing_noise(&self.cfg.probing, t)
+        }
+    }
+
+    /// The external-force estimate over the step that just ended, and the
+    /// one to cancel now (N): `(previous, now)`. Not cancelled under an
+    /// external policy (evaluation flights).
+    fn disturbance(
+        &mut self,
+        vel: &Vector3<f64>,
+        f_left: &Vector3<f64>,
+        m: f64,
+        dt: f64,
+        external: bool,
+    ) -> (Vector3<f64>, Vector3<f64>) {
+        let d_prev = self.last.map(|l| l.d_hat_n).unwrap_or_else(Vector3::zeros);
+        let d_hat = if self.cfg.outer_loop.disturbance_observer.enabled {
+            let f_right = self.last.map(|l| l.f_net_right_n).unwrap_or(*f_left);
+            self.dob.step(vel, &(0.5 * (f_left + f_right)), m, dt);
+            if external {
+                Vector3::zeros()
+            } else {
+                self.dob.estimate_n()
+            }
+        } else {
+            Vector3::zeros()
+        };
+        (d_prev, d_hat)
+    }
+
+    /// This step's sample into the learning buffer (while learning, or the
+    /// monitor's rolling window once the learned policy flies), and whether
+    /// a solve is due; returns whether it was recorded.
+    fn record_sample(&mut self, d: &StepData) -> bool {
+        let StepData {
+            t,
+            dt,
+            time_us,
+            xi,
+            u,
+            b3,
+            b3_dot,
+            thrust_before,
+            u_left_applied,
+            u_right_applied,
+            mass_kg: m,
+            ..
+        } = *d;
+        let lag = self.cfg.vehicle.thrust_lag_s;
+        let mode = self.cfg.learner.applied_control;
         // Learning data.
         // Monitoring (Remark 4): once the learned policy flies, keep a rolling
         // window of samples for the Bellman-residual evaluation.
-        if self.sup.phase() == Phase::Learned && !self.monitoring && external.is_none() {
+        if self.sup.phase() == Phase::Learned && !self.monitoring && !d.external {
             self.buffer.clear();
             self.monitoring = true;
             self.last_monitor_request_s = t;
         }
         let monitor = self.monitoring && self.sup.phase() == Phase::Learned;
-        let recorded = (self.sup.collecting() || monitor) && s.airborne && external.is_none();
+        let recorded = (self.sup.collecting() || monitor) && d.airborne && !d.external;
         if recorded {
             let (u_left, u_right, du_left, du_right) = match mode {
                 AppliedControl::MeasuredAttitude | AppliedControl::TotalForce => {
                     let after = if lag > 0.0 {
                         thrust_before
                     } else {
-                        out.thrust_n
+                        d.thrust_cmd_n
                     };
                     // du/dt = f' b3 + f b3' (f' from the lag model; the
                     // reference jerk is neglected).
                     let (fdot_l, fdot_r) = match self.last {
                         Some(l) if lag > 0.0 => (
                             (l.thrust_cmd_n - thrust_before) / lag,
-                            (out.thrust_n - thrust_before) / lag,
+                            (d.thrust_cmd_n - thrust_before) / lag,
                         ),
                         _ => (0.0, 0.0),
                     };
@@ -1095,7 +1223,7 @@ impl Controller {
                     self.solve_due = true;
                 }
             } else if span >= l.max_window_s || self.buffer.len() >= self.buffer_capacity() {
-                self.sup.window_exhausted(s.time_us);
+                self.sup.window_exhausted(time_us);
             } else if span >= l.min_data_s
                 && span - self.data_at_last_request_s >= l.solve_every_s - 1e-9
             {
@@ -1107,8 +1235,13 @@ impl Controller {
                 self.in_flight_since_s = None;
             }
         }
+        recorded
+    }
 
-        // Supervision and telemetry.
+    /// The tracking check and the stage cost of this step, for the
+    /// supervisor and the telemetry.
+    fn supervise(&mut self, xi: &[f64; 6], u: &Vector3<f64>, s: &VehicleState) {
+        let kappa = self.cfg.cost.kappa_n;
         let perr = Vector3::new(xi[0], xi[1], xi[2]).norm();
         self.position_error_m = perr;
         if s.airborne {
@@ -1116,33 +1249,13 @@ impl Controller {
         }
         let cfgc = &self.cfg.cost;
         self.cost_rate = stage_cost(
-            &xi,
+            xi,
             &[u.x, u.y, u.z],
             cfgc.q_position,
             cfgc.q_velocity,
             kappa,
             cfgc.r,
         );
-
-        let sp = AttitudeSetpoint {
-            time_boot_ms: (s.time_us / 1000) as u32,
-            q_ned_frd: frames::q_ned_frd_from_enu_flu(&out.q_enu_flu),
-            body_rates_frd_radps: frames::frd_from_flu(&out.body_rates_flu_radps),
-            thrust_norm: (out.thrust_n / self.newtons_per_norm).clamp(0.0, 1.0),
-        };
-        self.last = Some(LastStep {
-            time_us: s.time_us,
-            t_s: t,
-            thrust_cmd_n: out.thrust_n,
-            thrust_est_n: thrust_before,
-            u_c: u,
-            d_hat_n: d_hat,
-            u_cmd,
-            f_net_right_n: b3 * thrust_after - Vector3::new(0.0, 0.0, m * g),
-            recorded,
-            setpoint: sp,
-        });
-        sp
     }
 
     fn buffer_capacity(&self) -> usize {
