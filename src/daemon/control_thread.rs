@@ -16,6 +16,7 @@ use crate::controller::SolveResult;
 use crate::pilot::{Input, Output, Pilot, PilotReport};
 
 use super::connection::{Link, LinkCounts, LinkSigning, Received};
+use super::options::LatencyHistogram;
 use super::solver::Solver;
 use super::writer::WriterMsg;
 
@@ -38,7 +39,7 @@ pub(super) struct ControlIo {
 /// What the control thread leaves.
 pub(super) struct ControlEnd {
     pub(super) report: PilotReport,
-    pub(super) latency_us: Vec<f32>,
+    pub(super) latency: LatencyHistogram,
     pub(super) link: LinkCounts,
 }
 
@@ -48,7 +49,7 @@ struct Loop {
     t0: Instant,
     solver: Solver,
     solved_tx: mpsc::UnboundedSender<SolveResult>,
-    latency_us: Vec<f32>,
+    latency: LatencyHistogram,
     last_watchdog: Instant,
 }
 
@@ -69,7 +70,7 @@ impl Loop {
                 Output::Setpoint(m) => {
                     self.io.link.send(sysid, &m).await;
                     if let Some(t) = t_recv {
-                        self.latency_us.push(t.elapsed().as_secs_f64() as f32 * 1e6);
+                        self.latency.record(t.elapsed());
                     }
                 }
                 Output::Vehicle(m) => {
@@ -192,7 +193,7 @@ impl Loop {
         }
         ControlEnd {
             report,
-            latency_us: self.latency_us,
+            latency: self.latency,
             link: self.io.link.stats.snapshot(),
         }
     }
@@ -228,7 +229,7 @@ async fn open_and_run(
         t0: Instant::now(),
         solver: Solver::new(),
         solved_tx,
-        latency_us: Vec::with_capacity(1 << 16),
+        latency: LatencyHistogram::new(),
         last_watchdog: Instant::now(),
     };
     Ok(lp.run().await)

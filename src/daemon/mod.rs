@@ -176,7 +176,7 @@ fn finish(
 ) -> Result<RunReport, DaemonError> {
     let pilot = end.report;
     tracing::info!(outcome = ?pilot.outcome, "run ended");
-    let latency = LatencyStats::of(end.latency_us);
+    let latency = end.latency.stats();
     let mut summary = pilot.summary;
     summary["flight"]["control_latency_us"] = serde_json::to_value(latency).unwrap_or_default();
     let link = LinkCounts {

@@ -83,6 +83,46 @@ pub struct LatencyStats {
     pub max_us: f64,
 }
 
+/// Control-path latencies in fixed memory (an HDR histogram, 3 significant
+/// digits, 0.1 us to 100 s), however long the flight: a sample per state
+/// in a `Vec` grew 4 bytes at every state (35 MB over a day at 100 Hz).
+pub struct LatencyHistogram(hdrhistogram::Histogram<u64>);
+
+impl LatencyHistogram {
+    /// Empty.
+    pub fn new() -> Self {
+        // 100 ns units up to 100 s: bounds that are always valid.
+        Self(hdrhistogram::Histogram::new_with_bounds(1, 1_000_000_000, 3).expect("valid bounds"))
+    }
+
+    /// One latency.
+    pub fn record(&mut self, d: std::time::Duration) {
+        let ticks = (d.as_nanos() / 100).clamp(1, 1_000_000_000) as u64;
+        self.0.saturating_record(ticks);
+    }
+
+    /// p50, p99 and max, us.
+    pub fn stats(&self) -> LatencyStats {
+        let h = &self.0;
+        if h.is_empty() {
+            return LatencyStats::default();
+        }
+        let us = |t: u64| t as f64 * 0.1;
+        LatencyStats {
+            count: h.len(),
+            p50_us: us(h.value_at_quantile(0.5)),
+            p99_us: us(h.value_at_quantile(0.99)),
+            max_us: us(h.max()),
+        }
+    }
+}
+
+impl Default for LatencyHistogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl LatencyStats {
     /// Percentiles (nearest rank) of latency samples, us.
     pub fn of(mut samples: Vec<f32>) -> Self {
@@ -138,5 +178,26 @@ mod tests {
         assert_eq!(s.p50_us, 51.0);
         assert_eq!(s.p99_us, 99.0);
         assert_eq!(s.max_us, 100.0);
+    }
+
+    #[test]
+    fn the_histogram_agrees_with_the_samples() {
+        let mut h = LatencyHistogram::new();
+        for x in 1..=100u64 {
+            h.record(std::time::Duration::from_micros(x));
+        }
+        let s = h.stats();
+        assert_eq!(s.count, 100);
+        // 3 significant digits.
+        assert!((s.p50_us - 50.0).abs() <= 0.1, "{s:?}");
+        assert!((s.p99_us - 99.0).abs() <= 0.1, "{s:?}");
+        assert!((s.max_us - 100.0).abs() <= 0.1, "{s:?}");
+        // A million more: the counts array is allocated once, at its bounds.
+        let slots = h.0.distinct_values();
+        for _ in 0..1_000_000 {
+            h.record(std::time::Duration::from_micros(37));
+        }
+        assert_eq!(h.stats().count, 1_000_100);
+        assert!(h.0.distinct_values() <= slots + 1);
     }
 }
