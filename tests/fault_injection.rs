@@ -389,3 +389,122 @@ async fn a_stranger_fuzzing_and_spoofing_the_link_changes_nothing() {
     );
     eprintln!("fuzz: {sent} frames, RSS {rss:?} kB, link {link}");
 }
+
+/// Link cuts of 0.5 s, 2 s and 10 s (the SITL's link dead both ways), in
+/// real time, with the vehicle's offboard-loss action Hold
+/// (COM_OBL_RC_ACT 5, as docs/autopilots.md recommends) and
+/// `mission.reengage` on. The vehicle fails safe by itself (2 s, 10 s: in
+/// AUTO.LOITER with its failsafe flag before the link returns); the daemon
+/// hands back on the stale state, stays up, and re-engages with the policy
+/// it had each time the stream returns: no re-learning, no other failsafe,
+/// the mission completes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_cuts_fail_safe_and_reengage_the_same_policy() {
+    let _turn = CLOSED_LOOP.lock().await;
+    let paper = std::fs::read_to_string(root().join("sitl/scenarios/paper.yaml")).unwrap();
+    let cuts = [(20.0, 0.5), (35.0, 2.0), (50.0, 10.0)];
+    let mut events = String::from("events:\n");
+    for (at, len) in cuts {
+        events += &format!(
+            "  - {{at_s: {at}, link: 0, link_faults: {{loss: 1.0}}}}\n  - {{at_s: {}, link: 0, link_faults: {{loss: 0.0}}}}\n",
+            at + len
+        );
+    }
+    let scenario = format!("{paper}\npx4: {{com_obl_rc_act: 5}}\n{events}");
+    let sitl = std::sync::Arc::new(sitl_in_process(&scenario, ClockMode::Speed(1.0), 1.0).await);
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = Config::from_file(root().join("config/paper.yaml")).unwrap();
+    cfg.link.url = format!("udpout:{}", sitl.local_addrs()[0]);
+    cfg.mission.duration_s = 75.0;
+    cfg.mission.reengage = true;
+    cfg.records.dir = dir.path().to_path_buf();
+    // The vehicle's mode and failsafe flag, sampled every 20 ms (sim time).
+    let samples = std::sync::Arc::new(std::sync::Mutex::new(Vec::<(f64, Mode, bool)>::new()));
+    let watcher = {
+        let (sitl, samples) = (sitl.clone(), samples.clone());
+        tokio::spawn(async move {
+            loop {
+                let st = sitl.status();
+                let t = sitl.sim_time_us() as f64 * 1e-6;
+                samples.lock().unwrap().push((t, st.mode, st.failsafe));
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+        })
+    };
+    let (_stop, rx) = watch::channel(false);
+    let r = daemon::run(cfg, RunOptions::new(rx)).await.unwrap();
+    watcher.abort();
+    let samples = samples.lock().unwrap().clone();
+    // The vehicle failed safe by itself in each cut longer than COM_OF_LOSS_T.
+    for (at, len) in cuts.iter().filter(|c| c.1 > 1.5) {
+        assert!(
+            samples
+                .iter()
+                .any(|&(t, m, f)| t > *at && t < at + len && m == Mode::AutoLoiter && f),
+            "no failsafe hold in the {len} s cut at {at} s"
+        );
+    }
+    let log = read_flight_log(&dir.path().join("flight.jsonl")).unwrap();
+    let texts: Vec<(f64, String)> = log
+        .iter()
+        .filter_map(|e| match e {
+            FlightRecord::Event { t_s, text, .. } => Some((*t_s, text.clone())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(r.outcome, Outcome::Completed, "{texts:#?}");
+    let reengaged = texts
+        .iter()
+        .filter(|(_, t)| t.contains("re-engaging"))
+        .count();
+    let stale = r
+        .failsafes
+        .iter()
+        .filter(|f| **f == irl_pilot::failsafe::TriggerName::StateStale)
+        .count();
+    assert_eq!(
+        stale,
+        r.failsafes.len(),
+        "only stale-state failsafes: {:?}",
+        r.failsafes
+    );
+    // The 2 s and 10 s cuts always outlast the 0.5 s stale timeout; the
+    // 0.5 s cut may or may not (it is the timeout itself).
+    assert!((2..=3).contains(&stale), "{:?}\n{texts:#?}", r.failsafes);
+    assert_eq!(reengaged, stale, "every hand-back re-engaged\n{texts:#?}");
+    assert_eq!(
+        r.summary["relearn"],
+        serde_json::json!([]),
+        "no re-learning"
+    );
+    assert!(r.summary["learned"]["switched_at_s"].as_f64().unwrap() < 20.0);
+    // Learned before the first cut, flown after the last: the same policy.
+    let phases_after: Vec<_> = log
+        .iter()
+        .filter_map(|e| match e {
+            FlightRecord::State { t_s, phase, .. } if *t_s > 62.0 => Some(*phase),
+            _ => None,
+        })
+        .collect();
+    assert!(!phases_after.is_empty());
+    assert!(
+        phases_after
+            .iter()
+            .all(|p| *p == irl_pilot::controller::Phase::Learned),
+        "{phases_after:?}"
+    );
+    let status = sitl.status();
+    assert!(
+        !status.failsafe,
+        "the last re-engagement cleared it: {status:?}"
+    );
+    eprintln!(
+        "link cuts {cuts:?}: {stale} stale hand-backs, {reengaged} re-engagements; events: {:?}",
+        texts
+            .iter()
+            .filter(|(_, t)| t.contains("engag")
+                || t.contains("hand back")
+                || t.contains("failsafe"))
+            .collect::<Vec<_>>()
+    );
+}

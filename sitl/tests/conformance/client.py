@@ -287,10 +287,22 @@ res["sys_status_armed"] = {
     "enabled": s.onboard_control_sensors_enabled,
     "health": s.onboard_control_sensors_health,
 }
+# poll the heartbeat at 10 Hz (REQUEST_MESSAGE 0) to time mode changes (the climb's
+# end, the offboard loss): at 1 Hz the altitude of the switch to LOITER
+# varied 1.5-2.4 m on PX4 from the sampling alone
+last_poll = [0.0]
+
+
+def poll_heartbeat():
+    if time.time() - last_poll[0] >= 0.1:
+        last_poll[0] = time.time()
+        m.mav.command_long_send(sysid, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
 acks["takeoff"] = command(mav.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, float("nan"), float("nan"), float("nan"), float("nan")))
 pump(1.0, lambda x: x.get_type() == "HEARTBEAT" and cur_mode() == (4, 2))
 note_base("takeoff")
-took_off = wait_mode(4, 3, 15)
+took_off = wait_mode(4, 3, 15, tick=poll_heartbeat)
 res["takeoff_reached_loiter"] = took_off
 res["takeoff_alt_m"] = round(-state["lpos"].z, 1) if state["lpos"] else None
 note_base("loiter_airborne")
@@ -324,16 +336,6 @@ res["offboard_vn_after_2s"] = round(p1.vx, 1) if p1 else None
 # setpoint loss
 t_loss = time.time()
 n0 = len(mode_log)
-# poll the heartbeat at 10 Hz (REQUEST_MESSAGE 0) to time the mode change
-last_poll = [0.0]
-
-
-def poll_heartbeat():
-    if time.time() - last_poll[0] >= 0.1:
-        last_poll[0] = time.time()
-        m.mav.command_long_send(sysid, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0, 0, 0, 0)
-
-
 pump(4.0, tick=poll_heartbeat)
 pump(3.0)
 res["offboard_loss"] = [
