@@ -17,10 +17,12 @@
 //!    telemetry, records, checkpoints and solve requests. Its rooms:
 //!    `vehicle` (who is the vehicle), `control` (state -> setpoint,
 //!    failsafes) and `learning` (bookkeeping after each update), `mission`
-//!    (the flight sequence, one method per step), `request` (retried
-//!    commands and parameter reads), `telemetry`, `summary`. It speaks
-//!    MAVLink through [`link`] (pure codecs: autopilot profiles, state
-//!    assembly, setpoints, telemetry messages) and checks with [`failsafe`].
+//!    (the flight sequence, one method per step, with standby, re-engagement
+//!    and the pilot's engagement), `request` (retried commands and parameter
+//!    reads), `commands` (the ground station's command set), `telemetry`,
+//!    `summary`. It speaks MAVLink through [`link`] (pure codecs: autopilot
+//!    profiles, state assembly, setpoints, telemetry messages, signing,
+//!    peer pinning) and checks with [`failsafe`].
 //! 3. **The shell**, [`daemon`]: sockets, timers, signals and files. The
 //!    vehicle link and the pilot run on their own control thread (SCHED_FIFO
 //!    when allowed); solves on a nice +10 solver thread; the flight log and
