@@ -4,7 +4,6 @@
 //! Release mode: `cargo test --release --test daemon_sitl`.
 
 use std::io::{BufRead, BufReader};
-use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -15,7 +14,10 @@ use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::vehicle::Mode;
 
 mod common;
-use common::{checkpoint, daemon_config, root, signal, sitl_in_process, spawn_daemon, wait_for};
+use common::{
+    checkpoint, daemon_config, lockstep_paper_sitl, root, signal, sitl_binary, sitl_in_process,
+    spawn_daemon, wait_for,
+};
 use tokio::sync::watch;
 
 /// The closed-loop tests each run a SITL and a daemon against wall-clock
@@ -126,27 +128,6 @@ async fn paper_mission_in_lockstep_over_udp() {
     }
 }
 
-/// The `irl-sitl` binary next to this test's `irl-pilot` (built on demand).
-fn sitl_binary() -> PathBuf {
-    let me = PathBuf::from(env!("CARGO_BIN_EXE_irl-pilot"));
-    let p = me.with_file_name("irl-sitl");
-    if !p.exists() {
-        let profile = if me.to_string_lossy().contains("/release/") {
-            vec!["--release"]
-        } else {
-            vec![]
-        };
-        let st = Command::new(env!("CARGO"))
-            .args(["build", "-p", "irl-sitl", "--bin", "irl-sitl"])
-            .args(profile)
-            .current_dir(root())
-            .status()
-            .unwrap();
-        assert!(st.success());
-    }
-    p
-}
-
 struct Sitl {
     child: Child,
     addr: String,
@@ -243,14 +224,7 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
     let _turn = CLOSED_LOOP.lock().await;
     // Lockstep: learning and the switch take ~0.1 s of wall time; after the
     // kill the SITL times out of lockstep and runs on at 5x.
-    let sitl = sitl_in_process(
-        "paper.yaml",
-        ClockMode::Lockstep {
-            timeout: Duration::from_millis(200),
-        },
-        5.0,
-    )
-    .await;
+    let sitl = lockstep_paper_sitl().await;
     let dir = tempfile::tempdir().unwrap();
     let cfg = daemon_config(dir.path(), &sitl.local_addrs()[0].to_string());
     let mut child = spawn_daemon(&cfg, false);

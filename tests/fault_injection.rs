@@ -18,7 +18,10 @@ use rand::{Rng, SeedableRng};
 use tokio::sync::watch;
 
 mod common;
-use common::{checkpoint, daemon_config, root, signal, sitl_in_process, spawn_daemon, wait_for};
+use common::{
+    checkpoint, daemon_config, lockstep_paper_sitl, root, signal, sitl_in_process, spawn_daemon,
+    wait_for,
+};
 
 /// Closed loops in real time: one at a time on a 2-core machine.
 static CLOSED_LOOP: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
@@ -118,14 +121,7 @@ fn temp_files(dir: &std::path::Path) -> Vec<String> {
 async fn sigkill_at_random_moments_loses_nothing() {
     let _turn = CLOSED_LOOP.lock().await;
     let kills = env_or("IRL_FAULT_KILLS", 20.0) as usize;
-    let sitl = sitl_in_process(
-        "paper.yaml",
-        ClockMode::Lockstep {
-            timeout: Duration::from_millis(200),
-        },
-        5.0,
-    )
-    .await;
+    let sitl = lockstep_paper_sitl().await;
     let dir = tempfile::tempdir().unwrap();
     let cfg = daemon_config(dir.path(), &sitl.local_addrs()[0].to_string());
     let mut child = spawn_daemon(&cfg, false);

@@ -7,37 +7,13 @@
 mod common;
 
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
 use irl_pilot::config::Config;
 use irl_pilot::daemon::{self, Outcome, RunOptions};
 use tokio::sync::watch;
 
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The `irl-sitl` binary next to this test's `irl-pilot` (built on demand).
-fn sitl_binary() -> PathBuf {
-    let me = PathBuf::from(env!("CARGO_BIN_EXE_irl-pilot"));
-    let p = me.with_file_name("irl-sitl");
-    if !p.exists() {
-        let profile = if me.to_string_lossy().contains("/release/") {
-            vec!["--release"]
-        } else {
-            vec![]
-        };
-        let st = Command::new(env!("CARGO"))
-            .args(["build", "-p", "irl-sitl", "--bin", "irl-sitl"])
-            .args(profile)
-            .current_dir(root())
-            .status()
-            .unwrap();
-        assert!(st.success());
-    }
-    p
-}
+use common::{root, sitl_binary};
 
 /// Kills the SITL however the test ends.
 struct Killed(std::process::Child);

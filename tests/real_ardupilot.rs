@@ -14,8 +14,8 @@
 //! wall (40 s of it the SITL's EKF waiting for GPS).
 
 use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -24,40 +24,15 @@ use mavlink::dialects::common::{
     MavCmd, MavMessage, MavParamType, COMMAND_LONG_DATA, LOCAL_POSITION_NED_DATA, PARAM_SET_DATA,
 };
 use mavlink::{MavConnection, MavHeader, MavlinkVersion, MessageData};
-use std::os::unix::process::CommandExt;
+
+mod peers;
+use peers::Group;
 
 const INSTANCE: u16 = 2;
 /// Flight time in GUIDED_NOGPS (vehicle s): switch <= 15 s, then learned.
 const MISSION_S: f64 = 30.0;
 /// Watched after the daemon exits (vehicle s).
 const WATCH_S: f64 = 10.0;
-
-fn peers_dir() -> PathBuf {
-    match std::env::var_os("IRL_PEERS_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/peers"),
-    }
-}
-
-/// A child in its own process group, killed (group) on drop, so a failing
-/// test leaves no SITL or daemon behind.
-struct Group(Child);
-
-impl Drop for Group {
-    fn drop(&mut self) {
-        let pg = self.0.id() as i32;
-        // SAFETY: signalling a process group we created.
-        unsafe { libc::killpg(pg, libc::SIGTERM) };
-        for _ in 0..30 {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        unsafe { libc::killpg(pg, libc::SIGKILL) };
-        let _ = self.0.wait();
-    }
-}
 
 /// What the ground-station port (SERIAL0) saw.
 #[derive(Default)]
@@ -146,26 +121,18 @@ fn f64s(v: &serde_json::Value) -> Vec<f64> {
 
 #[test]
 fn daemon_learns_and_hands_back_beside_arducopter() {
-    let run_sh = peers_dir().join("arducopter/run.sh");
-    assert!(
-        run_sh.exists(),
-        "ArduCopter peer not found at {}: set IRL_PEERS_DIR to the directory holding \
-         arducopter/run.sh (default ../shared/peers relative to the repository root)",
-        run_sh.display()
-    );
+    let run_sh = peers::run_sh("arducopter");
     let work = tempfile::tempdir().unwrap();
     let records = work.path().join("records");
     std::fs::create_dir_all(&records).unwrap();
-    let _sitl = Group(
+    let _sitl = Group::spawn(
         Command::new(&run_sh)
             .args(["-I", &INSTANCE.to_string(), "-s", "1", "-w"])
             .arg(work.path().join("sitl"))
             .stdin(Stdio::null())
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .process_group(0)
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {}: {e}", run_sh.display())),
+            .stderr(Stdio::null()),
+        "ArduCopter",
     );
 
     // The ground station on SERIAL0 (the SITL waits for it before it runs).
@@ -286,16 +253,14 @@ fn daemon_learns_and_hands_back_beside_arducopter() {
         .write_all(config(&records).as_bytes())
         .unwrap();
     let log = std::fs::File::create(work.path().join("daemon.log")).unwrap();
-    let mut daemon = Group(
+    let mut daemon = Group::spawn(
         Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
             .arg("run")
             .arg("--config")
             .arg(&cfg_path)
             .stdout(log.try_clone().unwrap())
-            .stderr(log)
-            .process_group(0)
-            .spawn()
-            .expect("starting irl-pilot"),
+            .stderr(log),
+        "irl-pilot",
     );
     let t = Instant::now();
     let status = loop {

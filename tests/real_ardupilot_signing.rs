@@ -13,35 +13,16 @@
 //! run ends by itself. Wall time about 35 s.
 
 use std::os::unix::fs::PermissionsExt;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::process::{Command, Stdio};
 
 use irl_pilot::config::{Config, SigningConfig};
 
+mod peers;
+use peers::Group;
+
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn peers_dir() -> PathBuf {
-    match std::env::var_os("IRL_PEERS_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => repo().join("../shared/peers"),
-    }
-}
-
-/// ArduCopter in its own process group, killed (group) on drop.
-struct Peer(Child);
-
-impl Drop for Peer {
-    fn drop(&mut self) {
-        let pgid = format!("-{}", self.0.id());
-        let _ = Command::new("kill").args(["-TERM", "--", &pgid]).status();
-        std::thread::sleep(Duration::from_millis(300));
-        let _ = Command::new("kill").args(["-KILL", "--", &pgid]).status();
-        let _ = self.0.wait();
-    }
 }
 
 struct Run {
@@ -104,13 +85,7 @@ fn key_file(dir: &Path, name: &str, hex: &str) -> PathBuf {
 
 #[test]
 fn signed_companion_link_with_real_ardupilot() {
-    let run_sh = peers_dir().join("arducopter/run.sh");
-    assert!(
-        run_sh.exists(),
-        "ArduCopter peer not found at {}: set IRL_PEERS_DIR to the directory holding \
-         arducopter/run.sh (default ../shared/peers relative to the repository root)",
-        run_sh.display()
-    );
+    let run_sh = peers::run_sh("arducopter");
     let instance: u16 = std::env::var("IRL_AP_SIGNING_INSTANCE")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -118,15 +93,13 @@ fn signed_companion_link_with_real_ardupilot() {
     let (serial0, serial1) = (5760 + 10 * instance, 5762 + 10 * instance);
     let work = tempfile::tempdir().unwrap();
     // Five times real time: the EKF has its origin after ~8 s of wall time.
-    let _ap = Peer(
+    let _ap = Group::spawn(
         Command::new(&run_sh)
             .args(["-I", &instance.to_string(), "-s", "5", "-w"])
             .arg(work.path().join("ap"))
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .process_group(0)
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {}: {e}", run_sh.display())),
+            .stderr(Stdio::null()),
+        "ArduCopter",
     );
     let key = "a7".repeat(32);
     let setup = Command::new("python3")

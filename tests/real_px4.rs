@@ -21,12 +21,14 @@
 //! Wall time about 80 s: PX4 SIH runs in real time.
 
 use std::io::{BufRead, BufReader};
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+mod peers;
+use peers::Group;
 
 /// Mission length (vehicle s): the switch comes ~9 s after the entry, then
 /// the learned policy flies under monitoring for the rest.
@@ -49,53 +51,6 @@ const QUADRATIC_MAX: f64 = 0.03;
 
 /// Switch after the OFFBOARD entry, s (see the assertion).
 const SWITCH_MAX_S: f64 = 20.0;
-
-fn peers_dir() -> PathBuf {
-    match std::env::var_os("IRL_PEERS_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/peers"),
-    }
-}
-
-/// A child in its own process group; the whole group gets SIGTERM, then
-/// SIGKILL, on drop, so a failing test leaves nothing running.
-struct Group(Child, &'static str);
-
-impl Group {
-    fn spawn(cmd: &mut Command, what: &'static str) -> Group {
-        let child = cmd
-            .process_group(0)
-            .spawn()
-            .unwrap_or_else(|e| panic!("starting {what}: {e}"));
-        Group(child, what)
-    }
-
-    fn signal(&self, sig: &str) {
-        let pgid = format!("-{}", self.0.id());
-        let _ = Command::new("kill")
-            .args([sig, "--", &pgid])
-            .stderr(Stdio::null())
-            .status();
-    }
-}
-
-impl Drop for Group {
-    fn drop(&mut self) {
-        if let Ok(Some(_)) = self.0.try_wait() {
-            return;
-        }
-        self.signal("-TERM");
-        for _ in 0..50 {
-            if let Ok(Some(_)) = self.0.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        eprintln!("{} ignored SIGTERM: SIGKILL", self.1);
-        self.signal("-KILL");
-        let _ = self.0.wait();
-    }
-}
 
 /// The PX4 shell of the running instance (`WORKDIR/bin/px4-<tool>`).
 struct Shell {
@@ -194,14 +149,7 @@ fn flight_log(path: &Path) -> Vec<serde_json::Value> {
 
 #[test]
 fn learns_and_switches_beside_px4_sih() {
-    let peers = peers_dir();
-    let run_sh = peers.join("px4-sitl/run.sh");
-    assert!(
-        run_sh.exists(),
-        "PX4 peer not found at {}: set IRL_PEERS_DIR to the directory holding px4-sitl/run.sh \
-         (default ../shared/peers relative to the repository root)",
-        run_sh.display()
-    );
+    let run_sh = peers::run_sh("px4-sitl");
     let instance: u16 = std::env::var("IRL_PX4_FLIGHT_INSTANCE")
         .ok()
         .and_then(|s| s.parse().ok())

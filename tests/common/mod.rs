@@ -15,6 +15,27 @@ pub fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// The `irl-sitl` binary next to this test's `irl-pilot` (built on demand).
+pub fn sitl_binary() -> PathBuf {
+    let me = PathBuf::from(env!("CARGO_BIN_EXE_irl-pilot"));
+    let p = me.with_file_name("irl-sitl");
+    if !p.exists() {
+        let profile = if me.to_string_lossy().contains("/release/") {
+            vec!["--release"]
+        } else {
+            vec![]
+        };
+        let st = Command::new(env!("CARGO"))
+            .args(["build", "-p", "irl-sitl", "--bin", "irl-sitl"])
+            .args(profile)
+            .current_dir(root())
+            .status()
+            .unwrap();
+        assert!(st.success());
+    }
+    p
+}
+
 /// `config/paper.yaml` on `udpout:addr`, a mission of a day, records in `dir`;
 /// written to `dir/daemon.yaml`.
 pub fn daemon_config(dir: &Path, addr: &str) -> PathBuf {
@@ -63,6 +84,19 @@ pub fn signal(child: &Child, sig: &str) {
 /// `dir/checkpoint.json`, if it is there and parses.
 pub fn checkpoint(dir: &Path) -> Option<serde_json::Value> {
     serde_json::from_slice(&std::fs::read(dir.join("checkpoint.json")).ok()?).ok()
+}
+
+/// The paper scenario in lockstep (200 ms timeout; 5x real time when the
+/// companion is silent, e.g. killed): learning and the switch take ~0.1 s.
+pub async fn lockstep_paper_sitl() -> server::ServerHandle {
+    sitl_in_process(
+        "paper.yaml",
+        ClockMode::Lockstep {
+            timeout: Duration::from_millis(200),
+        },
+        5.0,
+    )
+    .await
 }
 
 /// The bundled SITL in this process on `udpin:127.0.0.1:0`, `scenario`

@@ -1,0 +1,71 @@
+//! What the tests that fly the real stacks of `../shared/peers` share:
+//! where the peers are, and their processes in a group of their own that
+//! is stopped on drop, so a failing test leaves nothing running.
+
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
+
+/// `IRL_PEERS_DIR`, default `../shared/peers` from the repository root.
+pub fn peers_dir() -> PathBuf {
+    match std::env::var_os("IRL_PEERS_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/peers"),
+    }
+}
+
+/// The peer's `run.sh` (`px4-sitl` or `arducopter`); fails the test, saying
+/// how to point at the peers, when it is not there.
+pub fn run_sh(peer: &str) -> PathBuf {
+    let p = peers_dir().join(peer).join("run.sh");
+    assert!(
+        p.exists(),
+        "{peer} peer not found at {}: set IRL_PEERS_DIR to the directory holding {peer}/run.sh \
+         (default ../shared/peers relative to the repository root)",
+        p.display()
+    );
+    p
+}
+
+/// A child in its own process group; the whole group gets SIGTERM, then
+/// SIGKILL after 5 s, on drop.
+pub struct Group(pub Child, pub &'static str);
+
+impl Group {
+    /// Starts `cmd` as the leader of a new process group.
+    pub fn spawn(cmd: &mut Command, what: &'static str) -> Group {
+        let child = cmd
+            .process_group(0)
+            .spawn()
+            .unwrap_or_else(|e| panic!("starting {what}: {e}"));
+        Group(child, what)
+    }
+
+    /// `kill SIG -- -pgid`.
+    pub fn signal(&self, sig: &str) {
+        let pgid = format!("-{}", self.0.id());
+        let _ = Command::new("kill")
+            .args([sig, "--", &pgid])
+            .stderr(Stdio::null())
+            .status();
+    }
+}
+
+impl Drop for Group {
+    fn drop(&mut self) {
+        if let Ok(Some(_)) = self.0.try_wait() {
+            return;
+        }
+        self.signal("-TERM");
+        for _ in 0..50 {
+            if let Ok(Some(_)) = self.0.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        eprintln!("{} ignored SIGTERM: SIGKILL", self.1);
+        self.signal("-KILL");
+        let _ = self.0.wait();
+    }
+}
