@@ -89,6 +89,18 @@ controller:
     amplitude_m: [1.0, 1.0]
     period_s: 120.0
     anchor: start                  # the figure-8 starts where OFFBOARD finds the vehicle
+  # PX4's EKF2 reports velocities 0.05-0.3 m/s away from the rate of its own
+  # position estimate (SIH, per axis, for tens of seconds). The policy tracks
+  # the position, so with the raw velocity it settled K_v / K_p x offset off
+  # the reference, and the learning data, centred off the origin, grew
+  # quadratic actor terms. The filter takes the slow part of the velocity
+  # from the position (docs/learning.md): measured on SIH, quadratic terms
+  # 0.0069 -> 0.0033 and figure-8 RMS 0.35 -> 0.20 m.
+  velocity_offset:
+    enabled: true
+    time_constant_s: 3.0
+    max_mps: 0.5
+    reset_step_m: 0.2
   outer_loop:
     yaw:
       # psi_d is free in (13): keep the heading PX4 had at the take-over. A

@@ -589,6 +589,7 @@ mod tests {
                 estimated_mass_kg: Some(1.11),
                 true_mass_kg: Some(1.121),
                 weights: vec![0.1; 24],
+                velocity_offset_ned_mps: None,
             });
         }
         let s = Series::from_records(&recs);

@@ -514,6 +514,10 @@ pub enum FlightRecord {
         true_mass_kg: Option<f64>,
         /// The 24 weights in the paper's order.
         weights: Vec<f64>,
+        /// Offset of the vehicle's velocity estimate against the rate of its
+        /// position estimate, NED m/s (None: not estimated).
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        velocity_offset_ned_mps: Option<[f64; 3]>,
     },
     /// A mission, controller or failsafe event.
     Event {

@@ -163,6 +163,9 @@ pub struct ControllerConfig {
     pub reference: ReferenceConfig,
     /// Thrust/attitude computation (12)-(13), (41) and the observer (42)-(45).
     pub outer_loop: OuterLoopConfig,
+    /// The velocity estimate made consistent with the position estimate
+    /// (`velocity_offset.rs`).
+    pub velocity_offset: crate::velocity_offset::VelocityOffsetConfig,
     /// The fixed stabilising behaviour policy u_c = -k_p p~ - k_v v~.
     pub behaviour: BehaviourConfig,
     /// Probing noise (53) added to the behaviour policy while learning.
@@ -194,6 +197,8 @@ impl ControllerConfig {
         }
         self.reference.validate(&format!("{path}.reference"))?;
         self.outer_loop.validate(&format!("{path}.outer_loop"))?;
+        self.velocity_offset
+            .validate(&format!("{path}.velocity_offset"))?;
         self.behaviour.validate(&format!("{path}.behaviour"))?;
         self.probing.validate(&format!("{path}.probing"))?;
         self.learner.validate(&format!("{path}.learner"))?;

@@ -22,6 +22,7 @@ use crate::outer_loop::{self, OuterLoop};
 use crate::reference::{RefSample, Reference};
 use crate::state::{AttitudeSetpoint, VehicleState};
 use crate::supervisor::{probing_noise, BehaviourPolicy, Supervisor};
+use crate::velocity_offset::VelocityOffset;
 
 pub use crate::supervisor::{ControllerEvent, Phase};
 
@@ -514,6 +515,8 @@ pub struct Controller {
     monitoring: bool,
     last_monitor_request_s: f64,
     dob: DisturbanceObserver,
+    /// The velocity estimate's offset against the position's rate.
+    vel_offset: VelocityOffset,
 }
 
 impl Controller {
@@ -564,6 +567,7 @@ impl Controller {
                 cfg.outer_loop.disturbance_observer.bandwidth_radps,
                 cfg.outer_loop.disturbance_observer.max_force_n,
             ),
+            vel_offset: VelocityOffset::new(&cfg.velocity_offset),
             cfg: cfg.clone(),
         })
     }
@@ -893,6 +897,27 @@ impl Controller {
         }
     }
 
+    /// A valid state while the controller does not fly (hold, waiting for
+    /// the take-over): only the velocity-offset filter learns from it, so
+    /// the offset is known when control starts.
+    pub fn observe_state(&mut self, s: &VehicleState) {
+        if s.is_finite() {
+            let pos = frames::enu_from_ned(&s.pos_ned_m);
+            let vel = frames::enu_from_ned(&s.vel_ned_mps);
+            self.vel_offset.correct(s.time_us, &pos, &vel);
+        }
+    }
+
+    /// The estimated offset of the vehicle's velocity estimate against the
+    /// rate of its position estimate (ENU, m/s); None when not estimated
+    /// (`velocity_offset.enabled` off).
+    pub fn velocity_offset_enu_mps(&self) -> Option<Vector3<f64>> {
+        self.cfg
+            .velocity_offset
+            .enabled
+            .then(|| self.vel_offset.offset_mps())
+    }
+
     fn hold_setpoint(&self, time_us: u64) -> AttitudeSetpoint {
         match self.last {
             Some(l) => AttitudeSetpoint {
@@ -953,7 +978,9 @@ impl Controller {
         let kappa = self.cfg.cost.kappa_n;
         let m = self.mass_estimate_kg;
         let pos = frames::enu_from_ned(&s.pos_ned_m);
-        let vel = frames::enu_from_ned(&s.vel_ned_mps);
+        let vel = self
+            .vel_offset
+            .correct(s.time_us, &pos, &frames::enu_from_ned(&s.vel_ned_mps));
         let q = frames::q_enu_flu_from_ned_frd(&s.q_ned_frd);
         self.anchor_clock(&pos, &q, s.time_us);
         let t = self.time_s(s.time_us);

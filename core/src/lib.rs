@@ -13,6 +13,8 @@
 //!   [`limits`]: the upper bound of every configured quantity.
 //! - [`frames`]: ENU/FLU <-> NED/FRD, quaternion helpers (the only place).
 //! - [`mod@reference`]: p_d, p_d', p_d'' (figure-8 (52), hover, circle, waypoints).
+//! - [`velocity_offset`]: the velocity estimate made consistent with the
+//!   position estimate (PX4's EKF2 disagrees by up to 0.4 m/s).
 //! - [`outer_loop`], [`observer`], [`disturbance`]: u_c -> thrust (12) and
 //!   attitude (13)/(41), the high-gain observer (42)-(45), the external-force
 //!   observer.
@@ -45,3 +47,4 @@ pub mod px4_cascade;
 pub mod reference;
 pub mod state;
 pub mod supervisor;
+pub mod velocity_offset;

@@ -196,7 +196,8 @@ impl Default for GustConfig {
     }
 }
 
-/// White Gaussian noise (standard deviations) on every published state.
+/// White Gaussian noise (standard deviations) on every published state, and
+/// a constant velocity-estimate offset.
 #[derive(Debug, Clone, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseConfig {
@@ -210,6 +211,10 @@ pub struct NoiseConfig {
     pub rate_radps: f64,
     /// Specific force (accelerometer), m/s^2, per axis.
     pub accel_mps2: f64,
+    /// Constant offset of the published velocity against the rate of the
+    /// published position, NED m/s: PX4's EKF2 on SIH reports velocities
+    /// 0.05-0.3 m/s away from the rate of its own position estimate.
+    pub velocity_offset_ned_mps: [f64; 3],
 }
 
 /// The vehicle's inner loop: the paper's quaternion attitude controller (46)-(51).
@@ -466,6 +471,7 @@ impl Scenario {
         non_negative("noise.attitude_rad", n.attitude_rad)?;
         non_negative("noise.rate_radps", n.rate_radps)?;
         non_negative("noise.accel_mps2", n.accel_mps2)?;
+        finite3("noise.velocity_offset_ned_mps", n.velocity_offset_ned_mps)?;
         positive("attitude_control.kp", self.attitude_control.kp)?;
         positive("attitude_control.kd", self.attitude_control.kd)?;
         let p = &self.position_control;

@@ -346,7 +346,7 @@ impl Sim {
         };
         for i in 0..3 {
             m.pos_ned_m[i] += gauss(n.position_m);
-            m.vel_ned_mps[i] += gauss(n.velocity_mps);
+            m.vel_ned_mps[i] += gauss(n.velocity_mps) + n.velocity_offset_ned_mps[i];
             m.omega_frd_radps[i] += gauss(n.rate_radps);
             m.specific_force_frd_mps2[i] += gauss(n.accel_mps2);
         }

@@ -372,8 +372,12 @@ impl Control {
 
     fn setpoint(&mut self, s: &VehicleState) -> Option<AttitudeSetpoint> {
         match self.mode {
-            ControlMode::Idle | ControlMode::Standby | ControlMode::Stopped => None,
+            ControlMode::Idle | ControlMode::Standby | ControlMode::Stopped => {
+                self.ctl.observe_state(s);
+                None
+            }
             ControlMode::Hold | ControlMode::HandingBack => {
+                self.ctl.observe_state(s);
                 if self.mode == ControlMode::Hold {
                     self.st.hold_since_us.get_or_insert(s.time_us);
                 }

@@ -187,6 +187,10 @@ impl Control {
                     .map(|u| u.mass_kg),
                 true_mass_kg: self.learning.truth_mass_kg.as_ref().map(|f| f()),
                 weights: l.weights.to_vec(),
+                velocity_offset_ned_mps: self
+                    .ctl
+                    .velocity_offset_enu_mps()
+                    .map(|c| crate::frames::ned_from_enu(&c).into()),
             }));
         }
     }
