@@ -85,6 +85,16 @@ controller:
     amplitude_m: [1.0, 1.0]
     period_s: 120.0
     anchor: start
+  # ArduCopter SITL's EKF3 reports velocities 1.4-1.8 cm/s off the rate of
+  # its own position estimate (north, east): with the raw velocity the learned
+  # policy settled K_v / K_p x that (1-3 cm) off the figure-8, most of its
+  # tracking error. The filter takes the slow part of the velocity from the
+  # position (docs/learning.md).
+  velocity_offset:
+    enabled: true
+    time_constant_s: 3.0
+    max_mps: 0.5
+    reset_step_m: 0.2
   outer_loop:
     yaw:
       mode: fixed
