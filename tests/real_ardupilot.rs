@@ -374,4 +374,29 @@ fn daemon_learns_and_hands_back_beside_arducopter() {
         "altitude moved {z_band} m after the hand-back"
     );
     assert_eq!(mode, Some(4), "not in GUIDED after the hand-back");
+
+    // The learned policy on the figure-8, from 2 s after the switch to the
+    // hand-back: measured 0.009 m over 150 s missions (ap_eval.py), where
+    // ArduCopter's own position controller flies the same figure-8 at
+    // 0.024 m (own_controller_figure8.py); 0.019 m before the
+    // velocity-offset filter.
+    let log: Vec<serde_json::Value> = std::fs::read_to_string(records.join("flight.jsonl"))
+        .unwrap()
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    let event_t = |kind: &str, text: &str| {
+        log.iter()
+            .find(|r| {
+                r["type"] == "event"
+                    && r["kind"] == kind
+                    && r["text"].as_str().is_some_and(|t| t.contains(text))
+            })
+            .and_then(|r| r["t_s"].as_f64())
+    };
+    let switch = event_t("switch", "").expect("switch event");
+    let end = event_t("statustext", "mission complete").expect("mission end event");
+    let rms = peers::learned_tracking_rms_m(&log, switch + 2.0, end);
+    eprintln!("figure-8 RMS of the learned policy {rms:.4} m");
+    assert!(rms <= 0.02, "learned figure-8 RMS {rms:.4} m");
 }

@@ -8,7 +8,8 @@
 //! Asserted from `summary.json` and `flight.jsonl` (vehicle time): switched
 //! within 15 s of the OFFBOARD entry, the actor within 3% of the closed-form
 //! optimum for the mass in use at the switch, quadratic actor terms small
-//! (<= 0.03; the 0.01 is reported by `tools/peers/px4_eval.py`), no
+//! (<= 0.015; the 0.01 is reported by `tools/peers/px4_eval.py`),
+//! the learned policy's figure-8 RMS below PX4's own controller's, no
 //! failsafe (the daemon's, or PX4's `vehicle_status.failsafe`, polled with
 //! `px4-listener`), no re-learning, PX4 in OFFBOARD throughout, and after the
 //! hand-back PX4 holding the altitude for 10 s (within 0.5 m of PX4's
@@ -42,12 +43,17 @@ const MISSION_S: f64 = 40.0;
 /// PX4's estimator noise.
 const HOLD_S: f64 = 10.0;
 const HOLD_MAX_M: f64 = 0.5;
-/// Quadratic actor terms (p^2, p v, v^2): zero at the optimum; the issue's
-/// floor 0.01 is met in 9 of 12 flights (0.006-0.018: the p^2 term of the
-/// axis along SIH's body-x accelerometer offset of 0.3 m/s^2 absorbs part
-/// of it). At 0.03 they move the force by at most 0.3 N per m^2 of error
-/// against the linear 4 N per m.
-const QUADRATIC_MAX: f64 = 0.03;
+/// Quadratic actor terms (p^2, p v, v^2): zero at the optimum; with the
+/// velocity-offset filter of px4.yaml 0.0033-0.0077 in 6 of 6 flights (the
+/// issue's floor 0.01, reported by `tools/peers/px4_eval.py`; without the
+/// filter 0.004-0.018). CI allows twice the largest seen.
+const QUADRATIC_MAX: f64 = 0.015;
+/// Figure-8 RMS of the learned policy (PX4's estimate against the
+/// reference, from 1 s after the switch to the hand-back), m. Measured
+/// 0.17-0.22 m; PX4's own position controller flies the same figure-8 at
+/// 0.39-0.43 m (`own_controller_figure8.py`), so this bound still means
+/// "better than PX4's own"; without the velocity-offset filter 0.29-0.35 m.
+const TRACKING_RMS_MAX_M: f64 = 0.33;
 
 /// Switch after the OFFBOARD entry, s (see the assertion).
 const SWITCH_MAX_S: f64 = 20.0;
@@ -365,6 +371,12 @@ fn learns_and_switches_beside_px4_sih() {
     assert!(
         quad <= QUADRATIC_MAX,
         "quadratic actor terms up to {quad}\n{ctx}"
+    );
+    let rms = peers::learned_tracking_rms_m(&log, switch + 1.0, hand_back);
+    println!("figure-8 RMS of the learned policy {rms:.3} m");
+    assert!(
+        rms <= TRACKING_RMS_MAX_M,
+        "learned figure-8 RMS {rms:.3} m\n{ctx}"
     );
 
     // PX4's side: OFFBOARD from entry to hand-back, never a failsafe, then

@@ -69,3 +69,29 @@ impl Drop for Group {
         let _ = self.0.wait();
     }
 }
+
+/// 3-D RMS of the flight log's state records (position minus reference,
+/// NED) with `from_s <= t_s < to_s`.
+#[allow(dead_code)] // not every real-stack test measures tracking
+pub fn learned_tracking_rms_m(log: &[serde_json::Value], from_s: f64, to_s: f64) -> f64 {
+    let errors: Vec<f64> = log
+        .iter()
+        .filter(|r| r["type"] == "state")
+        .filter(|r| {
+            let t = r["t_s"].as_f64().unwrap();
+            (from_s..to_s).contains(&t)
+        })
+        .filter_map(|r| {
+            let p = r["pos_ned_m"].as_array()?;
+            let q = r["ref_ned_m"].as_array()?;
+            let e2: f64 = p
+                .iter()
+                .zip(q)
+                .map(|(a, b)| (a.as_f64().unwrap() - b.as_f64().unwrap()).powi(2))
+                .sum();
+            Some(e2)
+        })
+        .collect();
+    assert!(errors.len() > 100, "{} state records", errors.len());
+    (errors.iter().sum::<f64>() / errors.len() as f64).sqrt()
+}
