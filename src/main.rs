@@ -122,10 +122,17 @@ enum Command {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    // `compare` flies the daemon's pilot in-process: its mission log is not
+    // the command's output (RUST_LOG=info shows it).
+    #[cfg(feature = "sim")]
+    let quiet = matches!(cli.command, Command::Compare { .. });
+    #[cfg(not(feature = "sim"))]
+    let quiet = false;
+    let default_filter = if quiet { "warn" } else { "info" };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
         )
         .with_writer(std::io::stderr)
         .init();

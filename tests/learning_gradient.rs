@@ -41,7 +41,8 @@ fn least_squares_and_gradient_law_on_the_same_flight() {
 fn gradient_method_never_passes_the_gate_and_keeps_the_behaviour_policy() {
     use irl_pilot::compare::learn;
     use irl_pilot::config::LearnerMethod;
-    use irl_pilot::controller::{ControllerEvent, Phase};
+    use irl_pilot::controller::Phase;
+    use irl_pilot::record::EventKind;
     let root = env!("CARGO_MANIFEST_DIR");
     let mut cfg = Config::from_file(format!("{root}/config/paper.yaml"))
         .unwrap()
@@ -53,15 +54,12 @@ fn gradient_method_never_passes_the_gate_and_keeps_the_behaviour_policy() {
         max_learning_s: 25.0,
         ..Default::default()
     };
-    let mut run = learn(&cfg, &sc, &opts).unwrap();
+    let run = learn(&cfg, &sc, &opts).unwrap();
     assert_eq!(run.ctl.phase(), Phase::Behaviour);
-    let ev = run.ctl.drain_events();
-    assert!(ev
-        .iter()
-        .any(|e| matches!(e, ControllerEvent::LearningWindowExhausted { .. })));
-    assert!(!ev
-        .iter()
-        .any(|e| matches!(e, ControllerEvent::Switched { .. })));
+    // The core's events, as the daemon's pilot recorded them in the flight log.
+    let kinds: Vec<EventKind> = run.events.iter().map(|&(_, k)| k).collect();
+    assert!(kinds.contains(&EventKind::WindowExhausted), "{kinds:?}");
+    assert!(!kinds.contains(&EventKind::Switch), "{kinds:?}");
     // Solves did run (the gradient law itself worked), the gate refused them.
     assert!(run.ctl.supervisor().solves() >= 10);
     assert!(run.ctl.telemetry().position_error_m < 0.2);

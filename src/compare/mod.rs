@@ -1,26 +1,36 @@
-//! The evaluation behind `irl-pilot compare`: fly the core in-process
-//! against the bundled `irl-sitl` plant (no sockets), learn, then from the
-//! same post-learning state and the same fresh initial error fly four
-//! policies - behaviour, learned, the closed-form LQR optimum and a
-//! PX4-default cascade - and compare their cost (14).
+//! The evaluation behind `irl-pilot compare`: the daemon's [`Pilot`]
+//! learns against the bundled `irl-sitl` vehicle in-process (`flight`: the
+//! sans-IO PX4 endpoint, the simulated clock, no sockets); then from the
+//! same post-learning state and the same fresh initial error the bare
+//! controller flies four fixed policies on the plant (`plant`) - behaviour,
+//! learned, the closed-form LQR optimum and a PX4-default cascade - and
+//! their costs (14) are compared.
 //!
-//! This is a tool, not part of the control path: it is the one place in the
-//! library that uses the SITL crate.
+//! This is a tool, not part of the control path: with `demo` and `bench`
+//! it is where the library uses the SITL crate.
+//!
+//! [`Pilot`]: crate::pilot::Pilot
+
+mod flight;
+mod plant;
+
+pub use flight::PilotFlight;
+pub use plant::{
+    evaluate, measurement_to_state, plant_steps_per_update, setpoint_to_target, step_closed_loop,
+    EvalPolicy,
+};
 
 use std::path::Path;
 
-use irl_sitl::{AttitudeTarget, Measurement, Scenario, Sim};
-use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+use irl_sitl::{Scenario, Sim};
 use serde::{Deserialize, Serialize};
 
+use crate::config::{Config, HoverThrustSource};
 use crate::controller::{Controller, ControllerError, Phase};
-use crate::frames;
-use crate::irl::cost::stage_cost;
 use crate::irl::{gradient, regression, Weights};
 use crate::lqr;
-use crate::outer_loop;
-use crate::px4_cascade::{Px4Cascade, Px4Gains};
-use crate::state::{AttitudeSetpoint, VehicleState};
+use crate::px4_cascade::Px4Gains;
+use crate::record::EventKind;
 use crate::supervisor::BehaviourPolicy;
 use irl_core::config::{ControllerConfig, LearnerMethod};
 
@@ -39,6 +49,10 @@ pub enum CompareError {
     /// Bad options.
     #[error("invalid option: {0}")]
     Options(String),
+    /// The in-process flight did not reach the learning controller, or
+    /// ended before learning did.
+    #[error("flight: {0}")]
+    Flight(String),
     /// Writing the summary failed.
     #[error("cannot write {path}: {source}")]
     Io {
@@ -186,176 +200,110 @@ pub struct CompareReport {
     pub gradient_vs_least_squares: Option<GradientComparison>,
 }
 
-/// Convert a SITL measurement to the core's input.
-pub fn measurement_to_state(m: &Measurement) -> VehicleState {
-    let [w, x, y, z] = m.q_ned_frd;
-    VehicleState {
-        time_us: m.time_us,
-        pos_ned_m: Vector3::from(m.pos_ned_m),
-        vel_ned_mps: Vector3::from(m.vel_ned_mps),
-        q_ned_frd: UnitQuaternion::new_normalize(Quaternion::new(w, x, y, z)),
-        omega_frd_radps: Vector3::from(m.omega_frd_radps),
-        specific_force_frd_mps2: Some(Vector3::from(m.specific_force_frd_mps2)),
-        airborne: !m.landed,
-    }
-}
-
-/// Convert the core's setpoint to a SITL attitude target.
-pub fn setpoint_to_target(sp: &AttitudeSetpoint) -> AttitudeTarget {
-    let q = sp.q_ned_frd;
-    AttitudeTarget {
-        q_ned_frd: [q.w, q.i, q.j, q.k],
-        body_rates_frd_radps: Some(sp.body_rates_frd_radps.into()),
-        thrust_norm: sp.thrust_norm,
-    }
-}
-
-/// The SITL's hover thrust expressed for the controller's normalisation:
-/// the SITL's thrust_norm is thrust / max_thrust.
-pub fn plant_steps_per_update(sim: &Sim, rate_hz: f64) -> usize {
-    ((1e6 / rate_hz) / sim.dt_us() as f64).round().max(1.0) as usize
-}
-
-/// One closed-loop step: measure, update, command, advance the plant.
-/// Solves are run inline (synchronously) when `solve` is set.
-pub fn step_closed_loop(
-    sim: &mut Sim,
-    ctl: &mut Controller,
-    steps: usize,
-    truth: bool,
-    solve: bool,
-) -> VehicleState {
-    let m = if truth { sim.truth() } else { sim.measure() };
-    let s = measurement_to_state(&m);
-    let sp = ctl.update(&s);
-    sim.set_attitude_target(setpoint_to_target(&sp));
-    if solve {
-        if let Some(req) = ctl.take_solve_request() {
-            ctl.apply_solve(req.solve());
-        }
-    }
-    for _ in 0..steps {
-        sim.step();
-    }
-    s
-}
-
 /// Outcome of a learning flight.
 #[derive(Debug, Clone)]
 pub struct LearnRun {
-    /// The plant at the end.
+    /// The plant at the end, at the instant the next state is due.
     pub sim: Sim,
-    /// The controller at the end.
+    /// The controller at the end, with everything it learned.
     pub ctl: Controller,
-    /// Flight time when learning ended (switched or gave up), s.
+    /// Flight under the learning controller when learning ended (switched
+    /// or gave up), s.
     pub end_s: f64,
+    /// The flight log's events (vehicle time s, kind), in order.
+    pub events: Vec<(f64, EventKind)>,
 }
 
-/// Fly the learning controller until the switch to the learned policy has
-/// completed (or `max_s`).
+/// The daemon's configuration for an in-process flight of `cfg`: state
+/// streams at the evaluation's rate, a mission that never ends first, the
+/// hover thrust read from the vehicle (MPC_THR_HOVER), no flight log, and
+/// no online mass estimate: `compare` measures learning against the closed
+/// form at the configured mass, the mass in use throughout (the estimator
+/// and re-learning are the payload tests' subject; with it on, the noisy
+/// `realistic` flights end with a mass estimate 0.4-1% off and the weights
+/// learned on a moving mass 1-1.5% off their optimum).
+pub fn flight_config(cfg: &ControllerConfig, opts: &CompareOptions) -> Config {
+    let mut c = Config::default();
+    c.controller = cfg.clone();
+    c.controller.mass_estimator.enabled = false;
+    c.link.stream_rate_hz = opts.state_rate_hz;
+    c.mission.duration_s = 86_400.0;
+    c.mission.hover_thrust = HoverThrustSource::Vehicle;
+    c.records.flight_log = false;
+    c
+}
+
+/// The scenario the flight flies: noise-free when the options ask for the
+/// SITL's truth.
+fn plant_scenario(scenario: &Scenario, opts: &CompareOptions) -> Scenario {
+    let mut sc = scenario.clone();
+    if opts.truth_measurements {
+        sc.noise = Default::default();
+    }
+    sc
+}
+
+/// Flies the daemon's pilot until `done(status)` once the learning
+/// controller has the vehicle; the plant is then advanced to the instant of
+/// the next state (where a bare-controller flight takes over).
+fn fly_pilot(
+    cfg: &ControllerConfig,
+    scenario: &Scenario,
+    opts: &CompareOptions,
+    mut done: impl FnMut(&crate::pilot::Status) -> bool,
+) -> Result<PilotFlight, CompareError> {
+    let mut f = PilotFlight::new(
+        flight_config(cfg, opts),
+        &plant_scenario(scenario, opts),
+        opts.seed,
+    )
+    .map_err(CompareError::Flight)?;
+    loop {
+        f.step();
+        if let Some(o) = f.outcome() {
+            return Err(CompareError::Flight(format!("the mission ended: {o:?}")));
+        }
+        let st = f.status();
+        if st.fly_since_us.is_some() {
+            if done(st) {
+                break;
+            }
+        } else if f.sim().time_us() > ENGAGE_TIMEOUT_US {
+            return Err(CompareError::Flight(
+                "the learning controller never got the vehicle".into(),
+            ));
+        }
+    }
+    f.advance_to_next_state();
+    Ok(f)
+}
+
+/// Simulated time the mission may take to reach OFFBOARD (it takes about
+/// 1.5 s: streams, parameters, 1 s of hold setpoints, the mode change).
+const ENGAGE_TIMEOUT_US: u64 = 60_000_000;
+
+/// Fly the daemon's pilot (the mission `irl-pilot run` flies) until the
+/// switch to the learned policy has completed, learning gave up, or
+/// `max_learning_s` of flight under the learning controller.
 pub fn learn(
     cfg: &ControllerConfig,
     scenario: &Scenario,
     opts: &CompareOptions,
 ) -> Result<LearnRun, CompareError> {
-    let mut sim = Sim::new(scenario, opts.seed);
-    let mut ctl = Controller::new(cfg)?;
-    ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
-    let steps = plant_steps_per_update(&sim, opts.state_rate_hz);
-    let t0 = sim.time_us();
-    loop {
-        step_closed_loop(&mut sim, &mut ctl, steps, opts.truth_measurements, true);
-        let t = (sim.time_us() - t0) as f64 * 1e-6;
-        match ctl.phase() {
-            Phase::Learned | Phase::Behaviour | Phase::Fallback => break,
-            _ => {}
-        }
-        if t >= opts.max_learning_s {
-            break;
-        }
-    }
-    let end_s = (sim.time_us() - t0) as f64 * 1e-6;
-    Ok(LearnRun { sim, ctl, end_s })
-}
-
-/// Which policy an evaluation flight uses.
-#[derive(Debug, Clone, Copy)]
-pub enum EvalPolicy {
-    /// A fixed policy through the controller (behaviour, learned, LQR).
-    Fixed(BehaviourPolicy),
-    /// The PX4-default cascade.
-    Px4(Px4Gains),
-}
-
-/// Fly `policy` from (sim, ctl) for `duration_s` after displacing the
-/// vehicle by `error_ned_m`; integrate the cost (14) on the true state.
-pub fn evaluate(
-    sim: &Sim,
-    ctl: &Controller,
-    policy: EvalPolicy,
-    error_ned_m: [f64; 3],
-    opts: &CompareOptions,
-) -> PolicyEval {
-    let mut sim = sim.clone();
-    let mut ctl = ctl.clone();
-    sim.displace(error_ned_m);
-    let now = sim.time_us();
-    let mut cascade = None;
-    match policy {
-        EvalPolicy::Fixed(p) => ctl.set_fixed_policy(p, now),
-        EvalPolicy::Px4(g) => {
-            ctl.set_fixed_policy(*ctl.supervisor().behaviour(), now);
-            cascade = Some(Px4Cascade::new(g));
-        }
-    }
-    let _ = ctl.drain_events();
-    let steps = plant_steps_per_update(&sim, opts.state_rate_hz);
-    let dt = 1.0 / opts.state_rate_hz;
-    let n = (opts.eval_duration_s * opts.state_rate_hz).round() as usize;
-    let c = ctl.config().cost.clone();
-    let mass = ctl.mass_estimate_kg();
-    let (mut cost, mut se, mut max_after) = (0.0, 0.0, 0.0f64);
-    for k in 0..n {
-        let truth = sim.truth();
-        let m = if opts.truth_measurements {
-            truth
-        } else {
-            sim.measure()
-        };
-        let s = measurement_to_state(&m);
-        let sp = match cascade.as_mut() {
-            Some(cas) => {
-                let mut f = |xi: &[f64; 6], r: &crate::reference::RefSample, h: f64| {
-                    cas.control(xi, r, h, mass)
-                };
-                ctl.update_with_policy(&s, &mut f)
-            }
-            None => ctl.update(&s),
-        };
-        sim.set_attitude_target(setpoint_to_target(&sp));
-        // Cost on the true state with the total commanded virtual control
-        // (disturbance cancellation included, so that every policy pays for
-        // holding against the wind).
-        let u = ctl.telemetry().u_cmd_enu_n;
-        let r = ctl.reference_at(truth.time_us);
-        let pos = frames::enu_from_ned(&Vector3::from(truth.pos_ned_m));
-        let vel = frames::enu_from_ned(&Vector3::from(truth.vel_ned_mps));
-        let xi = outer_loop::error_state(&pos, &vel, &r);
-        cost += dt * stage_cost(&xi, &u, c.q_position, c.q_velocity, c.kappa_n, c.r);
-        let e2 = xi[0] * xi[0] + xi[1] * xi[1] + xi[2] * xi[2];
-        se += e2;
-        if k as f64 * dt >= 1.0 {
-            max_after = max_after.max(e2.sqrt());
-        }
-        for _ in 0..steps {
-            sim.step();
-        }
-    }
-    PolicyEval {
-        cost,
-        rmse_m: (se / n.max(1) as f64).sqrt(),
-        max_error_after_1s_m: max_after,
-    }
+    let f = fly_pilot(cfg, scenario, opts, |st| {
+        matches!(
+            st.learn.phase,
+            Phase::Learned | Phase::Behaviour | Phase::Fallback
+        ) || st.flight_time_s >= opts.max_learning_s
+    })?;
+    let end_s = f.status().flight_time_s;
+    let (sim, ctl, events) = f.into_parts();
+    Ok(LearnRun {
+        sim,
+        ctl,
+        end_s,
+        events,
+    })
 }
 
 fn actor_errors(w: &Weights, ideal: &Weights) -> (f64, f64, f64) {
@@ -389,14 +337,12 @@ pub fn gradient_comparison(
     c.learner.max_window_s = window_s + 1.0;
     // Keep collecting for the whole window: never converge early.
     c.learner.solve_every_s = window_s + 1.0;
-    let mut sim = Sim::new(scenario, opts.seed);
-    let mut ctl = Controller::new(&c)?;
-    ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
-    let steps = plant_steps_per_update(&sim, opts.state_rate_hz);
-    let n = (window_s * opts.state_rate_hz).round() as usize;
-    for _ in 0..n {
-        step_closed_loop(&mut sim, &mut ctl, steps, opts.truth_measurements, false);
-    }
+    // `window_s` of states: the last one less than a state period before it.
+    let period_s = 1.0 / opts.state_rate_hz;
+    let f = fly_pilot(&c, scenario, opts, |st| {
+        st.flight_time_s + period_s > window_s - 1e-9
+    })?;
+    let (_, ctl, _) = f.into_parts();
     let prm = ctl.learn_params();
     let mut samples = ctl.buffer().samples().to_vec();
     let sm = &c.learner.smoother;
