@@ -556,35 +556,10 @@ pub fn format_report(r: &DemoReport, out: &Path) -> String {
             .map(|v| v.to_string())
             .unwrap_or_default()
     );
-    let row = |name: &str, p: &str| -> String {
-        let v: Vec<String> = s
-            .pointer(p)
-            .and_then(|v| v.as_array())
-            .map(|a| {
-                a.iter()
-                    .map(|x| {
-                        x.as_array()
-                            .map(|ax| {
-                                format!(
-                                    "[{}]",
-                                    ax.iter()
-                                        .take(2)
-                                        .map(|y| format!("{:.5}", y.as_f64().unwrap_or(f64::NAN)))
-                                        .collect::<Vec<_>>()
-                                        .join(", ")
-                                )
-                            })
-                            .unwrap_or_else(|| format!("{:.4}", x.as_f64().unwrap_or(f64::NAN)))
-                    })
-                    .collect()
-            })
-            .unwrap_or_default();
-        format!("  {name:<16} {}\n", v.join(" "))
-    };
-    t += &row("learned actor", "/learned/actor");
-    t += &row("optimal actor", "/optimal/actor");
-    t += &row("learned critic", "/learned/critic");
-    t += &row("optimal critic", "/optimal/critic");
+    t += &weight_row(s, "learned actor", "/learned/actor");
+    t += &weight_row(s, "optimal actor", "/optimal/actor");
+    t += &weight_row(s, "learned critic", "/learned/critic");
+    t += &weight_row(s, "optimal critic", "/optimal/critic");
     t += &format!(
         "  actor within {:.3}% of the optimum (quadratic terms <= {:.4}), critic within {:.3}%\n",
         r.actor_max_rel_error * 100.0,
@@ -611,6 +586,44 @@ pub fn format_report(r: &DemoReport, out: &Path) -> String {
         r.daemon.state_rate_hz.unwrap_or(0.0),
         r.daemon.failsafes
     );
+    t += &relearn_lines(s);
+    t += &format!("  wrote {} files to {}\n", r.files.len(), out.display());
+    t
+}
+
+/// One line of weights from the summary at `pointer`: the critic's, or each
+/// axis' linear actor weights [K1, K2].
+fn weight_row(s: &serde_json::Value, name: &str, pointer: &str) -> String {
+    let v: Vec<String> = s
+        .pointer(pointer)
+        .and_then(|v| v.as_array())
+        .map(|a| {
+            a.iter()
+                .map(|x| {
+                    x.as_array()
+                        .map(|ax| {
+                            format!(
+                                "[{}]",
+                                ax.iter()
+                                    .take(2)
+                                    .map(|y| format!("{:.5}", y.as_f64().unwrap_or(f64::NAN)))
+                                    .collect::<Vec<_>>()
+                                    .join(", ")
+                            )
+                        })
+                        .unwrap_or_else(|| format!("{:.4}", x.as_f64().unwrap_or(f64::NAN)))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    format!("  {name:<16} {}\n", v.join(" "))
+}
+
+/// A line per re-learning in the summary: detection, switch, mass, how
+/// close to its optimum.
+fn relearn_lines(s: &serde_json::Value) -> String {
+    let fmt = |x: Option<f64>| x.map(|v| format!("{v:.2}")).unwrap_or_else(|| "-".into());
+    let mut t = String::new();
     for rl in s["relearn"].as_array().into_iter().flatten() {
         let g = |k: &str| rl.pointer(k).and_then(|v| v.as_f64());
         t += &format!(
@@ -622,6 +635,5 @@ pub fn format_report(r: &DemoReport, out: &Path) -> String {
             g("/cost/ratio").map(|v| format!("{v:.4}")).unwrap_or_else(|| "-".into()),
         );
     }
-    t += &format!("  wrote {} files to {}\n", r.files.len(), out.display());
     t
 }

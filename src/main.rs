@@ -122,20 +122,7 @@ enum Command {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    // `compare` flies the daemon's pilot in-process: its mission log is not
-    // the command's output (RUST_LOG=info shows it).
-    #[cfg(feature = "sim")]
-    let quiet = matches!(cli.command, Command::Compare { .. });
-    #[cfg(not(feature = "sim"))]
-    let quiet = false;
-    let default_filter = if quiet { "warn" } else { "info" };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    init_logging(&cli.command);
     match cli.command {
         #[cfg(feature = "sim")]
         Command::Compare {
@@ -175,46 +162,20 @@ fn main() -> Result<()> {
             speed,
             gcs,
             duration,
-        } => {
-            let opts = irl_pilot::demo::DemoOptions {
-                scenario,
-                config,
-                out: out.clone(),
-                clock: match speed {
-                    Some(x) => irl_pilot::demo::DemoClock::Speed(x),
-                    None => irl_pilot::demo::DemoClock::Lockstep,
-                },
-                gcs,
-                progress: true,
-                duration_s: duration,
-                ..Default::default()
-            };
-            // Lockstep: the SITL and the daemon's loop share one thread, so
-            // no round trip pays for waking another core.
-            let rt = match opts.clock {
-                irl_pilot::demo::DemoClock::Lockstep => {
-                    tokio::runtime::Builder::new_current_thread()
-                        .enable_all()
-                        .build()?
-                }
-                irl_pilot::demo::DemoClock::Speed(_) => tokio::runtime::Runtime::new()?,
-            };
-            let r = rt.block_on(irl_pilot::demo::run(&opts))?;
-            print!("{}", irl_pilot::demo::format_report(&r, &out));
-            Ok(())
-        }
-        Command::CheckConfig { file } => {
-            let cfg = irl_pilot::config::Config::from_file(&file)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
-            println!(
-                "{}: ok (link {}, mission {} s, records in {})",
-                file.display(),
-                cfg.link.url,
-                cfg.mission.duration_s,
-                cfg.records.dir.display()
-            );
-            Ok(())
-        }
+        } => run_demo(irl_pilot::demo::DemoOptions {
+            scenario,
+            config,
+            out,
+            clock: match speed {
+                Some(x) => irl_pilot::demo::DemoClock::Speed(x),
+                None => irl_pilot::demo::DemoClock::Lockstep,
+            },
+            gcs,
+            progress: true,
+            duration_s: duration,
+            ..Default::default()
+        }),
+        Command::CheckConfig { file } => check_config(&file),
         Command::Bench {
             seconds,
             rate,
@@ -236,6 +197,56 @@ fn main() -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Logs to stderr, `RUST_LOG` or `info`; `compare` at `warn`: it flies the
+/// daemon's pilot in-process, and that mission's log is not its output.
+fn init_logging(command: &Command) {
+    #[cfg(feature = "sim")]
+    let quiet = matches!(command, Command::Compare { .. });
+    #[cfg(not(feature = "sim"))]
+    let quiet = {
+        let _ = command;
+        false
+    };
+    let default_filter = if quiet { "warn" } else { "info" };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
+/// `irl-pilot demo`: the mission against the in-process SITL, the report.
+#[cfg(feature = "sim")]
+fn run_demo(opts: irl_pilot::demo::DemoOptions) -> Result<()> {
+    // Lockstep: the SITL and the daemon's loop share one thread, so
+    // no round trip pays for waking another core.
+    let rt = match opts.clock {
+        irl_pilot::demo::DemoClock::Lockstep => tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()?,
+        irl_pilot::demo::DemoClock::Speed(_) => tokio::runtime::Runtime::new()?,
+    };
+    let r = rt.block_on(irl_pilot::demo::run(&opts))?;
+    print!("{}", irl_pilot::demo::format_report(&r, &opts.out));
+    Ok(())
+}
+
+/// `irl-pilot check-config FILE`: parse and range-check, say what it flies.
+fn check_config(file: &std::path::Path) -> Result<()> {
+    let cfg = irl_pilot::config::Config::from_file(file)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+    println!(
+        "{}: ok (link {}, mission {} s, records in {})",
+        file.display(),
+        cfg.link.url,
+        cfg.mission.duration_s,
+        cfg.records.dir.display()
+    );
+    Ok(())
 }
 
 /// Exit status of `irl-pilot run` when the mission was aborted (no vehicle,

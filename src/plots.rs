@@ -406,7 +406,20 @@ where
     // Lines 1 px wide: wider ones spike out of the chart at the steps in
     // plotters' bitmap backend (plotters-rs/plotters#549).
     let (top, bottom) = a.split_vertically(a.dim_in_pixel().1 * 3 / 5);
-    let (t0, t1) = range(s.learn_t_s.iter().copied());
+    let t = range(s.learn_t_s.iter().copied());
+    mass_panel(&top, s, t)?;
+    mass_error_panel(&bottom, s, t)
+}
+
+/// The masses (truth, estimator, used in (12)) and the event markers.
+fn mass_panel<DB: DrawingBackend>(
+    top: &DrawingArea<DB, Shift>,
+    s: &Series,
+    (t0, t1): (f64, f64),
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
     let (y0, y1) = range(
         s.mass_kg
             .iter()
@@ -454,7 +467,18 @@ where
     .legend(legend_swatch(AXIS_COLORS[0]));
     draw_legend(&mut c)?;
 
-    // Error of the estimator (or of the mass used, without one) against the truth.
+    Ok(())
+}
+
+/// The estimator's error (or the mass used, without one) against the truth, %.
+fn mass_error_panel<DB: DrawingBackend>(
+    bottom: &DrawingArea<DB, Shift>,
+    s: &Series,
+    (t0, t1): (f64, f64),
+) -> DrawResult
+where
+    DB::ErrorType: 'static,
+{
     let err_pct: Vec<(f64, f64)> = s
         .learn_t_s
         .iter()

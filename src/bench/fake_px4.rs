@@ -293,24 +293,7 @@ impl FakePx4 {
                     .heartbeats
                     .push((h.system_id, h.component_id, hb.mavtype))
             }
-            MavMessage::SET_ATTITUDE_TARGET(sp) => {
-                if let Some(t) = self.odom_sent_at.remove(&sp.time_boot_ms) {
-                    self.log
-                        .rtt_us
-                        .push(now.saturating_sub(t).as_secs_f64() * 1e6);
-                }
-                if self.odom_sent_at.len() > 1000 {
-                    self.odom_sent_at.clear();
-                }
-                let stale = self
-                    .last_setpoint
-                    .is_none_or(|t| now.saturating_sub(t) > Duration::from_millis(500));
-                if stale {
-                    self.stream_start = Some(now);
-                }
-                self.last_setpoint = Some(now);
-                self.log.setpoints.push((now, sp.clone()));
-            }
+            MavMessage::SET_ATTITUDE_TARGET(sp) => self.on_setpoint(now, sp),
             MavMessage::COMMAND_LONG(c) => {
                 let result = self.command(now, c.command, c.param1, c.param2, c.param3);
                 self.log.commands.push((now, c.command, c.param2, result));
@@ -347,6 +330,33 @@ impl FakePx4 {
             MavMessage::COMMAND_ACK(a) => self.log.acks.push((a.command, a.result)),
             _ => {}
         }
+        self.through_the_link(replies)
+    }
+
+    /// A setpoint: its round trip measured, the stream's start (after a
+    /// gap of 500 ms) and its arrival noted.
+    fn on_setpoint(&mut self, now: Duration, sp: &SET_ATTITUDE_TARGET_DATA) {
+        if let Some(t) = self.odom_sent_at.remove(&sp.time_boot_ms) {
+            self.log
+                .rtt_us
+                .push(now.saturating_sub(t).as_secs_f64() * 1e6);
+        }
+        if self.odom_sent_at.len() > 1000 {
+            self.odom_sent_at.clear();
+        }
+        let stale = self
+            .last_setpoint
+            .is_none_or(|t| now.saturating_sub(t) > Duration::from_millis(500));
+        if stale {
+            self.stream_start = Some(now);
+        }
+        self.last_setpoint = Some(now);
+        self.log.setpoints.push((now, sp.clone()));
+    }
+
+    /// The answers that survive the link (`drop_answers` are lost), with
+    /// our headers.
+    fn through_the_link(&mut self, replies: Vec<MavMessage>) -> Vec<(MavHeader, MavMessage)> {
         let mut out = Vec::with_capacity(replies.len());
         for m in replies {
             if self.ctl.drop_answers > 0 {

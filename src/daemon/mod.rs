@@ -66,14 +66,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
             .then(|| cfg.records.flight_log_path()),
     )?;
 
-    let mut watchdog = None;
-    if opts.sd_notify {
-        let mut usec = 0u64;
-        if sd_notify::watchdog_enabled(false, &mut usec) {
-            watchdog = Some(Duration::from_micros(usec));
-        }
-        let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
-    }
+    let watchdog = opts.sd_notify.then(notify_ready).flatten();
 
     let (gcs_in_tx, gcs_in) = mpsc::unbounded_channel();
     let gcs_in = gcs.is_some().then_some(gcs_in);
@@ -123,16 +116,34 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     }
 
     let report = finish(&cfg, end, checkpoint_path)?;
+    close_writer(&cfg, writer, writer_thread)?;
+    Ok(report)
+}
+
+/// systemd: READY=1, and the watchdog period if the unit has one.
+fn notify_ready() -> Option<Duration> {
+    let mut usec = 0u64;
+    let watchdog =
+        sd_notify::watchdog_enabled(false, &mut usec).then(|| Duration::from_micros(usec));
+    let _ = sd_notify::notify(false, &[sd_notify::NotifyState::Ready]);
+    watchdog
+}
+
+/// The flight log flushed to disk and the writer thread ended.
+fn close_writer(
+    cfg: &Config,
+    writer: std::sync::mpsc::Sender<writer::WriterMsg>,
+    thread: std::thread::JoinHandle<()>,
+) -> Result<(), DaemonError> {
     let flushed = flush_writer(&writer);
     drop(writer);
-    let _ = writer_thread.join();
-    if let Err(e) = flushed {
-        return Err(DaemonError::Record(RecordError::Io {
+    let _ = thread.join();
+    flushed.map_err(|e| {
+        DaemonError::Record(RecordError::Io {
             path: cfg.records.dir.display().to_string(),
             source: std::io::Error::other(e),
-        }));
-    }
-    Ok(report)
+        })
+    })
 }
 
 /// The ground-station link's task: the pilot's telemetry and ACKs out;

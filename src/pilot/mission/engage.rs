@@ -48,53 +48,12 @@ impl Mission {
                 trigger: crate::failsafe::TriggerName::StateStale,
             })
         };
-        if c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_ON_GROUND) {
-            c.say(
-                MavSeverity::MAV_SEVERITY_NOTICE,
-                "IRL: landed, standby ends",
-            );
+        if Self::standby_over(self.last_heard, c) {
             return Flow::End(pending());
         }
-        if Self::mission_time_s(c) >= c.cfg.mission.duration_s {
-            c.say(MavSeverity::MAV_SEVERITY_NOTICE, "IRL: mission time over");
-            return Flow::End(pending());
-        }
-        let silent = Duration::from_secs_f64(c.cfg.mission.vehicle_timeout_s);
-        if self
-            .last_heard
-            .is_some_and(|t| c.now.saturating_sub(t) > silent)
-        {
-            c.say(
-                MavSeverity::MAV_SEVERITY_WARNING,
-                "IRL: vehicle silent, standby ends",
-            );
-            return Flow::End(pending());
-        }
-        let hb_mode = self
-            .last_hb
-            .as_ref()
-            .map(|(_, h)| (c.ap.is_mode(h, mode), c.ap.is_offboard(h)));
-        if std::mem::take(&mut self.hb_unseen) {
-            // Still offboard: the hand-back is not through yet. Any other
-            // mode than ours was chosen by the pilot (or the autopilot's own
-            // failsafe) and is never overridden.
-            if let Some((false, false)) = hb_mode {
-                if !overridden {
-                    tracing::info!("standby: the vehicle left the hand-back mode");
-                }
-                overridden = true;
-            }
-        }
+        let hb_mode = self.hand_back_mode(c, mode, &mut overridden);
         let back = c.status().valid_states >= states_at + STATES_BACK;
-        let why_not = if !c.cfg.mission.reengage {
-            Some("reengage off")
-        } else if to == HandBack::Land {
-            Some("landing")
-        } else if overridden {
-            Some("mode changed")
-        } else {
-            None
-        };
+        let why_not = Self::why_not_reengage(c, to, overridden);
         let stay = |said: bool| {
             Flow::Next(Step::Standby {
                 to,
@@ -132,6 +91,70 @@ impl Mission {
                 })
             }
             (true, None) => self.same_step(stay(said)),
+        }
+    }
+
+    /// The standby's end, announced: the vehicle landed, the mission's time
+    /// is over, or nothing heard of the vehicle for `vehicle_timeout_s`.
+    fn standby_over(last_heard: Option<Duration>, c: &mut Ctx) -> bool {
+        if c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_ON_GROUND) {
+            c.say(
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                "IRL: landed, standby ends",
+            );
+            return true;
+        }
+        if Self::mission_time_s(c) >= c.cfg.mission.duration_s {
+            c.say(MavSeverity::MAV_SEVERITY_NOTICE, "IRL: mission time over");
+            return true;
+        }
+        let silent = Duration::from_secs_f64(c.cfg.mission.vehicle_timeout_s);
+        if last_heard.is_some_and(|t| c.now.saturating_sub(t) > silent) {
+            c.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "IRL: vehicle silent, standby ends",
+            );
+            return true;
+        }
+        false
+    }
+
+    /// The vehicle's mode from its last heartbeat: (in our hand-back mode
+    /// `mode`, offboard). Sets `overridden` once a new heartbeat shows a
+    /// mode neither ours nor offboard (offboard: the hand-back is not through
+    /// yet): chosen by the pilot or the autopilot's own failsafe, and never
+    /// overridden.
+    fn hand_back_mode(
+        &mut self,
+        c: &Ctx,
+        mode: u32,
+        overridden: &mut bool,
+    ) -> Option<(bool, bool)> {
+        let hb_mode = self
+            .last_hb
+            .as_ref()
+            .map(|(_, h)| (c.ap.is_mode(h, mode), c.ap.is_offboard(h)));
+        if std::mem::take(&mut self.hb_unseen) {
+            if let Some((false, false)) = hb_mode {
+                if !*overridden {
+                    tracing::info!("standby: the vehicle left the hand-back mode");
+                }
+                *overridden = true;
+            }
+        }
+        hb_mode
+    }
+
+    /// Why a returned state stream does not re-engage, if it does not.
+    fn why_not_reengage(c: &Ctx, to: HandBack, overridden: bool) -> Option<&'static str> {
+        if !c.cfg.mission.reengage {
+            Some("reengage off")
+        } else if to == HandBack::Land {
+            Some("landing")
+        } else if overridden {
+            Some("mode changed")
+        } else {
+            None
         }
     }
 

@@ -419,15 +419,40 @@ impl Mission {
         tracing::info!(outcome = ?o, "mission ended");
         self.req = None;
         self.answer = None;
-        // Setpoints have left (hold stream, or ArduPilot straight in
-        // GUIDED_NOGPS): the vehicle is ours to hand back; not when handed
-        // back already (standby), nor when the pilot engages: no mode
-        // command then, whatever ended the run.
-        let had_control = (control.status().hold_since_us.is_some()
+        let had_control = self.had_control(cfg, control);
+        self.tell_the_pilot(cfg, control, out);
+        let lost = matches!(
+            o,
+            Outcome::Failsafe {
+                trigger: TriggerName::OffboardLost | TriggerName::VehicleLost
+            }
+        );
+        match control.status().vehicle {
+            Some(v) if had_control && !lost => self.start_hand_back(o, v, now, cfg, control, out),
+            _ => {
+                control.set_mode(ControlMode::Stopped, now);
+                self.ending = None;
+                self.outcome = Some(o);
+                self.step = Step::Done;
+            }
+        }
+    }
+
+    /// Setpoints have left (hold stream, or ArduPilot straight in
+    /// GUIDED_NOGPS): the vehicle is ours to hand back; not when handed
+    /// back already (standby), nor when the pilot engages: no mode
+    /// command then, whatever ended the run.
+    fn had_control(&self, cfg: &Config, control: &Control) -> bool {
+        (control.status().hold_since_us.is_some()
             || control.status().fly_since_us.is_some()
             || control.flying())
             && !matches!(self.step, Step::Standby { .. })
-            && cfg.mission.engage == Engage::Daemon;
+            && cfg.mission.engage == Engage::Daemon
+    }
+
+    /// `engage: pilot` and the vehicle still in offboard: the pilot must
+    /// take it, the daemon commands no mode.
+    fn tell_the_pilot(&self, cfg: &Config, control: &mut Control, out: &mut Out) {
         if cfg.mission.engage == Engage::Pilot
             && control.mode() != ControlMode::Idle
             && self
@@ -443,57 +468,54 @@ impl Mission {
                 "IRL: stopped, take the vehicle",
             );
         }
-        let lost = matches!(
+    }
+
+    /// The hand-back mode command for outcome `o`, then wait for its
+    /// confirmation (`Step::HandBack`).
+    fn start_hand_back(
+        &mut self,
+        o: Outcome,
+        (vs, vc, ap): (u8, u8, Autopilot),
+        now: Duration,
+        cfg: &Config,
+        control: &mut Control,
+        out: &mut Out,
+    ) {
+        let to = match o {
+            Outcome::Failsafe { .. } => cfg.failsafe.hand_back,
+            Outcome::Commanded => self.commanded.unwrap_or(cfg.mission.hand_back),
+            _ => cfg.mission.hand_back,
+        };
+        let mode = ap.hand_back_custom_mode(to);
+        if !ap.streams_outside_offboard() {
+            // ArduPilot: no setpoint after the mode command (GUIDED
+            // would fly it as an angle target); GUIDED_NOGPS holds
+            // the last one for GUID_TIMEOUT meanwhile.
+            control.set_mode(ControlMode::Stopped, now);
+        }
+        self.start(
+            Request::command(ap.set_mode_command((vs, vc), mode), 5),
+            now,
+            out,
+        );
+        // A stale stream may come back (a link cut): stay up.
+        self.stay_up = matches!(
             o,
             Outcome::Failsafe {
-                trigger: TriggerName::OffboardLost | TriggerName::VehicleLost
+                trigger: TriggerName::StateStale
             }
         );
-        match control.status().vehicle {
-            Some((vs, vc, ap)) if had_control && !lost => {
-                let to = match o {
-                    Outcome::Failsafe { .. } => cfg.failsafe.hand_back,
-                    Outcome::Commanded => self.commanded.unwrap_or(cfg.mission.hand_back),
-                    _ => cfg.mission.hand_back,
-                };
-                let mode = ap.hand_back_custom_mode(to);
-                if !ap.streams_outside_offboard() {
-                    // ArduPilot: no setpoint after the mode command (GUIDED
-                    // would fly it as an angle target); GUIDED_NOGPS holds
-                    // the last one for GUID_TIMEOUT meanwhile.
-                    control.set_mode(ControlMode::Stopped, now);
-                }
-                self.start(
-                    Request::command(ap.set_mode_command((vs, vc), mode), 5),
-                    now,
-                    out,
-                );
-                // A stale stream may come back (a link cut): stay up.
-                self.stay_up = matches!(
-                    o,
-                    Outcome::Failsafe {
-                        trigger: TriggerName::StateStale
-                    }
-                );
-                // The autopilot may fly its own mode before its heartbeat
-                // says so: the mass estimator must not read its thrust as
-                // ours (measured on PX4 SIH: a false "mass step" to 0.92 kg
-                // from 1.09 kg before AUTO.LOITER showed, into the summary
-                // and the checkpoint). The controller flies on until then.
-                control.freeze_mass_estimate();
-                self.ending = Some(o);
-                self.step = Step::HandBack {
-                    to,
-                    mode,
-                    confirm_until: None,
-                };
-            }
-            _ => {
-                control.set_mode(ControlMode::Stopped, now);
-                self.ending = None;
-                self.outcome = Some(o);
-                self.step = Step::Done;
-            }
-        }
+        // The autopilot may fly its own mode before its heartbeat
+        // says so: the mass estimator must not read its thrust as
+        // ours (measured on PX4 SIH: a false "mass step" to 0.92 kg
+        // from 1.09 kg before AUTO.LOITER showed, into the summary
+        // and the checkpoint). The controller flies on until then.
+        control.freeze_mass_estimate();
+        self.ending = Some(o);
+        self.step = Step::HandBack {
+            to,
+            mode,
+            confirm_until: None,
+        };
     }
 }
