@@ -1137,23 +1137,7 @@ impl Controller {
     /// monitor's rolling window once the learned policy flies), and whether
     /// a solve is due; returns whether it was recorded.
     fn record_sample(&mut self, d: &StepData) -> bool {
-        let StepData {
-            t,
-            dt,
-            time_us,
-            xi,
-            u,
-            b3,
-            b3_dot,
-            thrust_before,
-            u_left_applied,
-            u_right_applied,
-            mass_kg: m,
-            ..
-        } = *d;
-        let lag = self.cfg.vehicle.thrust_lag_s;
-        let mode = self.cfg.learner.applied_control;
-        // Learning data.
+        let t = d.t;
         // Monitoring (Remark 4): once the learned policy flies, keep a rolling
         // window of samples for the Bellman-residual evaluation.
         if self.sup.phase() == Phase::Learned && !self.monitoring && !d.external {
@@ -1164,71 +1148,21 @@ impl Controller {
         let monitor = self.monitoring && self.sup.phase() == Phase::Learned;
         let recorded = (self.sup.collecting() || monitor) && d.airborne && !d.external;
         if recorded {
-            let (u_left, u_right, du_left, du_right) = match mode {
-                AppliedControl::MeasuredAttitude | AppliedControl::TotalForce => {
-                    let after = if lag > 0.0 {
-                        thrust_before
-                    } else {
-                        d.thrust_cmd_n
-                    };
-                    // du/dt = f' b3 + f b3' (f' from the lag model; the
-                    // reference jerk is neglected).
-                    let (fdot_l, fdot_r) = match self.last {
-                        Some(l) if lag > 0.0 => (
-                            (l.thrust_cmd_n - thrust_before) / lag,
-                            (d.thrust_cmd_n - thrust_before) / lag,
-                        ),
-                        _ => (0.0, 0.0),
-                    };
-                    let dl = b3 * fdot_l + b3_dot * thrust_before;
-                    let dr = b3 * fdot_r + b3_dot * after;
-                    (
-                        u_left_applied,
-                        u_right_applied,
-                        [dl.x, dl.y, dl.z],
-                        [dr.x, dr.y, dr.z],
-                    )
-                }
-                AppliedControl::Commanded => {
-                    let prev = self.last.map(|l| l.u_c).unwrap_or(u);
-                    (
-                        [prev.x, prev.y, prev.z],
-                        [u.x, u.y, u.z],
-                        [0.0; 3],
-                        [0.0; 3],
-                    )
-                }
-            };
+            let (u_left, u_right, du_left, du_right) = self.applied_control(d);
             let contiguous = self.last.map(|l| l.recorded).unwrap_or(false)
-                && dt > 0.0
-                && dt <= MAX_SAMPLE_GAP_S;
+                && d.dt > 0.0
+                && d.dt <= MAX_SAMPLE_GAP_S;
             self.buffer.push(Sample {
                 t_s: t,
-                xi,
+                xi: d.xi,
                 u_left_n: u_left,
                 u_right_n: u_right,
                 du_left_nps: du_left,
                 du_right_nps: du_right,
-                mass_kg: m,
+                mass_kg: d.mass_kg,
                 contiguous,
             });
-            let span = self.buffer.span_s();
-            let l = &self.cfg.learner;
-            if monitor {
-                let w = self.cfg.supervisor.monitor_window_s;
-                self.buffer.keep_last_s(w);
-                if self.buffer.span_s() >= 0.8 * w
-                    && t - self.last_monitor_request_s >= l.solve_every_s - 1e-9
-                {
-                    self.solve_due = true;
-                }
-            } else if span >= l.max_window_s || self.buffer.len() >= self.buffer_capacity() {
-                self.sup.window_exhausted(time_us);
-            } else if span >= l.min_data_s
-                && span - self.data_at_last_request_s >= l.solve_every_s - 1e-9
-            {
-                self.solve_due = true;
-            }
+            self.schedule_solve(monitor, t, d.time_us);
         }
         if let Some(since) = self.in_flight_since_s {
             if t - since > SOLVE_TIMEOUT_S {
@@ -1236,6 +1170,72 @@ impl Controller {
             }
         }
         recorded
+    }
+
+    /// The applied control at the interval's two ends and its time
+    /// derivative there (`learner.applied_control`): the force the thrust
+    /// model says acted, or the commanded virtual control.
+    fn applied_control(&self, d: &StepData) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
+        let lag = self.cfg.vehicle.thrust_lag_s;
+        match self.cfg.learner.applied_control {
+            AppliedControl::MeasuredAttitude | AppliedControl::TotalForce => {
+                let after = if lag > 0.0 {
+                    d.thrust_before
+                } else {
+                    d.thrust_cmd_n
+                };
+                // du/dt = f' b3 + f b3' (f' from the lag model; the
+                // reference jerk is neglected).
+                let (fdot_l, fdot_r) = match self.last {
+                    Some(l) if lag > 0.0 => (
+                        (l.thrust_cmd_n - d.thrust_before) / lag,
+                        (d.thrust_cmd_n - d.thrust_before) / lag,
+                    ),
+                    _ => (0.0, 0.0),
+                };
+                let dl = d.b3 * fdot_l + d.b3_dot * d.thrust_before;
+                let dr = d.b3 * fdot_r + d.b3_dot * after;
+                (
+                    d.u_left_applied,
+                    d.u_right_applied,
+                    [dl.x, dl.y, dl.z],
+                    [dr.x, dr.y, dr.z],
+                )
+            }
+            AppliedControl::Commanded => {
+                let u = d.u;
+                let prev = self.last.map(|l| l.u_c).unwrap_or(u);
+                (
+                    [prev.x, prev.y, prev.z],
+                    [u.x, u.y, u.z],
+                    [0.0; 3],
+                    [0.0; 3],
+                )
+            }
+        }
+    }
+
+    /// After a sample: the monitor's window trimmed and its solve every
+    /// `solve_every_s`; while learning, a solve once `min_data_s` and every
+    /// `solve_every_s` of new data, or the window exhausted.
+    fn schedule_solve(&mut self, monitor: bool, t: f64, time_us: u64) {
+        let span = self.buffer.span_s();
+        let l = &self.cfg.learner;
+        if monitor {
+            let w = self.cfg.supervisor.monitor_window_s;
+            self.buffer.keep_last_s(w);
+            if self.buffer.span_s() >= 0.8 * w
+                && t - self.last_monitor_request_s >= l.solve_every_s - 1e-9
+            {
+                self.solve_due = true;
+            }
+        } else if span >= l.max_window_s || self.buffer.len() >= self.buffer_capacity() {
+            self.sup.window_exhausted(time_us);
+        } else if span >= l.min_data_s
+            && span - self.data_at_last_request_s >= l.solve_every_s - 1e-9
+        {
+            self.solve_due = true;
+        }
     }
 
     /// The tracking check and the stage cost of this step, for the

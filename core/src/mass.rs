@@ -762,13 +762,12 @@ impl MassEstimator {
         if !self.cfg.enabled {
             return self.skip(time_us, SkipReason::Disabled);
         }
-        let sf_ok = specific_force_frd_mps2.is_none_or(|f| f.iter().all(|c| c.is_finite()));
-        let q_ok = q_ned_frd.coords.iter().all(|c| c.is_finite());
-        if !(thrust_norm_applied.is_finite()
-            && sf_ok
-            && q_ok
-            && vel_ned_mps.iter().all(|c| c.is_finite()))
-        {
+        if !Self::inputs_finite(
+            thrust_norm_applied,
+            &q_ned_frd,
+            &specific_force_frd_mps2,
+            &vel_ned_mps,
+        ) {
             self.stats.non_finite += 1;
             // Drop the sample, keep timing: the next good sample sees a longer dt.
             return self.skip(time_us, SkipReason::NonFinite);
@@ -792,32 +791,14 @@ impl MassEstimator {
         let q_x = (self.cfg.hover_thrust_process_noise * self.x * self.x).powi(2);
         self.p += q_x * dt_s;
 
-        if !airborne {
-            self.was_airborne = false;
-            self.vel_window = None;
-            self.reset_detector(time_us);
-            return self.skip(time_us, SkipReason::NotAirborne);
+        if let Some(skipped) = self.ground_or_takeoff(time_us, airborne) {
+            return skipped;
         }
-        if !self.was_airborne {
-            self.was_airborne = true;
-            if self.cfg.reset_on_takeoff {
-                self.p = self.p.max(self.prior_var_x());
-            }
-            self.reset_detector(time_us);
-        }
-
         let thrust_axis_ned = q_ned_frd.transform_vector(&(-Vector3::z()));
         // Up component of the thrust axis = cos(tilt).
         let cos_tilt = -thrust_axis_ned.z;
-        if cos_tilt < self.cfg.max_tilt_deg.to_radians().cos() {
-            self.vel_window = None;
-            return self.skip(time_us, SkipReason::Tilt);
-        }
-        if thrust_norm_applied < self.cfg.thrust_min_norm
-            || thrust_norm_applied > self.cfg.thrust_max_norm
-        {
-            self.vel_window = None;
-            return self.skip(time_us, SkipReason::ThrustSaturated);
+        if let Some(skipped) = self.outside_envelope(time_us, cos_tilt, thrust_norm_applied) {
+            return skipped;
         }
 
         let g = self.gravity_mps2;
@@ -826,14 +807,7 @@ impl MassEstimator {
         // IMU: every sample. Velocity difference: one per window, fused in
         // addition to the IMU (`fuse_velocity`) or alone when there is no IMU.
         let imu = specific_force_frd_mps2.map(|f_frd| {
-            // Vertical (up) component of the specific force in NED.
-            let f_up = -q_ned_frd.transform_vector(&f_frd).z;
-            (
-                MeasurementSource::Imu,
-                g * cos_tilt * motor_now,
-                f_up + c * v_up,
-                dt_s,
-            )
+            Self::imu_measurement(&q_ned_frd, &f_frd, g * cos_tilt * motor_now, c * v_up, dt_s)
         });
         let vel = if imu.is_none() || self.cfg.fuse_velocity {
             self.velocity_window(v_up, g * cos_tilt * motor_avg, dt_s)
@@ -849,6 +823,71 @@ impl MassEstimator {
             }
             None => self.skip(time_us, SkipReason::Accumulating),
         }
+    }
+
+    /// The IMU's measurement (source, h, y, span): `h` the thrust model's
+    /// vertical acceleration per unit x = 1/T, `y` the measured up specific
+    /// force plus the drag `drag_up` (both m/s^2).
+    fn imu_measurement(
+        q_ned_frd: &UnitQuaternion<f64>,
+        f_frd: &Vector3<f64>,
+        h: f64,
+        drag_up: f64,
+        dt_s: f64,
+    ) -> (MeasurementSource, f64, f64, f64) {
+        // Vertical (up) component of the specific force in NED.
+        let f_up = -q_ned_frd.transform_vector(f_frd).z;
+        (MeasurementSource::Imu, h, f_up + drag_up, dt_s)
+    }
+
+    /// Every input finite (the specific force may be absent).
+    fn inputs_finite(
+        thrust_norm: f64,
+        q_ned_frd: &UnitQuaternion<f64>,
+        specific_force_frd_mps2: &Option<Vector3<f64>>,
+        vel_ned_mps: &Vector3<f64>,
+    ) -> bool {
+        let sf_ok = specific_force_frd_mps2.is_none_or(|f| f.iter().all(|c| c.is_finite()));
+        let q_ok = q_ned_frd.coords.iter().all(|c| c.is_finite());
+        thrust_norm.is_finite() && sf_ok && q_ok && vel_ned_mps.iter().all(|c| c.is_finite())
+    }
+
+    /// On the ground nothing is estimated (the skip); at take-off the
+    /// detector restarts and, with `reset_on_takeoff`, the variance opens.
+    fn ground_or_takeoff(&mut self, time_us: u64, airborne: bool) -> Option<MassUpdate> {
+        if !airborne {
+            self.was_airborne = false;
+            self.vel_window = None;
+            self.reset_detector(time_us);
+            return Some(self.skip(time_us, SkipReason::NotAirborne));
+        }
+        if !self.was_airborne {
+            self.was_airborne = true;
+            if self.cfg.reset_on_takeoff {
+                self.p = self.p.max(self.prior_var_x());
+            }
+            self.reset_detector(time_us);
+        }
+        None
+    }
+
+    /// Too tilted, or the thrust at a limit: the thrust model does not hold
+    /// (the skip).
+    fn outside_envelope(
+        &mut self,
+        time_us: u64,
+        cos_tilt: f64,
+        thrust_norm: f64,
+    ) -> Option<MassUpdate> {
+        let reason = if cos_tilt < self.cfg.max_tilt_deg.to_radians().cos() {
+            SkipReason::Tilt
+        } else if thrust_norm < self.cfg.thrust_min_norm || thrust_norm > self.cfg.thrust_max_norm {
+            SkipReason::ThrustSaturated
+        } else {
+            return None;
+        };
+        self.vel_window = None;
+        Some(self.skip(time_us, reason))
     }
 
     /// The motor-lag model: the thrust produced now and averaged over the
@@ -1020,108 +1059,21 @@ impl MassEstimator {
         let s_kf = h * h * self.p + r + r_dist;
         let z = nu / s.sqrt();
 
-        // Two-sided CUSUM on the normalised innovation for a relative
-        // hover-thrust step of +-d: x -> x/(1+d) gives an innovation mean
-        // h x (1/(1+d) - 1) (negative: mass up).
-        let d = self.cfg.step_min_rel;
-        let sd = s_kf.sqrt();
-        let mu_inc = h * self.x * (1.0 - 1.0 / (1.0 + d)) / sd; // magnitude, sign -
-        let mu_dec = h * self.x * (1.0 / (1.0 - d) - 1.0) / sd; // magnitude, sign +
-        let zc = (nu / sd).clamp(-5.0, 5.0);
-        self.cusum_inc = (self.cusum_inc + mu_inc * (-zc - 0.5 * mu_inc)).max(0.0);
-        self.cusum_dec = (self.cusum_dec + mu_dec * (zc - 0.5 * mu_dec)).max(0.0);
-        if self.cusum_inc == 0.0 {
-            self.cusum_inc_zero_us = time_us;
-        }
-        if self.cusum_dec == 0.0 {
-            self.cusum_dec_zero_us = time_us;
-        }
-        self.history.push_back(Sample {
+        self.update_cusum(time_us, h, nu, s_kf);
+        self.remember(Sample {
             time_us,
             start_us,
             h,
             y,
             r: r + r_dist,
         });
-        let lookback_us = (self.cfg.step_lookback_s * 1e6) as u64;
-        while self
-            .history
-            .front()
-            .is_some_and(|s| s.time_us + lookback_us < time_us)
-        {
-            self.history.pop_front();
-        }
-
         // Jump test (IMU only: a velocity window is already an average).
-        let mut jump_since_us = None;
-        if source == MeasurementSource::Imu && self.cfg.jump_sigma > 0.0 {
-            let n = self.cfg.jump_samples;
-            self.recent_imu_nu.push_back((time_us, nu));
-            while self.recent_imu_nu.len() > n {
-                self.recent_imu_nu.pop_front();
-            }
-            if self.recent_imu_nu.len() == n {
-                let mean = self.recent_imu_nu.iter().map(|x| x.1).sum::<f64>() / n as f64;
-                let sd_mean = (r / n as f64 + sd2 + h * h * self.p).sqrt();
-                // Only steps the re-fit would accept (more than step_min_rel
-                // / 2), seen in each of the newest half of the window, so a
-                // single outlier (a bump, a glitch) cannot raise it.
-                let big = 0.5 * d * (h * self.x).abs();
-                let consistent = self
-                    .recent_imu_nu
-                    .iter()
-                    .rev()
-                    .take(n.div_ceil(2))
-                    .all(|x| x.1 * mean.signum() > big);
-                if consistent && mean.abs() > big && mean.abs() > self.cfg.jump_sigma * sd_mean {
-                    jump_since_us = self.recent_imu_nu.front().map(|x| x.0);
-                }
-            }
-        }
-
+        let jump_since_us = (source == MeasurementSource::Imu && self.cfg.jump_sigma > 0.0)
+            .then(|| self.jump_test(time_us, h, nu, r, sd2))
+            .flatten();
         let mut step_detected = false;
-        let alarm = if let Some(t) = jump_since_us {
-            Some(t)
-        } else if self.cusum_inc > self.cfg.step_threshold {
-            Some(self.cusum_inc_zero_us)
-        } else if self.cusum_dec > self.cfg.step_threshold {
-            Some(self.cusum_dec_zero_us)
-        } else {
-            None
-        };
-        if let Some(since_us) = alarm {
-            let (shy, shh, tau_us) = self.post_change_sums(since_us);
-            if shh > 0.0 {
-                let x_ls = (shy / shh).clamp(self.x_min(), self.x_max());
-                let tmax_us = (self.cfg.transient_max_s * 1e6) as u64;
-                let undone = self.pre_step.filter(|&(xb, _, t0)| {
-                    time_us <= t0 + tmax_us && ((x_ls - xb) / xb).abs() < 0.5 * d
-                });
-                if let Some((xb, pb, t0)) = undone {
-                    // Back to where it was before the last "step": a gust.
-                    let q_x = (self.cfg.hover_thrust_process_noise * xb * xb).powi(2);
-                    self.x = xb;
-                    self.p = pb + q_x * (time_us - t0) as f64 * 1e-6;
-                    self.pre_step = None;
-                    self.stats.transients += 1;
-                } else if ((x_ls - self.x) / self.x).abs() > 0.5 * d {
-                    self.pre_step = Some((self.x, self.p, time_us));
-                    self.x = x_ls;
-                    // Variance with the gust-equivalent noise included.
-                    self.p = 1.0 / shh;
-                    self.step_change_us = Some(tau_us);
-                    step_detected = true;
-                    self.stats.steps += 1;
-                    tracing::debug!(
-                        time_us,
-                        hover_thrust = 1.0 / self.x,
-                        "mass estimator: step detected"
-                    );
-                } else {
-                    self.stats.steps_rejected += 1;
-                }
-            }
-            self.reset_detector(time_us);
+        if let Some(since_us) = self.alarm(jump_since_us) {
+            step_detected = self.refit_after_alarm(time_us, since_us);
             if step_detected {
                 self.ever_used = true;
                 self.last = self.report(time_us, Some(source), nu, z, true, SampleStatus::Used);
@@ -1140,26 +1092,153 @@ impl MassEstimator {
             self.ever_used = true;
             SampleStatus::Used
         };
-
-        // Adapt the measurement noise from the innovation variance, each
-        // sample clipped at the gate so a step cannot blow it up.
-        if self.cfg.noise_adapt_time_s > 0.0 {
-            let alpha = (span_s / self.cfg.noise_adapt_time_s).min(1.0);
-            let nu2 = (nu * nu).min(self.cfg.gate_sigma.powi(2) * s);
-            let target = (nu2 - h * h * self.p - sd2).max(0.0);
-            let (lo, hi) = (
-                self.cfg.accel_noise_min_mps2.powi(2),
-                self.cfg.accel_noise_max_mps2.powi(2),
-            );
-            let r_new = (r + alpha * (target - r)).clamp(lo, hi);
-            match source {
-                MeasurementSource::Imu => self.r_imu = r_new,
-                MeasurementSource::Velocity => self.r_vel = r_new,
-            }
-        }
-
+        self.adapt_noise(source, span_s, h, nu, s);
         self.last = self.report(time_us, Some(source), nu, z, step_detected, status);
         self.last
+    }
+
+    /// Two-sided CUSUM on the normalised innovation for a relative
+    /// hover-thrust step of +-d: x -> x/(1+d) gives an innovation mean
+    /// h x (1/(1+d) - 1) (negative: mass up).
+    fn update_cusum(&mut self, time_us: u64, h: f64, nu: f64, s_kf: f64) {
+        let d = self.cfg.step_min_rel;
+        let sd = s_kf.sqrt();
+        let mu_inc = h * self.x * (1.0 - 1.0 / (1.0 + d)) / sd; // magnitude, sign -
+        let mu_dec = h * self.x * (1.0 / (1.0 - d) - 1.0) / sd; // magnitude, sign +
+        let zc = (nu / sd).clamp(-5.0, 5.0);
+        self.cusum_inc = (self.cusum_inc + mu_inc * (-zc - 0.5 * mu_inc)).max(0.0);
+        self.cusum_dec = (self.cusum_dec + mu_dec * (zc - 0.5 * mu_dec)).max(0.0);
+        if self.cusum_inc == 0.0 {
+            self.cusum_inc_zero_us = time_us;
+        }
+        if self.cusum_dec == 0.0 {
+            self.cusum_dec_zero_us = time_us;
+        }
+    }
+
+    /// Keeps the measurement for a re-fit after a step (`step_lookback_s`).
+    fn remember(&mut self, sample: Sample) {
+        let time_us = sample.time_us;
+        self.history.push_back(sample);
+        let lookback_us = (self.cfg.step_lookback_s * 1e6) as u64;
+        while self
+            .history
+            .front()
+            .is_some_and(|s| s.time_us + lookback_us < time_us)
+        {
+            self.history.pop_front();
+        }
+    }
+
+    /// The IMU jump test: the mean innovation of the last `jump_samples`
+    /// beyond `jump_sigma`; the time of the window's start if it fires.
+    fn jump_test(&mut self, time_us: u64, h: f64, nu: f64, r: f64, sd2: f64) -> Option<u64> {
+        let n = self.cfg.jump_samples;
+        self.recent_imu_nu.push_back((time_us, nu));
+        while self.recent_imu_nu.len() > n {
+            self.recent_imu_nu.pop_front();
+        }
+        if self.recent_imu_nu.len() != n {
+            return None;
+        }
+        let mean = self.recent_imu_nu.iter().map(|x| x.1).sum::<f64>() / n as f64;
+        let sd_mean = (r / n as f64 + sd2 + h * h * self.p).sqrt();
+        // Only steps the re-fit would accept (more than step_min_rel
+        // / 2), seen in each of the newest half of the window, so a
+        // single outlier (a bump, a glitch) cannot raise it.
+        let big = 0.5 * self.cfg.step_min_rel * (h * self.x).abs();
+        let consistent = self
+            .recent_imu_nu
+            .iter()
+            .rev()
+            .take(n.div_ceil(2))
+            .all(|x| x.1 * mean.signum() > big);
+        if consistent && mean.abs() > big && mean.abs() > self.cfg.jump_sigma * sd_mean {
+            self.recent_imu_nu.front().map(|x| x.0)
+        } else {
+            None
+        }
+    }
+
+    /// A step alarm (the jump test, else either CUSUM): since when.
+    fn alarm(&self, jump_since_us: Option<u64>) -> Option<u64> {
+        if let Some(t) = jump_since_us {
+            Some(t)
+        } else if self.cusum_inc > self.cfg.step_threshold {
+            Some(self.cusum_inc_zero_us)
+        } else if self.cusum_dec > self.cfg.step_threshold {
+            Some(self.cusum_dec_zero_us)
+        } else {
+            None
+        }
+    }
+
+    /// After an alarm: least squares on the samples since `since_us`; a
+    /// return to the value before the last step is a transient (a gust), a
+    /// change of more than half `step_min_rel` is a step. True on a step.
+    /// The detector restarts either way.
+    fn refit_after_alarm(&mut self, time_us: u64, since_us: u64) -> bool {
+        let d = self.cfg.step_min_rel;
+        let mut step_detected = false;
+        let (shy, shh, tau_us) = self.post_change_sums(since_us);
+        if shh > 0.0 {
+            let x_ls = (shy / shh).clamp(self.x_min(), self.x_max());
+            let tmax_us = (self.cfg.transient_max_s * 1e6) as u64;
+            let undone = self.pre_step.filter(|&(xb, _, t0)| {
+                time_us <= t0 + tmax_us && ((x_ls - xb) / xb).abs() < 0.5 * d
+            });
+            if let Some((xb, pb, t0)) = undone {
+                // Back to where it was before the last "step": a gust.
+                let q_x = (self.cfg.hover_thrust_process_noise * xb * xb).powi(2);
+                self.x = xb;
+                self.p = pb + q_x * (time_us - t0) as f64 * 1e-6;
+                self.pre_step = None;
+                self.stats.transients += 1;
+            } else if ((x_ls - self.x) / self.x).abs() > 0.5 * d {
+                self.pre_step = Some((self.x, self.p, time_us));
+                self.x = x_ls;
+                // Variance with the gust-equivalent noise included.
+                self.p = 1.0 / shh;
+                self.step_change_us = Some(tau_us);
+                step_detected = true;
+                self.stats.steps += 1;
+                tracing::debug!(
+                    time_us,
+                    hover_thrust = 1.0 / self.x,
+                    "mass estimator: step detected"
+                );
+            } else {
+                self.stats.steps_rejected += 1;
+            }
+        }
+        self.reset_detector(time_us);
+        step_detected
+    }
+
+    /// Adapts the measurement noise of `source` from the innovation
+    /// variance, each sample clipped at the gate so a step cannot blow it
+    /// up. `s`: the innovation variance.
+    fn adapt_noise(&mut self, source: MeasurementSource, span_s: f64, h: f64, nu: f64, s: f64) {
+        if self.cfg.noise_adapt_time_s <= 0.0 {
+            return;
+        }
+        let r = match source {
+            MeasurementSource::Imu => self.r_imu,
+            MeasurementSource::Velocity => self.r_vel,
+        };
+        let sd2 = self.cfg.disturbance_accel_std_mps2.powi(2);
+        let alpha = (span_s / self.cfg.noise_adapt_time_s).min(1.0);
+        let nu2 = (nu * nu).min(self.cfg.gate_sigma.powi(2) * s);
+        let target = (nu2 - h * h * self.p - sd2).max(0.0);
+        let (lo, hi) = (
+            self.cfg.accel_noise_min_mps2.powi(2),
+            self.cfg.accel_noise_max_mps2.powi(2),
+        );
+        let r_new = (r + alpha * (target - r)).clamp(lo, hi);
+        match source {
+            MeasurementSource::Imu => self.r_imu = r_new,
+            MeasurementSource::Velocity => self.r_vel = r_new,
+        }
     }
 }
 

@@ -23,7 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::change_detect::{ChangeSource, MassChangeConfig, MassChangeDetector};
+use crate::change_detect::{ChangeSource, MassChangeConfig, MassChangeDetector, MassChangeEvent};
 use crate::controller::Controller;
 use crate::mass::{MassEstimator, MassEstimatorConfig, MassUpdate};
 use crate::state::VehicleState;
@@ -242,6 +242,22 @@ impl PayloadMonitor {
             mass_in_use_kg = ctl.mass_estimate_kg(),
             "mass estimate"
         );
+        self.follow_estimate(ctl, &u, s.time_us, &mut out);
+        if let Some(ev) = self.detect_change(ctl, &u) {
+            out.push(self.start_relearn(ctl, &ev, s.time_us));
+        }
+        out
+    }
+
+    /// The mass in use in (12) follows a usable estimate: at once beyond
+    /// `STEP_APPLY_REL` (a `MassStep`), within `FOLLOW_BAND_REL` not at all.
+    fn follow_estimate(
+        &mut self,
+        ctl: &mut Controller,
+        u: &MassUpdate,
+        time_us: u64,
+        out: &mut Vec<PayloadEvent>,
+    ) {
         let used = ctl.mass_estimate_kg();
         // A step has passed the estimator's own tests (CUSUM or jump test,
         // and a re-fit more than step_min_rel / 2 from the old estimate);
@@ -256,16 +272,20 @@ impl PayloadMonitor {
             if rel > STEP_APPLY_REL {
                 ctl.set_mass_estimate_kg(u.mass_kg);
                 out.push(PayloadEvent::MassStep {
-                    time_us: s.time_us,
+                    time_us,
                     mass_kg: u.mass_kg,
                 });
             } else if rel > FOLLOW_BAND_REL {
                 ctl.set_mass_estimate_kg(u.mass_kg);
             }
         }
-        let mut change = self.det.as_mut().and_then(|d| d.update(&u));
-        // Remark 4's monitor: the Bellman residual of the learned weights on
-        // fresh data; it catches what the estimate does not show.
+    }
+
+    /// A confirmed mass change: from the estimate's detector, else from
+    /// Remark 4's monitor (the Bellman residual of the learned weights on
+    /// fresh data), which catches what the estimate does not show.
+    fn detect_change(&mut self, ctl: &mut Controller, u: &MassUpdate) -> Option<MassChangeEvent> {
+        let mut change = self.det.as_mut().and_then(|d| d.update(u));
         if let Some((t_us, residual)) = ctl.take_monitor_residual() {
             if change.is_none() {
                 change = self
@@ -274,38 +294,46 @@ impl PayloadMonitor {
                     .and_then(|d| d.observe_bellman_residual(t_us, residual));
             }
         }
-        if let Some(ev) = change {
-            ctl.set_mass_estimate_kg(ev.mass_kg);
-            let reason = match ev.source {
-                ChangeSource::MassEstimate => {
-                    format!("mass {:.3} kg ({:+.0}%)", ev.mass_kg, ev.rel_change * 100.0)
-                }
-                ChangeSource::BellmanResidual => format!(
-                    "policy no longer optimal (Bellman residual), mass {:.3} kg ({:+.0}%)",
-                    ev.mass_kg,
-                    ev.rel_change * 100.0
-                ),
-            };
-            ctl.request_relearn(&reason, s.time_us);
-            self.pending = Some(RelearnRecord {
-                detected_at_s: s.time_us as f64 * 1e-6,
-                switched_at_s: None,
-                mass_kg: ev.mass_kg,
-                rel_change: ev.rel_change,
-                trigger: ev.source,
-                actor: Vec::new(),
-                critic: Vec::new(),
-                optimal_actor: Vec::new(),
-                optimal_critic: Vec::new(),
-            });
-            out.push(PayloadEvent::ChangeDetected {
-                time_us: s.time_us,
-                mass_kg: ev.mass_kg,
-                rel_change: ev.rel_change,
-                source: ev.source,
-            });
+        change
+    }
+
+    /// Re-learning for the changed mass: the mass in use, the controller's
+    /// re-learning, the pending record; the event to report.
+    fn start_relearn(
+        &mut self,
+        ctl: &mut Controller,
+        ev: &MassChangeEvent,
+        time_us: u64,
+    ) -> PayloadEvent {
+        ctl.set_mass_estimate_kg(ev.mass_kg);
+        let reason = match ev.source {
+            ChangeSource::MassEstimate => {
+                format!("mass {:.3} kg ({:+.0}%)", ev.mass_kg, ev.rel_change * 100.0)
+            }
+            ChangeSource::BellmanResidual => format!(
+                "policy no longer optimal (Bellman residual), mass {:.3} kg ({:+.0}%)",
+                ev.mass_kg,
+                ev.rel_change * 100.0
+            ),
+        };
+        ctl.request_relearn(&reason, time_us);
+        self.pending = Some(RelearnRecord {
+            detected_at_s: time_us as f64 * 1e-6,
+            switched_at_s: None,
+            mass_kg: ev.mass_kg,
+            rel_change: ev.rel_change,
+            trigger: ev.source,
+            actor: Vec::new(),
+            critic: Vec::new(),
+            optimal_actor: Vec::new(),
+            optimal_critic: Vec::new(),
+        });
+        PayloadEvent::ChangeDetected {
+            time_us,
+            mass_kg: ev.mass_kg,
+            rel_change: ev.rel_change,
+            source: ev.source,
         }
-        out
     }
 
     /// The controller switched to a learned policy at `time_us`: that

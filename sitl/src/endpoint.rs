@@ -822,41 +822,20 @@ impl Endpoint {
 
     /// Act on one decoded message from `link` at the current simulation time.
     pub fn handle(&mut self, link: usize, h: &MavHeader, msg: &MavMessage) {
-        if let Some(ts) = msg.target_system_id() {
-            if ts != 0 && ts != self.system_id {
-                self.stats.wrong_target += 1;
-                return;
-            }
-        }
-        if let Some(tc) = msg.target_component_id() {
-            if tc != 0 && tc != COMPONENT_ID {
-                self.stats.wrong_target += 1;
-                return;
-            }
+        if !self.addressed_to_us(msg) {
+            self.stats.wrong_target += 1;
+            return;
         }
         let now = self.sim.time_us();
         match msg {
-            MavMessage::SET_ATTITUDE_TARGET(d) => match self.decode_setpoint(d) {
-                Ok(t) => {
-                    self.stats.setpoints += 1;
-                    self.vehicle.on_setpoint(now, t, &mut self.sim);
-                }
-                Err(why) => {
-                    self.stats.rejected_setpoints += 1;
-                    tracing::debug!(why, "setpoint refused");
-                }
-            },
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => match self.decode_local_setpoint(d) {
-                Ok(t) => {
-                    self.stats.setpoints += 1;
-                    self.vehicle
-                        .on_offboard_target(now, OffboardTarget::Local(t), &mut self.sim);
-                }
-                Err(why) => {
-                    self.stats.rejected_setpoints += 1;
-                    tracing::debug!(why, "position setpoint refused");
-                }
-            },
+            MavMessage::SET_ATTITUDE_TARGET(d) => {
+                let t = self.decode_setpoint(d).map(OffboardTarget::Attitude);
+                self.on_offboard_target(t);
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) => {
+                let t = self.decode_local_setpoint(d).map(OffboardTarget::Local);
+                self.on_offboard_target(t);
+            }
             MavMessage::COMMAND_LONG(c) => {
                 self.stats.commands += 1;
                 let p = [
@@ -873,45 +852,15 @@ impl Endpoint {
             }
             MavMessage::SET_MODE(m) => {
                 self.stats.commands += 1;
-                let r = if m
-                    .base_mode
-                    .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-                {
-                    let main = ((m.custom_mode >> 16) & 0xFF) as u8;
-                    let sub = ((m.custom_mode >> 24) & 0xFF) as u8;
-                    self.vehicle.command_mode(now, main, sub, &mut self.sim)
-                } else {
-                    CmdResult::Unsupported
-                };
-                self.ack(link, h, MavCmd::MAV_CMD_DO_SET_MODE, r);
+                self.set_mode(link, h, m);
             }
             MavMessage::PARAM_REQUEST_LIST(_) => {
                 for i in 0..params::NAMES.len() {
                     self.param_value(link, i);
                 }
             }
-            MavMessage::PARAM_REQUEST_READ(r) => {
-                let i = if r.param_index >= 0 {
-                    Some(r.param_index as usize)
-                } else {
-                    params::index_of(r.param_id.to_str().unwrap_or(""))
-                };
-                if let Some(i) = i {
-                    self.param_value(link, i);
-                }
-            }
-            MavMessage::PARAM_SET(s) => {
-                let name = s.param_id.to_str().unwrap_or("").to_string();
-                match params::set(&name, s.param_value, &mut self.vehicle, &mut self.sim) {
-                    Ok(i) => self.param_value(link, i),
-                    Err(e) => {
-                        self.statustext(4, &format!("param set: {e}"));
-                        if let Some(i) = params::index_of(&name) {
-                            self.param_value(link, i);
-                        }
-                    }
-                }
-            }
+            MavMessage::PARAM_REQUEST_READ(r) => self.param_read(link, r),
+            MavMessage::PARAM_SET(s) => self.param_set(link, s),
             MavMessage::TIMESYNC(t) => {
                 if t.tc1 == 0 {
                     self.out.push((
@@ -942,90 +891,164 @@ impl Endpoint {
         }
     }
 
+    /// Not addressed to another system or component (0 = everyone).
+    fn addressed_to_us(&self, msg: &MavMessage) -> bool {
+        let sys_ok = msg
+            .target_system_id()
+            .is_none_or(|ts| ts == 0 || ts == self.system_id);
+        let comp_ok = msg
+            .target_component_id()
+            .is_none_or(|tc| tc == 0 || tc == COMPONENT_ID);
+        sys_ok && comp_ok
+    }
+
+    /// A decoded offboard setpoint (attitude or local position) to the
+    /// vehicle, or its refusal counted.
+    fn on_offboard_target(&mut self, t: Result<OffboardTarget, &'static str>) {
+        match t {
+            Ok(t) => {
+                self.stats.setpoints += 1;
+                let now = self.sim.time_us();
+                self.vehicle.on_offboard_target(now, t, &mut self.sim);
+            }
+            Err(why) => {
+                self.stats.rejected_setpoints += 1;
+                tracing::debug!(why, "setpoint refused");
+            }
+        }
+    }
+
+    /// SET_MODE (deprecated, still answered): a custom mode, acknowledged
+    /// as DO_SET_MODE.
+    fn set_mode(&mut self, link: usize, h: &MavHeader, m: &SET_MODE_DATA) {
+        let now = self.sim.time_us();
+        let r = if m
+            .base_mode
+            .contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        {
+            let main = ((m.custom_mode >> 16) & 0xFF) as u8;
+            let sub = ((m.custom_mode >> 24) & 0xFF) as u8;
+            self.vehicle.command_mode(now, main, sub, &mut self.sim)
+        } else {
+            CmdResult::Unsupported
+        };
+        self.ack(link, h, MavCmd::MAV_CMD_DO_SET_MODE, r);
+    }
+
+    /// PARAM_REQUEST_READ by index, else by name.
+    fn param_read(&mut self, link: usize, r: &PARAM_REQUEST_READ_DATA) {
+        let i = if r.param_index >= 0 {
+            Some(r.param_index as usize)
+        } else {
+            params::index_of(r.param_id.to_str().unwrap_or(""))
+        };
+        if let Some(i) = i {
+            self.param_value(link, i);
+        }
+    }
+
+    /// PARAM_SET: the new value echoed, or a refusal (STATUSTEXT) and the
+    /// old value.
+    fn param_set(&mut self, link: usize, s: &PARAM_SET_DATA) {
+        let name = s.param_id.to_str().unwrap_or("").to_string();
+        match params::set(&name, s.param_value, &mut self.vehicle, &mut self.sim) {
+            Ok(i) => self.param_value(link, i),
+            Err(e) => {
+                self.statustext(4, &format!("param set: {e}"));
+                if let Some(i) = params::index_of(&name) {
+                    self.param_value(link, i);
+                }
+            }
+        }
+    }
+
     fn command(&mut self, link: usize, h: &MavHeader, cmd: MavCmd, p: [f32; 7]) {
         let now = self.sim.time_us();
-        let r = match cmd {
+        let accepted_then = |m: Option<MavMessage>| (CmdResult::Accepted, m);
+        // The result to acknowledge, and a message sent after the ACK.
+        let (r, then) = match cmd {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 let force = (p[1] - 21196.0).abs() < 0.5;
-                if p[0] == 1.0 {
+                let r = if p[0] == 1.0 {
                     self.vehicle.command_arm(now, true, force, &mut self.sim)
                 } else if p[0] == 0.0 {
                     self.vehicle.command_arm(now, false, force, &mut self.sim)
                 } else {
                     CmdResult::Denied
-                }
+                };
+                (r, None)
             }
             MavCmd::MAV_CMD_DO_SET_MODE => {
-                if (p[0] as u32) & 1 == 1 {
+                let r = if (p[0] as u32) & 1 == 1 {
                     self.vehicle
                         .command_mode(now, p[1] as u8, p[2] as u8, &mut self.sim)
                 } else {
                     CmdResult::Unsupported
-                }
-            }
-            MavCmd::MAV_CMD_NAV_TAKEOFF => {
-                self.vehicle
-                    .command_takeoff(now, p[6] as f64, &mut self.sim)
-            }
-            MavCmd::MAV_CMD_NAV_LAND => self.vehicle.command_land(now, &mut self.sim),
-            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => self.set_interval(link, p[0], p[1]),
-            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => {
-                let id = p[0] as u32;
-                match self.links[link].streams.iter().find(|s| s.id == id) {
-                    Some(s) => {
-                        let iv = s.interval_us.map(|x| x as i32).unwrap_or(-1);
-                        self.out.push((
-                            link,
-                            MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
-                                interval_us: iv,
-                                message_id: id as u16,
-                            }),
-                        ));
-                        CmdResult::Accepted
-                    }
-                    None => CmdResult::Denied,
-                }
-            }
-            MavCmd::MAV_CMD_REQUEST_MESSAGE => {
-                let id = p[0] as u32;
-                let msg = match id {
-                    22 => {
-                        // PARAM_VALUE: param2 = index
-                        let i = p[1] as usize;
-                        if i < params::NAMES.len() {
-                            self.param_value(link, i);
-                            None
-                        } else {
-                            Some(None)
-                        }
-                    }
-                    _ => Some(self.build(id)),
                 };
-                match msg {
-                    None => CmdResult::Accepted,
-                    Some(Some(m)) => {
-                        self.ack(link, h, cmd, CmdResult::Accepted);
-                        self.out.push((link, m));
-                        return;
-                    }
-                    Some(None) => CmdResult::Denied,
-                }
+                (r, None)
             }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => (
+                self.vehicle
+                    .command_takeoff(now, p[6] as f64, &mut self.sim),
+                None,
+            ),
+            MavCmd::MAV_CMD_NAV_LAND => (self.vehicle.command_land(now, &mut self.sim), None),
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => (self.set_interval(link, p[0], p[1]), None),
+            MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL => (self.get_interval(link, p[0] as u32), None),
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => self.request_message(link, p[0] as u32, p[1]),
             MavCmd::MAV_CMD_GET_HOME_POSITION => {
-                let m = self.build(242).expect("HOME_POSITION");
-                self.ack(link, h, cmd, CmdResult::Accepted);
-                self.out.push((link, m));
-                return;
+                accepted_then(Some(self.build(242).expect("HOME_POSITION")))
             }
             MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
-                let m = self.build(148).expect("AUTOPILOT_VERSION");
-                self.ack(link, h, cmd, CmdResult::Accepted);
-                self.out.push((link, m));
-                return;
+                accepted_then(Some(self.build(148).expect("AUTOPILOT_VERSION")))
             }
-            _ => CmdResult::Unsupported,
+            _ => (CmdResult::Unsupported, None),
         };
         self.ack(link, h, cmd, r);
+        if let Some(m) = then {
+            self.out.push((link, m));
+        }
+    }
+
+    /// GET_MESSAGE_INTERVAL: the stream's interval (MESSAGE_INTERVAL, -1 =
+    /// off) before the ACK.
+    fn get_interval(&mut self, link: usize, id: u32) -> CmdResult {
+        match self.links[link].streams.iter().find(|s| s.id == id) {
+            Some(s) => {
+                let iv = s.interval_us.map(|x| x as i32).unwrap_or(-1);
+                self.out.push((
+                    link,
+                    MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                        interval_us: iv,
+                        message_id: id as u16,
+                    }),
+                ));
+                CmdResult::Accepted
+            }
+            None => CmdResult::Denied,
+        }
+    }
+
+    /// REQUEST_MESSAGE `id`: PARAM_VALUE (param2 = index) goes before the
+    /// ACK, any other message this vehicle builds after it.
+    fn request_message(
+        &mut self,
+        link: usize,
+        id: u32,
+        param2: f32,
+    ) -> (CmdResult, Option<MavMessage>) {
+        if id == 22 {
+            let i = param2 as usize;
+            if i < params::NAMES.len() {
+                self.param_value(link, i);
+                return (CmdResult::Accepted, None);
+            }
+            return (CmdResult::Denied, None);
+        }
+        match self.build(id) {
+            Some(m) => (CmdResult::Accepted, Some(m)),
+            None => (CmdResult::Denied, None),
+        }
     }
 
     fn set_interval(&mut self, link: usize, id: f32, interval: f32) -> CmdResult {

@@ -219,60 +219,13 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
     if opts.links.is_empty() {
         return Err(ServerError::NoLinks);
     }
-    match opts.clock {
-        ClockMode::Speed(x) if !(x.is_finite() && x > 0.0) => {
-            return Err(ServerError::Clock(format!("speed must be > 0, got {x}")))
-        }
-        ClockMode::Lockstep { timeout } if timeout.is_zero() => {
-            return Err(ServerError::Clock("lockstep timeout must be > 0".into()))
-        }
-        _ => {}
-    }
-    if !(opts.idle_speed.is_finite() && opts.idle_speed > 0.0) {
-        return Err(ServerError::Clock(format!(
-            "idle speed must be > 0, got {}",
-            opts.idle_speed
-        )));
-    }
+    check_clock(&opts)?;
     let mut links = Vec::new();
     let mut addrs = Vec::new();
     for (i, url) in opts.links.iter().enumerate() {
-        let parsed = LinkUrl::parse(url)?;
-        let bind_addr: SocketAddr = match parsed.mode {
-            LinkMode::UdpIn => parsed.addr,
-            LinkMode::UdpOut if parsed.addr.is_ipv4() => "0.0.0.0:0".parse().expect("addr"),
-            LinkMode::UdpOut => "[::]:0".parse().expect("addr"),
-        };
-        let bind_addr = if parsed.mode == LinkMode::UdpOut && parsed.addr.ip().is_loopback() {
-            SocketAddr::new(parsed.addr.ip(), 0)
-        } else {
-            bind_addr
-        };
-        let socket = UdpSocket::bind(bind_addr)
-            .await
-            .map_err(|source| link::LinkError::Bind {
-                url: url.clone(),
-                source,
-            })?;
-        addrs.push(
-            socket
-                .local_addr()
-                .map_err(|source| link::LinkError::Bind {
-                    url: url.clone(),
-                    source,
-                })?,
-        );
-        let mut rng = ChaCha8Rng::seed_from_u64(opts.seed);
-        rng.set_stream(100 + i as u64);
-        links.push(LinkIo {
-            socket: Arc::new(socket),
-            pending: Vec::with_capacity(MAX_DATAGRAM + 300),
-            peer: (parsed.mode == LinkMode::UdpOut).then_some(parsed.addr),
-            mode: parsed.mode,
-            seq: 0,
-            faults: scenario.link_faults,
-            rng,
-        });
+        let (l, addr) = bind_link(i, url, opts.seed, scenario.link_faults).await?;
+        links.push(l);
+        addrs.push(addr);
     }
     let endpoint = Endpoint::new(&scenario, opts.seed, links.len());
     let shared = Arc::new(Mutex::new(Shared {
@@ -311,6 +264,72 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
         stop: Some(stop_tx),
         task: Some(task),
     })
+}
+
+/// The clock options make sense: a positive finite speed, a lockstep
+/// timeout, a positive idle speed.
+fn check_clock(opts: &ServerOptions) -> Result<(), ServerError> {
+    match opts.clock {
+        ClockMode::Speed(x) if !(x.is_finite() && x > 0.0) => {
+            return Err(ServerError::Clock(format!("speed must be > 0, got {x}")));
+        }
+        ClockMode::Lockstep { timeout } if timeout.is_zero() => {
+            return Err(ServerError::Clock("lockstep timeout must be > 0".into()));
+        }
+        _ => {}
+    }
+    if !(opts.idle_speed.is_finite() && opts.idle_speed > 0.0) {
+        return Err(ServerError::Clock(format!(
+            "idle speed must be > 0, got {}",
+            opts.idle_speed
+        )));
+    }
+    Ok(())
+}
+
+/// Link `i` bound (`udpin`: its address; `udpout`: any port, the peer
+/// known), with its own fault RNG stream.
+async fn bind_link(
+    i: usize,
+    url: &str,
+    seed: u64,
+    faults: LinkFaults,
+) -> Result<(LinkIo, SocketAddr), ServerError> {
+    let parsed = LinkUrl::parse(url)?;
+    let bind_addr: SocketAddr = match parsed.mode {
+        LinkMode::UdpIn => parsed.addr,
+        LinkMode::UdpOut if parsed.addr.is_ipv4() => "0.0.0.0:0".parse().expect("addr"),
+        LinkMode::UdpOut => "[::]:0".parse().expect("addr"),
+    };
+    let bind_addr = if parsed.mode == LinkMode::UdpOut && parsed.addr.ip().is_loopback() {
+        SocketAddr::new(parsed.addr.ip(), 0)
+    } else {
+        bind_addr
+    };
+    let socket = UdpSocket::bind(bind_addr)
+        .await
+        .map_err(|source| link::LinkError::Bind {
+            url: url.to_string(),
+            source,
+        })?;
+    let addr = socket
+        .local_addr()
+        .map_err(|source| link::LinkError::Bind {
+            url: url.to_string(),
+            source,
+        })?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(100 + i as u64);
+    let link = LinkIo {
+        socket: Arc::new(socket),
+        pending: Vec::with_capacity(MAX_DATAGRAM + 300),
+        peer: (parsed.mode == LinkMode::UdpOut).then_some(parsed.addr),
+        mode: parsed.mode,
+        seq: 0,
+        faults,
+        rng,
+    };
+    Ok((link, addr))
 }
 
 /// Send `l`'s packed frames as one datagram.
@@ -439,79 +458,99 @@ impl Server {
             if self.check_stop() {
                 break;
             }
-            if self.gated() {
-                self.anchor = None;
-                self.endpoint.advance();
-                self.after_advance();
-                let boundary = self.endpoint.odometry_due(self.lockstep_link.unwrap_or(0));
-                if boundary {
-                    if !self.answered {
-                        self.publish_shared();
-                        if !self.wait_for_answer().await {
-                            break;
-                        }
-                    }
-                    self.drain_queue();
-                }
-                self.endpoint.publish_due();
-                let fresh = self.note_odometry();
-                self.flush();
-                if fresh {
-                    // the state and everything since the last one, in one datagram
-                    self.send_pending();
-                }
-                steps_since_yield += 1;
-                if boundary || steps_since_yield % 10 == 0 {
-                    self.publish_shared();
-                }
-                if steps_since_yield >= 50 {
-                    steps_since_yield = 0;
-                    tokio::task::yield_now().await;
-                }
-                continue;
-            }
-            self.drain_queue();
-            let speed = self.speed();
-            let now_wall = Instant::now();
-            let (w0, s0) = *self
-                .anchor
-                .get_or_insert((now_wall, self.endpoint.sim().time_us()));
-            let target_us = s0 + ((now_wall - w0).as_secs_f64() * speed * 1e6) as u64;
-            let dt = self.endpoint.sim().dt_us();
-            if self.endpoint.sim().time_us() + dt <= target_us {
-                self.endpoint.advance();
-                self.after_advance();
-                self.endpoint.publish_due();
-                self.note_odometry();
-                self.flush();
-                steps_since_yield += 1;
-                if steps_since_yield % 10 == 0 {
-                    self.publish_shared();
-                }
-                if steps_since_yield >= 200 {
-                    steps_since_yield = 0;
-                    tokio::task::yield_now().await;
-                }
-                continue;
-            }
-            steps_since_yield = 0;
-            self.publish_shared();
-            let next_sim = self.endpoint.sim().time_us() + dt;
-            let wake = w0 + Duration::from_secs_f64((next_sim - s0) as f64 / speed * 1e-6);
-            let links = &self.links;
-            let buf = &mut self.rx_buf;
-            let got = tokio::select! {
-                biased;
-                r = std::future::poll_fn(|cx| poll_recv_any(links, buf, cx)) => Some(r),
-                _ = tokio::time::sleep_until(wake) => None,
-                _ = &mut self.stop => { self.stopped = true; break; }
+            let go_on = if self.gated() {
+                self.lockstep_step(&mut steps_since_yield).await
+            } else {
+                self.free_run_step(&mut steps_since_yield).await
             };
-            if let Some(r) = got {
-                let ib = self.inbound(r);
-                self.on_inbound(ib);
+            if !go_on {
+                break;
             }
         }
         tracing::info!(time_us = self.endpoint.sim().time_us(), "irl-sitl stopped");
+    }
+
+    /// One lockstep physics step: at each ODOMETRY instant, wait for the
+    /// answer to the last state and act on what the companion sent; then
+    /// publish what is due (the new state and everything since the last one
+    /// in one datagram). False: stop requested.
+    async fn lockstep_step(&mut self, steps_since_yield: &mut u32) -> bool {
+        self.anchor = None;
+        self.endpoint.advance();
+        self.after_advance();
+        let boundary = self.endpoint.odometry_due(self.lockstep_link.unwrap_or(0));
+        if boundary {
+            if !self.answered {
+                self.publish_shared();
+                if !self.wait_for_answer().await {
+                    return false;
+                }
+            }
+            self.drain_queue();
+        }
+        self.endpoint.publish_due();
+        let fresh = self.note_odometry();
+        self.flush();
+        if fresh {
+            // the state and everything since the last one, in one datagram
+            self.send_pending();
+        }
+        *steps_since_yield += 1;
+        if boundary || *steps_since_yield % 10 == 0 {
+            self.publish_shared();
+        }
+        if *steps_since_yield >= 50 {
+            *steps_since_yield = 0;
+            tokio::task::yield_now().await;
+        }
+        true
+    }
+
+    /// One free-running step: the plant advances while the wall clock
+    /// (times the speed) is ahead of it, else waits for a datagram or the
+    /// next step's time. False: stop requested.
+    async fn free_run_step(&mut self, steps_since_yield: &mut u32) -> bool {
+        self.drain_queue();
+        let speed = self.speed();
+        let now_wall = Instant::now();
+        let (w0, s0) = *self
+            .anchor
+            .get_or_insert((now_wall, self.endpoint.sim().time_us()));
+        let target_us = s0 + ((now_wall - w0).as_secs_f64() * speed * 1e6) as u64;
+        let dt = self.endpoint.sim().dt_us();
+        if self.endpoint.sim().time_us() + dt <= target_us {
+            self.endpoint.advance();
+            self.after_advance();
+            self.endpoint.publish_due();
+            self.note_odometry();
+            self.flush();
+            *steps_since_yield += 1;
+            if *steps_since_yield % 10 == 0 {
+                self.publish_shared();
+            }
+            if *steps_since_yield >= 200 {
+                *steps_since_yield = 0;
+                tokio::task::yield_now().await;
+            }
+            return true;
+        }
+        *steps_since_yield = 0;
+        self.publish_shared();
+        let next_sim = self.endpoint.sim().time_us() + dt;
+        let wake = w0 + Duration::from_secs_f64((next_sim - s0) as f64 / speed * 1e-6);
+        let links = &self.links;
+        let buf = &mut self.rx_buf;
+        let got = tokio::select! {
+            biased;
+            r = std::future::poll_fn(|cx| poll_recv_any(links, buf, cx)) => Some(r),
+            _ = tokio::time::sleep_until(wake) => None,
+            _ = &mut self.stop => { self.stopped = true; return false; }
+        };
+        if let Some(r) = got {
+            let ib = self.inbound(r);
+            self.on_inbound(ib);
+        }
+        true
     }
 
     /// Lockstep: wait until the last ODOMETRY is answered. False = stop requested.

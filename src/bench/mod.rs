@@ -152,6 +152,25 @@ pub async fn run_bench(
     r
 }
 
+/// Polls the stand-in until the daemon has it in OFFBOARD (20 s at most;
+/// the daemon is killed then).
+async fn wait_for_offboard(
+    fake: &FakeVehicle,
+    child: &mut std::process::Child,
+) -> Result<(), BenchError> {
+    let t0 = Instant::now();
+    while px4::main_mode(fake.state().custom_mode) != px4::MAIN_OFFBOARD {
+        if t0.elapsed() > Duration::from_secs(20) {
+            let _ = child.kill();
+            return Err(BenchError::Setup(
+                "daemon did not enter OFFBOARD in 20 s".into(),
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    Ok(())
+}
+
 async fn measure(
     seconds: f64,
     rate_hz: f64,
@@ -182,19 +201,7 @@ async fn measure(
         .stdout(std::process::Stdio::null())
         .spawn()?;
     let pid = child.id();
-    let t0 = Instant::now();
-    loop {
-        if px4::main_mode(fake.state().custom_mode) == px4::MAIN_OFFBOARD {
-            break;
-        }
-        if t0.elapsed() > Duration::from_secs(20) {
-            let _ = child.kill();
-            return Err(BenchError::Setup(
-                "daemon did not enter OFFBOARD in 20 s".into(),
-            ));
-        }
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_for_offboard(&fake, &mut child).await?;
     tokio::time::sleep(Duration::from_secs(1)).await;
     let before = fake.log();
     let (cpu0, _) = proc_usage(pid).unwrap_or((0.0, 0));

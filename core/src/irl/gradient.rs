@@ -37,7 +37,6 @@ pub fn gradient_law(
     let mut policy = *initial_actor;
     let mut last_refresh = samples[0].t_s;
     let mut iterations = 0;
-    let (kappa, r) = (prm.kappa_n, prm.r);
     let mut gamma = [prm.gamma_critic; 24];
     for g in gamma.iter_mut().skip(9) {
         *g = prm.gamma_actor;
@@ -45,57 +44,20 @@ pub fn gradient_law(
     let n = samples.len();
     let mut k = 0;
     while k + 1 < n {
-        // Window [k, b] of length T without a gap.
-        let mut b = k + 1;
-        let mut ok = true;
-        while b < n {
-            if !samples[b].contiguous {
-                ok = false;
-                break;
+        let b = match window_end(samples, k, prm.interval_s) {
+            Ok(b) => b,
+            Err(next) => {
+                k = next;
+                continue;
             }
-            let step = samples[b].t_s - samples[b - 1].t_s;
-            if samples[b].t_s - samples[k].t_s >= prm.interval_s - 0.25 * step {
-                break;
-            }
-            b += 1;
-        }
-        if !ok || b >= n {
-            k = if ok { n } else { b };
-            continue;
-        }
+        };
         if samples[k].t_s - last_refresh >= prm.interval_s - 1e-9 {
             let cur = Weights::from_vec24(&w);
             policy = cur.actor;
             last_refresh = samples[k].t_s;
             iterations += 1;
         }
-        let mut phi = [0.0; 24];
-        let f0 = bases::phi1(&samples[k].xi);
-        let f1 = bases::phi1(&samples[b].xi);
-        for c in 0..9 {
-            phi[c] = f0[c] - f1[c];
-        }
-        let mut y = 0.0;
-        for axis in 0..3 {
-            let applied = applied_integral(samples, k, b, axis, prm.total_force);
-            let w = &policy[axis];
-            let mut acc = [0.0; 5];
-            for j in k..b {
-                let (sl, sr) = (&samples[j], &samples[j + 1]);
-                let h6 = (sr.t_s - sl.t_s) / 6.0;
-                let (fl, ujl, cl) = node(sl.xi[axis], sl.xi[3 + axis], w, prm);
-                let (fr, ujr, cr) = node(sr.xi[axis], sr.xi[3 + axis], w, prm);
-                let (pm, vm, _) = step_midpoint(sl, sr, axis);
-                let (fm, ujm, cm) = node(pm, vm, w, prm);
-                for c in 0..5 {
-                    acc[c] += h6 * (fl[c] * ujl + 4.0 * fm[c] * ujm + fr[c] * ujr);
-                }
-                y += h6 * (cl + 4.0 * cm + cr);
-            }
-            for c in 0..5 {
-                phi[9 + 5 * axis + c] = 2.0 * kappa * r * (applied[c] - acc[c]);
-            }
-        }
+        let (phi, y) = regressor(samples, k, b, &policy, prm);
         let e: f64 = w.iter().zip(phi.iter()).map(|(a, b)| a * b).sum::<f64>() - y;
         let pp: f64 = phi.iter().map(|x| x * x).sum();
         let norm = (1.0 + pp) * (1.0 + pp);
@@ -117,6 +79,64 @@ pub fn gradient_law(
         condition: [f64::NAN; 3],
         rows,
     })
+}
+
+/// The end `b` of the window [k, b] of length T (`interval_s`) without a
+/// gap; else where to look next (`Err`: past the gap, or the end).
+fn window_end(samples: &[Sample], k: usize, interval_s: f64) -> Result<usize, usize> {
+    let n = samples.len();
+    let mut b = k + 1;
+    while b < n {
+        if !samples[b].contiguous {
+            return Err(b);
+        }
+        let step = samples[b].t_s - samples[b - 1].t_s;
+        if samples[b].t_s - samples[k].t_s >= interval_s - 0.25 * step {
+            return Ok(b);
+        }
+        b += 1;
+    }
+    Err(n)
+}
+
+/// Phi and Y of (36)-(37) over the window [k, b] for the actor `policy`
+/// (Simpson's rule on each sample step).
+fn regressor(
+    samples: &[Sample],
+    k: usize,
+    b: usize,
+    policy: &ActorWeights,
+    prm: &LearnParams,
+) -> ([f64; 24], f64) {
+    let (kappa, r) = (prm.kappa_n, prm.r);
+    let mut phi = [0.0; 24];
+    let f0 = bases::phi1(&samples[k].xi);
+    let f1 = bases::phi1(&samples[b].xi);
+    for c in 0..9 {
+        phi[c] = f0[c] - f1[c];
+    }
+    let mut y = 0.0;
+    for axis in 0..3 {
+        let applied = applied_integral(samples, k, b, axis, prm.total_force);
+        let w = &policy[axis];
+        let mut acc = [0.0; 5];
+        for j in k..b {
+            let (sl, sr) = (&samples[j], &samples[j + 1]);
+            let h6 = (sr.t_s - sl.t_s) / 6.0;
+            let (fl, ujl, cl) = node(sl.xi[axis], sl.xi[3 + axis], w, prm);
+            let (fr, ujr, cr) = node(sr.xi[axis], sr.xi[3 + axis], w, prm);
+            let (pm, vm, _) = step_midpoint(sl, sr, axis);
+            let (fm, ujm, cm) = node(pm, vm, w, prm);
+            for c in 0..5 {
+                acc[c] += h6 * (fl[c] * ujl + 4.0 * fm[c] * ujm + fr[c] * ujr);
+            }
+            y += h6 * (cl + 4.0 * cm + cr);
+        }
+        for c in 0..5 {
+            phi[9 + 5 * axis + c] = 2.0 * kappa * r * (applied[c] - acc[c]);
+        }
+    }
+    (phi, y)
 }
 
 #[cfg(test)]
