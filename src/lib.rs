@@ -34,8 +34,10 @@
 //! `src/config/`), and depends on nothing else in this crate.
 //!
 //! Around them: [`demo`] (the mission against the in-process SITL over
-//! loopback UDP) and [`plots`], [`compare`] (the core against the SITL plant,
-//! no sockets) and [`px4_cascade`], [`mod@bench`] (`irl-pilot bench` and the
+//! loopback UDP) and [`plots`], [`compare`] (the same [`pilot`] learning
+//! against the SITL's sans-IO PX4 endpoint on the simulated clock, no
+//! sockets; then fixed policies, [`px4_cascade`] among them, flown by the
+//! bare controller on the plant), [`mod@bench`] (`irl-pilot bench` and the
 //! PX4 stand-in `FakePx4`, sans-IO, with its socket wrapper `FakeVehicle`).
 //!
 //! Control path: UDP frame -> `daemon::connection` (decode) -> `Pilot::handle`
