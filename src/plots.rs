@@ -427,7 +427,7 @@ where
             .chain(s.true_mass_kg.iter().flatten().copied())
             .chain(s.estimated_mass_kg.iter().flatten().copied()),
     );
-    let mut c = ChartBuilder::on(&top)
+    let mut c = ChartBuilder::on(top)
         .caption("Mass estimate and truth", (FAMILY, 22))
         .margin(12)
         .x_label_area_size(30)
@@ -492,7 +492,7 @@ where
         })
         .collect();
     let (e0, e1) = range(err_pct.iter().map(|p| p.1).chain([-0.1, 0.1]));
-    let mut c = ChartBuilder::on(&bottom)
+    let mut c = ChartBuilder::on(bottom)
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)

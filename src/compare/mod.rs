@@ -223,8 +223,10 @@ pub struct LearnRun {
 /// `realistic` flights end with a mass estimate 0.4-1% off and the weights
 /// learned on a moving mass 1-1.5% off their optimum).
 pub fn flight_config(cfg: &ControllerConfig, opts: &CompareOptions) -> Config {
-    let mut c = Config::default();
-    c.controller = cfg.clone();
+    let mut c = Config {
+        controller: cfg.clone(),
+        ..Config::default()
+    };
     c.controller.mass_estimator.enabled = false;
     c.link.stream_rate_hz = opts.state_rate_hz;
     c.mission.duration_s = 86_400.0;
