@@ -1301,3 +1301,123 @@ fn engaged_by_the_pilot_a_cut_link_stops_and_resumes_the_stream() {
         vec![TriggerName::StateStale, TriggerName::StateStale]
     );
 }
+
+/// The pilot's take-off as PX4 flies it (`arm_and_takeoff` off, the
+/// daemon started on the ground): IN_AIR from the first centimetres, the
+/// climb in AUTO.TAKEOFF at 0.5 m/s for 3 s, 2 s slow at the top still in
+/// AUTO.TAKEOFF (a motion-only criterion would take over here), 1 s in
+/// AUTO.LOITER still moving at 0.5 m/s (a mode-only one would take over
+/// here), then still from 6 s.
+fn px4_takeoff_script(f: &mut Flight) {
+    let t = f.now.as_secs_f64();
+    let (mode, vel, z) = if t < 3.0 {
+        (px4::SUB_TAKEOFF, [0.0, 0.0, -0.5], -0.5 * t)
+    } else if t < 5.0 {
+        (px4::SUB_TAKEOFF, [0.0, 0.0, -0.1], -1.5)
+    } else if t < 6.0 {
+        (px4::SUB_LOITER, [0.5, 0.0, 0.0], -1.5)
+    } else {
+        (px4::SUB_LOITER, [0.05, 0.0, 0.0], -1.5)
+    };
+    // Until the daemon has commanded a mode.
+    if px4::main_mode(f.px4.ctl.custom_mode) == px4::MAIN_AUTO {
+        f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, mode);
+    }
+    f.px4.ctl.vel_ned_mps = vel;
+    f.px4.ctl.pos_ned_m = [0.0, 0.0, z as f32];
+}
+
+fn takeoff_flight(timeout_s: f64) -> Flight {
+    let mut cfg = config();
+    cfg.mission.arm_and_takeoff = false;
+    cfg.mission.takeoff_timeout_s = timeout_s;
+    let mut f = Flight::new(cfg);
+    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, px4::SUB_TAKEOFF);
+    px4_takeoff_script(&mut f);
+    f
+}
+
+/// `arm_and_takeoff` off, started before the pilot's take-off: no setpoint
+/// and no mode command until the climb is over (out of AUTO.TAKEOFF and
+/// below 0.3 m/s for 1 s of vehicle time: from 6.0 s, so 7.0 s), announced;
+/// then the 1 s hold stream and OFFBOARD.
+#[test]
+fn the_daemon_takes_over_only_after_the_pilots_takeoff() {
+    let mut f = takeoff_flight(30.0);
+    while !f.offboard() {
+        assert!(f.now < Duration::from_secs(12), "no offboard");
+        f.step();
+        px4_takeoff_script(&mut f);
+    }
+    let log = &f.px4.log;
+    let first_sp = log.setpoints[0].0;
+    assert!(
+        first_sp >= Duration::from_millis(7000) && first_sp <= Duration::from_millis(7020),
+        "first setpoint at {first_sp:?}"
+    );
+    assert!(
+        f.mode_commands_after(Duration::ZERO)
+            .iter()
+            .all(|c| c.0 >= first_sp + Duration::from_millis(900)),
+        "{:?}",
+        f.mode_commands_after(Duration::ZERO)
+    );
+    let entry = f
+        .mode_commands_after(Duration::ZERO)
+        .into_iter()
+        .find(|c| c.2 == MavResult::MAV_RESULT_ACCEPTED)
+        .unwrap();
+    assert_eq!(entry.1, px4::MAIN_OFFBOARD as f32);
+    // Refused until 0.9 s of stream, retried every 0.3 s; asked at 1.0 s.
+    let after = entry.0 - first_sp;
+    assert!(
+        after >= Duration::from_millis(990) && after <= Duration::from_millis(1030),
+        "{after:?}"
+    );
+    assert!(
+        log.texts
+            .iter()
+            .any(|t| t == "IRL: airborne and steady, taking over"),
+        "{:?}",
+        log.texts
+    );
+    let (report, _) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+}
+
+/// A shutdown during the pilot's climb is no hand-back: the take-off is
+/// PX4's, the daemon sent nothing and commands nothing.
+#[test]
+fn a_shutdown_during_the_pilots_climb_commands_nothing() {
+    let mut f = takeoff_flight(30.0);
+    while f.now < Duration::from_secs(2) {
+        f.step();
+        px4_takeoff_script(&mut f);
+    }
+    let (report, f) = f.stop();
+    assert_eq!(report.outcome, Outcome::Shutdown);
+    assert!(f.px4.log.setpoints.is_empty());
+    assert!(f.mode_commands_after(Duration::ZERO).is_empty());
+    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_TAKEOFF);
+}
+
+/// A take-off that is not over within `takeoff_timeout_s` (wall) aborts
+/// and says why; nothing was sent.
+#[test]
+fn a_takeoff_that_does_not_end_aborts_naming_why() {
+    let mut f = takeoff_flight(4.0);
+    while !f.done() {
+        assert!(f.now < Duration::from_secs(6), "no abort");
+        f.step();
+        px4_takeoff_script(&mut f);
+    }
+    let (report, f) = f.shutdown_now();
+    assert_eq!(
+        report.outcome,
+        Outcome::Aborted {
+            reason: "vehicle airborne but not steady: still in its take-off mode".into()
+        }
+    );
+    assert!(f.px4.log.setpoints.is_empty());
+    assert!(f.mode_commands_after(Duration::ZERO).is_empty());
+}

@@ -63,6 +63,9 @@ pub struct FakeControl {
     pub armed: bool,
     /// Position published, NED m.
     pub pos_ned_m: [f32; 3],
+    /// Velocity published, NED m/s (level and nose north: ODOMETRY's body
+    /// FRD velocity is the same vector).
+    pub vel_ned_mps: [f32; 3],
     /// Publish NaN velocity.
     pub nan_state: bool,
     /// Publish HEARTBEAT.
@@ -123,6 +126,7 @@ impl FakePx4 {
                 custom_mode: px4::custom_mode(px4::MAIN_POSCTL, 0),
                 armed: true,
                 pos_ned_m: [0.0, 0.0, -1.5],
+                vel_ned_mps: [0.0; 3],
                 nan_state: false,
                 heartbeat: true,
                 landed_state: true,
@@ -246,7 +250,10 @@ impl FakePx4 {
         }
         if self.ctl.odometry {
             let time_us = Self::time_us(now) + self.ctl.time_offset_us;
-            let v = if self.ctl.nan_state { f32::NAN } else { 0.0 };
+            let mut vel = self.ctl.vel_ned_mps;
+            if self.ctl.nan_state {
+                vel[0] = f32::NAN;
+            }
             let p = self.ctl.pos_ned_m;
             if self.ctl.no_odometry {
                 let t_ms = (time_us / 1000) as u32;
@@ -255,9 +262,9 @@ impl FakePx4 {
                     x: p[0],
                     y: p[1],
                     z: p[2],
-                    vx: v,
-                    vy: 0.0,
-                    vz: 0.0,
+                    vx: vel[0],
+                    vy: vel[1],
+                    vz: vel[2],
                 });
                 let att = MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
                     time_boot_ms: t_ms,
@@ -267,7 +274,7 @@ impl FakePx4 {
                 out.push((self.next_header(), pos));
                 out.push((self.next_header(), att));
             } else {
-                let m = Self::odometry(time_us, p, [v, 0.0, 0.0]);
+                let m = Self::odometry(time_us, p, vel);
                 out.push((self.next_header(), m));
             }
             self.log.odometry_sent += 1;

@@ -133,6 +133,19 @@ impl Autopilot {
         }
     }
 
+    /// True when the heartbeat shows the autopilot's own take-off under
+    /// way: PX4 AUTO.TAKEOFF. ArduPilot Copter takes off in GUIDED (or
+    /// AUTO), which are not take-off modes: never.
+    pub fn is_takeoff_mode(self, hb: &HEARTBEAT_DATA) -> bool {
+        match self {
+            Self::Px4 => {
+                px4::main_mode(hb.custom_mode) == px4::MAIN_AUTO
+                    && px4::sub_mode(hb.custom_mode) == px4::SUB_TAKEOFF
+            }
+            Self::Ardupilot => false,
+        }
+    }
+
     /// True when the heartbeat says the vehicle is in the given hand-back mode.
     pub fn is_mode(self, hb: &HEARTBEAT_DATA, custom_mode: u32) -> bool {
         match self {
@@ -304,6 +317,15 @@ mod tests {
         assert!(
             !Autopilot::Px4.is_mode(&hold, Autopilot::Px4.hand_back_custom_mode(HandBack::Land))
         );
+        assert!(!Autopilot::Px4.is_takeoff_mode(&hold));
+        let takeoff = hb(
+            MavAutopilot::MAV_AUTOPILOT_PX4,
+            px4::custom_mode(px4::MAIN_AUTO, px4::SUB_TAKEOFF),
+        );
+        assert_eq!(takeoff.custom_mode, 0x0204_0000);
+        assert!(Autopilot::Px4.is_takeoff_mode(&takeoff));
+        let guided = hb(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, ardupilot::GUIDED);
+        assert!(!Autopilot::Ardupilot.is_takeoff_mode(&guided));
     }
 
     #[test]

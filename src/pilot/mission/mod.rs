@@ -61,8 +61,11 @@ enum Step {
         t0_us: u64,
         until: Duration,
     },
+    /// `arm_and_takeoff` off: wait for the pilot's take-off to be over;
+    /// `still_since_us`: vehicle time the vehicle has been steady since.
     WaitAirborne {
         until: Duration,
+        still_since_us: Option<u64>,
     },
     TakeoffMode,
     StreamBeforeOffboard {
@@ -377,7 +380,10 @@ impl Mission {
             Step::HoverThrust => self.hover_thrust(c),
             Step::StateStream { until } => self.state_stream(c, until),
             Step::LandedState { until } => self.landed_state(c, until),
-            Step::WaitAirborne { until } => self.wait_airborne(c, until),
+            Step::WaitAirborne {
+                until,
+                still_since_us,
+            } => self.wait_airborne(c, until, still_since_us),
             Step::TakeoffMode => self.takeoff_mode(c),
             Step::Arm { until, retry_at } => self.armed(c, until, retry_at),
             Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),

@@ -292,8 +292,9 @@ impl Mission {
     /// 6. The landed state decides whether the vehicle is airborne; without
     ///    it (EXTENDED_SYS_STATE refused or rate-limited) a vehicle on the
     ///    ground would look airborne and the daemon would learn on ground
-    ///    data. Then the setpoint stream (level hover) starts, and the
-    ///    take-off if the mission asks for it.
+    ///    data. Then the daemon's take-off with the setpoint stream (level
+    ///    hover, PX4) running, or the wait for the pilot's take-off to end
+    ///    (`arm_and_takeoff` off: no stream until then).
     pub(super) fn landed_state(&mut self, c: &mut Ctx, until: Duration) -> Flow {
         let landed = c.status().landed;
         if landed.is_none() {
@@ -306,13 +307,16 @@ impl Mission {
             );
             return abort("no landed state (EXTENDED_SYS_STATE) from the vehicle");
         }
-        if c.ap.streams_outside_offboard() {
-            c.control.set_mode(ControlMode::Hold, c.now);
-        }
         if !c.cfg.mission.arm_and_takeoff {
+            // No setpoint yet: the pilot's take-off is not ours (a shutdown
+            // or a stale stream meanwhile must not command a hand-back).
             return Flow::Next(Step::WaitAirborne {
                 until: c.now + Duration::from_secs_f64(c.cfg.mission.takeoff_timeout_s),
+                still_since_us: None,
             });
+        }
+        if c.ap.streams_outside_offboard() {
+            c.control.set_mode(ControlMode::Hold, c.now);
         }
         let airborne = landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR);
         let armed = self.last_hb.as_ref().is_some_and(|(_, h)| {

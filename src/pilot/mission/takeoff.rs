@@ -5,7 +5,10 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavLandedState, MavMessage, MavResult, MavSeverity};
 
+use crate::config::Engage;
 use crate::link::profile;
+
+use super::super::control::ControlMode;
 
 use super::super::request::{Answer, Request};
 use super::{abort, Ctx, Flow, Mission, Step};
@@ -19,14 +22,71 @@ fn answer_text(a: Answer) -> String {
     }
 }
 
+/// `arm_and_takeoff` off: the vehicle counts as steady below this speed
+/// (the climb's "nearly still")...
+pub(super) const STILL_SPEED_MPS: f64 = 0.3;
+/// ...held this long in vehicle time, so that the slow sample at the top
+/// of an overshoot or a pause in a manual climb is not taken for its end.
+pub(super) const STILL_FOR_US: u64 = 1_000_000;
+
 impl Mission {
-    /// `arm_and_takeoff` off: someone else takes off.
-    pub(super) fn wait_airborne(&mut self, c: &mut Ctx, until: Duration) -> Flow {
-        if c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR) {
+    /// `arm_and_takeoff` off: someone else takes off; the daemon takes over
+    /// once that take-off is over, not at the first IN_AIR (which PX4
+    /// reports a few centimetres into its climb). Over means: IN_AIR, not
+    /// in the autopilot's take-off mode (PX4 AUTO.TAKEOFF; ArduPilot takes
+    /// off in GUIDED, its hover mode too, so it has none) and slower than
+    /// 0.3 m/s for 1 s of vehicle time. No setpoint leaves before (the
+    /// hold stream starts then), so nothing the daemon does can cut the
+    /// take-off short. `engage: pilot` waits for IN_AIR only: the pilot
+    /// chooses when to switch.
+    pub(super) fn wait_airborne(
+        &mut self,
+        c: &mut Ctx,
+        until: Duration,
+        still_since_us: Option<u64>,
+    ) -> Flow {
+        let in_air = c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR);
+        let pilot = c.cfg.mission.engage == Engage::Pilot;
+        if in_air && pilot {
+            return Flow::Next(Self::stream_step(c));
+        }
+        let taking_off = self
+            .last_hb
+            .as_ref()
+            .is_some_and(|(_, h)| c.ap.is_takeoff_mode(h));
+        let last = c.status().last_state;
+        let slow = last.filter(|s| s.vel_ned_mps.norm() < STILL_SPEED_MPS);
+        let since = match slow {
+            Some(s) if in_air && !taking_off => Some(still_since_us.unwrap_or(s.time_us)),
+            _ => None,
+        };
+        let steady = since
+            .zip(last)
+            .is_some_and(|(t0, s)| s.time_us.saturating_sub(t0) >= STILL_FOR_US);
+        if steady {
+            c.say(
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                "IRL: airborne and steady, taking over",
+            );
+            if c.ap.streams_outside_offboard() {
+                c.control.set_mode(ControlMode::Hold, c.now);
+            }
             Flow::Next(Self::stream_step(c))
-        } else if c.now >= until {
+        } else if c.now >= until && !in_air {
             abort("vehicle on the ground and arm_and_takeoff is off")
+        } else if c.now >= until {
+            let why = if taking_off {
+                "still in its take-off mode".to_string()
+            } else {
+                let v = last.map_or(f64::NAN, |s| s.vel_ned_mps.norm());
+                format!("moving at {v:.2} m/s")
+            };
+            abort(format!("vehicle airborne but not steady: {why}"))
         } else {
+            self.step = Step::WaitAirborne {
+                until,
+                still_since_us: since,
+            };
             Flow::Stay
         }
     }
