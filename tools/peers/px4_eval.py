@@ -59,7 +59,7 @@ class Poller(threading.Thread):
     def __init__(self, st):
         super().__init__(daemon=True)
         self.st = st
-        # (vehicle_t_s, wall, x, y, z, vz, nav_state, failsafe, arming_state, true z):
+        # (vehicle_t_s, wall, x, y, z, vz, nav_state, failsafe, arming_state, true z, vx, vy):
         # PX4's estimate, and SIH's ground truth (vehicle_local_position_groundtruth).
         self.rows = []
         self.running = True
@@ -85,7 +85,8 @@ class Poller(threading.Thread):
                 self.rows.append((t, time.monotonic(), float(lp["x"]), float(lp["y"]),
                                   float(lp["z"]), float(lp["vz"]), int(vs.get("nav_state", -1)),
                                   vs.get("failsafe", "?") in ("True", "true", "1"),
-                                  int(vs.get("arming_state", -1)), float(gt.get("z", "nan"))))
+                                  int(vs.get("arming_state", -1)), float(gt.get("z", "nan")),
+                                  float(lp["vx"]), float(lp["vy"])))
             except (KeyError, ValueError, subprocess.TimeoutExpired, IndexError, OSError):
                 pass
             time.sleep(0.1)
@@ -130,7 +131,7 @@ def fly(a, out_dir):
         yaml.safe_dump(cfg, f, sort_keys=False)
     meta = {"instance": n, "config": os.path.relpath(a.config, REPO), "duration_s": a.duration,
             "overrides": a.set or [], "mass_step_after_s": a.mass_step_after,
-            "sigterm_after_s": a.sigterm_after}
+            "sigterm_after_s": a.sigterm_after, "daemon_first": a.daemon_first}
 
     os.makedirs(os.path.join(out_dir, "px4"), exist_ok=True)
     st = Stack("px4", n, workdir=os.path.join(out_dir, "px4"))
@@ -145,6 +146,17 @@ def fly(a, out_dir):
             time.sleep(0.1)
         time.sleep(0.5)
         poll.start()
+        exe = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")),
+                           "release", "irl-pilot")
+        dlog = open(os.path.join(out_dir, "daemon.log"), "wb")
+        if a.daemon_first:
+            # Started on the ground, before the take-off (docs step 3): it
+            # must wait for PX4's take-off to be over.
+            log("starting the daemon before the take-off", exe)
+            daemon = subprocess.Popen([exe, "run", "--config", cfg_path], stdout=dlog,
+                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      start_new_session=True)
+            time.sleep(2.0)
         # The pilot takes off: PX4's take-off (MIS_TAKEOFF_ALT 2.5 m default),
         # repeated until it arms (it refuses until "Ready for takeoff").
         deadline = time.monotonic() + 60
@@ -157,23 +169,21 @@ def fly(a, out_dir):
             st.shell("commander", "takeoff")
             time.sleep(1.0)
         log("armed, taking off")
-        deadline = time.monotonic() + 40
-        while True:
-            r = poll.last()
-            if r and r[6] == 4 and abs(r[5]) < 0.2 and time.monotonic() > deadline - 35:
-                break
-            if time.monotonic() > deadline:
-                raise RuntimeError("take-off did not end in AUTO.LOITER")
-            time.sleep(0.2)
-        time.sleep(2.0)
-        meta["takeoff_hold_z_m"] = poll.last()[4]
-        exe = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")),
-                           "release", "irl-pilot")
-        dlog = open(os.path.join(out_dir, "daemon.log"), "wb")
-        log("starting the daemon", exe)
-        daemon = subprocess.Popen([exe, "run", "--config", cfg_path], stdout=dlog,
-                                  stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                  start_new_session=True)
+        if not a.daemon_first:
+            deadline = time.monotonic() + 40
+            while True:
+                r = poll.last()
+                if r and r[6] == 4 and abs(r[5]) < 0.2 and time.monotonic() > deadline - 35:
+                    break
+                if time.monotonic() > deadline:
+                    raise RuntimeError("take-off did not end in AUTO.LOITER")
+                time.sleep(0.2)
+            time.sleep(2.0)
+            meta["takeoff_hold_z_m"] = poll.last()[4]
+            log("starting the daemon", exe)
+            daemon = subprocess.Popen([exe, "run", "--config", cfg_path], stdout=dlog,
+                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                      start_new_session=True)
         flight = os.path.join(out_dir, "flight.jsonl")
         switched_wall = None
         done_step = done_term = False
@@ -210,7 +220,7 @@ def fly(a, out_dir):
             daemon.wait()
         st.stop()
     with open(os.path.join(out_dir, "px4.csv"), "w") as f:
-        f.write("t_vehicle_s,wall_s,x,y,z,vz,nav_state,failsafe,arming_state,z_true\n")
+        f.write("t_vehicle_s,wall_s,x,y,z,vz,nav_state,failsafe,arming_state,z_true,vx,vy\n")
         for r in poll.rows:
             f.write(",".join(str(v) for v in r) + "\n")
     with open(os.path.join(out_dir, "meta.json"), "w") as f:
@@ -344,6 +354,19 @@ def analyse(out_dir):
                                         and (t_hand is None or r[0] <= t_hand))
     rep["px4_nav_states_in_flight"] = sorted({r[6] for r in rows if t_entry and t_entry + 1 < r[0]
                                                and (t_hand is None or r[0] < t_hand)})
+    # The take-off: PX4's nav_state 17 (AUTO.TAKEOFF), then 4 (AUTO.LOITER),
+    # polled at ~10 Hz on PX4's clock (the flight log's clock).
+    t_to = next((r[0] for r in rows if r[6] == 17), None)
+    t_loiter = next((r[0] for r in rows if t_to and r[0] > t_to and r[6] == 4), None)
+    t_steady = first(lambda e: "airborne and steady" in e["text"])
+    rep["takeoff"] = {
+        "auto_takeoff_first_s": t_to, "auto_loiter_first_s": t_loiter,
+        "steady_announced_s": t_steady,
+        "steady_after_loiter_s": round(t_steady - t_loiter, 2) if t_steady and t_loiter else None,
+        "entry_after_loiter_s": round(t_entry - t_loiter, 2) if t_entry and t_loiter else None,
+        "nav_states_before_entry": sorted({r[6] for r in rows if t_entry and r[0] < t_entry}),
+        "offboard_seen_before_loiter": any(r[6] == 14 for r in rows
+                                           if t_loiter and r[0] < t_loiter)}
     fl = summ["flight"]
     rep["summary_flight"] = {k: fl.get(k) for k in ("outcome", "flight_time_s", "failsafes",
                                                     "mass_estimate_kg", "state_rate_hz",
@@ -359,6 +382,8 @@ def main():
     ap.add_argument("--duration", type=float, default=200.0)
     ap.add_argument("--mass-step-after", type=float)
     ap.add_argument("--sigterm-after", type=float)
+    ap.add_argument("--daemon-first", action="store_true",
+                    help="start the daemon before the take-off (it waits for it to end)")
     ap.add_argument("--set", action="append", help="KEY.PATH=YAML override (tuning only)")
     ap.add_argument("--out")
     ap.add_argument("--analyse", metavar="DIR")

@@ -22,20 +22,33 @@ fn answer_text(a: Answer) -> String {
     }
 }
 
-/// `arm_and_takeoff` off: the vehicle counts as steady below this speed
-/// (the climb's "nearly still")...
-pub(super) const STILL_SPEED_MPS: f64 = 0.3;
-/// ...held this long in vehicle time, so that the slow sample at the top
-/// of an overshoot or a pause in a manual climb is not taken for its end.
+/// `arm_and_takeoff` off: the climb is over below this vertical speed...
+pub(super) const STILL_VERTICAL_MPS: f64 = 0.3;
+/// ...and the vehicle is not being flown somewhere below this horizontal
+/// one. Not the climb's 0.3 m/s in 3-D: PX4 SIH's own AUTO.LOITER wanders
+/// at 0.2-0.45 m/s horizontally (measured, `px4_eval.py --daemon-first`),
+/// and with a 3-D bound the daemon waited 8.8-9.5 s after AUTO.LOITER for
+/// a lull in that noise.
+pub(super) const STILL_HORIZONTAL_MPS: f64 = 1.0;
+/// Both held this long in vehicle time, so that the slow sample at the
+/// top of an overshoot or a pause in a manual climb is not taken for its
+/// end.
 pub(super) const STILL_FOR_US: u64 = 1_000_000;
+
+/// Slow enough for the take-off to be over (see the bounds above).
+fn still(v_ned_mps: &nalgebra::Vector3<f64>) -> bool {
+    v_ned_mps.z.abs() < STILL_VERTICAL_MPS && v_ned_mps.xy().norm() < STILL_HORIZONTAL_MPS
+}
 
 impl Mission {
     /// `arm_and_takeoff` off: someone else takes off; the daemon takes over
     /// once that take-off is over, not at the first IN_AIR (which PX4
     /// reports a few centimetres into its climb). Over means: IN_AIR, not
     /// in the autopilot's take-off mode (PX4 AUTO.TAKEOFF; ArduPilot takes
-    /// off in GUIDED, its hover mode too, so it has none) and slower than
-    /// 0.3 m/s for 1 s of vehicle time. No setpoint leaves before (the
+    /// off in GUIDED, its hover mode too, so it has none) and for 1 s of
+    /// vehicle time slower than 0.3 m/s vertically and 1 m/s horizontally
+    /// (PX4 ends AUTO.TAKEOFF below the altitude and climbs on in
+    /// AUTO.LOITER: measured 1.7 m of 2.5). No setpoint leaves before (the
     /// hold stream starts then), so nothing the daemon does can cut the
     /// take-off short. `engage: pilot` waits for IN_AIR only: the pilot
     /// chooses when to switch.
@@ -55,7 +68,7 @@ impl Mission {
             .as_ref()
             .is_some_and(|(_, h)| c.ap.is_takeoff_mode(h));
         let last = c.status().last_state;
-        let slow = last.filter(|s| s.vel_ned_mps.norm() < STILL_SPEED_MPS);
+        let slow = last.filter(|s| still(&s.vel_ned_mps));
         let since = match slow {
             Some(s) if in_air && !taking_off => Some(still_since_us.unwrap_or(s.time_us)),
             _ => None,
@@ -78,8 +91,13 @@ impl Mission {
             let why = if taking_off {
                 "still in its take-off mode".to_string()
             } else {
-                let v = last.map_or(f64::NAN, |s| s.vel_ned_mps.norm());
-                format!("moving at {v:.2} m/s")
+                let v = last.map_or([f64::NAN; 2], |s| {
+                    [s.vel_ned_mps.z.abs(), s.vel_ned_mps.xy().norm()]
+                });
+                format!(
+                    "moving at {:.2} m/s vertically, {:.2} m/s horizontally",
+                    v[0], v[1]
+                )
             };
             abort(format!("vehicle airborne but not steady: {why}"))
         } else {
