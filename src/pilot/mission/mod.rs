@@ -253,6 +253,7 @@ impl Mission {
     /// Heartbeats and answers from the vehicle `sysid`.
     pub(crate) fn on_message(&mut self, now: Duration, m: &MavMessage, sysid: u8) {
         self.last_heard = Some(now);
+        startup::heard(&mut self.streams, mavlink::Message::message_id(m));
         match m {
             MavMessage::HEARTBEAT(hb) => {
                 self.last_hb = Some((now, hb.clone()));

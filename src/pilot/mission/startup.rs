@@ -35,6 +35,8 @@ pub(super) struct Stream {
     name: &'static str,
     hz: f64,
     answer: Option<Answer>,
+    /// The message has arrived at least once.
+    heard: bool,
 }
 
 impl Stream {
@@ -44,7 +46,15 @@ impl Stream {
             name,
             hz,
             answer: None,
+            heard: false,
         }
+    }
+}
+
+/// Marks the stream of message `id` as heard.
+pub(super) fn heard(streams: &mut [Stream], id: u32) {
+    for s in streams.iter_mut().filter(|s| s.id == id) {
+        s.heard = true;
     }
 }
 
@@ -261,8 +271,12 @@ impl Mission {
         }
     }
 
-    /// What the state needed and what the vehicle answered, e.g. "no state
-    /// (ODOMETRY) in 5 s: interval requests ODOMETRY DENIED".
+    /// What the state needed, what of it never came (when some did) and
+    /// what the vehicle answered, e.g. "no state (ODOMETRY) in 5 s: interval
+    /// requests ODOMETRY DENIED" or "no state (LOCAL_POSITION_NED +
+    /// ATTITUDE_QUATERNION) in 5 s: LOCAL_POSITION_NED never came; interval
+    /// requests LOCAL_POSITION_NED ACCEPTED, ATTITUDE_QUATERNION ACCEPTED"
+    /// (ArduPilot before its EKF has an origin).
     fn missing_state_reason(&self) -> String {
         let state: Vec<&Stream> = self
             .streams
@@ -281,8 +295,16 @@ impl Mission {
             .iter()
             .map(|s| format!("{} {}", s.name, answer_word(s.answer)))
             .collect();
+        let missing: Vec<&str> = state.iter().filter(|s| !s.heard).map(|s| s.name).collect();
+        let what = if missing.len() == state.len() {
+            String::new()
+        } else if missing.is_empty() {
+            "time_boot_ms never matched; ".to_string()
+        } else {
+            format!("{} never came; ", missing.join(" + "))
+        };
         format!(
-            "no state ({}) in {} s: interval requests {}",
+            "no state ({}) in {} s: {what}interval requests {}",
             names.join(" + "),
             STATE_STREAM_TIMEOUT.as_secs(),
             answers.join(", ")
