@@ -753,3 +753,39 @@ fn guid_options_without_bit_3_aborts() {
     assert!(f.modes().is_empty());
     assert!(f.said("IRL: set GUID_OPTIONS bit 3 (8): thrust as thrust"));
 }
+
+/// `arm_and_takeoff` off on ArduPilot: the pilot's GUIDED take-off (armed,
+/// climbing at 1 m/s to 2 m). ArduPilot has no take-off mode to wait out,
+/// so the motion decides: nothing is commanded during the climb; 1 s
+/// after it ends "airborne and steady", then the 3 s GUIDED hover and
+/// GUIDED_NOGPS. The daemon never arms nor takes off.
+#[test]
+fn the_pilots_guided_takeoff_is_waited_out() {
+    let mut cfg = config();
+    cfg.mission.arm_and_takeoff = false;
+    let mut fake = FakeArdupilot::new();
+    fake.armed = true;
+    fake.mode = ap::GUIDED;
+    fake.climb_to = Some(2.0);
+    let mut f = Flight::new(cfg, fake);
+    f.in_nogps();
+    let hover_ms = f.ap.hover_since_ms.expect("climbed") as i64;
+    let nogps = f.modes();
+    assert_eq!(
+        nogps.iter().map(|m| m.1).collect::<Vec<_>>(),
+        vec![ap::GUIDED_NOGPS]
+    );
+    // Vehicle time of the GUIDED_NOGPS request vs the end of the climb.
+    let at_ms = FakeArdupilot::time_ms(nogps[0].0) as i64;
+    let after = at_ms - hover_ms;
+    assert!((4000..=4030).contains(&after), "{after} ms after the climb");
+    assert!(f.said("IRL: airborne and steady, taking over"));
+    assert!(
+        f.said("IRL: hover thrust flown 0.366"),
+        "{:?}",
+        f.ap.log.texts
+    );
+    assert!(f.commands(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).is_empty());
+    assert!(f.commands(MavCmd::MAV_CMD_NAV_TAKEOFF).is_empty());
+    assert!(f.ap.log.setpoints.iter().all(|s| s.1 == ap::GUIDED_NOGPS));
+}

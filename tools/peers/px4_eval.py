@@ -5,6 +5,7 @@ flies it: the long numbers that CI does not measure.
     python3 tools/peers/px4_eval.py --instance 1 --duration 200 > eval.json
     python3 tools/peers/px4_eval.py --instance 1 --duration 120 --mass-step-after 30
     python3 tools/peers/px4_eval.py --instance 1 --duration 300 --sigterm-after 40
+    python3 tools/peers/px4_eval.py --instance 3 --duration 40 --daemon-first
     python3 tools/peers/px4_eval.py --analyse DIR      # re-read a finished run
 
 One run: boots PX4 SIH (`px4-sitl/run.sh -i N`, SIH_MASS 1.0), takes off
@@ -12,7 +13,10 @@ with `px4-commander takeoff` (PX4's own take-off to MIS_TAKEOFF_ALT, then
 AUTO.LOITER), starts the built daemon
 (`target/release/irl-pilot run --config C`) with the shipped
 config/px4.yaml changed only in `link.url` (udpin:127.0.0.1:14540+N),
-`records.dir` and `mission.duration_s`, and lets it take over. Optional
+`records.dir` and `mission.duration_s`, and lets it take over
+(`--daemon-first`: the daemon is started on the ground 2 s before the
+take-off and must wait for PX4's take-off to end; the report's `takeoff`
+gives its take-over against PX4's AUTO.TAKEOFF/AUTO.LOITER). Optional
 events, each timed from the daemon's switch to the learned policy (wall
 clock): `--mass-step-after S` sets SIH_MASS 1.3 with `px4-param`,
 `--sigterm-after S` sends SIGTERM to the daemon (its hand-back on shutdown).
