@@ -621,7 +621,7 @@ fn one_state_per_position_sample_in_ned() {
 fn mission_end_hands_back_to_guided_and_the_stream_stops_with_the_command() {
     let mut cfg = config();
     cfg.mission.duration_s = 2.0;
-    let mut f = Flight::new(cfg, FakeArdupilot::new());
+    let f = Flight::new(cfg, FakeArdupilot::new());
     let (report, f) = f.end(None, Duration::from_secs(40));
     assert_eq!(report.outcome, Outcome::Completed);
     let last = *f.modes().last().unwrap();
