@@ -1304,11 +1304,13 @@ fn engaged_by_the_pilot_a_cut_link_stops_and_resumes_the_stream() {
 
 /// The pilot's take-off as PX4 flies it (`arm_and_takeoff` off, the
 /// daemon started on the ground): IN_AIR from the first centimetres, the
-/// climb in AUTO.TAKEOFF at 0.5 m/s for 3 s, 2 s slow at the top still in
-/// AUTO.TAKEOFF (a motion-only criterion would take over here), 2 s
+/// climb in AUTO.TAKEOFF at 0.5 m/s for 3 s, 2 s nearly still at the top
+/// in AUTO.TAKEOFF (a motion-only criterion would take over here), 2 s
 /// climbing on at 0.5 m/s in AUTO.LOITER (as PX4 SIH does: a mode-only
-/// criterion would take over here), 1 s flown sideways at 1.5 m/s, then a
-/// hold that wanders at 0.45 m/s horizontally (SIH's noise) from 8 s.
+/// criterion would take over here), its 2 s tail at 0.2 m/s (slow, but
+/// the altitude moves 0.2 m a second), 1 s flown sideways at 1.5 m/s,
+/// then a hold that wanders at 0.45 m/s horizontally (SIH's noise) from
+/// 10 s.
 fn px4_takeoff_script(f: &mut Flight) {
     let t = f.now.as_secs_f64();
     let (mode, vel, z) = if t < 3.0 {
@@ -1317,10 +1319,12 @@ fn px4_takeoff_script(f: &mut Flight) {
         (px4::SUB_TAKEOFF, [0.0, 0.0, -0.1], -1.5)
     } else if t < 7.0 {
         (px4::SUB_LOITER, [0.0, 0.0, -0.5], -1.5 - 0.5 * (t - 5.0))
-    } else if t < 8.0 {
-        (px4::SUB_LOITER, [0.0, 1.5, 0.0], -2.5)
+    } else if t < 9.0 {
+        (px4::SUB_LOITER, [0.0, 0.0, -0.2], -2.5 - 0.2 * (t - 7.0))
+    } else if t < 10.0 {
+        (px4::SUB_LOITER, [0.0, 1.5, 0.0], -2.9)
     } else {
-        (px4::SUB_LOITER, [0.45, 0.0, 0.05], -2.5)
+        (px4::SUB_LOITER, [0.45, 0.0, 0.05], -2.9)
     };
     // Until the daemon has commanded a mode.
     if px4::main_mode(f.px4.ctl.custom_mode) == px4::MAIN_AUTO {
@@ -1342,20 +1346,21 @@ fn takeoff_flight(timeout_s: f64) -> Flight {
 
 /// `arm_and_takeoff` off, started before the pilot's take-off: no setpoint
 /// and no mode command until the climb is over (out of AUTO.TAKEOFF, below
-/// 0.3 m/s vertically and 1 m/s horizontally for 1 s of vehicle time: from
-/// 8.0 s, so 9.0 s), announced; then the 1 s hold stream and OFFBOARD.
+/// 0.3 m/s vertically and 1 m/s horizontally and the altitude within 0.1 m
+/// for 1 s of vehicle time: from 10.0 s, so 11.0 s), announced; then the
+/// 1 s hold stream and OFFBOARD.
 #[test]
 fn the_daemon_takes_over_only_after_the_pilots_takeoff() {
     let mut f = takeoff_flight(30.0);
     while !f.offboard() {
-        assert!(f.now < Duration::from_secs(13), "no offboard");
+        assert!(f.now < Duration::from_secs(15), "no offboard");
         f.step();
         px4_takeoff_script(&mut f);
     }
     let log = &f.px4.log;
     let first_sp = log.setpoints[0].0;
     assert!(
-        first_sp >= Duration::from_millis(9000) && first_sp <= Duration::from_millis(9020),
+        first_sp >= Duration::from_millis(11000) && first_sp <= Duration::from_millis(11020),
         "first setpoint at {first_sp:?}"
     );
     assert!(

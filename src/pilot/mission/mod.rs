@@ -62,10 +62,11 @@ enum Step {
         until: Duration,
     },
     /// `arm_and_takeoff` off: wait for the pilot's take-off to be over;
-    /// `still_since_us`: vehicle time the vehicle has been steady since.
+    /// `still_from`: since when (vehicle time, us) and at which NED z (m)
+    /// the vehicle has been steady.
     WaitAirborne {
         until: Duration,
-        still_since_us: Option<u64>,
+        still_from: Option<(u64, f64)>,
     },
     TakeoffMode,
     StreamBeforeOffboard {
@@ -381,10 +382,7 @@ impl Mission {
             Step::HoverThrust => self.hover_thrust(c),
             Step::StateStream { until } => self.state_stream(c, until),
             Step::LandedState { until } => self.landed_state(c, until),
-            Step::WaitAirborne {
-                until,
-                still_since_us,
-            } => self.wait_airborne(c, until, still_since_us),
+            Step::WaitAirborne { until, still_from } => self.wait_airborne(c, until, still_from),
             Step::TakeoffMode => self.takeoff_mode(c),
             Step::Arm { until, retry_at } => self.armed(c, until, retry_at),
             Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),

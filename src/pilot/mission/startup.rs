@@ -334,7 +334,7 @@ impl Mission {
             // or a stale stream meanwhile must not command a hand-back).
             return Flow::Next(Step::WaitAirborne {
                 until: c.now + Duration::from_secs_f64(c.cfg.mission.takeoff_timeout_s),
-                still_since_us: None,
+                still_from: None,
             });
         }
         if c.ap.streams_outside_offboard() {

@@ -32,8 +32,12 @@ pub(super) const STILL_VERTICAL_MPS: f64 = 0.3;
 pub(super) const STILL_HORIZONTAL_MPS: f64 = 1.0;
 /// Both held this long in vehicle time, so that the slow sample at the
 /// top of an overshoot or a pause in a manual climb is not taken for its
-/// end.
+/// end...
 pub(super) const STILL_FOR_US: u64 = 1_000_000;
+/// ...with the altitude within this of where that second began: the tail
+/// of PX4's climb in AUTO.LOITER is slow (0.1-0.3 m/s over its last 0.3 m,
+/// measured on SIH) but not over; SIH's hold moves 0.05-0.07 m a second.
+pub(super) const STILL_ALTITUDE_M: f64 = 0.1;
 
 /// Slow enough for the take-off to be over (see the bounds above).
 fn still(v_ned_mps: &nalgebra::Vector3<f64>) -> bool {
@@ -46,9 +50,10 @@ impl Mission {
     /// reports a few centimetres into its climb). Over means: IN_AIR, not
     /// in the autopilot's take-off mode (PX4 AUTO.TAKEOFF; ArduPilot takes
     /// off in GUIDED, its hover mode too, so it has none) and for 1 s of
-    /// vehicle time slower than 0.3 m/s vertically and 1 m/s horizontally
-    /// (PX4 ends AUTO.TAKEOFF below the altitude and climbs on in
-    /// AUTO.LOITER: measured 1.7 m of 2.5). No setpoint leaves before (the
+    /// vehicle time slower than 0.3 m/s vertically and 1 m/s horizontally,
+    /// the altitude within 0.1 m (PX4 ends AUTO.TAKEOFF below the altitude
+    /// and climbs on in AUTO.LOITER: measured 1.7 m of 2.5). The window
+    /// starts again when the altitude leaves it. No setpoint leaves before (the
     /// hold stream starts then), so nothing the daemon does can cut the
     /// take-off short. `engage: pilot` waits for IN_AIR only: the pilot
     /// chooses when to switch.
@@ -56,7 +61,7 @@ impl Mission {
         &mut self,
         c: &mut Ctx,
         until: Duration,
-        still_since_us: Option<u64>,
+        still_from: Option<(u64, f64)>,
     ) -> Flow {
         let in_air = c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR);
         let pilot = c.cfg.mission.engage == Engage::Pilot;
@@ -70,12 +75,19 @@ impl Mission {
         let last = c.status().last_state;
         let slow = last.filter(|s| still(&s.vel_ned_mps));
         let since = match slow {
-            Some(s) if in_air && !taking_off => Some(still_since_us.unwrap_or(s.time_us)),
+            Some(s) if in_air && !taking_off => {
+                let here = (s.time_us, s.pos_ned_m.z);
+                match still_from {
+                    Some((_, z0)) if (s.pos_ned_m.z - z0).abs() > STILL_ALTITUDE_M => Some(here),
+                    Some(from) => Some(from),
+                    None => Some(here),
+                }
+            }
             _ => None,
         };
         let steady = since
             .zip(last)
-            .is_some_and(|(t0, s)| s.time_us.saturating_sub(t0) >= STILL_FOR_US);
+            .is_some_and(|((t0, _), s)| s.time_us.saturating_sub(t0) >= STILL_FOR_US);
         if steady {
             c.say(
                 MavSeverity::MAV_SEVERITY_NOTICE,
@@ -103,7 +115,7 @@ impl Mission {
         } else {
             self.step = Step::WaitAirborne {
                 until,
-                still_since_us: since,
+                still_from: since,
             };
             Flow::Stay
         }
