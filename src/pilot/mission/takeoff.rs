@@ -52,7 +52,7 @@ impl Mission {
     /// off in GUIDED, its hover mode too, so it has none) and for 1 s of
     /// vehicle time slower than 0.3 m/s vertically and 1 m/s horizontally,
     /// the altitude within 0.1 m (PX4 ends AUTO.TAKEOFF below the altitude
-    /// and climbs on in AUTO.LOITER: measured 1.7 m of 2.5). The window
+    /// and climbs on in AUTO.LOITER: measured 1.6-1.8 m of 2.5). The window
     /// starts again when the altitude leaves it. No setpoint leaves before (the
     /// hold stream starts then), so nothing the daemon does can cut the
     /// take-off short. `engage: pilot` waits for IN_AIR only: the pilot
