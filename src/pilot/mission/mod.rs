@@ -61,8 +61,12 @@ enum Step {
         t0_us: u64,
         until: Duration,
     },
+    /// `arm_and_takeoff` off: wait for the pilot's take-off to be over;
+    /// `still_from`: since when (vehicle time, us) and at which NED z (m)
+    /// the vehicle has been steady.
     WaitAirborne {
         until: Duration,
+        still_from: Option<(u64, f64)>,
     },
     TakeoffMode,
     StreamBeforeOffboard {
@@ -250,6 +254,7 @@ impl Mission {
     /// Heartbeats and answers from the vehicle `sysid`.
     pub(crate) fn on_message(&mut self, now: Duration, m: &MavMessage, sysid: u8) {
         self.last_heard = Some(now);
+        startup::heard(&mut self.streams, mavlink::Message::message_id(m));
         match m {
             MavMessage::HEARTBEAT(hb) => {
                 self.last_hb = Some((now, hb.clone()));
@@ -377,7 +382,7 @@ impl Mission {
             Step::HoverThrust => self.hover_thrust(c),
             Step::StateStream { until } => self.state_stream(c, until),
             Step::LandedState { until } => self.landed_state(c, until),
-            Step::WaitAirborne { until } => self.wait_airborne(c, until),
+            Step::WaitAirborne { until, still_from } => self.wait_airborne(c, until, still_from),
             Step::TakeoffMode => self.takeoff_mode(c),
             Step::Arm { until, retry_at } => self.armed(c, until, retry_at),
             Step::TakeoffAltitude { z0 } => self.takeoff_altitude(c, z0),

@@ -35,6 +35,8 @@ pub(super) struct Stream {
     name: &'static str,
     hz: f64,
     answer: Option<Answer>,
+    /// The message has arrived at least once.
+    heard: bool,
 }
 
 impl Stream {
@@ -44,7 +46,15 @@ impl Stream {
             name,
             hz,
             answer: None,
+            heard: false,
         }
+    }
+}
+
+/// Marks the stream of message `id` as heard.
+pub(super) fn heard(streams: &mut [Stream], id: u32) {
+    for s in streams.iter_mut().filter(|s| s.id == id) {
+        s.heard = true;
     }
 }
 
@@ -261,8 +271,12 @@ impl Mission {
         }
     }
 
-    /// What the state needed and what the vehicle answered, e.g. "no state
-    /// (ODOMETRY) in 5 s: interval requests ODOMETRY DENIED".
+    /// What the state needed, what of it never came (when some did) and
+    /// what the vehicle answered, e.g. "no state (ODOMETRY) in 5 s: interval
+    /// requests ODOMETRY DENIED" or "no state (LOCAL_POSITION_NED +
+    /// ATTITUDE_QUATERNION) in 5 s: LOCAL_POSITION_NED never came; interval
+    /// requests LOCAL_POSITION_NED ACCEPTED, ATTITUDE_QUATERNION ACCEPTED"
+    /// (ArduPilot before its EKF has an origin).
     fn missing_state_reason(&self) -> String {
         let state: Vec<&Stream> = self
             .streams
@@ -281,8 +295,16 @@ impl Mission {
             .iter()
             .map(|s| format!("{} {}", s.name, answer_word(s.answer)))
             .collect();
+        let missing: Vec<&str> = state.iter().filter(|s| !s.heard).map(|s| s.name).collect();
+        let what = if missing.len() == state.len() {
+            String::new()
+        } else if missing.is_empty() {
+            "time_boot_ms never matched; ".to_string()
+        } else {
+            format!("{} never came; ", missing.join(" + "))
+        };
         format!(
-            "no state ({}) in {} s: interval requests {}",
+            "no state ({}) in {} s: {what}interval requests {}",
             names.join(" + "),
             STATE_STREAM_TIMEOUT.as_secs(),
             answers.join(", ")
@@ -292,8 +314,9 @@ impl Mission {
     /// 6. The landed state decides whether the vehicle is airborne; without
     ///    it (EXTENDED_SYS_STATE refused or rate-limited) a vehicle on the
     ///    ground would look airborne and the daemon would learn on ground
-    ///    data. Then the setpoint stream (level hover) starts, and the
-    ///    take-off if the mission asks for it.
+    ///    data. Then the daemon's take-off with the setpoint stream (level
+    ///    hover, PX4) running, or the wait for the pilot's take-off to end
+    ///    (`arm_and_takeoff` off: no stream until then).
     pub(super) fn landed_state(&mut self, c: &mut Ctx, until: Duration) -> Flow {
         let landed = c.status().landed;
         if landed.is_none() {
@@ -306,13 +329,16 @@ impl Mission {
             );
             return abort("no landed state (EXTENDED_SYS_STATE) from the vehicle");
         }
-        if c.ap.streams_outside_offboard() {
-            c.control.set_mode(ControlMode::Hold, c.now);
-        }
         if !c.cfg.mission.arm_and_takeoff {
+            // No setpoint yet: the pilot's take-off is not ours (a shutdown
+            // or a stale stream meanwhile must not command a hand-back).
             return Flow::Next(Step::WaitAirborne {
                 until: c.now + Duration::from_secs_f64(c.cfg.mission.takeoff_timeout_s),
+                still_from: None,
             });
+        }
+        if c.ap.streams_outside_offboard() {
+            c.control.set_mode(ControlMode::Hold, c.now);
         }
         let airborne = landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR);
         let armed = self.last_hb.as_ref().is_some_and(|(_, h)| {

@@ -5,7 +5,10 @@ use std::time::Duration;
 
 use mavlink::dialects::common::{MavLandedState, MavMessage, MavResult, MavSeverity};
 
+use crate::config::Engage;
 use crate::link::profile;
+
+use super::super::control::ControlMode;
 
 use super::super::request::{Answer, Request};
 use super::{abort, Ctx, Flow, Mission, Step};
@@ -19,14 +22,101 @@ fn answer_text(a: Answer) -> String {
     }
 }
 
+/// `arm_and_takeoff` off: the climb is over below this vertical speed...
+pub(super) const STILL_VERTICAL_MPS: f64 = 0.3;
+/// ...and the vehicle is not being flown somewhere below this horizontal
+/// one. Not the climb's 0.3 m/s in 3-D: PX4 SIH's own AUTO.LOITER wanders
+/// at 0.2-0.45 m/s horizontally (measured, `px4_eval.py --daemon-first`),
+/// and with a 3-D bound the daemon waited 8.8-9.5 s after AUTO.LOITER for
+/// a lull in that noise.
+pub(super) const STILL_HORIZONTAL_MPS: f64 = 1.0;
+/// Both held this long in vehicle time, so that the slow sample at the
+/// top of an overshoot or a pause in a manual climb is not taken for its
+/// end...
+pub(super) const STILL_FOR_US: u64 = 1_000_000;
+/// ...with the altitude within this of where that second began: the tail
+/// of PX4's climb in AUTO.LOITER is slow (0.1-0.3 m/s over its last 0.3 m,
+/// measured on SIH) but not over; SIH's hold moves 0.05-0.07 m a second.
+pub(super) const STILL_ALTITUDE_M: f64 = 0.1;
+
+/// Slow enough for the take-off to be over (see the bounds above).
+fn still(v_ned_mps: &nalgebra::Vector3<f64>) -> bool {
+    v_ned_mps.z.abs() < STILL_VERTICAL_MPS && v_ned_mps.xy().norm() < STILL_HORIZONTAL_MPS
+}
+
 impl Mission {
-    /// `arm_and_takeoff` off: someone else takes off.
-    pub(super) fn wait_airborne(&mut self, c: &mut Ctx, until: Duration) -> Flow {
-        if c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR) {
+    /// `arm_and_takeoff` off: someone else takes off; the daemon takes over
+    /// once that take-off is over, not at the first IN_AIR (which PX4
+    /// reports a few centimetres into its climb). Over means: IN_AIR, not
+    /// in the autopilot's take-off mode (PX4 AUTO.TAKEOFF; ArduPilot takes
+    /// off in GUIDED, its hover mode too, so it has none) and for 1 s of
+    /// vehicle time slower than 0.3 m/s vertically and 1 m/s horizontally,
+    /// the altitude within 0.1 m (PX4 ends AUTO.TAKEOFF below the altitude
+    /// and climbs on in AUTO.LOITER: measured 1.6-1.8 m of 2.5). The window
+    /// starts again when the altitude leaves it. No setpoint leaves before (the
+    /// hold stream starts then), so nothing the daemon does can cut the
+    /// take-off short. `engage: pilot` waits for IN_AIR only: the pilot
+    /// chooses when to switch.
+    pub(super) fn wait_airborne(
+        &mut self,
+        c: &mut Ctx,
+        until: Duration,
+        still_from: Option<(u64, f64)>,
+    ) -> Flow {
+        let in_air = c.status().landed == Some(MavLandedState::MAV_LANDED_STATE_IN_AIR);
+        let pilot = c.cfg.mission.engage == Engage::Pilot;
+        if in_air && pilot {
+            return Flow::Next(Self::stream_step(c));
+        }
+        let taking_off = self
+            .last_hb
+            .as_ref()
+            .is_some_and(|(_, h)| c.ap.is_takeoff_mode(h));
+        let last = c.status().last_state;
+        let slow = last.filter(|s| still(&s.vel_ned_mps));
+        let since = match slow {
+            Some(s) if in_air && !taking_off => {
+                let here = (s.time_us, s.pos_ned_m.z);
+                match still_from {
+                    Some((_, z0)) if (s.pos_ned_m.z - z0).abs() > STILL_ALTITUDE_M => Some(here),
+                    Some(from) => Some(from),
+                    None => Some(here),
+                }
+            }
+            _ => None,
+        };
+        let steady = since
+            .zip(last)
+            .is_some_and(|((t0, _), s)| s.time_us.saturating_sub(t0) >= STILL_FOR_US);
+        if steady {
+            c.say(
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                "IRL: airborne and steady, taking over",
+            );
+            if c.ap.streams_outside_offboard() {
+                c.control.set_mode(ControlMode::Hold, c.now);
+            }
             Flow::Next(Self::stream_step(c))
-        } else if c.now >= until {
+        } else if c.now >= until && !in_air {
             abort("vehicle on the ground and arm_and_takeoff is off")
+        } else if c.now >= until {
+            let why = if taking_off {
+                "still in its take-off mode".to_string()
+            } else {
+                let v = last.map_or([f64::NAN; 2], |s| {
+                    [s.vel_ned_mps.z.abs(), s.vel_ned_mps.xy().norm()]
+                });
+                format!(
+                    "moving at {:.2} m/s vertically, {:.2} m/s horizontally",
+                    v[0], v[1]
+                )
+            };
+            abort(format!("vehicle airborne but not steady: {why}"))
         } else {
+            self.step = Step::WaitAirborne {
+                until,
+                still_from: since,
+            };
             Flow::Stay
         }
     }
