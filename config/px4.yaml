@@ -34,7 +34,7 @@ link:
   heartbeat_timeout_s: 3
   cpu_dma_latency_us: 0            # PM QoS: no deep CPU idle while flying (docs/daemon.md)
 mission:
-  arm_and_takeoff: false           # the pilot arms and takes off; the daemon takes over when airborne
+  arm_and_takeoff: false           # the pilot arms and takes off; the daemon takes over once the take-off is over (docs/autopilots.md)
   takeoff_altitude_m: 2.0
   vehicle_timeout_s: 30
   stream_before_offboard_s: 1.0
