@@ -16,62 +16,8 @@
 //! offset's noise is about position noise / time constant, whatever the rate.
 
 use nalgebra::Vector3;
-use serde::{Deserialize, Serialize};
 
-use crate::config::{invalid, ConfigError};
-use crate::limits;
-
-/// `controller.velocity_offset`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct VelocityOffsetConfig {
-    /// Estimate and remove the offset (off: the velocity is used as sent).
-    pub enabled: bool,
-    /// Time constant of the offset's low-pass, s: longer is quieter, shorter
-    /// follows a changing offset.
-    pub time_constant_s: f64,
-    /// Largest offset believed per axis, m/s (the estimate is clamped).
-    pub max_mps: f64,
-    /// A step whose position moved more than this beyond what the velocity
-    /// explains is an estimator reset (EKF position reset, GPS jump) and
-    /// does not update the offset, m.
-    pub reset_step_m: f64,
-}
-
-impl Default for VelocityOffsetConfig {
-    fn default() -> Self {
-        Self {
-            enabled: false,
-            time_constant_s: 3.0,
-            max_mps: 0.5,
-            reset_step_m: 0.2,
-        }
-    }
-}
-
-impl VelocityOffsetConfig {
-    pub(crate) fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        let checks = [
-            ("time_constant_s", self.time_constant_s, 0.1, 600.0),
-            ("max_mps", self.max_mps, 0.0, limits::MAX_SPEED_MPS),
-            (
-                "reset_step_m",
-                self.reset_step_m,
-                0.0,
-                limits::MAX_DISTANCE_M,
-            ),
-        ];
-        for (key, x, lo, hi) in checks {
-            if !(x.is_finite() && x > lo && x <= hi) {
-                return Err(invalid(
-                    &format!("{p}.{key}"),
-                    format!("must be a finite number in ({lo}, {hi}], got {x}"),
-                ));
-            }
-        }
-        Ok(())
-    }
-}
+use crate::config::VelocityOffsetConfig;
 
 /// Steps longer than this are gaps: the filter restarts from its estimate.
 const MAX_STEP_S: f64 = 0.2;
