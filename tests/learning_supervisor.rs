@@ -255,12 +255,22 @@ fn monitoring_residual_is_small_on_policy_and_rises_after_a_mass_step() {
         before.is_finite() && before < 0.01,
         "on-policy residual {before}"
     );
+    // The same 10 s twice from here: at constant mass, and after a +30%
+    // step. The rise is the step's, not the flight's.
+    let (mut sim_same, mut ctl_same) = (run.sim.clone(), run.ctl.clone());
+    for _ in 0..(10 * 50) {
+        step_closed_loop(&mut sim_same, &mut ctl_same, steps, false, true);
+    }
+    let same = ctl_same.telemetry().bellman_residual;
     run.sim.set_mass_kg(1.457);
     for _ in 0..(10 * 50) {
         step_closed_loop(&mut run.sim, &mut run.ctl, steps, false, true);
     }
     let after = run.ctl.telemetry().bellman_residual;
-    assert!(after > 2.5 * before, "residual {before} -> {after}");
+    assert!(
+        same < 0.01 && after > 2.5 * same,
+        "residual {before} -> {same} at constant mass, {after} after the step"
+    );
     assert_eq!(run.ctl.phase(), Phase::Learned);
 }
 
