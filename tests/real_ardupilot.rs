@@ -380,11 +380,7 @@ fn daemon_learns_and_hands_back_beside_arducopter() {
     // ArduCopter's own position controller flies the same figure-8 at
     // 0.024 m (own_controller_figure8.py); 0.019 m before the
     // velocity-offset filter.
-    let log: Vec<serde_json::Value> = std::fs::read_to_string(records.join("flight.jsonl"))
-        .unwrap()
-        .lines()
-        .filter_map(|l| serde_json::from_str(l).ok())
-        .collect();
+    let log = peers::flight_log(&records.join("flight.jsonl"));
     let event_t = |kind: &str, text: &str| {
         log.iter()
             .find(|r| {

@@ -21,7 +21,6 @@
 //! link udp 14542, system id 3; `IRL_PX4_FLIGHT_INSTANCE` overrides it).
 //! Wall time about 80 s: PX4 SIH runs in real time.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -144,13 +143,6 @@ fn flight_config(instance: u16, records: &Path) -> String {
     cfg["records"]["dir"] = records.to_str().unwrap().into();
     cfg["mission"]["duration_s"] = MISSION_S.into();
     serde_yaml::to_string(&cfg).unwrap()
-}
-
-fn flight_log(path: &Path) -> Vec<serde_json::Value> {
-    BufReader::new(std::fs::File::open(path).unwrap())
-        .lines()
-        .map(|l| serde_json::from_str(&l.unwrap()).unwrap())
-        .collect()
 }
 
 #[test]
@@ -280,7 +272,7 @@ fn learns_and_switches_beside_px4_sih() {
         &std::fs::read_to_string(records.as_path().join("summary.json")).unwrap(),
     )
     .unwrap();
-    let log = flight_log(&records.as_path().join("flight.jsonl"));
+    let log = peers::flight_log(&records.as_path().join("flight.jsonl"));
     let event_t = |pred: &dyn Fn(&str, &str) -> bool| {
         log.iter()
             .filter(|r| r["type"] == "event")

@@ -95,3 +95,13 @@ pub fn learned_tracking_rms_m(log: &[serde_json::Value], from_s: f64, to_s: f64)
     assert!(errors.len() > 100, "{} state records", errors.len());
     (errors.iter().sum::<f64>() / errors.len() as f64).sqrt()
 }
+
+/// The daemon's flight log (`flight.jsonl`), one JSON value per record.
+#[allow(dead_code)] // the signing test reads no flight log
+pub fn flight_log(path: &Path) -> Vec<serde_json::Value> {
+    use std::io::BufRead;
+    std::io::BufReader::new(std::fs::File::open(path).unwrap())
+        .lines()
+        .map(|l| serde_json::from_str(&l.unwrap()).unwrap())
+        .collect()
+}
