@@ -94,8 +94,9 @@ controller:
   # the position, so with the raw velocity it settled K_v / K_p x offset off
   # the reference, and the learning data, centred off the origin, grew
   # quadratic actor terms. The filter takes the slow part of the velocity
-  # from the position (docs/learning.md): measured on SIH, quadratic terms
-  # 0.0069 -> 0.0033 and figure-8 RMS 0.35 -> 0.20 m.
+  # from the position (docs/learning.md): measured on SIH over 9 flights,
+  # quadratic terms 0.0032-0.0077 (0.004-0.018 without) and figure-8 RMS
+  # 0.17-0.22 m (0.29-0.35 m without).
   velocity_offset:
     enabled: true
     time_constant_s: 3.0

@@ -912,10 +912,7 @@ impl Controller {
     /// rate of its position estimate (ENU, m/s); None when not estimated
     /// (`velocity_offset.enabled` off).
     pub fn velocity_offset_enu_mps(&self) -> Option<Vector3<f64>> {
-        self.cfg
-            .velocity_offset
-            .enabled
-            .then(|| self.vel_offset.offset_mps())
+        self.vel_offset.offset_mps()
     }
 
     fn hold_setpoint(&self, time_us: u64) -> AttitudeSetpoint {

@@ -78,9 +78,9 @@ impl VelocityOffset {
     }
 
     /// The current offset estimate (velocity estimate minus position rate),
-    /// m/s.
-    pub fn offset_mps(&self) -> Vector3<f64> {
-        self.offset_mps
+    /// m/s; None when the filter is disabled.
+    pub fn offset_mps(&self) -> Option<Vector3<f64>> {
+        self.cfg.enabled.then_some(self.offset_mps)
     }
 }
 
@@ -128,12 +128,12 @@ mod tests {
         let err = run(&mut f, 15.0, offset, 0.01);
         assert!(err.amax() < 0.01, "corrected velocity error {err}");
         assert!(
-            (f.offset_mps() - offset).amax() < 0.01,
+            (f.offset_mps().unwrap() - offset).amax() < 0.01,
             "{}",
-            f.offset_mps()
+            f.offset_mps().unwrap()
         );
         // Sign: the offset is velocity estimate minus position rate.
-        assert!(f.offset_mps().x > 0.1 && f.offset_mps().y < -0.1);
+        assert!(f.offset_mps().unwrap().x > 0.1 && f.offset_mps().unwrap().y < -0.1);
     }
 
     #[test]
@@ -155,6 +155,7 @@ mod tests {
         let v = Vector3::new(0.3, 0.2, 0.1);
         assert_eq!(off.correct(0, &Vector3::zeros(), &v), v);
         assert_eq!(off.correct(10_000, &Vector3::repeat(5.0), &v), v);
+        assert_eq!(off.offset_mps(), None);
     }
 
     #[test]
@@ -164,16 +165,20 @@ mod tests {
         f.correct(0, &Vector3::zeros(), &v);
         // A 1 m position reset in one step: ignored.
         f.correct(10_000, &Vector3::new(1.0, 0.0, 0.0), &v);
-        assert_eq!(f.offset_mps(), Vector3::zeros());
+        assert_eq!(f.offset_mps().unwrap(), Vector3::zeros());
         // A 1 s gap: ignored.
         f.correct(1_010_000, &Vector3::new(1.05, 0.0, 0.0), &v);
-        assert_eq!(f.offset_mps(), Vector3::zeros());
+        assert_eq!(f.offset_mps().unwrap(), Vector3::zeros());
         // A persistent 2 m/s disagreement is clamped at max_mps.
         let mut p = Vector3::new(1.05, 0.0, 0.0);
         for k in 1..2000u64 {
             p.x -= 0.02; // the position moves at -2 m/s, the velocity says 0
             f.correct(1_010_000 + k * 10_000, &p, &v);
         }
-        assert!((f.offset_mps().x - 0.5).abs() < 1e-12, "{}", f.offset_mps());
+        assert!(
+            (f.offset_mps().unwrap().x - 0.5).abs() < 1e-12,
+            "{}",
+            f.offset_mps().unwrap()
+        );
     }
 }
