@@ -111,13 +111,29 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         load: usize,
         /// Run the daemon with `link.cpu_dma_latency_us` = N (PM QoS: no
-        /// idle state slower than N us to wake; needs /dev/cpu_dma_latency).
-        #[arg(long)]
-        cpu_dma_latency_us: Option<u32>,
+        /// idle state slower than N us to wake; needs /dev/cpu_dma_latency),
+        /// or `none`. The default, 0, is what config/px4.yaml and
+        /// config/ardupilot.yaml hold.
+        #[arg(long, default_value = "0", value_parser = parse_cpu_dma_latency)]
+        cpu_dma_latency_us: CpuDmaLatency,
         /// Write the results as JSON here.
         #[arg(long)]
         out: Option<PathBuf>,
     },
+}
+
+/// `bench --cpu-dma-latency-us`: microseconds, or `none`.
+#[derive(Debug, Clone, Copy)]
+struct CpuDmaLatency(Option<u32>);
+
+fn parse_cpu_dma_latency(s: &str) -> Result<CpuDmaLatency, String> {
+    match s {
+        "none" => Ok(CpuDmaLatency(None)),
+        _ => s
+            .parse::<u32>()
+            .map(|us| CpuDmaLatency(Some(us)))
+            .map_err(|e| format!("microseconds or `none`: {e}")),
+    }
 }
 
 fn main() -> Result<()> {
@@ -188,7 +204,7 @@ fn main() -> Result<()> {
                 seconds,
                 rate,
                 load,
-                cpu_dma_latency_us,
+                cpu_dma_latency_us.0,
             ))?;
             println!("{}", r.table());
             if let Some(p) = out {

@@ -71,8 +71,20 @@ pub struct BenchReport {
     pub daemon_p99_us: f64,
     /// Same, maximum, us.
     pub daemon_max_us: f64,
+    /// The machine's floor over the same window: the control thread's
+    /// set-up and link answering each state with a fixed setpoint, no pilot
+    /// (`daemon::floor_probe`), median, us.
+    pub floor_p50_us: f64,
+    /// Same, 99th percentile, us.
+    pub floor_p99_us: f64,
+    /// Same, maximum, us.
+    pub floor_max_us: f64,
     /// Busy threads that competed for the CPU during the run.
     pub load_threads: usize,
+    /// The PM QoS request the daemon (and the floor probe) held, us; None:
+    /// none, idle states as the kernel chooses.
+    #[serde(default)]
+    pub cpu_dma_latency_us: Option<u32>,
     /// Daemon CPU time / wall time, percent of one core.
     pub cpu_percent: f64,
     /// Daemon peak resident set (VmHWM), MB.
@@ -83,9 +95,10 @@ impl BenchReport {
     /// A human-readable table.
     pub fn table(&self) -> String {
         format!(
-            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered), {} busy threads\n\
+            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered), {} busy threads, PM QoS {}\n\
              state -> setpoint round trip (upper bound of daemon latency): p50 {:.0} us, p99 {:.0} us, max {:.0} us\n\
              inside the daemon (frame decoded -> setpoint sent): p50 {:.1} us, p99 {:.1} us, max {:.1} us   (target p99 <= 100 us quiet, <= 200 us and max <= 2 ms loaded)\n\
+             machine floor, same window with no pilot: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n\
              daemon CPU: {:.2}% of one core   (target <= 2%)\n\
              daemon peak RSS: {:.1} MB   (target 20 MB)",
             self.rate_hz,
@@ -93,12 +106,17 @@ impl BenchReport {
             self.samples,
             self.answered_fraction * 100.0,
             self.load_threads,
+            self.cpu_dma_latency_us
+                .map_or("none".to_string(), |us| format!("{us} us")),
             self.rtt_p50_us,
             self.rtt_p99_us,
             self.rtt_max_us,
             self.daemon_p50_us,
             self.daemon_p99_us,
             self.daemon_max_us,
+            self.floor_p50_us,
+            self.floor_p99_us,
+            self.floor_max_us,
             self.cpu_percent,
             self.peak_rss_mb
         )
@@ -135,9 +153,10 @@ fn spawn_load(threads: usize) -> std::sync::Arc<std::sync::atomic::AtomicBool> {
 }
 
 /// Runs `irl-pilot run` (this executable) as a child process against a
-/// [`FakeVehicle`] on loopback and measures it, with `load_threads` busy
-/// threads competing for the CPU during the measurement (the daemon's
-/// latency is then only as good as its scheduling).
+/// [`FakeVehicle`] on loopback and measures it, then the machine's floor
+/// (`daemon::floor_probe`) against a fresh one for as long, with
+/// `load_threads` busy threads competing for the CPU throughout (the
+/// daemon's latency is then only as good as its scheduling).
 pub async fn run_bench(
     seconds: f64,
     rate_hz: f64,
@@ -148,8 +167,37 @@ pub async fn run_bench(
     // its summary was taken under it.
     let load = spawn_load(load_threads);
     let r = measure(seconds, rate_hz, load_threads, cpu_dma_latency_us).await;
+    let floor = match &r {
+        Ok(_) => Some(measure_floor(seconds, rate_hz, cpu_dma_latency_us).await),
+        Err(_) => None,
+    };
     load.store(true, std::sync::atomic::Ordering::Relaxed);
-    r
+    let mut r = r?;
+    let f = floor.expect("measured after a daemon run")?;
+    r.floor_p50_us = f.p50_us;
+    r.floor_p99_us = f.p99_us;
+    r.floor_max_us = f.max_us;
+    Ok(r)
+}
+
+/// The floor probe on the daemon's default priority against a fresh
+/// stand-in, `seconds` measured after one of warm-up.
+async fn measure_floor(
+    seconds: f64,
+    rate_hz: f64,
+    cpu_dma_latency_us: Option<u32>,
+) -> Result<crate::daemon::LatencyStats, BenchError> {
+    let fake = FakeVehicle::start(rate_hz).await?;
+    let priority = crate::config::LinkConfig::default().realtime_priority;
+    let f = crate::daemon::floor_probe(fake.url(), priority, cpu_dma_latency_us, seconds + 1.0)
+        .await
+        .map_err(BenchError::Setup)?;
+    if f.setpoints == 0 {
+        return Err(BenchError::Setup(
+            "floor probe: no state from the stand-in".into(),
+        ));
+    }
+    Ok(f.latency)
 }
 
 /// Polls the stand-in until the daemon has it in OFFBOARD (20 s at most;
@@ -233,7 +281,11 @@ async fn measure(
         daemon_p50_us: inner["p50_us"].as_f64().unwrap_or(f64::NAN),
         daemon_p99_us: inner["p99_us"].as_f64().unwrap_or(f64::NAN),
         daemon_max_us: inner["max_us"].as_f64().unwrap_or(f64::NAN),
+        floor_p50_us: f64::NAN,
+        floor_p99_us: f64::NAN,
+        floor_max_us: f64::NAN,
         load_threads,
+        cpu_dma_latency_us,
         cpu_percent: (cpu1 - cpu0) / wall * 100.0,
         peak_rss_mb: hwm_kb as f64 / 1024.0,
     })

@@ -6,7 +6,6 @@
 //! watchdog: a stuck control loop is a dead daemon.
 
 use std::path::PathBuf;
-use std::sync::mpsc as std_mpsc;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::MavMessage;
@@ -18,9 +17,11 @@ use crate::pilot::{Input, Output, Pilot, PilotReport};
 use super::connection::{Link, LinkCounts, LinkSigning, Received};
 use super::options::LatencyHistogram;
 use super::solver::Solver;
-use super::writer::WriterMsg;
+use super::writer::Writer;
 
-/// How often the pilot gets a tick when nothing arrives.
+/// How long the pilot may go without an input: after this much silence it
+/// gets a tick (its timers: stale state, retries, heartbeats). Every input
+/// re-arms it, so a 100 Hz state stream costs no extra wake-ups.
 const TICK: Duration = Duration::from_millis(20);
 
 /// What the control thread needs.
@@ -29,7 +30,7 @@ pub(super) struct ControlIo {
     pub(super) gcs: Option<mpsc::UnboundedSender<(u8, MavMessage)>>,
     /// Commands from the ground-station link.
     pub(super) gcs_in: Option<mpsc::UnboundedReceiver<(mavlink::MavHeader, MavMessage)>>,
-    pub(super) writer: std_mpsc::Sender<WriterMsg>,
+    pub(super) writer: Writer,
     pub(super) checkpoint_path: PathBuf,
     pub(super) shutdown: watch::Receiver<bool>,
     pub(super) solve_inline: bool,
@@ -87,12 +88,10 @@ impl Loop {
                         let _ = g.send((sysid, m));
                     }
                 }
-                Output::Record(r) => {
-                    let _ = self.io.writer.send(WriterMsg::Record(r));
-                }
+                Output::Record(r) => self.io.writer.record(r),
                 Output::Checkpoint(bytes) => {
                     let p = self.io.checkpoint_path.clone();
-                    let _ = self.io.writer.send(WriterMsg::Checkpoint(p, bytes));
+                    self.io.writer.checkpoint(p, bytes);
                 }
                 Output::Solve(req) => {
                     if self.io.solve_inline {
@@ -122,8 +121,8 @@ impl Loop {
     async fn run(mut self) -> ControlEnd {
         let (solved_tx, mut solved_rx) = mpsc::unbounded_channel();
         self.solved_tx = solved_tx;
-        let mut tick = tokio::time::interval(TICK);
-        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        let tick = tokio::time::sleep(TICK);
+        tokio::pin!(tick);
         let mut shutdown = self.io.shutdown.clone();
         let mut shutdown_open = true;
         // A link that failed for good is not read again (it would answer
@@ -173,21 +172,18 @@ impl Loop {
                     Ok(()) => {}
                     Err(_) => shutdown_open = false,
                 },
-                _ = tick.tick() => self.feed(Input::Tick, None).await,
+                _ = &mut tick => self.feed(Input::Tick, None).await,
             }
+            tick.as_mut().reset(tokio::time::Instant::now() + TICK);
         }
         let (report, rest) = self.pilot.finish();
         for o in rest {
             match o {
-                Output::Record(r) => {
-                    let _ = self.io.writer.send(WriterMsg::Record(r));
-                }
-                Output::Checkpoint(bytes) => {
-                    let _ = self.io.writer.send(WriterMsg::Checkpoint(
-                        self.io.checkpoint_path.clone(),
-                        bytes,
-                    ));
-                }
+                Output::Record(r) => self.io.writer.record(r),
+                Output::Checkpoint(bytes) => self
+                    .io
+                    .writer
+                    .checkpoint(self.io.checkpoint_path.clone(), bytes),
                 _ => {}
             }
         }
@@ -250,19 +246,8 @@ pub(super) fn spawn(
     std::thread::Builder::new()
         .name("irl-control".into())
         .spawn(move || {
-            let got = raise_priority(cfg_priority);
-            tracing::info!(scheduling = got, "control thread");
             // Held until the thread ends.
-            let _qos = cpu_dma_latency_us.and_then(|us| match hold_cpu_latency(us) {
-                Ok(f) => {
-                    tracing::info!(us, "cpu_dma_latency held");
-                    Some(f)
-                }
-                Err(e) => {
-                    tracing::warn!(us, error = %e, "cpu_dma_latency refused; idle states as the kernel chooses");
-                    None
-                }
-            });
+            let _qos = super::realtime::control_path_thread(cfg_priority, cpu_dma_latency_us);
             let rt = match tokio::runtime::Builder::new_current_thread()
                 .enable_all()
                 .build()
@@ -292,40 +277,4 @@ pub(super) fn spawn_local(
         let _ = tx.send(open_and_run(url, signing, pilot, make_io).await);
     });
     rx
-}
-
-/// A PM QoS request, cyclictest's technique: while the returned file is
-/// open, no CPU enters an idle state that takes longer than `us` to leave,
-/// so the wake-ups of a setpoint's send (the peer's CPU, ours after a wait)
-/// do not pay for a deep idle exit (on a VM: a halted vCPU).
-fn hold_cpu_latency(us: u32) -> std::io::Result<std::fs::File> {
-    use std::io::Write;
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .open("/dev/cpu_dma_latency")?;
-    f.write_all(&(us as i32).to_ne_bytes())?;
-    Ok(f)
-}
-
-/// Asks for SCHED_FIFO at `priority` for the calling thread (Linux: a
-/// thread is a task with its own policy), else nice -10; says what it got.
-fn raise_priority(priority: u8) -> &'static str {
-    if priority == 0 {
-        return "ordinary (link.realtime_priority 0)";
-    }
-    #[cfg(target_os = "linux")]
-    // SAFETY: plain syscalls on the calling thread, with a valid sched_param.
-    unsafe {
-        let p = libc::sched_param {
-            sched_priority: priority as libc::c_int,
-        };
-        if libc::sched_setscheduler(0, libc::SCHED_FIFO, &p) == 0 {
-            return "SCHED_FIFO";
-        }
-        let tid = libc::syscall(libc::SYS_gettid) as libc::id_t;
-        if libc::setpriority(libc::PRIO_PROCESS, tid, -10) == 0 {
-            return "nice -10 (SCHED_FIFO refused)";
-        }
-    }
-    "ordinary (SCHED_FIFO and nice -10 refused)"
 }

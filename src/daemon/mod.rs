@@ -8,6 +8,8 @@
 //! - **solver thread** (`solver`): policy-iteration solves at lower priority.
 //! - **writer thread** (`writer`): the JSONL flight log and atomic
 //!   checkpoints, so no file I/O sits on the control path.
+//! - `realtime`: the control thread's scheduling (SCHED_FIFO, PM QoS);
+//!   `floor`: the same thread and link with no pilot, `bench`'s floor.
 //! - **ground-station link** (this runtime): the pilot's telemetry, and a
 //!   drain of what the GCS sends.
 //!
@@ -16,7 +18,9 @@
 
 mod connection;
 mod control_thread;
+mod floor;
 mod options;
+mod realtime;
 mod signing;
 mod solver;
 mod writer;
@@ -24,6 +28,7 @@ mod writer;
 pub use crate::config::{HoverThrustSource, MissionConfig};
 pub use crate::pilot::{LearnStatus, Outcome};
 pub use connection::{Connection, Link, LinkCounts, LinkError, LinkStats, Received};
+pub use floor::{floor_probe, FloorStats};
 pub use options::{DaemonError, LatencyStats, RunOptions, RunReport};
 
 use std::sync::Arc;
@@ -38,7 +43,7 @@ use crate::record::{self, RecordError};
 
 use control_thread::ControlIo;
 use signing::Signing;
-use writer::{flush_writer, spawn_writer};
+use writer::{spawn_writer, Writer};
 
 /// Runs the daemon until the mission ends, a failsafe ends control, or
 /// `opts.shutdown` turns true. Always hands the vehicle back (when it had
@@ -132,11 +137,13 @@ fn notify_ready() -> Option<Duration> {
 /// The flight log flushed to disk and the writer thread ended.
 fn close_writer(
     cfg: &Config,
-    writer: std::sync::mpsc::Sender<writer::WriterMsg>,
+    writer: Writer,
     thread: std::thread::JoinHandle<()>,
 ) -> Result<(), DaemonError> {
-    let flushed = flush_writer(&writer);
+    let flushed = writer.flush();
     drop(writer);
+    // The last sender is gone: woken, it drains, sees the close and ends.
+    thread.thread().unpark();
     let _ = thread.join();
     flushed.map_err(|e| {
         DaemonError::Record(RecordError::Io {
