@@ -25,9 +25,10 @@
 //!    peer pinning) and checks with [`failsafe`].
 //! 3. **The shell**, [`daemon`]: sockets, timers, signals and files. The
 //!    vehicle link and the pilot run on their own control thread (SCHED_FIFO
-//!    when allowed); solves on a nice +10 solver thread; the flight log and
-//!    checkpoints on a writer thread ([`record`]); the ground-station link on
-//!    the main runtime.
+//!    when allowed, `daemon::realtime`); solves on a nice +10 solver thread;
+//!    the flight log and checkpoints on a writer thread ([`record`]); the
+//!    ground-station link on the main runtime. `daemon::floor` is the control
+//!    thread with no pilot: `bench`'s measure of what the machine costs.
 //!
 //! Configuration: [`config`] composes the core's `controller:` section with
 //! the daemon's `link`, `mission`, `failsafe` and `records` sections (each in
@@ -41,10 +42,12 @@
 //! PX4 stand-in `FakePx4`, sans-IO, with its socket wrapper `FakeVehicle`).
 //!
 //! Control path: UDP frame -> `daemon::connection` (decode) -> `Pilot::handle`
-//! (`pilot::vehicle` -> `link::state` -> `failsafe` -> `Controller::update`
-//! -> `link::setpoint`) -> `Output::Setpoint` -> UDP frame, one setpoint per
-//! state, stamped with the state's time; the learning bookkeeping runs only
-//! after the setpoint has left.
+//! (`pilot::vehicle` -> `link::state` -> `failsafe` -> the mass estimate ->
+//! `Controller::control` -> `link::setpoint`) -> `Output::Setpoint` -> UDP
+//! frame, one setpoint per state, stamped with the state's time; the
+//! learning bookkeeping (`Controller::learn_pending`: the sample, the
+//! monitor's window, the tracking check; then solves, events, records,
+//! telemetry) runs only after the setpoint has left.
 
 // The learning core lives in the leaf crate `irl-core`; its modules are
 // re-exported under their old paths so `irl_pilot::controller` and

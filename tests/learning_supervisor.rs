@@ -169,6 +169,39 @@ fn no_learning_data_on_the_ground() {
     assert_eq!(ctl.buffer().len(), 1);
 }
 
+/// The daemon's split step: `control` returns the same setpoint as
+/// `update` and leaves the sample for `learn_pending` (after the send); a
+/// caller that forgets gets it done by the next step, in order.
+#[test]
+fn control_leaves_the_learning_bookkeeping_for_after_the_setpoint() {
+    let (cfg, _) = paper();
+    let mut whole = Controller::new(&cfg).unwrap();
+    let mut split = Controller::new(&cfg).unwrap();
+    for k in 0..50u64 {
+        let s = hover_state(1_000_000 + k * 20_000, true);
+        let a = whole.update(&s);
+        let b = split.control(&s);
+        assert_eq!((a.thrust_norm, a.q_ned_frd), (b.thrust_norm, b.q_ned_frd));
+        assert_eq!(split.buffer().len(), k as usize, "the sample waits");
+        split.learn_pending();
+        assert_eq!(split.buffer().len(), k as usize + 1);
+        split.learn_pending();
+        assert_eq!(split.buffer().len(), k as usize + 1, "done once");
+    }
+    assert_eq!(whole.buffer().samples(), split.buffer().samples());
+    // Two steps without the bookkeeping: the second does the first's.
+    split.control(&hover_state(2_000_000, true));
+    split.control(&hover_state(2_020_000, true));
+    assert_eq!(split.buffer().len(), 51);
+    split.learn_pending();
+    let last_two: Vec<bool> = split.buffer().samples()[50..]
+        .iter()
+        .map(|x| x.contiguous)
+        .collect();
+    assert_eq!(split.buffer().len(), 52);
+    assert_eq!(last_two, [true, true], "contiguous across the deferral");
+}
+
 #[test]
 fn nan_state_is_refused_and_the_last_setpoint_held() {
     let (cfg, _) = paper();

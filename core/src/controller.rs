@@ -462,7 +462,7 @@ struct LastStep {
 }
 
 /// What one control step hands to the learning buffer.
-#[derive(Clone, Copy)]
+#[derive(Debug, Clone, Copy)]
 struct StepData {
     t: f64,
     dt: f64,
@@ -479,6 +479,9 @@ struct StepData {
     u_left_applied: [f64; 3],
     u_right_applied: [f64; 3],
     mass_kg: f64,
+    /// The step before this one, as it was when this one was computed (the
+    /// learning bookkeeping may run after `last` has moved on).
+    prev: Option<LastStep>,
 }
 
 /// The learning outer-loop controller.
@@ -517,6 +520,9 @@ pub struct Controller {
     dob: DisturbanceObserver,
     /// The velocity estimate's offset against the position's rate.
     vel_offset: VelocityOffset,
+    /// A step whose setpoint [`Controller::control`] has returned and whose
+    /// learning bookkeeping ([`Controller::learn_pending`]) is still to do.
+    pending: Option<StepData>,
 }
 
 impl Controller {
@@ -568,6 +574,7 @@ impl Controller {
                 cfg.outer_loop.disturbance_observer.max_force_n,
             ),
             vel_offset: VelocityOffset::new(&cfg.velocity_offset),
+            pending: None,
             cfg: cfg.clone(),
         })
     }
@@ -727,6 +734,7 @@ impl Controller {
     /// behaviour policy, the data are cleared, probing is turned on and
     /// Algorithm 1 runs again (gate and switch included).
     pub fn request_relearn(&mut self, reason: &str, now_us: u64) {
+        self.learn_pending();
         self.sup.request_relearn(reason, now_us);
         self.buffer.clear();
         self.data_at_last_request_s = 0.0;
@@ -930,9 +938,36 @@ impl Controller {
         }
     }
 
-    /// One control step: state in (NED/FRD), setpoint out (NED/FRD).
+    /// One control step: state in (NED/FRD), setpoint out (NED/FRD), and
+    /// the step's learning bookkeeping. [`Controller::control`] and
+    /// [`Controller::learn_pending`] are the same in two halves.
     pub fn update(&mut self, s: &VehicleState) -> AttitudeSetpoint {
+        let sp = self.update_inner(s, None);
+        self.learn_pending();
+        sp
+    }
+
+    /// The setpoint of one control step, alone: the step's sample, the
+    /// monitor's window and the tracking check wait for
+    /// [`Controller::learn_pending`], so that a caller can send the setpoint
+    /// first (the daemon's control path). Call it before anything else asks
+    /// the controller about learning; the next step calls it if nobody did.
+    pub fn control(&mut self, s: &VehicleState) -> AttitudeSetpoint {
         self.update_inner(s, None)
+    }
+
+    /// The learning bookkeeping of the step [`Controller::control`] left:
+    /// its sample into the buffer (and a solve scheduled), the tracking
+    /// check and the stage cost. Nothing when there is none.
+    pub fn learn_pending(&mut self) {
+        let Some(d) = self.pending.take() else {
+            return;
+        };
+        let recorded = self.record_sample(&d);
+        self.supervise(&d);
+        if let Some(l) = self.last.as_mut() {
+            l.recorded = recorded;
+        }
     }
 
     /// A control step with an external policy in place of the supervisor's
@@ -944,7 +979,9 @@ impl Controller {
         s: &VehicleState,
         policy: &mut ExternalPolicy<'_>,
     ) -> AttitudeSetpoint {
-        self.update_inner(s, Some(policy))
+        let sp = self.update_inner(s, Some(policy));
+        self.learn_pending();
+        sp
     }
 
     /// Fly a fixed policy from now on (no probing, no learning): the
@@ -966,6 +1003,8 @@ impl Controller {
         s: &VehicleState,
         mut external: Option<&mut ExternalPolicy<'_>>,
     ) -> AttitudeSetpoint {
+        // The last step's bookkeeping, if its caller left it.
+        self.learn_pending();
         if !s.is_finite() || self.last.map(|l| s.time_us < l.time_us).unwrap_or(false) {
             self.sup
                 .push_event(ControllerEvent::InvalidState { time_us: s.time_us });
@@ -1038,13 +1077,15 @@ impl Controller {
             u_left_applied,
             u_right_applied,
             mass_kg: m,
+            prev: self.last,
         };
-        let recorded = self.record_sample(&step);
-        self.supervise(&xi, &u, s);
-        self.finish_step(&step, &out, thrust_after, d_hat, u_cmd, recorded)
+        let sp = self.finish_step(&step, &out, thrust_after, d_hat, u_cmd);
+        self.pending = Some(step);
+        sp
     }
 
-    /// The setpoint of this step, and what the next step needs of it.
+    /// The setpoint of this step, and what the next step needs of it
+    /// (whether it was recorded is set by [`Controller::learn_pending`]).
     fn finish_step(
         &mut self,
         d: &StepData,
@@ -1052,7 +1093,6 @@ impl Controller {
         thrust_after: f64,
         d_hat: Vector3<f64>,
         u_cmd: Vector3<f64>,
-        recorded: bool,
     ) -> AttitudeSetpoint {
         let g = self.cfg.vehicle.gravity_mps2;
         let sp = AttitudeSetpoint {
@@ -1070,7 +1110,7 @@ impl Controller {
             d_hat_n: d_hat,
             u_cmd,
             f_net_right_n: d.b3 * thrust_after - Vector3::new(0.0, 0.0, d.mass_kg * g),
-            recorded,
+            recorded: false,
             setpoint: sp,
         });
         sp
@@ -1173,7 +1213,7 @@ impl Controller {
         let recorded = (self.sup.collecting() || monitor) && d.airborne && !d.external;
         if recorded {
             let (u_left, u_right, du_left, du_right) = self.applied_control(d);
-            let contiguous = self.last.map(|l| l.recorded).unwrap_or(false)
+            let contiguous = d.prev.map(|l| l.recorded).unwrap_or(false)
                 && d.dt > 0.0
                 && d.dt <= MAX_SAMPLE_GAP_S;
             self.buffer.push(Sample {
@@ -1210,7 +1250,7 @@ impl Controller {
                 };
                 // du/dt = f' b3 + f b3' (f' from the lag model; the
                 // reference jerk is neglected).
-                let (fdot_l, fdot_r) = match self.last {
+                let (fdot_l, fdot_r) = match d.prev {
                     Some(l) if lag > 0.0 => (
                         (l.thrust_cmd_n - d.thrust_before) / lag,
                         (d.thrust_cmd_n - d.thrust_before) / lag,
@@ -1228,7 +1268,7 @@ impl Controller {
             }
             AppliedControl::Commanded => {
                 let u = d.u;
-                let prev = self.last.map(|l| l.u_c).unwrap_or(u);
+                let prev = d.prev.map(|l| l.u_c).unwrap_or(u);
                 (
                     [prev.x, prev.y, prev.z],
                     [u.x, u.y, u.z],
@@ -1264,12 +1304,13 @@ impl Controller {
 
     /// The tracking check and the stage cost of this step, for the
     /// supervisor and the telemetry.
-    fn supervise(&mut self, xi: &[f64; 6], u: &Vector3<f64>, s: &VehicleState) {
+    fn supervise(&mut self, d: &StepData) {
+        let (xi, u) = (&d.xi, &d.u);
         let kappa = self.cfg.cost.kappa_n;
         let perr = Vector3::new(xi[0], xi[1], xi[2]).norm();
         self.position_error_m = perr;
-        if s.airborne {
-            self.sup.check_tracking(perr, s.time_us);
+        if d.airborne {
+            self.sup.check_tracking(perr, d.time_us);
         }
         let cfgc = &self.cfg.cost;
         self.cost_rate = stage_cost(

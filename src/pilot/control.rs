@@ -358,12 +358,14 @@ impl Control {
         self.after.is_some()
     }
 
-    /// The bookkeeping after the last setpoint: mass events, then (in
-    /// flight) the solve hand-off, core events, failsafes and records.
+    /// The bookkeeping after the last setpoint: the controller's (its
+    /// sample, the tracking check), mass events, then (in flight) the solve
+    /// hand-off, core events, failsafes and records.
     pub(crate) fn run_deferred(&mut self, out: &mut Out) {
         let Some((s, thrust_norm)) = self.after.take() else {
             return;
         };
+        self.ctl.learn_pending();
         self.emit_payload_events(s.time_us, out);
         if self.mode == ControlMode::Fly {
             self.after_update(&s, thrust_norm, out);
@@ -394,7 +396,9 @@ impl Control {
                 if !self.mass_frozen {
                     self.update_mass(s, self.last_thrust_norm);
                 }
-                let mut sp = self.ctl.update(s);
+                // The setpoint alone: the step's learning bookkeeping runs
+                // after it has left (`run_deferred`).
+                let mut sp = self.ctl.control(s);
                 sp.time_boot_ms = (s.time_us / 1000) as u32;
                 Some(sp)
             }
@@ -448,7 +452,8 @@ impl Control {
         self.fired.push(t);
     }
 
-    pub(crate) fn into_parts(self) -> (Controller, Status) {
+    pub(crate) fn into_parts(mut self) -> (Controller, Status) {
+        self.ctl.learn_pending();
         (self.ctl, self.st)
     }
 }

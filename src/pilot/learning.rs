@@ -61,7 +61,7 @@ impl Learning {
 impl Control {
     /// Mass estimate from the thrust that acted before this state (the sent
     /// thrusts delayed by `thrust_delay_s`) and the IMU; the mass in (12)
-    /// and re-learning follow it (`payload.rs`). Before `ctl.update(s)`.
+    /// and re-learning follow it (`payload.rs`). Before `ctl.control(s)`.
     pub(super) fn update_mass(&mut self, s: &VehicleState, last_thrust_norm: f64) {
         if let Some(p) = self.payload.as_mut() {
             let evs = p.update(&mut self.ctl, s, last_thrust_norm);
