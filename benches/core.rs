@@ -200,6 +200,11 @@ fn bench_pilot_state(c: &mut Criterion) {
         b.iter_custom(|iters| {
             let mut spent = Duration::ZERO;
             for _ in 0..iters {
+                if now > Duration::from_secs(80_000) {
+                    // Untimed: near the end of the mission (criterion asks
+                    // for millions of states), a fresh flying pilot.
+                    (pilot, px4, now) = flying_pilot();
+                }
                 now += Duration::from_millis(10);
                 seq = seq.wrapping_add(1);
                 let h = mavlink::MavHeader {
