@@ -1076,3 +1076,69 @@ async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
     );
     assert_setpoints_answer_states(&fake, &injected);
 }
+
+/// A stranger's commands on a `udpin` link are dropped before the pilot and
+/// do not re-arm its tick: with the vehicle silent (link cut) and a flood of
+/// COMMAND_LONGs every 2 ms, the pilot's timers still run (telemetry and
+/// heartbeats keep reaching the vehicle's address) and the stale-state
+/// failsafe fires.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
+    use mavlink::dialects::common::*;
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let daemon_addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let fake = FakeVehicle::start(100.0).await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(&fake, dir.path());
+    cfg.link.url = format!("udpin:{daemon_addr}");
+    let (stop, h) = start_daemon(cfg).await;
+    fake.connect(daemon_addr);
+    wait_offboard(&fake).await;
+    let stranger = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let mut cmd = Vec::new();
+    mavlink::write_v2_msg(
+        &mut cmd,
+        mavlink::MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        },
+        &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            target_system: 1,
+            target_component: 191,
+            command: MavCmd::MAV_CMD_USER_2,
+            ..Default::default()
+        }),
+    )
+    .unwrap();
+    fake.control(|c| c.link_cut = true);
+    let before = fake.datagrams_received();
+    let mut every = tokio::time::interval(std::time::Duration::from_millis(2));
+    for _ in 0..750 {
+        every.tick().await;
+        stranger.send_to(&cmd, daemon_addr).await.unwrap();
+    }
+    let during = fake.datagrams_received() - before;
+    stop.send(true).unwrap();
+    let report = h.await.unwrap().unwrap();
+    assert!(
+        report.link.foreign_peer >= 700,
+        "the flood arrived: {:?}",
+        report.link
+    );
+    // 1.5 s at 20 Hz telemetry and 1 Hz heartbeat: about 30 datagrams; none
+    // if the flood held the tick off.
+    assert!(
+        during >= 5,
+        "{during} datagrams to the vehicle during the flood"
+    );
+    assert!(
+        report.failsafes.contains(&TriggerName::StateStale),
+        "{:?}",
+        report.failsafes
+    );
+}

@@ -104,6 +104,11 @@ impl FakeVehicle {
         }
     }
 
+    /// Datagrams received from the daemon so far (also while `link_cut`).
+    pub fn datagrams_received(&self) -> u64 {
+        *self.received.borrow()
+    }
+
     /// Wall time since start.
     pub fn elapsed(&self) -> Duration {
         self.start.elapsed()

@@ -21,7 +21,9 @@ use super::writer::Writer;
 
 /// How long the pilot may go without an input: after this much silence it
 /// gets a tick (its timers: stale state, retries, heartbeats). Every input
-/// re-arms it, so a 100 Hz state stream costs no extra wake-ups.
+/// handed to the pilot re-arms it, so a 100 Hz state stream costs no extra
+/// wake-ups; what is dropped before the pilot (a stranger's commands) does
+/// not, so no flood can hold the stale-state failsafe off.
 const TICK: Duration = Duration::from_millis(20);
 
 /// What the control thread needs.
@@ -52,6 +54,8 @@ struct Loop {
     solved_tx: mpsc::UnboundedSender<SolveResult>,
     latency: LatencyHistogram,
     last_watchdog: Instant,
+    /// When the pilot last got an input (the tick is due TICK after it).
+    last_input: tokio::time::Instant,
 }
 
 impl Loop {
@@ -62,6 +66,7 @@ impl Loop {
     /// Hands an input to the pilot and does what it says; `t_recv` is when
     /// the frame of a state was decoded (latency ends at its setpoint).
     async fn feed(&mut self, input: Input<'_>, t_recv: Option<Instant>) {
+        self.last_input = tokio::time::Instant::now();
         let now = self.now();
         self.pilot.handle(now, input);
         let mut inline: Option<SolveResult> = None;
@@ -174,7 +179,7 @@ impl Loop {
                 },
                 _ = &mut tick => self.feed(Input::Tick, None).await,
             }
-            tick.as_mut().reset(tokio::time::Instant::now() + TICK);
+            tick.as_mut().reset(self.last_input + TICK);
         }
         let (report, rest) = self.pilot.finish();
         for o in rest {
@@ -227,6 +232,7 @@ async fn open_and_run(
         solved_tx,
         latency: LatencyHistogram::new(),
         last_watchdog: Instant::now(),
+        last_input: tokio::time::Instant::now(),
     };
     Ok(lp.run().await)
 }
