@@ -1079,9 +1079,9 @@ async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
 
 /// A stranger's commands on a `udpin` link are dropped before the pilot and
 /// do not re-arm its tick: with the vehicle silent (link cut) and a flood of
-/// COMMAND_LONGs every 2 ms, the pilot's timers still run (telemetry and
-/// heartbeats keep reaching the vehicle's address) and the stale-state
-/// failsafe fires.
+/// COMMAND_LONGs every 2 ms, the pilot's timers still run (heartbeats, the
+/// stale-state failsafe's announcement and hand-back keep reaching the
+/// vehicle's address).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
     use mavlink::dialects::common::*;
@@ -1118,7 +1118,7 @@ async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
     fake.control(|c| c.link_cut = true);
     let before = fake.datagrams_received();
     let mut every = tokio::time::interval(std::time::Duration::from_millis(2));
-    for _ in 0..750 {
+    for _ in 0..1250 {
         every.tick().await;
         stranger.send_to(&cmd, daemon_addr).await.unwrap();
     }
@@ -1126,14 +1126,14 @@ async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
     stop.send(true).unwrap();
     let report = h.await.unwrap().unwrap();
     assert!(
-        report.link.foreign_peer >= 700,
+        report.link.foreign_peer >= 1200,
         "the flood arrived: {:?}",
         report.link
     );
-    // 1.5 s at 20 Hz telemetry and 1 Hz heartbeat: about 30 datagrams; none
-    // if the flood held the tick off.
+    // 2.5 s: heartbeats at 1 Hz, the failsafe's STATUSTEXT, the hand-back
+    // command (4-6 datagrams); one at most if the flood held the tick off.
     assert!(
-        during >= 5,
+        during >= 3,
         "{during} datagrams to the vehicle during the flood"
     );
     assert!(
