@@ -1008,15 +1008,16 @@ async fn rejected_checkpoint_is_announced_and_kept_while_flying_fresh() {
     assert!(fresh["controller"]["learned"].is_null());
 }
 
-/// `udpin`: the vehicle's peer is pinned to the address of its first
-/// heartbeat. A stranger sending HEARTBEATs (POSCTL: would be
-/// `offboard_lost`) and far-away ODOMETRY with the vehicle's ids is
-/// dropped and counted, and gets nothing back (replies used to go to
-/// whoever sent last).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
-    use mavlink::dialects::common::*;
-    // A free port for the daemon's `udpin` (the vehicle sends first).
+/// A daemon on `udpin` (a free port; the vehicle sends first) flying the
+/// stand-in, in OFFBOARD: the stand-in, the daemon's address, its records
+/// directory, the stop switch and the run.
+async fn udpin_daemon_in_offboard() -> (
+    FakeVehicle,
+    std::net::SocketAddr,
+    tempfile::TempDir,
+    watch::Sender<bool>,
+    tokio::task::JoinHandle<Result<RunReport, daemon::DaemonError>>,
+) {
     let port = std::net::UdpSocket::bind("127.0.0.1:0")
         .unwrap()
         .local_addr()
@@ -1030,6 +1031,18 @@ async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
     let (stop, h) = start_daemon(cfg).await;
     fake.connect(daemon_addr);
     wait_offboard(&fake).await;
+    (fake, daemon_addr, dir, stop, h)
+}
+
+/// `udpin`: the vehicle's peer is pinned to the address of its first
+/// heartbeat. A stranger sending HEARTBEATs (POSCTL: would be
+/// `offboard_lost`) and far-away ODOMETRY with the vehicle's ids is
+/// dropped and counted, and gets nothing back (replies used to go to
+/// whoever sent last).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
+    use mavlink::dialects::common::*;
+    let (fake, daemon_addr, _dir, stop, h) = udpin_daemon_in_offboard().await;
     let stranger = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let frame = |m: &MavMessage| {
         let mut b = Vec::new();
@@ -1085,19 +1098,7 @@ async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
     use mavlink::dialects::common::*;
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let daemon_addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
-    let fake = FakeVehicle::start(100.0).await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let mut cfg = config(&fake, dir.path());
-    cfg.link.url = format!("udpin:{daemon_addr}");
-    let (stop, h) = start_daemon(cfg).await;
-    fake.connect(daemon_addr);
-    wait_offboard(&fake).await;
+    let (fake, daemon_addr, _dir, stop, h) = udpin_daemon_in_offboard().await;
     let stranger = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let mut cmd = Vec::new();
     mavlink::write_v2_msg(
