@@ -166,18 +166,17 @@ pub async fn run_bench(
     // The load runs for the daemon's whole life, so every latency sample in
     // its summary was taken under it.
     let load = spawn_load(load_threads);
-    let r = measure(seconds, rate_hz, load_threads, cpu_dma_latency_us).await;
-    let floor = match &r {
-        Ok(_) => Some(measure_floor(seconds, rate_hz, cpu_dma_latency_us).await),
-        Err(_) => None,
-    };
+    let r = async {
+        let mut r = measure(seconds, rate_hz, load_threads, cpu_dma_latency_us).await?;
+        let f = measure_floor(seconds, rate_hz, cpu_dma_latency_us).await?;
+        r.floor_p50_us = f.p50_us;
+        r.floor_p99_us = f.p99_us;
+        r.floor_max_us = f.max_us;
+        Ok(r)
+    }
+    .await;
     load.store(true, std::sync::atomic::Ordering::Relaxed);
-    let mut r = r?;
-    let f = floor.expect("measured after a daemon run")?;
-    r.floor_p50_us = f.p50_us;
-    r.floor_p99_us = f.p99_us;
-    r.floor_max_us = f.max_us;
-    Ok(r)
+    r
 }
 
 /// The floor probe on the daemon's default priority against a fresh
