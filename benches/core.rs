@@ -1,6 +1,7 @@
 //! Benchmarks of the core's two hot paths:
-//! - one `Controller::update` while learning (probing, sample recording and
-//!   solve scheduling included) - must stay at or below 20 us median;
+//! - one learning step, `Learner::control` then `Learner::after` (the mass
+//!   estimate, probing, sample recording and solve scheduling included) -
+//!   must stay at or below 20 us median;
 //! - one policy-iteration solve (`SolveRequest::solve`) on 20 s of 50 Hz
 //!   data - must stay at or below 5 ms, and runs off the control path;
 //! - the Pilot's part of the daemon's control path: an ODOMETRY message in
@@ -12,13 +13,15 @@ use irl_pilot::compare::{
     measurement_to_state, plant_steps_per_update, setpoint_to_target, step_closed_loop,
 };
 use irl_pilot::config::Config;
-use irl_pilot::controller::{Controller, SolveRequest};
+use irl_pilot::controller::SolveRequest;
+use irl_pilot::learner::{Learner, LearnerEvent};
 
-/// A learning controller mid-flight and a recorded stream of states to feed it.
+/// A learner mid-flight (learning paused: it never switches) and a recorded
+/// stream of states to feed it.
 fn learning_fixture(
     config: &str,
     scenario: &str,
-) -> (Controller, Vec<irl_pilot::state::VehicleState>) {
+) -> (Learner, Vec<irl_pilot::state::VehicleState>) {
     let root = env!("CARGO_MANIFEST_DIR");
     let mut cfg = Config::from_file(format!("{root}/{config}"))
         .unwrap()
@@ -28,17 +31,19 @@ fn learning_fixture(
     cfg.learner.convergence_consecutive = 1_000;
     let sc = irl_sitl::Scenario::from_file(format!("{root}/{scenario}")).unwrap();
     let mut sim = irl_sitl::Sim::new(&sc, 1);
-    let mut ctl = Controller::new(&cfg).unwrap();
+    let mut ctl = Learner::new(&cfg).unwrap();
     ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
+    ctl.pause(true);
     let steps = plant_steps_per_update(&sim, 50.0);
     for _ in 0..(5 * 50) {
-        step_closed_loop(&mut sim, &mut ctl, steps, false, true);
+        step_closed_loop(&mut sim, &mut ctl, steps, false);
     }
     let mut states = Vec::new();
     let mut shadow = ctl.clone();
     for _ in 0..2000 {
         let s = measurement_to_state(&sim.measure());
-        let sp = shadow.update(&s);
+        let sp = shadow.control(&s);
+        shadow.after();
         sim.set_attitude_target(setpoint_to_target(&sp));
         for _ in 0..steps {
             sim.step();
@@ -58,29 +63,35 @@ fn solve_fixture(config: &str, scenario: &str) -> SolveRequest {
     cfg.learner.solve_every_s = 20.0;
     let sc = irl_sitl::Scenario::from_file(format!("{root}/{scenario}")).unwrap();
     let mut sim = irl_sitl::Sim::new(&sc, 1);
-    let mut ctl = Controller::new(&cfg).unwrap();
+    let mut ctl = Learner::new(&cfg).unwrap();
     ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
     let steps = plant_steps_per_update(&sim, 50.0);
     loop {
-        step_closed_loop(&mut sim, &mut ctl, steps, false, false);
-        if let Some(req) = ctl.take_solve_request() {
-            assert!(req.samples.len() >= 1000, "{} samples", req.samples.len());
-            return req;
+        let s = measurement_to_state(&sim.measure());
+        let sp = ctl.control(&s);
+        sim.set_attitude_target(setpoint_to_target(&sp));
+        for e in ctl.after() {
+            if let LearnerEvent::Solve(req) = e {
+                assert!(req.samples.len() >= 1000, "{} samples", req.samples.len());
+                return *req;
+            }
+        }
+        for _ in 0..steps {
+            sim.step();
         }
     }
 }
 
 fn bench_update(c: &mut Criterion) {
     let (ctl, states) = learning_fixture("config/paper.yaml", "sitl/scenarios/paper.yaml");
-    let mut g = c.benchmark_group("controller_update");
+    let mut g = c.benchmark_group("learner_step");
     g.bench_function("paper_learning", |b| {
         let base = ctl.clone();
         let mut ctl = ctl.clone();
         let mut k = 0;
         b.iter(|| {
-            let sp = ctl.update(black_box(&states[k % states.len()]));
-            // Drop requests: the solve is not on the control path.
-            let _ = ctl.take_solve_request().map(|r| r.generation);
+            let sp = ctl.control(black_box(&states[k % states.len()]));
+            black_box(ctl.after());
             k += 1;
             if k % states.len() == 0 {
                 // Restart the stream without time going backwards.
@@ -96,8 +107,8 @@ fn bench_update(c: &mut Criterion) {
         let mut ctl = ctl_r.clone();
         let mut k = 0;
         b.iter(|| {
-            let sp = ctl.update(black_box(&states_r[k % states_r.len()]));
-            let _ = ctl.take_solve_request().map(|r| r.generation);
+            let sp = ctl.control(black_box(&states_r[k % states_r.len()]));
+            black_box(ctl.after());
             k += 1;
             if k % states_r.len() == 0 {
                 ctl = base_r.clone();
@@ -136,8 +147,8 @@ fn flying_pilot() -> (
         anchor: irl_pilot::config::Anchor::Start,
     };
     cfg.mission.duration_s = 86_400.0;
-    let ctl = Controller::new(&cfg.controller).unwrap();
-    let mut pilot = Pilot::new(std::sync::Arc::new(cfg), ctl, PilotOptions::default()).unwrap();
+    let learner = Learner::new(&cfg.controller).unwrap();
+    let mut pilot = Pilot::new(std::sync::Arc::new(cfg), learner, PilotOptions::default());
     let mut px4 = FakePx4::new(100.0);
     let me = mavlink::MavHeader {
         system_id: 1,

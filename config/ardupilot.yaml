@@ -63,7 +63,12 @@ controller:
     mass_kg: 1.121
     gravity_mps2: 9.8
     hover_thrust_norm: 0.4994
-    thrust_lag_s: 0.0
+    # How the thrust answers a setpoint: delay from the state it answers to
+    # the motors acting on it, then the motors' first-order lag (s). One
+    # model for the applied-control reconstruction and the mass estimate.
+    thrust:
+      delay_s: 0.005
+      time_constant_s: 0.05
   # Cost weights: what the learner optimises. Per axis K1 = sqrt(q_position
   # / r) N/m, K2 = sqrt((2 m sqrt(q_position r) + q_velocity) / r) N/(m/s).
   # q_position/r buys stiffness: the figure-8 error here is mostly the steady
@@ -145,14 +150,12 @@ controller:
     residual_max: 0.2
     switch_blend_s: 0.5
     fallback_error_m: 2.0
-  # Online mass estimation (src/mass.rs, docs/payload.md). Set
-  # motor_time_constant_s to your motors' lag and thrust_delay_s to the
-  # link + autopilot delay (a few ms over a UART); raise
+  # Online mass estimation (core/src/mass.rs, docs/payload.md); it models
+  # the thrust with vehicle.thrust (set time_constant_s to your motors' lag
+  # and delay_s to the link + autopilot delay, a few ms over a UART); raise
   # disturbance_accel_std_mps2 in gusty air (steadier, slower after a step).
   mass_estimator:
     enabled: true
-    motor_time_constant_s: 0.05
-    thrust_delay_s: 0.005
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
   # Mass-change detection, which starts re-learning (src/change_detect.rs).

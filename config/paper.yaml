@@ -14,7 +14,12 @@ controller:
     mass_kg: 1.121
     gravity_mps2: 9.8
     hover_thrust_norm: 0.4994
-    thrust_lag_s: 0.0
+    # How the thrust answers a setpoint: delay from the state it answers to
+    # the motors acting on it, then the motors' first-order lag (s). One
+    # model for the applied-control reconstruction and the mass estimate.
+    thrust:
+      delay_s: 0.01
+      time_constant_s: 0.0
   cost:
     q_position: 1.0
     q_velocity: 1.0
@@ -66,13 +71,11 @@ controller:
     fallback_error_m: 2.0
   # Online mass estimation (src/mass.rs, docs/payload.md). The paper vehicle
   # has ideal motors; a setpoint acts one state period (10 ms at 100 Hz)
-  # after its state in the bundled SITL's lockstep (thrust_delay_s; a few ms
-  # free-running or on a UART). No gusts: a small disturbance term, so that a
+  # after its state in the bundled SITL's lockstep (vehicle.thrust.delay_s;
+  # a few ms free-running or on a UART). No gusts: a small disturbance term, so that a
   # payload step is found within a few samples.
   mass_estimator:
     enabled: true
-    motor_time_constant_s: 0.0
-    thrust_delay_s: 0.01
     disturbance_accel_std_mps2: 0.05
     disturbance_time_s: 1.0
   # Mass-change detection, which starts re-learning (src/change_detect.rs).

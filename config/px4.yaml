@@ -64,7 +64,12 @@ controller:
     mass_kg: 1.121
     gravity_mps2: 9.80665          # PX4's CONSTANTS_ONE_G
     hover_thrust_norm: 0.4994      # replaced by MPC_THR_HOVER at start
-    thrust_lag_s: 0.0
+    # How the thrust answers a setpoint: delay from the state it answers to
+    # the motors acting on it, then the motors' first-order lag (s). One
+    # model for the applied-control reconstruction and the mass estimate.
+    thrust:
+      delay_s: 0.005
+      time_constant_s: 0.05
   # What the learner optimises, per axis: the integral of
   # q_position p~^2 + q_velocity v~^2 + the control cost of r (u_c in N,
   # saturated at kappa_n). Closed form (core/src/lqr.rs): K_p =
@@ -170,17 +175,15 @@ controller:
     residual_max: 0.2
     switch_blend_s: 0.5
     fallback_error_m: 2.0
-  # Online mass estimation (src/mass.rs, docs/payload.md). Set
-  # motor_time_constant_s to your motors' lag and thrust_delay_s to the
-  # link + autopilot delay (a few ms over a UART); raise
+  # Online mass estimation (core/src/mass.rs, docs/payload.md); it models
+  # the thrust with vehicle.thrust (set time_constant_s to your motors' lag
+  # and delay_s to the link + autopilot delay, a few ms over a UART); raise
   # disturbance_accel_std_mps2 in gusty air (steadier, slower after a step).
   # On PX4 SIH it estimates 1.09-1.10 kg for SIH_MASS 1.0: the mass in the
   # units of the thrust model anchored on MPC_THR_HOVER 0.5 (SIH hovers at
   # 0.490), which is the mass (12) and the closed form need.
   mass_estimator:
     enabled: true
-    motor_time_constant_s: 0.05
-    thrust_delay_s: 0.005
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
   # Mass-change detection, which starts re-learning (src/change_detect.rs).

@@ -14,7 +14,12 @@ controller:
     mass_kg: 1.121
     gravity_mps2: 9.80665
     hover_thrust_norm: 0.4994
-    thrust_lag_s: 0.05
+    # How the thrust answers a setpoint: delay from the state it answers to
+    # the motors acting on it, then the motors' first-order lag (s). One
+    # model for the applied-control reconstruction and the mass estimate.
+    thrust:
+      delay_s: 0.01
+      time_constant_s: 0.05
   cost:
     q_position: 1.0
     q_velocity: 1.0
@@ -78,8 +83,6 @@ controller:
   # (lockstep), vertical gusts of ~0.2 m/s^2 correlated over ~1 s.
   mass_estimator:
     enabled: true
-    motor_time_constant_s: 0.05
-    thrust_delay_s: 0.01
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
   # Mass-change detection, which starts re-learning (src/change_detect.rs).

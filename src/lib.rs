@@ -8,7 +8,7 @@
 //!
 //! 1. **The core**, crate `irl-core` (`core/`): pure and clock-free, state in
 //!    -> setpoint out; re-exported here under its module names
-//!    ([`controller`], [`outer_loop`], [`irl`], [`supervisor`], [`mass`],
+//!    ([`learner`], the façade the pilot flies; [`controller`], [`outer_loop`], [`irl`], [`supervisor`], [`mass`],
 //!    [`change_detect`], [`payload`], [`frames`], [`mod@reference`],
 //!    [`lqr`], [`state`]...). No tokio, no MAVLink, no daemon types.
 //! 2. **The pilot**, [`pilot`]: every decision of the daemon, sans-IO. It
@@ -42,19 +42,19 @@
 //! PX4 stand-in `FakePx4`, sans-IO, with its socket wrapper `FakeVehicle`).
 //!
 //! Control path: UDP frame -> `daemon::connection` (decode) -> `Pilot::handle`
-//! (`pilot::vehicle` -> `link::state` -> `failsafe` -> the mass estimate ->
-//! `Controller::control` -> `link::setpoint`) -> `Output::Setpoint` -> UDP
-//! frame, one setpoint per state, stamped with the state's time; the
-//! learning bookkeeping (`Controller::learn_pending`: the sample, the
-//! monitor's window, the tracking check; then solves, events, records,
-//! telemetry) runs only after the setpoint has left.
+//! (`pilot::vehicle` -> `link::state` -> `failsafe` -> `Learner::control`:
+//! the mass estimate, then the setpoint -> `link::setpoint`) ->
+//! `Output::Setpoint` -> UDP frame, one setpoint per state, stamped with the
+//! state's time; the learning bookkeeping (`Learner::after`: the sample,
+//! the monitors, the payload decisions, the solve and the events; then the
+//! pilot's records and telemetry) runs only after the setpoint has left.
 
 // The learning core lives in the leaf crate `irl-core`; its modules are
 // re-exported under their old paths so `irl_pilot::controller` and
 // `irl_core::controller` are the same thing.
 pub use irl_core::{
-    change_detect, controller, disturbance, frames, irl, lqr, mass, observer, outer_loop, payload,
-    px4_cascade, reference, state, supervisor,
+    change_detect, controller, disturbance, frames, irl, learner, lqr, mass, observer, outer_loop,
+    payload, px4_cascade, reference, state, supervisor, thrust,
 };
 
 #[cfg(feature = "sim")]

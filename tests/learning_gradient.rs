@@ -55,12 +55,12 @@ fn gradient_method_never_passes_the_gate_and_keeps_the_behaviour_policy() {
         ..Default::default()
     };
     let run = learn(&cfg, &sc, &opts).unwrap();
-    assert_eq!(run.ctl.phase(), Phase::Behaviour);
+    assert_eq!(run.learner.phase(), Phase::Behaviour);
     // The core's events, as the daemon's pilot recorded them in the flight log.
     let kinds: Vec<EventKind> = run.events.iter().map(|&(_, k)| k).collect();
     assert!(kinds.contains(&EventKind::WindowExhausted), "{kinds:?}");
     assert!(!kinds.contains(&EventKind::Switch), "{kinds:?}");
     // Solves did run (the gradient law itself worked), the gate refused them.
-    assert!(run.ctl.supervisor().solves() >= 10);
-    assert!(run.ctl.telemetry().position_error_m < 0.2);
+    assert!(run.learner.controller().supervisor().solves() >= 10);
+    assert!(run.learner.telemetry().position_error_m < 0.2);
 }

@@ -1,6 +1,7 @@
-//! Closed-loop behaviour of the supervisor and the Controller API against
-//! the bundled SITL: re-learning after a mass change, fallback, bumpless
-//! switch, airborne-only data, stale solves, checkpoints, bad states.
+//! Closed-loop behaviour of the learner (the façade every caller flies)
+//! against the bundled SITL: re-learning after a mass change, fallback,
+//! bumpless switch, stale solves, checkpoints, the split step; and the
+//! Controller beneath it: airborne-only data, bad states, gaps, resumes.
 
 use irl_pilot::compare::{
     learn, measurement_to_state, plant_steps_per_update, setpoint_to_target, step_closed_loop,
@@ -8,6 +9,7 @@ use irl_pilot::compare::{
 };
 use irl_pilot::config::{Config, ControllerConfig};
 use irl_pilot::controller::{Controller, ControllerEvent, Phase};
+use irl_pilot::learner::{Learner, LearnerEvent};
 use irl_pilot::supervisor::BehaviourPolicy;
 use nalgebra::Vector3;
 
@@ -24,13 +26,14 @@ fn behaviour_policy_flies_back_from_an_offset() {
     let (mut cfg, sc) = paper();
     cfg.probing.enabled = false;
     let mut sim = irl_sitl::Sim::new(&sc, 1);
-    let mut ctl = Controller::new(&cfg).unwrap();
+    let mut ctl = Learner::new(&cfg).unwrap();
     ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
+    ctl.pause(true);
     let steps = plant_steps_per_update(&sim, 50.0);
-    step_closed_loop(&mut sim, &mut ctl, steps, true, false);
+    step_closed_loop(&mut sim, &mut ctl, steps, true);
     sim.displace([0.5, -0.4, -0.3]);
     for _ in 0..(15 * 50) {
-        step_closed_loop(&mut sim, &mut ctl, steps, true, false);
+        step_closed_loop(&mut sim, &mut ctl, steps, true);
     }
     let tel = ctl.telemetry();
     assert!(
@@ -45,34 +48,46 @@ fn relearning_after_a_mass_change_finds_the_new_optimum() {
     let (cfg, sc) = paper();
     let opts = CompareOptions::default();
     let mut run = learn(&cfg, &sc, &opts).unwrap();
-    assert_eq!(run.ctl.phase(), Phase::Learned);
-    let first = run.ctl.supervisor().learned().copied().unwrap();
-    // Payload: 1.121 -> 1.457 kg; the mass estimator's output feeds (12).
+    assert_eq!(run.learner.phase(), Phase::Learned);
+    let first = run
+        .learner
+        .controller()
+        .supervisor()
+        .learned()
+        .copied()
+        .unwrap();
+    // Payload: 1.121 -> 1.457 kg, the mass in (12) told (compare flies
+    // without the estimator: the payload tests fly it).
     run.sim.set_mass_kg(1.457);
-    run.ctl.set_mass_estimate_kg(1.457);
+    run.learner.set_mass_kg(1.457);
     let now = run.sim.time_us();
-    run.ctl.request_relearn("payload", now);
-    let ev = run.ctl.drain_events();
-    assert!(ev
-        .iter()
-        .any(|e| matches!(e, ControllerEvent::Relearn { reason, .. } if reason == "payload")));
-    assert_eq!(run.ctl.phase(), Phase::Learning);
-    assert!(run.ctl.buffer().is_empty());
+    run.learner.relearn("payload", now);
+    let ev = run.learner.after();
+    assert!(ev.iter().any(|e| matches!(e,
+        LearnerEvent::Controller(ControllerEvent::Relearn { reason, .. }) if reason == "payload")));
+    assert_eq!(run.learner.phase(), Phase::Learning);
+    assert!(run.learner.controller().buffer().is_empty());
     // The previous learned policy is now the behaviour policy.
-    match run.ctl.supervisor().behaviour() {
+    match run.learner.controller().supervisor().behaviour() {
         BehaviourPolicy::Actor { weights } => assert_eq!(*weights, first.actor),
         other => panic!("behaviour is {other:?}"),
     }
     let steps = plant_steps_per_update(&run.sim, 50.0);
     let t0 = run.sim.time_us();
-    while run.ctl.phase() != Phase::Learned {
-        step_closed_loop(&mut run.sim, &mut run.ctl, steps, false, true);
+    while run.learner.phase() != Phase::Learned {
+        step_closed_loop(&mut run.sim, &mut run.learner, steps, false);
         assert!(
             run.sim.time_us() - t0 < 30_000_000,
             "no re-learned switch within 30 s"
         );
     }
-    let w = run.ctl.supervisor().learned().copied().unwrap();
+    let w = run
+        .learner
+        .controller()
+        .supervisor()
+        .learned()
+        .copied()
+        .unwrap();
     let k2 = (2.0f64 * 1.457 + 1.0).sqrt() / 10.0;
     for i in 0..3 {
         assert!((w.actor[i][0] / 0.1 - 1.0).abs() < 0.02, "{:?}", w.actor[i]);
@@ -88,28 +103,26 @@ fn relearning_after_a_mass_change_finds_the_new_optimum() {
 fn tracking_error_bound_falls_back_to_the_behaviour_policy() {
     let (cfg, sc) = paper();
     let mut run = learn(&cfg, &sc, &CompareOptions::default()).unwrap();
-    assert_eq!(run.ctl.phase(), Phase::Learned);
-    run.ctl.drain_events();
+    assert_eq!(run.learner.phase(), Phase::Learned);
+    run.learner.after();
     run.sim.displace([2.5, 0.0, 0.0]);
     let steps = plant_steps_per_update(&run.sim, 50.0);
-    step_closed_loop(&mut run.sim, &mut run.ctl, steps, true, true);
-    assert_eq!(run.ctl.phase(), Phase::Fallback);
-    let ev = run.ctl.drain_events();
-    assert!(ev
-        .iter()
-        .any(|e| matches!(e, ControllerEvent::Fallback { error_m, .. } if *error_m > 2.0)));
+    let (_, ev) = step_closed_loop(&mut run.sim, &mut run.learner, steps, true);
+    assert_eq!(run.learner.phase(), Phase::Fallback);
+    assert!(ev.iter().any(|e| matches!(e,
+        LearnerEvent::Controller(ControllerEvent::Fallback { error_m, .. }) if *error_m > 2.0)));
     // It keeps flying (behaviour policy) back toward the reference.
     for _ in 0..(15 * 50) {
-        step_closed_loop(&mut run.sim, &mut run.ctl, steps, true, true);
+        step_closed_loop(&mut run.sim, &mut run.learner, steps, true);
     }
-    assert!(run.ctl.telemetry().position_error_m < 0.1);
+    assert!(run.learner.telemetry().position_error_m < 0.1);
 }
 
 #[test]
 fn switch_is_bumpless() {
     let (cfg, sc) = paper();
     let mut sim = irl_sitl::Sim::new(&sc, 1);
-    let mut ctl = Controller::new(&cfg).unwrap();
+    let mut ctl = Learner::new(&cfg).unwrap();
     ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
     let steps = plant_steps_per_update(&sim, 50.0);
     let mut prev: Option<irl_pilot::state::AttitudeSetpoint> = None;
@@ -118,10 +131,12 @@ fn switch_is_bumpless() {
         let m = sim.measure();
         let s = measurement_to_state(&m);
         let phase_before = ctl.phase();
-        let sp = ctl.update(&s);
+        let sp = ctl.control(&s);
         sim.set_attitude_target(setpoint_to_target(&sp));
-        if let Some(req) = ctl.take_solve_request() {
-            ctl.apply_solve(req.solve());
+        for e in ctl.after() {
+            if let LearnerEvent::Solve(req) = e {
+                ctl.apply_solve(req.solve());
+            }
         }
         if let Some(p) = prev {
             let jump = (sp.thrust_norm - p.thrust_norm).abs() / sp.thrust_norm
@@ -169,36 +184,44 @@ fn no_learning_data_on_the_ground() {
     assert_eq!(ctl.buffer().len(), 1);
 }
 
-/// The daemon's split step: `control` returns the same setpoint as
-/// `update` and leaves the sample for `learn_pending` (after the send); a
-/// caller that forgets gets it done by the next step, in order.
+/// The daemon's split step: `Learner::control` returns the same setpoint
+/// as `Controller::update` and leaves the sample for `after` (after the
+/// send); a caller that forgets gets it done by the next step, in order.
 #[test]
 fn control_leaves_the_learning_bookkeeping_for_after_the_setpoint() {
-    let (cfg, _) = paper();
+    let (mut cfg, _) = paper();
+    // The bare controller has no mass estimate: compare like with like.
+    cfg.mass_estimator.enabled = false;
     let mut whole = Controller::new(&cfg).unwrap();
-    let mut split = Controller::new(&cfg).unwrap();
+    let mut split = Learner::new(&cfg).unwrap();
+    let len = |l: &Learner| l.controller().buffer().len();
     for k in 0..50u64 {
         let s = hover_state(1_000_000 + k * 20_000, true);
         let a = whole.update(&s);
         let b = split.control(&s);
         assert_eq!((a.thrust_norm, a.q_ned_frd), (b.thrust_norm, b.q_ned_frd));
-        assert_eq!(split.buffer().len(), k as usize, "the sample waits");
-        split.learn_pending();
-        assert_eq!(split.buffer().len(), k as usize + 1);
-        split.learn_pending();
-        assert_eq!(split.buffer().len(), k as usize + 1, "done once");
+        assert_eq!(len(&split), k as usize, "the sample waits");
+        assert!(split.after_due());
+        split.after();
+        assert_eq!(len(&split), k as usize + 1);
+        assert!(!split.after_due());
+        split.after();
+        assert_eq!(len(&split), k as usize + 1, "done once");
     }
-    assert_eq!(whole.buffer().samples(), split.buffer().samples());
+    assert_eq!(
+        whole.buffer().samples(),
+        split.controller().buffer().samples()
+    );
     // Two steps without the bookkeeping: the second does the first's.
     split.control(&hover_state(2_000_000, true));
     split.control(&hover_state(2_020_000, true));
-    assert_eq!(split.buffer().len(), 51);
-    split.learn_pending();
-    let last_two: Vec<bool> = split.buffer().samples()[50..]
+    assert_eq!(len(&split), 51);
+    split.after();
+    let last_two: Vec<bool> = split.controller().buffer().samples()[50..]
         .iter()
         .map(|x| x.contiguous)
         .collect();
-    assert_eq!(split.buffer().len(), 52);
+    assert_eq!(len(&split), 52);
     assert_eq!(last_two, [true, true], "contiguous across the deferral");
 }
 
@@ -224,34 +247,43 @@ fn nan_state_is_refused_and_the_last_setpoint_held() {
 fn stale_solve_after_relearn_is_ignored() {
     let (cfg, sc) = paper();
     let mut sim = irl_sitl::Sim::new(&sc, 1);
-    let mut ctl = Controller::new(&cfg).unwrap();
+    let mut ctl = Learner::new(&cfg).unwrap();
     ctl.set_hover_thrust_norm(sim.hover_thrust_norm());
     let steps = plant_steps_per_update(&sim, 50.0);
     let req = loop {
-        step_closed_loop(&mut sim, &mut ctl, steps, true, false);
-        if let Some(r) = ctl.take_solve_request() {
+        let s = measurement_to_state(&sim.truth());
+        let sp = ctl.control(&s);
+        sim.set_attitude_target(setpoint_to_target(&sp));
+        let solve = ctl.after().into_iter().find_map(|e| match e {
+            LearnerEvent::Solve(r) => Some(r),
+            _ => None,
+        });
+        for _ in 0..steps {
+            sim.step();
+        }
+        if let Some(r) = solve {
             break r;
         }
     };
-    ctl.request_relearn("test", sim.time_us());
+    ctl.relearn("test", sim.time_us());
     let res = std::thread::spawn(move || req.solve()).join().unwrap();
     assert!(res.outcome.is_ok());
     ctl.apply_solve(res);
-    assert_eq!(ctl.supervisor().solves(), 0);
-    assert!(ctl.supervisor().last_solution().is_none());
+    assert_eq!(ctl.controller().supervisor().solves(), 0);
+    assert!(ctl.controller().supervisor().last_solution().is_none());
 }
 
 #[test]
 fn checkpoint_resume_keeps_the_learned_policy() {
     let (cfg, sc) = paper();
     let run = learn(&cfg, &sc, &CompareOptions::default()).unwrap();
-    let cp = run.ctl.checkpoint();
+    let cp = run.learner.checkpoint();
     let text = serde_json::to_string(&cp).unwrap();
     let back: irl_pilot::controller::Checkpoint = serde_json::from_str(&text).unwrap();
-    let resumed = Controller::resume(&cfg, &back).unwrap();
+    let resumed = Learner::resume(&cfg, &back).unwrap();
     assert_eq!(resumed.phase(), Phase::Learned);
     // serde_json without `float_roundtrip` may differ in the last ulp.
-    let (a, b) = (resumed.telemetry().weights, run.ctl.telemetry().weights);
+    let (a, b) = (resumed.telemetry().weights, run.learner.telemetry().weights);
     for k in 0..24 {
         assert!(
             (a[k] - b[k]).abs() <= 1e-15 * b[k].abs().max(1e-3),
@@ -260,13 +292,13 @@ fn checkpoint_resume_keeps_the_learned_policy() {
             b[k]
         );
     }
-    assert!((resumed.hover_thrust_norm() - run.ctl.hover_thrust_norm()).abs() < 1e-12);
+    assert!((resumed.hover_thrust_norm() - run.learner.hover_thrust_norm()).abs() < 1e-12);
     let mut broken = back.clone();
     broken.mass_estimate_kg = f64::NAN;
-    assert!(Controller::resume(&cfg, &broken).is_err());
+    assert!(Learner::resume(&cfg, &broken).is_err());
     broken = back;
     broken.version = 99;
-    assert!(Controller::resume(&cfg, &broken).is_err());
+    assert!(Learner::resume(&cfg, &broken).is_err());
 }
 
 #[test]
@@ -278,33 +310,33 @@ fn monitoring_residual_is_small_on_policy_and_rises_after_a_mass_step() {
     let sc =
         irl_sitl::Scenario::from_file(format!("{root}/sitl/scenarios/realistic.yaml")).unwrap();
     let mut run = learn(&cfg, &sc, &CompareOptions::default()).unwrap();
-    assert_eq!(run.ctl.phase(), Phase::Learned);
+    assert_eq!(run.learner.phase(), Phase::Learned);
     let steps = plant_steps_per_update(&run.sim, 50.0);
     for _ in 0..(15 * 50) {
-        step_closed_loop(&mut run.sim, &mut run.ctl, steps, false, true);
+        step_closed_loop(&mut run.sim, &mut run.learner, steps, false);
     }
-    let before = run.ctl.telemetry().bellman_residual;
+    let before = run.learner.telemetry().bellman_residual;
     assert!(
         before.is_finite() && before < 0.01,
         "on-policy residual {before}"
     );
     // The same 10 s twice from here: at constant mass, and after a +30%
     // step. The rise is the step's, not the flight's.
-    let (mut sim_same, mut ctl_same) = (run.sim.clone(), run.ctl.clone());
+    let (mut sim_same, mut ctl_same) = (run.sim.clone(), run.learner.clone());
     for _ in 0..(10 * 50) {
-        step_closed_loop(&mut sim_same, &mut ctl_same, steps, false, true);
+        step_closed_loop(&mut sim_same, &mut ctl_same, steps, false);
     }
     let same = ctl_same.telemetry().bellman_residual;
     run.sim.set_mass_kg(1.457);
     for _ in 0..(10 * 50) {
-        step_closed_loop(&mut run.sim, &mut run.ctl, steps, false, true);
+        step_closed_loop(&mut run.sim, &mut run.learner, steps, false);
     }
-    let after = run.ctl.telemetry().bellman_residual;
+    let after = run.learner.telemetry().bellman_residual;
     assert!(
         same < 0.01 && after > 2.5 * same,
         "residual {before} -> {same} at constant mass, {after} after the step"
     );
-    assert_eq!(run.ctl.phase(), Phase::Learned);
+    assert_eq!(run.learner.phase(), Phase::Learned);
 }
 
 /// Control given back after a gap (link loss, the pilot flew): the

@@ -8,6 +8,13 @@
 
 use irl_pilot::change_detect::{MassChangeConfig, MassChangeDetector, MassChangeEvent};
 use irl_pilot::mass::{MassEstimator, MassEstimatorConfig};
+use irl_pilot::thrust::ThrustResponse;
+
+/// The common 50 ms motor lag (mismatched with the SITL's ideal motors).
+const MOTOR_LAG: ThrustResponse = ThrustResponse {
+    delay_s: 0.0,
+    time_constant_s: 0.05,
+};
 use irl_sitl::{AttitudeTarget, Scenario, Sim};
 use nalgebra::{Matrix3, Quaternion, Rotation3, UnitQuaternion, Vector3};
 
@@ -40,6 +47,7 @@ fn fly(
     seed: u64,
     mass_steps: &[(f64, f64)],
     est_cfg: &MassEstimatorConfig,
+    thrust: &ThrustResponse,
 ) -> Flight {
     // "<file>#no-vertical-gusts": the same scenario with the vertical gust off.
     let text = if path.ends_with("#no-vertical-gusts") {
@@ -57,7 +65,7 @@ fn fly(
     let mut sim = Sim::new(&scenario, seed);
     let g = scenario.vehicle.gravity_mps2;
     let m_nom = scenario.vehicle.mass_kg;
-    let mut est = MassEstimator::new(est_cfg, m_nom, sim.hover_thrust_norm(), g).unwrap();
+    let mut est = MassEstimator::new(est_cfg, thrust, m_nom, sim.hover_thrust_norm(), g).unwrap();
     let mut det = MassChangeDetector::new(&MassChangeConfig::default()).unwrap();
     let steps_per_tick = (1e6 / RATE_HZ / sim.dt_us() as f64).round() as u64;
     let p_ref = Vector3::from(scenario.initial.position_ned_m);
@@ -135,26 +143,28 @@ fn rel_err(fl: &Flight, j: usize) -> f64 {
 }
 
 /// payload.yaml: +30 % at 150 s, nominal at 300 s, ideal motors, no noise.
-/// With the motor model matching the plant (`motor_time_constant_s: 0`) the
+/// With the motor model matching the plant (`time_constant_s: 0`) the
 /// estimator's model is exact, so the estimate must be exact too (a frame,
 /// sign or thrust-model error fails this); with the default 0.05 s lag model
 /// (mismatched) it must still make the 5 s target.
 #[test]
 fn payload_scenario_steps_are_tracked_within_5s() {
-    let matched = MassEstimatorConfig {
-        motor_time_constant_s: 0.0,
-        ..Default::default()
+    let matched = ThrustResponse {
+        delay_s: 0.0,
+        time_constant_s: 0.0,
     };
-    for (label, cfg, limit_s, settled_limit) in [
+    for (label, thrust, limit_s, settled_limit) in [
         ("matched motor model", matched, 1.0, 0.001),
-        (
-            "default 0.05 s motor model",
-            MassEstimatorConfig::default(),
-            5.0,
-            0.02,
-        ),
+        ("0.05 s motor model", MOTOR_LAG, 5.0, 0.02),
     ] {
-        let fl = fly("sitl/scenarios/payload.yaml", 340.0, 1, &[], &cfg);
+        let fl = fly(
+            "sitl/scenarios/payload.yaml",
+            340.0,
+            1,
+            &[],
+            &MassEstimatorConfig::default(),
+            &thrust,
+        );
         let steps = [(150.0, 1.3), (300.0, 1.0)];
         for ((ts, _), (t2, settled)) in steps.iter().zip(step_metrics(&fl, &steps, 340.0)) {
             eprintln!(
@@ -193,7 +203,14 @@ fn no_false_alarms_in_realistic_and_gusts_scenarios() {
         ("sitl/scenarios/gusts.yaml", 3),
     ];
     for (path, seed) in runs {
-        let fl = fly(path, 300.0, seed, &[], &MassEstimatorConfig::default());
+        let fl = fly(
+            path,
+            300.0,
+            seed,
+            &[],
+            &MassEstimatorConfig::default(),
+            &MOTOR_LAG,
+        );
         let errs: Vec<f64> = (0..fl.t_s.len())
             .filter(|&j| fl.t_s[j] > 10.0)
             .map(|j| rel_err(&fl, j))
@@ -264,7 +281,14 @@ fn steps_in_realistic_and_gusts_scenarios() {
         let mut late_or_missing = 0;
         let mut extra = 0;
         for seed in seeds {
-            let fl = fly(path, 300.0, seed, &steps, &MassEstimatorConfig::default());
+            let fl = fly(
+                path,
+                300.0,
+                seed,
+                &steps,
+                &MassEstimatorConfig::default(),
+                &MOTOR_LAG,
+            );
             for (t2, settled) in step_metrics(&fl, &steps, 300.0) {
                 times.push(t2);
                 settled_max = settled_max.max(settled);

@@ -9,6 +9,14 @@
 
 use irl_pilot::change_detect::{MassChangeConfig, MassChangeDetector, MassChangeEvent};
 use irl_pilot::mass::{MassEstimator, MassEstimatorConfig};
+use irl_pilot::thrust::ThrustResponse;
+
+/// The estimator's thrust model: the common 50 ms motor lag, no delay (the
+/// scenarios' true motor lag differs in `motor_lag_mismatch...`).
+const MOTOR_MODEL: ThrustResponse = ThrustResponse {
+    delay_s: 0.0,
+    time_constant_s: 0.05,
+};
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -87,7 +95,7 @@ struct Trace {
 
 fn run(sc: &Scenario, est_cfg: &MassEstimatorConfig, det_cfg: &MassChangeConfig) -> Trace {
     let mut rng = ChaCha8Rng::seed_from_u64(sc.seed);
-    let mut est = MassEstimator::new(est_cfg, M_NOM, TH_NOM, G).unwrap();
+    let mut est = MassEstimator::new(est_cfg, &MOTOR_MODEL, M_NOM, TH_NOM, G).unwrap();
     let mut det = MassChangeDetector::new(det_cfg).unwrap();
     let dt = 1e-3;
     let n_phys = (sc.duration_s / dt).round() as u64;

@@ -14,8 +14,8 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use irl_pilot::config::{Config, HandBack};
-use irl_pilot::controller::Controller;
 use irl_pilot::failsafe::TriggerName;
+use irl_pilot::learner::Learner;
 use irl_pilot::link::profile::ardupilot as ap;
 use irl_pilot::pilot::{Input, Outcome, Output, Pilot, PilotOptions, PilotReport};
 use irl_pilot::record::FlightRecord;
@@ -338,8 +338,8 @@ struct Flight {
 
 impl Flight {
     fn new(cfg: Config, ap: FakeArdupilot) -> Self {
-        let ctl = Controller::new(&cfg.controller).unwrap();
-        let pilot = Pilot::new(Arc::new(cfg), ctl, PilotOptions::default()).unwrap();
+        let learner = Learner::new(&cfg.controller).unwrap();
+        let pilot = Pilot::new(Arc::new(cfg), learner, PilotOptions::default());
         let mut f = Self {
             pilot: Some(pilot),
             ap,

@@ -10,8 +10,8 @@ use std::time::Duration;
 
 use irl_pilot::bench::FakePx4;
 use irl_pilot::config::{Anchor, Config, HoverThrustSource, ReferenceConfig};
-use irl_pilot::controller::Controller;
 use irl_pilot::failsafe::TriggerName;
+use irl_pilot::learner::Learner;
 use irl_pilot::link::profile::px4;
 use irl_pilot::pilot::{Input, Outcome, Output, Pilot, PilotOptions, PilotReport};
 use irl_pilot::record::{EventKind, FlightRecord};
@@ -55,8 +55,8 @@ fn companion(sysid: u8) -> MavHeader {
 
 impl Flight {
     fn new(cfg: Config) -> Self {
-        let ctl = Controller::new(&cfg.controller).unwrap();
-        let pilot = Pilot::new(Arc::new(cfg), ctl, PilotOptions::default()).unwrap();
+        let learner = Learner::new(&cfg.controller).unwrap();
+        let pilot = Pilot::new(Arc::new(cfg), learner, PilotOptions::default());
         let mut f = Self {
             pilot: Some(pilot),
             px4: FakePx4::new(100.0),
@@ -824,12 +824,12 @@ fn a_refused_hold_lands() {
 #[test]
 fn startup_announcements_wait_for_the_vehicle() {
     let cfg = Arc::new(config());
-    let ctl = Controller::new(&cfg.controller).unwrap();
+    let learner = Learner::new(&cfg.controller).unwrap();
     let opts = PilotOptions {
         resume_refused: Some("other parameters".into()),
         ..PilotOptions::default()
     };
-    let mut pilot = Pilot::new(cfg, ctl, opts).unwrap();
+    let mut pilot = Pilot::new(cfg, learner, opts);
     let texts = |p: &mut Pilot| {
         let mut v = Vec::new();
         while let Some(o) = p.poll_output() {

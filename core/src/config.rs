@@ -39,109 +39,53 @@ pub fn invalid(key: &str, reason: impl Into<String>) -> ConfigError {
     }
 }
 
-/// `key` must be a finite number > 0 (shared by every section's `validate`).
+pub use irl_range::{num, Range, RangeError};
+
+impl From<RangeError> for ConfigError {
+    fn from(e: RangeError) -> Self {
+        ConfigError::Invalid {
+            key: e.key,
+            reason: e.reason,
+        }
+    }
+}
+
+// Shorthands over [`Range`] for the common ranges: every check of a
+// configured number, in every section, goes through `Range::check`.
+
+/// `key` must be a finite number > 0.
 pub fn positive(key: &str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() && x > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!("must be a finite number > 0, got {x}"),
-        ))
-    }
+    Ok(Range::positive().check(key, x, "")?)
 }
 
+/// `key` must be a finite number >= 0.
 pub fn non_negative(key: &str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() && x >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!("must be a finite number >= 0, got {x}"),
-        ))
-    }
+    Ok(Range::non_negative().check(key, x, "")?)
 }
 
+/// `key` must be finite.
 pub fn finite(key: &str, x: f64) -> Result<(), ConfigError> {
-    if x.is_finite() {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be finite, got {x}")))
-    }
+    Ok(Range::finite().check(key, x, "")?)
 }
 
 /// `key` must be a finite number in (0, max] (unit for the message).
 pub fn positive_max(key: &str, x: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
-    if x.is_finite() && x > 0.0 && x <= max {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!(
-                "must be a finite number > 0 and at most {max}{}, got {}",
-                unit_sp(unit),
-                num(x)
-            ),
-        ))
-    }
+    Ok(Range::positive().at_most(max).check(key, x, unit)?)
 }
 
 /// `key` must be a finite number in [0, max] (unit for the message).
 pub fn non_negative_max(key: &str, x: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
-    if x.is_finite() && (0.0..=max).contains(&x) {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!(
-                "must be a finite number >= 0 and at most {max}{}, got {}",
-                unit_sp(unit),
-                num(x)
-            ),
-        ))
-    }
+    Ok(Range::closed(0.0, max).check(key, x, unit)?)
 }
 
 /// `key` must be a finite number with |x| <= max (unit for the message).
 pub fn abs_max(key: &str, x: f64, max: f64, unit: &str) -> Result<(), ConfigError> {
-    if x.is_finite() && x.abs() <= max {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!(
-                "must be a finite number between -{max} and {max}{}, got {}",
-                unit_sp(unit),
-                num(x)
-            ),
-        ))
-    }
-}
-
-/// A number as a human reads it: `1e308`, not 309 digits.
-pub fn num(x: f64) -> String {
-    if x.is_finite() && x != 0.0 && !(1e-4..1e9).contains(&x.abs()) {
-        format!("{x:e}")
-    } else {
-        format!("{x}")
-    }
-}
-
-fn unit_sp(unit: &str) -> String {
-    if unit.is_empty() {
-        String::new()
-    } else {
-        format!(" {unit}")
-    }
+    Ok(Range::abs_at_most(max).check(key, x, unit)?)
 }
 
 /// `key` must be a count in [min, max].
 pub fn count(key: &str, n: usize, min: usize, max: usize) -> Result<(), ConfigError> {
-    if (min..=max).contains(&n) {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be in [{min}, {max}], got {n}")))
-    }
+    Ok(irl_range::check_count(key, n, min, max)?)
 }
 
 pub use crate::limits;
@@ -278,9 +222,10 @@ pub struct VehicleConfig {
     /// Normalised thrust (0..1) that holds the vehicle at `mass_kg` in hover
     /// (PX4 MPC_THR_HOVER). Replaced at run time by `set_hover_thrust_norm`.
     pub hover_thrust_norm: f64,
-    /// Time constant of the thrust response to a command, s (0 = ideal
-    /// actuator). Used only to reconstruct the applied thrust for learning.
-    pub thrust_lag_s: f64,
+    /// How the thrust answers a setpoint (delay, then first-order lag): the
+    /// one actuation model of the applied-control reconstruction, the
+    /// disturbance observer and the mass estimator.
+    pub thrust: crate::thrust::ThrustResponse,
 }
 
 impl Default for VehicleConfig {
@@ -289,7 +234,7 @@ impl Default for VehicleConfig {
             mass_kg: 1.121,
             gravity_mps2: 9.8,
             hover_thrust_norm: 0.5,
-            thrust_lag_s: 0.0,
+            thrust: crate::thrust::ThrustResponse::default(),
         }
     }
 }
@@ -320,7 +265,7 @@ impl VehicleConfig {
                 ),
             ));
         }
-        non_negative_max(&format!("{p}.thrust_lag_s"), self.thrust_lag_s, 1.0, "s")
+        self.thrust.validate(&format!("{p}.thrust"))
     }
 }
 

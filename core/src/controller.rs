@@ -1030,7 +1030,7 @@ impl Controller {
 
         // The thrust that acted up to now, and the applied control just
         // before this sample.
-        let lag = self.cfg.vehicle.thrust_lag_s;
+        let lag = self.cfg.vehicle.thrust.time_constant_s;
         let thrust_before = self.thrust_before(dt, m * g);
 
         // Policy.
@@ -1147,12 +1147,14 @@ impl Controller {
     /// The thrust that acted up to now (N): the last command through the
     /// configured lag, or `hover_n` before the first step.
     fn thrust_before(&self, dt: f64, hover_n: f64) -> f64 {
-        let lag = self.cfg.vehicle.thrust_lag_s;
         match self.last {
-            Some(l) if lag > 0.0 => {
-                l.thrust_cmd_n + (l.thrust_est_n - l.thrust_cmd_n) * (-dt / lag).exp()
+            Some(l) => {
+                self.cfg
+                    .vehicle
+                    .thrust
+                    .lag(l.thrust_est_n, l.thrust_cmd_n, dt)
+                    .0
             }
-            Some(l) => l.thrust_cmd_n,
             None => hover_n,
         }
     }
@@ -1240,7 +1242,7 @@ impl Controller {
     /// derivative there (`learner.applied_control`): the force the thrust
     /// model says acted, or the commanded virtual control.
     fn applied_control(&self, d: &StepData) -> ([f64; 3], [f64; 3], [f64; 3], [f64; 3]) {
-        let lag = self.cfg.vehicle.thrust_lag_s;
+        let lag = self.cfg.vehicle.thrust.time_constant_s;
         match self.cfg.learner.applied_control {
             AppliedControl::MeasuredAttitude | AppliedControl::TotalForce => {
                 let after = if lag > 0.0 {

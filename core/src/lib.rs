@@ -22,7 +22,11 @@
 //!   policy iteration, the gradient law (39), the offline smoother.
 //! - [`lqr`]: the closed-form optimum (test oracle).
 //! - [`supervisor`]: behaviour+probing -> gate -> learned -> fallback / re-learning.
-//! - [`controller`]: composes the above; the API of `docs/interfaces.md` section 3.
+//! - [`controller`]: composes the above into one control step.
+//! - [`learner`]: the façade every caller flies: the controller, the
+//!   payload monitor, the thrusts sent and the learning gate, with
+//!   `control(&state) -> setpoint` and `after() -> events`.
+//! - [`thrust`]: the one thrust-response model (delay, first-order lag).
 //! - [`mass`], [`change_detect`], [`payload`]: online mass estimate, change
 //!   detection and re-learning after a payload change (Remark 4).
 //! - [`px4_cascade`]: PX4's default position cascade, the `compare` baseline.
@@ -37,6 +41,7 @@ pub mod controller;
 pub mod disturbance;
 pub mod frames;
 pub mod irl;
+pub mod learner;
 pub mod limits;
 pub mod lqr;
 pub mod mass;
@@ -47,4 +52,5 @@ pub mod px4_cascade;
 pub mod reference;
 pub mod state;
 pub mod supervisor;
+pub mod thrust;
 pub mod velocity_offset;

@@ -58,6 +58,8 @@
 
 use std::collections::VecDeque;
 
+use crate::thrust::ThrustResponse;
+
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -122,16 +124,6 @@ pub struct MassEstimatorConfig {
     /// estimate before it) within this time (s) was a transient force (a
     /// gust): the estimate before it is restored. 0 disables.
     pub transient_max_s: f64,
-    /// First-order motor time constant between commanded and produced thrust (s);
-    /// 0 = thrust follows the command instantly.
-    pub motor_time_constant_s: f64,
-    /// Time from a thrust command being sent (stamped with the state it
-    /// answers) to its taking effect: link transport and the autopilot's
-    /// scheduling, s. The shell (`payload.rs`) feeds the estimator the
-    /// thrust that acted before each sample; the motor lag comes on top.
-    /// 0: the last thrust sent acts at once. The bundled SITL in lockstep
-    /// applies a setpoint one state period after its state.
-    pub thrust_delay_s: f64,
     /// Linear drag along the thrust axis / vertical, as acceleration per
     /// velocity (1/s); 0 = ignore drag.
     pub drag_per_s: f64,
@@ -177,8 +169,6 @@ impl Default for MassEstimatorConfig {
             jump_samples: 4,
             step_lookback_s: 3.0,
             transient_max_s: 3.0,
-            motor_time_constant_s: 0.05,
-            thrust_delay_s: 0.0,
             drag_per_s: 0.0,
             thrust_min_norm: 0.05,
             thrust_max_norm: 0.95,
@@ -301,16 +291,6 @@ impl MassEstimatorConfig {
             nonneg(self.transient_max_s) && self.transient_max_s <= 3600.0,
             "transient_max_s",
             format!("must be in [0, 3600] s, got {}", self.transient_max_s),
-        )?;
-        check(
-            nonneg(self.motor_time_constant_s) && self.motor_time_constant_s < 1.0,
-            "motor_time_constant_s",
-            format!("must be in [0, 1), got {}", self.motor_time_constant_s),
-        )?;
-        check(
-            nonneg(self.thrust_delay_s) && self.thrust_delay_s < 0.5,
-            "thrust_delay_s",
-            format!("must be in [0, 0.5), got {}", self.thrust_delay_s),
         )?;
         check(
             nonneg(self.drag_per_s) && self.drag_per_s <= 100.0,
@@ -508,6 +488,9 @@ impl VelocityWindow {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MassEstimator {
     cfg: MassEstimatorConfig,
+    /// The vehicle's thrust response (`controller.vehicle.thrust`): its lag
+    /// between the thrust acting and the thrust produced.
+    thrust: ThrustResponse,
     nominal_mass_kg: f64,
     nominal_hover_thrust_norm: f64,
     gravity_mps2: f64,
@@ -546,9 +529,12 @@ impl MassEstimator {
     /// A new estimator whose prior is the nominal mass.
     ///
     /// `hover_thrust_norm` is the normalised thrust that holds `nominal_mass_kg`
-    /// (PX4's `MPC_THR_HOVER`), `gravity_mps2` the local gravity.
+    /// (PX4's `MPC_THR_HOVER`), `gravity_mps2` the local gravity; `thrust`
+    /// the vehicle's thrust response, whose lag the estimator models (the
+    /// caller feeds it the thrust acting after the response's delay).
     pub fn new(
         cfg: &MassEstimatorConfig,
+        thrust: &ThrustResponse,
         nominal_mass_kg: f64,
         hover_thrust_norm: f64,
         gravity_mps2: f64,
@@ -580,6 +566,7 @@ impl MassEstimator {
         param("gravity_mps2", "> 0", gravity_mps2, gravity_mps2 > 0.0)?;
         let mut est = Self {
             cfg: cfg.clone(),
+            thrust: *thrust,
             nominal_mass_kg,
             nominal_hover_thrust_norm: hover_thrust_norm,
             gravity_mps2,
@@ -891,18 +878,10 @@ impl MassEstimator {
     }
 
     /// The motor-lag model: the thrust produced now and averaged over the
-    /// last `dt_s`, from the thrust applied (first order, `motor_time_constant_s`).
+    /// last `dt_s`, from the thrust applied (the vehicle's thrust response).
     fn motor_lag(&mut self, thrust_norm_applied: f64, dt_s: f64) -> (f64, f64) {
-        let tau = self.cfg.motor_time_constant_s;
         let prev = self.motor_thrust_norm.unwrap_or(thrust_norm_applied);
-        let (now, avg) = if tau > 0.0 {
-            let a = (-dt_s / tau).exp();
-            let now = thrust_norm_applied + (prev - thrust_norm_applied) * a;
-            let avg = thrust_norm_applied + (prev - thrust_norm_applied) * tau / dt_s * (1.0 - a);
-            (now, avg)
-        } else {
-            (thrust_norm_applied, thrust_norm_applied)
-        };
+        let (now, avg) = self.thrust.lag(prev, thrust_norm_applied, dt_s);
         self.motor_thrust_norm = Some(now);
         (now, avg)
     }
@@ -1246,6 +1225,17 @@ impl MassEstimator {
 mod tests {
     use super::*;
 
+    /// Motors with the common 50 ms lag, no delay.
+    const MOTOR: ThrustResponse = ThrustResponse {
+        delay_s: 0.0,
+        time_constant_s: 0.05,
+    };
+    /// Thrust that follows the command at once.
+    const INSTANT: ThrustResponse = ThrustResponse {
+        delay_s: 0.0,
+        time_constant_s: 0.0,
+    };
+
     fn level() -> UnitQuaternion<f64> {
         UnitQuaternion::identity()
     }
@@ -1286,9 +1276,9 @@ mod tests {
     #[test]
     fn bad_parameters_are_refused() {
         let cfg = MassEstimatorConfig::default();
-        assert!(MassEstimator::new(&cfg, 0.0, 0.5, 9.81).is_err());
-        assert!(MassEstimator::new(&cfg, 1.0, 1.2, 9.81).is_err());
-        assert!(MassEstimator::new(&cfg, 1.0, 0.5, f64::NAN).is_err());
+        assert!(MassEstimator::new(&cfg, &MOTOR, 0.0, 0.5, 9.81).is_err());
+        assert!(MassEstimator::new(&cfg, &MOTOR, 1.0, 1.2, 9.81).is_err());
+        assert!(MassEstimator::new(&cfg, &MOTOR, 1.0, 0.5, f64::NAN).is_err());
     }
 
     /// Noise-free: a heavier vehicle hovering at its own hover thrust. The
@@ -1297,7 +1287,7 @@ mod tests {
     fn converges_on_exact_hover_measurements() {
         let cfg = MassEstimatorConfig::default();
         let (m0, th0, g) = (1.0, 0.5, 9.81);
-        let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+        let mut est = MassEstimator::new(&cfg, &MOTOR, m0, th0, g).unwrap();
         let m_true = 1.2;
         let thrust = th0 * m_true / m0; // hover thrust of the true mass
         let mut u = *est.last();
@@ -1321,7 +1311,6 @@ mod tests {
     #[test]
     fn tilt_is_accounted_for_in_both_paths() {
         let cfg = MassEstimatorConfig {
-            motor_time_constant_s: 0.0,
             ..Default::default()
         };
         let (m0, th0, g) = (1.0, 0.5, 9.81);
@@ -1330,8 +1319,8 @@ mod tests {
         // Level flight at a tilt: vertical thrust = weight, thrust = weight / cos.
         let thrust = th0 / tilt.cos();
         let f_frd = Vector3::new(0.0, 0.0, -g / tilt.cos());
-        let mut imu = MassEstimator::new(&cfg, m0, th0, g).unwrap();
-        let mut vel = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+        let mut imu = MassEstimator::new(&cfg, &INSTANT, m0, th0, g).unwrap();
+        let mut vel = MassEstimator::new(&cfg, &INSTANT, m0, th0, g).unwrap();
         let (mut a, mut b) = (*imu.last(), *vel.last());
         for k in 0..1000u64 {
             a = imu.update(k * 10_000, thrust, q, Some(f_frd), Vector3::zeros(), true);
@@ -1357,7 +1346,7 @@ mod tests {
         let q = UnitQuaternion::from_euler_angles(0.0, -tilt, 0.3);
         let thrust = th0 / tilt.cos();
         let f_frd = q.inverse_transform_vector(&Vector3::new(0.0, 0.0, -g));
-        let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+        let mut est = MassEstimator::new(&cfg, &MOTOR, m0, th0, g).unwrap();
         let mut u = *est.last();
         for k in 0..2000u64 {
             u = est.update(k * 10_000, thrust, q, Some(f_frd), Vector3::zeros(), true);
@@ -1373,14 +1362,13 @@ mod tests {
     #[test]
     fn a_velocity_window_straddling_a_step_does_not_pull_the_refit_back() {
         let cfg = MassEstimatorConfig {
-            motor_time_constant_s: 0.0,
             disturbance_accel_std_mps2: 0.05,
             ..Default::default()
         };
         let (m0, th0, g, dt) = (1.0, 0.5, 9.81, 0.01);
         let f_n = m0 * g; // the thrust th0 holds m0
         for phase in 0..10u64 {
-            let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+            let mut est = MassEstimator::new(&cfg, &INSTANT, m0, th0, g).unwrap();
             let k_step = 300 + phase;
             let (mut v_up, mut found, mut worst) = (0.0, None, 0.0f64);
             for k in 0..500u64 {
@@ -1425,14 +1413,13 @@ mod tests {
         use rand::{Rng, SeedableRng};
         let fly = |jump_sigma: f64, outlier: bool| {
             let cfg = MassEstimatorConfig {
-                motor_time_constant_s: 0.0,
                 disturbance_accel_std_mps2: 0.2,
                 fuse_velocity: false,
                 jump_sigma,
                 ..Default::default()
             };
             let (m0, th0, g, k_step) = (1.0, 0.5, 9.81, 600u64);
-            let mut est = MassEstimator::new(&cfg, m0, th0, g).unwrap();
+            let mut est = MassEstimator::new(&cfg, &INSTANT, m0, th0, g).unwrap();
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
             let mut found = None;
             for k in 0..1000u64 {
@@ -1478,7 +1465,7 @@ mod tests {
     #[test]
     fn checkpoint_round_trip_continues_identically() {
         let cfg = MassEstimatorConfig::default();
-        let mut est = MassEstimator::new(&cfg, 1.0, 0.5, 9.81).unwrap();
+        let mut est = MassEstimator::new(&cfg, &MOTOR, 1.0, 0.5, 9.81).unwrap();
         let sample = |k: u64| {
             let thrust = 0.6 + 0.05 * (k as f64 * 0.1).sin();
             let f = Vector3::new(
@@ -1516,7 +1503,7 @@ mod tests {
     #[test]
     fn nothing_is_estimated_on_the_ground_and_nan_is_dropped() {
         let cfg = MassEstimatorConfig::default();
-        let mut est = MassEstimator::new(&cfg, 1.0, 0.5, 9.81).unwrap();
+        let mut est = MassEstimator::new(&cfg, &MOTOR, 1.0, 0.5, 9.81).unwrap();
         for k in 0..100u64 {
             let u = est.update(
                 k * 10_000,

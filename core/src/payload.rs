@@ -24,7 +24,6 @@
 use serde::{Deserialize, Serialize};
 
 use crate::change_detect::{ChangeSource, MassChangeConfig, MassChangeDetector, MassChangeEvent};
-use crate::controller::Controller;
 use crate::mass::{MassEstimator, MassEstimatorConfig, MassUpdate};
 use crate::state::VehicleState;
 
@@ -130,14 +129,25 @@ impl RelearnRecord {
     }
 }
 
-/// Estimator + detector + the re-learning bookkeeping.
+/// What one state asks of the learner: the mass to put in (12), and
+/// whether to re-learn (and why).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PayloadStep {
+    /// The mass (12) should use from now on, kg (None: keep the one in use).
+    pub mass_kg: Option<f64>,
+    /// Re-learn for that mass (Remark 4), with the reason to announce.
+    pub relearn: Option<String>,
+    /// What to announce and log.
+    pub events: Vec<PayloadEvent>,
+}
+
+/// Estimator + detector + the re-learning bookkeeping. It reads and writes
+/// nothing of the controller: [`crate::learner::Learner`] hands it the
+/// thrust that acted, the mass in use and the monitor's residual, and
+/// applies the [`PayloadStep`] it returns.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PayloadMonitor {
     est: MassEstimator,
-    /// `thrust_delay_s`, us.
-    delay_us: u64,
-    /// Thrusts sent (stamp of the state answered, thrust), oldest first.
-    sent: std::collections::VecDeque<(u64, f64)>,
     det: Option<MassChangeDetector>,
     last: Option<MassUpdate>,
     pending: Option<RelearnRecord>,
@@ -149,15 +159,19 @@ impl PayloadMonitor {
     pub fn new(
         est_cfg: &MassEstimatorConfig,
         change_cfg: &MassChangeConfig,
-        nominal_mass_kg: f64,
-        hover_thrust_norm: f64,
-        gravity_mps2: f64,
+        vehicle: &crate::config::VehicleConfig,
     ) -> Result<Option<Self>, String> {
         if !est_cfg.enabled {
             return Ok(None);
         }
-        let est = MassEstimator::new(est_cfg, nominal_mass_kg, hover_thrust_norm, gravity_mps2)
-            .map_err(|e| e.to_string())?;
+        let est = MassEstimator::new(
+            est_cfg,
+            &vehicle.thrust,
+            vehicle.mass_kg,
+            vehicle.hover_thrust_norm,
+            vehicle.gravity_mps2,
+        )
+        .map_err(|e| e.to_string())?;
         let det = if change_cfg.enabled {
             Some(MassChangeDetector::new(change_cfg).map_err(|e| e.to_string())?)
         } else {
@@ -165,8 +179,6 @@ impl PayloadMonitor {
         };
         Ok(Some(Self {
             est,
-            delay_us: (est_cfg.thrust_delay_s * 1e6).round() as u64,
-            sent: std::collections::VecDeque::new(),
             det,
             last: None,
             pending: None,
@@ -193,35 +205,18 @@ impl PayloadMonitor {
             .collect()
     }
 
-    /// A setpoint with `thrust_norm` was sent in answer to the state stamped
-    /// `state_time_us`.
-    pub fn on_thrust_sent(&mut self, state_time_us: u64, thrust_norm: f64) {
-        self.sent.push_back((state_time_us, thrust_norm));
-    }
-
-    /// The thrust acting just before `time_us`: the last one sent whose
-    /// effect (`thrust_delay_s` after its state) began before `time_us`.
-    /// Older entries are dropped.
-    fn thrust_acting_before(&mut self, time_us: u64) -> Option<f64> {
-        let acts = |t: u64| t + self.delay_us < time_us;
-        while self.sent.len() >= 2 && acts(self.sent[1].0) {
-            self.sent.pop_front();
-        }
-        self.sent.front().filter(|(t, _)| acts(*t)).map(|x| x.1)
-    }
-
-    /// One vehicle state, before `ctl.update(s)`. `fallback_thrust_norm` is
-    /// used when no sent thrust has acted yet (the stream's start).
+    /// One vehicle state, before its control step: `thrust_norm_applied`
+    /// acted up to it, `mass_in_use_kg` is in (12), `monitor_residual` is
+    /// the learned policy's newest Bellman residual (vehicle time of its
+    /// data, us; residual), if one came in.
     pub fn update(
         &mut self,
-        ctl: &mut Controller,
         s: &VehicleState,
-        fallback_thrust_norm: f64,
-    ) -> Vec<PayloadEvent> {
-        let mut out = Vec::new();
-        let thrust_norm_applied = self
-            .thrust_acting_before(s.time_us)
-            .unwrap_or(fallback_thrust_norm);
+        thrust_norm_applied: f64,
+        mass_in_use_kg: f64,
+        monitor_residual: Option<(u64, f64)>,
+    ) -> PayloadStep {
+        let mut step = PayloadStep::default();
         let u = self.est.update(
             s.time_us,
             thrust_norm_applied,
@@ -231,7 +226,7 @@ impl PayloadMonitor {
             s.airborne,
         );
         self.last = Some(u);
-        // Per-sample trace for tuning (RUST_LOG=irl_pilot::payload=trace).
+        // Per-sample trace for tuning (RUST_LOG=irl_core::payload=trace).
         tracing::trace!(
             time_us = s.time_us,
             thrust_norm_applied,
@@ -239,73 +234,41 @@ impl PayloadMonitor {
             std_kg = u.std_kg,
             step = u.step_detected,
             status = ?u.status,
-            mass_in_use_kg = ctl.mass_estimate_kg(),
+            mass_in_use_kg,
             "mass estimate"
         );
-        self.follow_estimate(ctl, &u, s.time_us, &mut out);
-        if let Some(ev) = self.detect_change(ctl, &u) {
-            out.push(self.start_relearn(ctl, &ev, s.time_us));
+        step.mass_kg = follow_estimate(&u, mass_in_use_kg, s.time_us, &mut step.events);
+        if let Some(ev) = self.detect_change(&u, monitor_residual) {
+            step.mass_kg = Some(ev.mass_kg);
+            step.relearn = Some(self.start_relearn(&ev, s.time_us, &mut step.events));
         }
-        out
-    }
-
-    /// The mass in use in (12) follows a usable estimate: at once beyond
-    /// `STEP_APPLY_REL` (a `MassStep`), within `FOLLOW_BAND_REL` not at all.
-    fn follow_estimate(
-        &mut self,
-        ctl: &mut Controller,
-        u: &MassUpdate,
-        time_us: u64,
-        out: &mut Vec<PayloadEvent>,
-    ) {
-        let used = ctl.mass_estimate_kg();
-        // A step has passed the estimator's own tests (CUSUM or jump test,
-        // and a re-fit more than step_min_rel / 2 from the old estimate);
-        // re-fitted on a few post-step samples its std is large under the
-        // gust model, but holding the old mass is worse: every 10 ms of a
-        // 30 % error adds ~2 cm/s of sink. It is used on the sample it is found.
-        let usable = u.mass_kg.is_finite()
-            && u.mass_kg > 0.0
-            && (u.std_kg < USE_MAX_STD_REL * u.mass_kg || u.step_detected);
-        if usable {
-            let rel = (u.mass_kg - used).abs() / used;
-            if rel > STEP_APPLY_REL {
-                ctl.set_mass_estimate_kg(u.mass_kg);
-                out.push(PayloadEvent::MassStep {
-                    time_us,
-                    mass_kg: u.mass_kg,
-                });
-            } else if rel > FOLLOW_BAND_REL {
-                ctl.set_mass_estimate_kg(u.mass_kg);
-            }
-        }
+        step
     }
 
     /// A confirmed mass change: from the estimate's detector, else from
     /// Remark 4's monitor (the Bellman residual of the learned weights on
     /// fresh data), which catches what the estimate does not show.
-    fn detect_change(&mut self, ctl: &mut Controller, u: &MassUpdate) -> Option<MassChangeEvent> {
-        let mut change = self.det.as_mut().and_then(|d| d.update(u));
-        if let Some((t_us, residual)) = ctl.take_monitor_residual() {
-            if change.is_none() {
-                change = self
-                    .det
-                    .as_mut()
-                    .and_then(|d| d.observe_bellman_residual(t_us, residual));
-            }
+    fn detect_change(
+        &mut self,
+        u: &MassUpdate,
+        monitor_residual: Option<(u64, f64)>,
+    ) -> Option<MassChangeEvent> {
+        let det = self.det.as_mut()?;
+        let change = det.update(u);
+        match (change, monitor_residual) {
+            (None, Some((t_us, residual))) => det.observe_bellman_residual(t_us, residual),
+            (change, _) => change,
         }
-        change
     }
 
-    /// Re-learning for the changed mass: the mass in use, the controller's
-    /// re-learning, the pending record; the event to report.
+    /// Re-learning for the changed mass: the pending record, the event to
+    /// report; returns the reason.
     fn start_relearn(
         &mut self,
-        ctl: &mut Controller,
         ev: &MassChangeEvent,
         time_us: u64,
-    ) -> PayloadEvent {
-        ctl.set_mass_estimate_kg(ev.mass_kg);
+        events: &mut Vec<PayloadEvent>,
+    ) -> String {
         let reason = match ev.source {
             ChangeSource::MassEstimate => {
                 format!("mass {:.3} kg ({:+.0}%)", ev.mass_kg, ev.rel_change * 100.0)
@@ -316,7 +279,6 @@ impl PayloadMonitor {
                 ev.rel_change * 100.0
             ),
         };
-        ctl.request_relearn(&reason, time_us);
         self.pending = Some(RelearnRecord {
             detected_at_s: time_us as f64 * 1e-6,
             switched_at_s: None,
@@ -328,33 +290,39 @@ impl PayloadMonitor {
             optimal_actor: Vec::new(),
             optimal_critic: Vec::new(),
         });
-        PayloadEvent::ChangeDetected {
+        events.push(PayloadEvent::ChangeDetected {
             time_us,
             mass_kg: ev.mass_kg,
             rel_change: ev.rel_change,
             source: ev.source,
-        }
+        });
+        reason
     }
 
-    /// The controller switched to a learned policy at `time_us`: that
-    /// policy was learned for the current mass, which becomes the
-    /// detector's reference; a pending re-learning is completed.
-    pub fn on_switch(&mut self, ctl: &Controller, time_us: u64) -> Option<PayloadEvent> {
-        let m = ctl.mass_estimate_kg();
+    /// A learned policy with `weights` (the paper's 24) was switched in at
+    /// `time_us`, learned for `mass_kg`: that mass becomes the detector's
+    /// reference; a pending re-learning is completed with the closed-form
+    /// optimum of `cost` at that mass.
+    pub fn on_switch(
+        &mut self,
+        mass_kg: f64,
+        weights: &[f64; 24],
+        cost: &crate::config::CostConfig,
+        time_us: u64,
+    ) -> Option<PayloadEvent> {
         if let Some(d) = self.det.as_mut() {
-            d.set_reference(m);
+            d.set_reference(mass_kg);
         }
         let mut r = self.pending.take()?;
-        let w = ctl.telemetry().weights;
-        let c = &ctl.config().cost;
-        let opt = crate::lqr::ideal_weights(m, c.q_position, c.q_velocity, c.r, c.kappa_n);
+        let c = cost;
+        let opt = crate::lqr::ideal_weights(mass_kg, c.q_position, c.q_velocity, c.r, c.kappa_n);
         r.switched_at_s = Some(time_us as f64 * 1e-6);
-        r.mass_kg = m;
-        r.critic = w[..9].to_vec();
+        r.mass_kg = mass_kg;
+        r.critic = weights[..9].to_vec();
         r.actor = (0..3)
             .map(|i| {
                 let mut a = [0.0; 5];
-                a.copy_from_slice(&w[9 + 5 * i..14 + 5 * i]);
+                a.copy_from_slice(&weights[9 + 5 * i..14 + 5 * i]);
                 a
             })
             .collect();
@@ -365,10 +333,45 @@ impl PayloadMonitor {
     }
 }
 
+/// The mass (12) should use after estimate `u`: at once beyond
+/// `STEP_APPLY_REL` (a `MassStep` event), beyond `FOLLOW_BAND_REL`
+/// quietly, within it not at all (None).
+fn follow_estimate(
+    u: &MassUpdate,
+    used_kg: f64,
+    time_us: u64,
+    events: &mut Vec<PayloadEvent>,
+) -> Option<f64> {
+    // A step has passed the estimator's own tests (CUSUM or jump test,
+    // and a re-fit more than step_min_rel / 2 from the old estimate);
+    // re-fitted on a few post-step samples its std is large under the
+    // gust model, but holding the old mass is worse: every 10 ms of a
+    // 30 % error adds ~2 cm/s of sink. It is used on the sample it is found.
+    let usable = u.mass_kg.is_finite()
+        && u.mass_kg > 0.0
+        && (u.std_kg < USE_MAX_STD_REL * u.mass_kg || u.step_detected);
+    if !usable {
+        return None;
+    }
+    let rel = (u.mass_kg - used_kg).abs() / used_kg;
+    if rel > STEP_APPLY_REL {
+        events.push(PayloadEvent::MassStep {
+            time_us,
+            mass_kg: u.mass_kg,
+        });
+        Some(u.mass_kg)
+    } else if rel > FOLLOW_BAND_REL {
+        Some(u.mass_kg)
+    } else {
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::ControllerConfig;
+    use crate::config::{CostConfig, VehicleConfig};
+    use crate::thrust::ThrustResponse;
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn hover_state(time_us: u64, specific_force_up_mps2: f64) -> VehicleState {
@@ -383,18 +386,45 @@ mod tests {
         }
     }
 
-    fn monitor(delay_s: f64) -> PayloadMonitor {
+    fn vehicle() -> VehicleConfig {
+        VehicleConfig {
+            mass_kg: 1.121,
+            gravity_mps2: 9.8,
+            hover_thrust_norm: 0.5,
+            thrust: ThrustResponse::default(),
+        }
+    }
+
+    fn monitor(gust_std_mps2: f64) -> PayloadMonitor {
         let est = MassEstimatorConfig {
-            thrust_delay_s: delay_s,
-            motor_time_constant_s: 0.0,
-            disturbance_accel_std_mps2: 0.05,
+            disturbance_accel_std_mps2: gust_std_mps2,
             // The synthetic states below hold the velocity: IMU only.
             fuse_velocity: false,
             ..Default::default()
         };
-        PayloadMonitor::new(&est, &MassChangeConfig::default(), 1.121, 0.5, 9.8)
+        PayloadMonitor::new(&est, &MassChangeConfig::default(), &vehicle())
             .unwrap()
             .unwrap()
+    }
+
+    /// Flies `n` hover samples at 100 Hz with 30 % more mass from sample
+    /// 2000 on (the specific force drops to g / 1.3 at the same thrust),
+    /// applying each step's mass as the learner does; the mass in use after
+    /// each sample, and every step.
+    fn fly(m: &mut PayloadMonitor, n: u64) -> (Vec<f64>, Vec<PayloadStep>) {
+        let (hover, g, dt) = (0.5, 9.8, 10_000u64);
+        let mut used = 1.121;
+        let (mut masses, mut steps) = (Vec::new(), Vec::new());
+        for k in 0..n {
+            let f_up = if k < 2000 { g } else { g / 1.3 };
+            let step = m.update(&hover_state(k * dt, f_up), hover, used, None);
+            if let Some(x) = step.mass_kg {
+                used = x;
+            }
+            masses.push(used);
+            steps.push(step);
+        }
+        (masses, steps)
     }
 
     #[test]
@@ -403,31 +433,8 @@ mod tests {
             enabled: false,
             ..Default::default()
         };
-        let m = PayloadMonitor::new(&est, &MassChangeConfig::default(), 1.121, 0.5, 9.8);
+        let m = PayloadMonitor::new(&est, &MassChangeConfig::default(), &vehicle());
         assert!(m.unwrap().is_none());
-    }
-
-    #[test]
-    fn the_thrust_acting_is_the_one_sent_a_delay_earlier() {
-        // One 10 ms period of delay (the lockstep SITL): at the state stamped
-        // 20 ms the setpoint answering 10 ms has not acted yet.
-        let mut m = monitor(0.01);
-        for (t, x) in [(0, 0.1), (10_000, 0.2), (20_000, 0.3)] {
-            m.on_thrust_sent(t, x);
-        }
-        assert_eq!(m.thrust_acting_before(20_000), Some(0.1));
-        assert_eq!(m.thrust_acting_before(20_001), Some(0.2));
-        assert_eq!(m.thrust_acting_before(30_001), Some(0.3));
-        // Without delay the last one sent acts.
-        let mut m = monitor(0.0);
-        m.on_thrust_sent(0, 0.1);
-        m.on_thrust_sent(10_000, 0.2);
-        assert_eq!(m.thrust_acting_before(10_000), Some(0.1));
-        assert_eq!(m.thrust_acting_before(10_001), Some(0.2));
-        // Nothing has acted before the first one.
-        let mut m = monitor(0.01);
-        m.on_thrust_sent(0, 0.1);
-        assert_eq!(m.thrust_acting_before(5_000), None);
     }
 
     /// A step found on a handful of samples has a large std under the gust
@@ -435,27 +442,20 @@ mod tests {
     /// (12) on the sample it is found, not after the std has shrunk.
     #[test]
     fn a_significant_step_is_used_on_the_sample_it_is_found() {
-        let est = MassEstimatorConfig {
-            motor_time_constant_s: 0.0,
-            disturbance_accel_std_mps2: 0.2,
-            fuse_velocity: false,
-            ..Default::default()
-        };
-        let mut m = PayloadMonitor::new(&est, &MassChangeConfig::default(), 1.121, 0.5, 9.8)
-            .unwrap()
-            .unwrap();
-        let mut ctl = Controller::new(&ControllerConfig::default()).unwrap();
-        let (hover, g, dt) = (0.5, 9.8, 10_000u64);
+        let mut m = monitor(0.2);
         let m_new = 1.121 * 1.3;
         let mut found = None;
+        let (hover, g, dt) = (0.5, 9.8, 10_000u64);
+        let mut used = 1.121;
         for k in 0..2300u64 {
-            let t = k * dt;
             let f_up = if k < 2000 { g } else { g / 1.3 };
-            m.update(&mut ctl, &hover_state(t, f_up), hover);
-            m.on_thrust_sent(t, hover);
+            let step = m.update(&hover_state(k * dt, f_up), hover, used, None);
+            if let Some(x) = step.mass_kg {
+                used = x;
+            }
             let u = *m.last_update().unwrap();
             if u.step_detected && found.is_none() {
-                found = Some((k, u.std_kg / u.mass_kg, ctl.mass_estimate_kg()));
+                found = Some((k, u.std_kg / u.mass_kg, used));
             }
         }
         let (k, std_rel, used) = found.expect("step found");
@@ -472,33 +472,30 @@ mod tests {
 
     #[test]
     fn a_payload_step_reaches_12_at_once_and_starts_relearning() {
-        let mut ctl = Controller::new(&ControllerConfig::default()).unwrap();
-        let mut m = monitor(0.0);
-        let (hover, g, dt) = (0.5, 9.8, 10_000u64);
-        let mut events = Vec::new();
-        // 20 s at nominal mass, then 10 s with 30 % more at the same thrust:
-        // the specific force drops to g / 1.3.
-        for k in 0..3000u64 {
-            let t = k * dt;
-            let f_up = if k < 2000 { g } else { g / 1.3 };
-            events.extend(m.update(&mut ctl, &hover_state(t, f_up), hover));
-            m.on_thrust_sent(t, hover);
-            if k == 1999 {
-                assert!((ctl.mass_estimate_kg() / 1.121 - 1.0).abs() < 0.005);
-                assert!(events.is_empty(), "{events:?}");
-            }
-        }
-        let m_new = 1.121 * 1.3;
+        let mut m = monitor(0.05);
+        let (masses, steps) = fly(&mut m, 3000);
         assert!(
-            (ctl.mass_estimate_kg() / m_new - 1.0).abs() < 0.01,
+            (masses[1999] / 1.121 - 1.0).abs() < 0.005,
             "{}",
-            ctl.mass_estimate_kg()
+            masses[1999]
         );
-        let step = events.iter().find_map(|e| match e {
-            PayloadEvent::MassStep { time_us, .. } => Some(*time_us),
-            _ => None,
-        });
-        let step_us = step.expect("mass step");
+        assert!(
+            steps[..2000]
+                .iter()
+                .all(|s| s.events.is_empty() && s.relearn.is_none()),
+            "an event before the step"
+        );
+        let m_new = 1.121 * 1.3;
+        let end = *masses.last().unwrap();
+        assert!((end / m_new - 1.0).abs() < 0.01, "{end}");
+        let events: Vec<_> = steps.iter().flat_map(|s| s.events.clone()).collect();
+        let step_us = events
+            .iter()
+            .find_map(|e| match e {
+                PayloadEvent::MassStep { time_us, .. } => Some(*time_us),
+                _ => None,
+            })
+            .expect("mass step");
         assert!((20_000_000..20_500_000).contains(&step_us), "{step_us}");
         let det: Vec<_> = events
             .iter()
@@ -516,9 +513,12 @@ mod tests {
             (det[0].0 / m_new - 1.0).abs() < 0.02 && det[0].1 > 0.25,
             "{det:?}"
         );
-        assert_eq!(ctl.phase(), crate::controller::Phase::Learning);
-        // The switch completes the record with the optimum for the estimate.
-        let rec = match m.on_switch(&ctl, 40_000_000) {
+        let relearn: Vec<_> = steps.iter().filter_map(|s| s.relearn.clone()).collect();
+        assert_eq!(relearn.len(), 1, "{relearn:?}");
+        assert!(relearn[0].contains("+3"), "{}", relearn[0]);
+        // The switch completes the record with the optimum for the mass.
+        let cost = CostConfig::default();
+        let rec = match m.on_switch(det[0].0, &[0.1; 24], &cost, 40_000_000) {
             Some(PayloadEvent::Relearned(r)) => r,
             e => panic!("{e:?}"),
         };
@@ -526,6 +526,8 @@ mod tests {
         let k2 = (2.0 * rec.mass_kg + 1.0f64).sqrt() / 10.0;
         assert!((rec.optimal_actor[2][1] - k2).abs() < 1e-12);
         assert_eq!(m.relearn_records().len(), 1);
-        assert!(m.on_switch(&ctl, 41_000_000).is_none());
+        assert!(m
+            .on_switch(det[0].0, &[0.1; 24], &cost, 41_000_000)
+            .is_none());
     }
 }

@@ -18,7 +18,7 @@ use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
 
 use crate::config::Config;
-use crate::controller::Controller;
+use crate::learner::Learner;
 use crate::pilot::{Input, Outcome, Output, Pilot, PilotOptions, Status};
 use crate::record::{EventKind, FlightRecord};
 
@@ -45,8 +45,8 @@ pub struct PilotFlight {
 impl PilotFlight {
     /// `cfg` flown by a fresh controller against `scenario` (noise seed `seed`).
     pub fn new(cfg: Config, scenario: &Scenario, seed: u64) -> Result<Self, String> {
-        let ctl = Controller::new(&cfg.controller).map_err(|e| e.to_string())?;
-        let pilot = Pilot::new(Arc::new(cfg), ctl, PilotOptions::default())?;
+        let learner = Learner::new(&cfg.controller).map_err(|e| e.to_string())?;
+        let pilot = Pilot::new(Arc::new(cfg), learner, PilotOptions::default());
         let mut f = Self {
             pilot,
             vehicle: Endpoint::new(scenario, seed, 1),
@@ -164,11 +164,11 @@ impl PilotFlight {
     }
 
     /// Ends the flight where it is (no hand-back: the plant is frozen here)
-    /// and returns the plant, the controller with what it learned and the
+    /// and returns the plant, the learner with what it learned and the
     /// flight log's events.
-    pub fn into_parts(self) -> (Sim, Controller, Vec<(f64, EventKind)>) {
+    pub fn into_parts(self) -> (Sim, Learner, Vec<(f64, EventKind)>) {
         let sim = self.vehicle.sim().clone();
         let (report, _) = self.pilot.finish();
-        (sim, report.controller, self.events)
+        (sim, report.learner, self.events)
     }
 }

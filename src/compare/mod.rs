@@ -28,6 +28,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::{Config, HoverThrustSource};
 use crate::controller::{Controller, ControllerError, Phase};
 use crate::irl::{gradient, regression, Weights};
+use crate::learner::Learner;
 use crate::lqr;
 use crate::px4_cascade::Px4Gains;
 use crate::record::EventKind;
@@ -205,8 +206,8 @@ pub struct CompareReport {
 pub struct LearnRun {
     /// The plant at the end, at the instant the next state is due.
     pub sim: Sim,
-    /// The controller at the end, with everything it learned.
-    pub ctl: Controller,
+    /// The learner at the end, with everything it learned.
+    pub learner: Learner,
     /// Flight under the learning controller when learning ended (switched
     /// or gave up), s.
     pub end_s: f64,
@@ -299,10 +300,10 @@ pub fn learn(
         ) || st.flight_time_s >= opts.max_learning_s
     })?;
     let end_s = f.status().flight_time_s;
-    let (sim, ctl, events) = f.into_parts();
+    let (sim, learner, events) = f.into_parts();
     Ok(LearnRun {
         sim,
-        ctl,
+        learner,
         end_s,
         events,
     })
@@ -344,7 +345,8 @@ pub fn gradient_comparison(
     let f = fly_pilot(&c, scenario, opts, |st| {
         st.flight_time_s + period_s > window_s - 1e-9
     })?;
-    let (_, ctl, _) = f.into_parts();
+    let (_, learner, _) = f.into_parts();
+    let ctl = learner.controller();
     let prm = ctl.learn_params();
     let mut samples = ctl.buffer().samples().to_vec();
     let sm = &c.learner.smoother;
@@ -409,8 +411,8 @@ pub fn run_compare(
         ));
     }
     let run = learn(cfg, scenario, opts)?;
-    let (learned, learned_w) = learned_summary(cfg, &run.ctl);
-    let m = run.ctl.mass_estimate_kg();
+    let (learned, learned_w) = learned_summary(cfg, run.learner.controller());
+    let m = run.learner.controller().mass_estimate_kg();
     let (qp, qv, r) = (cfg.cost.q_position, cfg.cost.q_velocity, cfg.cost.r);
     let ideal = lqr::ideal_weights(m, qp, qv, r, cfg.cost.kappa_n);
     let opt = lqr::axis_optimum(m, qp, qv, r);
@@ -481,7 +483,7 @@ fn evaluate_policies(
 ) -> (Costs, Costs, Costs) {
     let e = opts.initial_error_m;
     let err = [e, e, -e];
-    let fly = |p: EvalPolicy| evaluate(&run.sim, &run.ctl, p, err, opts);
+    let fly = |p: EvalPolicy| evaluate(&run.sim, run.learner.controller(), p, err, opts);
     let ev_b = fly(EvalPolicy::Fixed(BehaviourPolicy::Linear {
         k_position: cfg.behaviour.k_position_n_per_m,
         k_velocity: cfg.behaviour.k_velocity_n_per_mps,

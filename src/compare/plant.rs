@@ -1,6 +1,5 @@
-//! The bare core on the bare plant: a [`Controller`] updated with the
-//! SITL's measurement and its setpoint written into the plant, no pilot,
-//! no MAVLink.
+//! The core on the bare plant, no pilot, no MAVLink: the SITL's
+//! measurement into the core, its setpoint into the plant.
 //!
 //! `compare` learns through the daemon's `Pilot` (`super::flight`); this
 //! room is for what is not a flight of the daemon:
@@ -12,9 +11,9 @@
 //!   cascade in place of the actor (`Controller::update_with_policy`): none
 //!   of that is a decision the daemon makes, so going through the pilot
 //!   would add a mission per policy and change nothing measured.
-//! - [`step_closed_loop`] and the conversions: the core's own closed-loop
-//!   tests and benchmarks (`tests/learning_supervisor.rs`,
-//!   `benches/core.rs`), which test the `Controller` API itself.
+//! - [`step_closed_loop`] and the conversions: a [`Learner`] (the façade
+//!   the daemon flies) on the plant, for the core's closed-loop tests and
+//!   benchmarks (`tests/learning_supervisor.rs`, `benches/core.rs`).
 
 use irl_sitl::{AttitudeTarget, Measurement, Sim};
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -22,6 +21,7 @@ use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use crate::controller::Controller;
 use crate::frames;
 use crate::irl::cost::stage_cost;
+use crate::learner::{Learner, LearnerEvent};
 use crate::outer_loop;
 use crate::px4_cascade::{Px4Cascade, Px4Gains};
 use crate::state::{AttitudeSetpoint, VehicleState};
@@ -58,28 +58,36 @@ pub fn plant_steps_per_update(sim: &Sim, rate_hz: f64) -> usize {
     ((1e6 / rate_hz) / sim.dt_us() as f64).round().max(1.0) as usize
 }
 
-/// One closed-loop step: measure, update, command, advance the plant.
-/// Solves are run inline (synchronously) when `solve` is set.
+/// One closed-loop step: measure, control, command, the learner's
+/// bookkeeping, advance the plant. A solve the learner asks for is run
+/// inline (synchronously); pause the learner ([`Learner::pause`]) for a
+/// flight without. Returns the state and the learner's other events.
 pub fn step_closed_loop(
     sim: &mut Sim,
-    ctl: &mut Controller,
+    learner: &mut Learner,
     steps: usize,
     truth: bool,
-    solve: bool,
-) -> VehicleState {
+) -> (VehicleState, Vec<LearnerEvent>) {
     let m = if truth { sim.truth() } else { sim.measure() };
     let s = measurement_to_state(&m);
-    let sp = ctl.update(&s);
+    let sp = learner.control(&s);
     sim.set_attitude_target(setpoint_to_target(&sp));
-    if solve {
-        if let Some(req) = ctl.take_solve_request() {
-            ctl.apply_solve(req.solve());
-        }
+    let mut events = learner.after();
+    let solves: Vec<_> = events
+        .iter()
+        .filter_map(|e| match e {
+            LearnerEvent::Solve(req) => Some((**req).clone()),
+            _ => None,
+        })
+        .collect();
+    events.retain(|e| !matches!(e, LearnerEvent::Solve(_)));
+    for req in solves {
+        learner.apply_solve(req.solve());
     }
     for _ in 0..steps {
         sim.step();
     }
-    s
+    (s, events)
 }
 
 /// Which policy an evaluation flight uses.

@@ -119,7 +119,10 @@ mod tests {
     fn bad_value_names_key_path_and_reason() {
         let err = Config::from_yaml_str("controller:\n  cost:\n    r: -1\n").unwrap_err();
         let s = err.to_string();
-        assert!(s.contains("controller.cost.r") && s.contains("> 0"), "{s}");
+        assert!(
+            s.contains("controller.cost.r") && s.contains("in (0, "),
+            "{s}"
+        );
         let err = Config::from_yaml_str("controller:\n  cost:\n    kappa_n: 12\n").unwrap_err();
         assert!(err.to_string().contains("controller.cost.kappa_n"), "{err}");
         let err =

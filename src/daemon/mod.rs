@@ -37,7 +37,7 @@ use std::time::Duration;
 use tokio::sync::{mpsc, watch};
 
 use crate::config::Config;
-use crate::controller::Controller;
+use crate::learner::Learner;
 use crate::pilot::{Pilot, PilotOptions};
 use crate::record::{self, RecordError};
 
@@ -63,8 +63,8 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
     };
     let renewal = signing.clone().map(Signing::spawn_renewal);
     let checkpoint_path = cfg.records.checkpoint_path();
-    let (controller, popts) = start_controller(&cfg, &opts, &checkpoint_path)?;
-    let pilot = Pilot::new(cfg.clone(), controller, popts).map_err(DaemonError::Controller)?;
+    let (learner, popts) = start_learner(&cfg, &opts, &checkpoint_path)?;
+    let pilot = Pilot::new(cfg.clone(), learner, popts);
     let (writer, writer_thread) = spawn_writer(
         cfg.records
             .flight_log
@@ -233,17 +233,17 @@ fn finish(
     })
 }
 
-/// A fresh controller, or the checkpoint's with its learned policy when
+/// A fresh learner, or the checkpoint's with its learned policy when
 /// `--resume` finds one the configuration still accepts. Stale temp files
 /// of killed runs are removed first. A checkpoint that is refused (corrupt,
 /// a field out of range), or whose learned policy is not flown, is moved
 /// aside (never overwritten) and the reason logged and announced; a refused
 /// one starts fresh. Refuses to start only when it cannot move it aside.
-fn start_controller(
+fn start_learner(
     cfg: &Config,
     opts: &RunOptions,
     checkpoint_path: &std::path::Path,
-) -> Result<(Controller, PilotOptions), DaemonError> {
+) -> Result<(Learner, PilotOptions), DaemonError> {
     let mut popts = PilotOptions {
         truth_mass_kg: opts.truth_mass_kg.clone(),
         ..PilotOptions::default()
@@ -262,7 +262,7 @@ fn start_controller(
         tracing::warn!(path = %p.display(), "removed the temp file of a killed run");
     }
     let fresh =
-        || Controller::new(&cfg.controller).map_err(|e| DaemonError::Controller(e.to_string()));
+        || Learner::new(&cfg.controller).map_err(|e| DaemonError::Controller(e.to_string()));
     if !opts.resume {
         return Ok((fresh()?, popts));
     }
@@ -306,7 +306,7 @@ fn start_controller(
             }
             popts.resumed = true;
             popts.resume_refused = refused;
-            let c = Controller::resume(&cfg.controller, &ck.controller)
+            let c = Learner::resume(&cfg.controller, &ck.controller)
                 .map_err(|e| DaemonError::Controller(e.to_string()))?;
             Ok((c, popts))
         }

@@ -8,12 +8,13 @@ use std::time::Duration;
 use mavlink::dialects::common::{MavMessage, MavSeverity};
 
 use crate::config::Config;
-use crate::controller::{Controller, SolveResult};
+use crate::controller::SolveResult;
 use crate::failsafe::{Action, Failsafe, StateVerdict, Trigger};
+use crate::learner::Gate;
+use crate::learner::Learner;
 use crate::link::setpoint;
 use crate::link::state::{StateAssembler, StateSource};
 use crate::link::timesync_answer;
-use crate::payload::PayloadMonitor;
 use crate::state::{AttitudeSetpoint, VehicleState};
 
 use super::out::{Out, Output};
@@ -44,7 +45,8 @@ pub(crate) enum ControlMode {
 /// See the module docs.
 pub(crate) struct Control {
     pub(super) cfg: Arc<Config>,
-    pub(super) ctl: Controller,
+    /// The learning controller, the mass estimate and the learning gate.
+    pub(super) learner: Learner,
     assembler: StateAssembler,
     /// Which messages make a state (the mission decides per vehicle).
     source: StateSource,
@@ -52,25 +54,11 @@ pub(crate) struct Control {
     mode: ControlMode,
     rate: RateMeter,
     pub(super) st: Status,
-    /// Online mass estimation, change detection and re-learning (Remark 4).
-    pub(super) payload: Option<PayloadMonitor>,
-    /// The last normalised thrust sent (the mass estimator's fallback).
-    last_thrust_norm: f64,
-    /// The hand-back was commanded: the thrust sent may no longer act.
-    mass_frozen: bool,
-    /// A solve is out (at most one at a time).
-    pub(super) solving: bool,
-    pub(super) learning_stopped: bool,
-    /// Learning paused by a ground-station command (MAV_CMD_USER_3).
-    pub(super) paused: bool,
-    /// The stale-state failsafe stopped learning that was running: a
-    /// re-engagement learns on.
-    stale_stopped_learning: bool,
     /// Triggers fired since the mission last looked.
     fired: Vec<Trigger>,
-    /// The state whose setpoint just left, and its thrust: the bookkeeping
-    /// after it waits until the shell has sent the setpoint.
-    after: Option<(VehicleState, f64)>,
+    /// The thrust of the last learning-controller setpoint (for its record,
+    /// written once it has left).
+    last_thrust_norm: f64,
     pub(super) learning: super::learning::Learning,
     /// ATTITUDE_TARGET.thrust the autopilot flies in its own hover (sum,
     /// count), collected while the mission asks for it (ArduPilot GUIDED).
@@ -80,42 +68,27 @@ pub(crate) struct Control {
 impl Control {
     pub(crate) fn new(
         cfg: Arc<Config>,
-        ctl: Controller,
+        learner: Learner,
         truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
-    ) -> Result<Self, String> {
-        let v = &cfg.controller.vehicle;
-        let payload = PayloadMonitor::new(
-            &cfg.controller.mass_estimator,
-            &cfg.controller.mass_change,
-            v.mass_kg,
-            v.hover_thrust_norm,
-            v.gravity_mps2,
-        )?;
+    ) -> Self {
         let st = Status {
-            learn: super::learning::learn_status(&ctl),
+            learn: super::learning::learn_status(&learner),
             ..Status::default()
         };
-        Ok(Self {
+        Self {
             failsafe: Failsafe::new(cfg.failsafe.clone()),
-            last_thrust_norm: v.hover_thrust_norm,
-            mass_frozen: false,
+            last_thrust_norm: cfg.controller.vehicle.hover_thrust_norm,
             learning: super::learning::Learning::new(truth_mass_kg),
             cfg,
-            ctl,
+            learner,
             assembler: StateAssembler::new(),
             source: StateSource::Odometry,
             mode: ControlMode::Idle,
             rate: RateMeter::new(1.0),
             st,
-            payload,
-            solving: false,
-            learning_stopped: false,
-            paused: false,
-            stale_stopped_learning: false,
             fired: Vec::new(),
-            after: None,
             flown_thrust: None,
-        })
+        }
     }
 
     /// From now on, average the thrust the autopilot reports flying
@@ -166,12 +139,7 @@ impl Control {
     pub(crate) fn reengage(&mut self) {
         self.failsafe
             .rearm(crate::failsafe::TriggerName::StateStale);
-        if std::mem::take(&mut self.stale_stopped_learning) {
-            self.learning_stopped = false;
-        }
-        self.ctl.resume_after_gap();
-        // The hand-back froze the mass estimate; ours to run again.
-        self.mass_frozen = false;
+        self.learner.reengage();
     }
 
     /// MAV_CMD_USER_1: re-learn now (Remark 4), while the learning
@@ -181,11 +149,14 @@ impl Control {
         if self.mode != ControlMode::Fly {
             return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
         }
-        if self.learning_stopped {
+        if matches!(
+            self.learner.gate(),
+            Gate::Stopped | Gate::StoppedUntilReengaged { .. }
+        ) {
             return MavResult::MAV_RESULT_DENIED;
         }
         let now_us = self.st.last_state.map(|s| s.time_us).unwrap_or(0);
-        self.ctl.request_relearn("ground station", now_us);
+        self.learner.relearn("ground station", now_us);
         // A solve in flight is of the old data: its result is ignored.
         out.announce(
             self.st.vehicle_time_s(),
@@ -202,8 +173,7 @@ impl Control {
         pause: bool,
         out: &mut Out,
     ) -> mavlink::dialects::common::MavResult {
-        if self.paused != pause {
-            self.paused = pause;
+        if self.learner.pause(pause) {
             let text = if pause {
                 "IRL: learning paused (ground station)"
             } else {
@@ -221,7 +191,7 @@ impl Control {
     /// The hand-back mode was commanded: from here the autopilot may fly
     /// its own mode, so the mass estimate stops where it is.
     pub(crate) fn freeze_mass_estimate(&mut self) {
-        self.mass_frozen = true;
+        self.learner.freeze_mass();
     }
 
     /// States from now on come from `source`.
@@ -233,15 +203,11 @@ impl Control {
     /// MOT_THST_HOVER): the controller owns it, the mass estimator models
     /// the thrust with it.
     pub(crate) fn set_hover_thrust_norm(&mut self, x: f64) {
-        if let Some(m) = self.payload.as_mut() {
-            m.set_nominal_hover_thrust_norm(x);
-        }
-        self.ctl.set_hover_thrust_norm(x);
+        self.learner.set_hover_thrust_norm(x);
     }
 
     pub(crate) fn apply_solve(&mut self, r: SolveResult) {
-        self.ctl.apply_solve(r);
-        self.solving = false;
+        self.learner.apply_solve(r);
     }
 
     /// Triggers fired since the last call, for the mission.
@@ -347,39 +313,38 @@ impl Control {
         )));
         self.st.setpoints_sent += 1;
         self.last_thrust_norm = sp.thrust_norm;
-        if let Some(p) = self.payload.as_mut() {
-            p.on_thrust_sent(s.time_us, sp.thrust_norm);
-        }
-        self.after = Some((s, sp.thrust_norm));
     }
 
-    /// True when a setpoint has left and its bookkeeping is still to do.
+    /// True when a learning-controller setpoint has left and its
+    /// bookkeeping is still to do (the learner's `after`).
     pub(crate) fn has_deferred(&self) -> bool {
-        self.after.is_some()
+        self.learner.after_due()
     }
 
-    /// The bookkeeping after the last setpoint: the controller's (its
-    /// sample, the tracking check), mass events, then (in flight) the solve
-    /// hand-off, core events, failsafes and records.
+    /// The bookkeeping after the last setpoint: the learner's (its sample,
+    /// the monitors, the mass decisions, the solve, its events), then (in
+    /// flight) the failsafes and records.
     pub(crate) fn run_deferred(&mut self, out: &mut Out) {
-        let Some((s, thrust_norm)) = self.after.take() else {
+        if !self.learner.after_due() {
             return;
-        };
-        self.ctl.learn_pending();
-        self.emit_payload_events(s.time_us, out);
+        }
+        let events = self.learner.after();
+        self.tell_learner_events(events, out);
         if self.mode == ControlMode::Fly {
-            self.after_update(&s, thrust_norm, out);
+            if let Some(s) = self.st.last_state {
+                self.after_update(&s, self.last_thrust_norm, out);
+            }
         }
     }
 
     fn setpoint(&mut self, s: &VehicleState) -> Option<AttitudeSetpoint> {
         match self.mode {
             ControlMode::Idle | ControlMode::Standby | ControlMode::Stopped => {
-                self.ctl.observe_state(s);
+                self.learner.observe(s);
                 None
             }
             ControlMode::Hold | ControlMode::HandingBack => {
-                self.ctl.observe_state(s);
+                self.learner.observe(s);
                 if self.mode == ControlMode::Hold {
                     self.st.hold_since_us.get_or_insert(s.time_us);
                 }
@@ -387,18 +352,15 @@ impl Control {
                 Some(setpoint::hold_setpoint(
                     (s.time_us / 1000) as u32,
                     yaw,
-                    self.ctl.hover_thrust_norm(),
+                    self.learner.hover_thrust_norm(),
                 ))
             }
             ControlMode::Fly => {
                 let t0 = *self.st.fly_since_us.get_or_insert(s.time_us);
                 self.st.flight_time_s = (s.time_us.saturating_sub(t0)) as f64 * 1e-6;
-                if !self.mass_frozen {
-                    self.update_mass(s, self.last_thrust_norm);
-                }
-                // The setpoint alone: the step's learning bookkeeping runs
-                // after it has left (`run_deferred`).
-                let mut sp = self.ctl.control(s);
+                // The mass estimate and the setpoint alone: the step's
+                // learning bookkeeping runs after it has left (`run_deferred`).
+                let mut sp = self.learner.control(s);
                 sp.time_boot_ms = (s.time_us / 1000) as u32;
                 Some(sp)
             }
@@ -411,23 +373,15 @@ impl Control {
         out.announce(t_s, MavSeverity::MAV_SEVERITY_CRITICAL, t.statustext());
         self.st.failsafes.push(t.name());
         let stale = matches!(t, Trigger::StateStale { .. });
-        if stale && !self.learning_stopped {
-            self.stale_stopped_learning = true;
-        }
         for a in t.actions(self.failsafe.config()) {
             match a {
-                Action::StopLearning => self.learning_stopped = true,
+                // A stale stream (a cut link) stops learning until a
+                // re-engagement; any other trigger for the flight.
+                Action::StopLearning => self.learner.stop(stale),
                 Action::FallBackToBehaviour => {
                     // The configured behaviour policy, no probing, no learning.
-                    let b = &self.cfg.controller.behaviour;
                     let now_us = self.st.last_state.map(|s| s.time_us).unwrap_or(0);
-                    self.ctl.set_fixed_policy(
-                        crate::supervisor::BehaviourPolicy::Linear {
-                            k_position: b.k_position_n_per_m,
-                            k_velocity: b.k_velocity_n_per_mps,
-                        },
-                        now_us,
-                    );
+                    self.learner.fly_behaviour(now_us);
                 }
                 Action::HandBack(_) if matches!(t, Trigger::TrackingErrorSevere { .. }) => {
                     // States are valid: keep the stream (level hold) while
@@ -452,8 +406,7 @@ impl Control {
         self.fired.push(t);
     }
 
-    pub(crate) fn into_parts(mut self) -> (Controller, Status) {
-        self.ctl.learn_pending();
-        (self.ctl, self.st)
+    pub(crate) fn into_parts(self) -> (Learner, Status) {
+        (self.learner, self.st)
     }
 }

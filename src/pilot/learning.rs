@@ -1,14 +1,14 @@
-//! The learning bookkeeping around each control update: the mass estimate
-//! before it; after it the solve hand-off, the core's events, the learner
-//! and tracking failsafes, the cost per phase and the flight-log records;
-//! checkpoints and the summary.
+//! What the pilot makes of the learner's work after each control update:
+//! the learner's events told (records, STATUSTEXT) and its solves handed to
+//! the shell, the learner and tracking failsafes, the cost per phase and the
+//! flight-log records; checkpoints and the summary.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
 use mavlink::dialects::common::MavSeverity;
 
-use crate::controller::Controller;
+use crate::learner::{Learner, LearnerEvent};
 use crate::payload::PayloadEvent;
 use crate::record::{CheckpointFile, EventKind, FlightRecord};
 use crate::state::VehicleState;
@@ -21,8 +21,8 @@ use super::status::LearnStatus;
 use super::Outcome;
 
 /// The learning status the pilot publishes.
-pub(crate) fn learn_status(ctl: &Controller) -> LearnStatus {
-    let t = ctl.telemetry();
+pub(crate) fn learn_status(learner: &Learner) -> LearnStatus {
+    let t = learner.telemetry();
     LearnStatus {
         phase: t.phase,
         iteration: t.iteration as u64,
@@ -41,8 +41,6 @@ pub(crate) struct Learning {
     /// Integral of the cost rate and time, per phase (for summary.json).
     cost_by_phase: BTreeMap<Phase, (f64, f64)>,
     last_fly_us: Option<u64>,
-    /// Mass events of this state, told after its setpoint has left.
-    payload_events: Vec<PayloadEvent>,
 }
 
 impl Learning {
@@ -53,29 +51,31 @@ impl Learning {
             truth_mass_kg,
             cost_by_phase: BTreeMap::new(),
             last_fly_us: None,
-            payload_events: Vec::new(),
         }
     }
 }
 
 impl Control {
-    /// Mass estimate from the thrust that acted before this state (the sent
-    /// thrusts delayed by `thrust_delay_s`) and the IMU; the mass in (12)
-    /// and re-learning follow it (`payload.rs`). Before `ctl.control(s)`.
-    pub(super) fn update_mass(&mut self, s: &VehicleState, last_thrust_norm: f64) {
-        if let Some(p) = self.payload.as_mut() {
-            let evs = p.update(&mut self.ctl, s, last_thrust_norm);
-            self.learning.payload_events.extend(evs);
+    /// Tells the learner's events of a step (after its setpoint has left):
+    /// solves go to the shell, the rest to the records and STATUSTEXT.
+    pub(super) fn tell_learner_events(&mut self, events: Vec<LearnerEvent>, out: &mut Out) {
+        for e in events {
+            match e {
+                LearnerEvent::Solve(req) => out.push(Output::Solve(req)),
+                LearnerEvent::Payload(ev) => {
+                    let t_us = match &ev {
+                        PayloadEvent::MassStep { time_us, .. }
+                        | PayloadEvent::ChangeDetected { time_us, .. } => *time_us,
+                        PayloadEvent::Relearned(r) => r
+                            .switched_at_s
+                            .map(|t| (t * 1e6).round() as u64)
+                            .unwrap_or_default(),
+                    };
+                    self.payload_event(t_us, &ev, out);
+                }
+                LearnerEvent::Controller(c) => self.tell_core_event(&c, out),
+            }
         }
-    }
-
-    /// Tells the mass events of this state (after its setpoint has left).
-    pub(super) fn emit_payload_events(&mut self, time_us: u64, out: &mut Out) {
-        let mut evs = std::mem::take(&mut self.learning.payload_events);
-        for ev in evs.drain(..) {
-            self.payload_event(time_us, &ev, out);
-        }
-        self.learning.payload_events = evs;
     }
 
     fn payload_event(&self, time_us: u64, ev: &PayloadEvent, out: &mut Out) {
@@ -96,14 +96,7 @@ impl Control {
 
     /// After a control update in flight (the setpoint has left).
     pub(super) fn after_update(&mut self, s: &VehicleState, thrust_norm: f64, out: &mut Out) {
-        if !self.solving && !self.learning_stopped && !self.paused {
-            if let Some(req) = self.ctl.take_solve_request() {
-                self.solving = true;
-                out.push(Output::Solve(Box::new(req)));
-            }
-        }
-        self.tell_core_events(out);
-        self.st.learn = learn_status(&self.ctl);
+        self.st.learn = learn_status(&self.learner);
         if let Some(prev) = self.learning.last_fly_us {
             let dt = s.time_us.saturating_sub(prev) as f64 * 1e-6;
             if dt < 0.5 && self.st.learn.cost_rate.is_finite() {
@@ -121,38 +114,28 @@ impl Control {
         if let Some(t) = self.failsafe.check_learner(&w) {
             self.fire(t, out);
         }
-        let err = self.ctl.telemetry().position_error_m;
+        let err = self.learner.telemetry().position_error_m;
         if let Some(t) = self.failsafe.check_tracking(err) {
             self.fire(t, out);
         }
         self.log_records(s, thrust_norm, out);
     }
 
-    fn tell_core_events(&mut self, out: &mut Out) {
-        for e in self.ctl.drain_events() {
-            let told = tell(&e);
-            let t_s = told.time_us as f64 * 1e-6;
-            out.record(t_s, told.kind, told.text.clone());
-            if told.announce {
-                out.announce(
-                    t_s,
-                    MavSeverity::MAV_SEVERITY_INFO,
-                    format!("IRL: {}", told.text),
-                );
-            }
-            if told.kind == EventKind::Switch {
-                self.st.switched_at_s.get_or_insert(t_s);
-                // The policy now flying was learned for the current estimate.
-                if let Some(ev) = self
-                    .payload
-                    .as_mut()
-                    .and_then(|p| p.on_switch(&self.ctl, told.time_us))
-                {
-                    self.payload_event(told.time_us, &ev, out);
-                }
-                self.st.learn = learn_status(&self.ctl);
-                self.save_checkpoint("switch", out);
-            }
+    fn tell_core_event(&mut self, e: &crate::controller::ControllerEvent, out: &mut Out) {
+        let told = tell(e);
+        let t_s = told.time_us as f64 * 1e-6;
+        out.record(t_s, told.kind, told.text.clone());
+        if told.announce {
+            out.announce(
+                t_s,
+                MavSeverity::MAV_SEVERITY_INFO,
+                format!("IRL: {}", told.text),
+            );
+        }
+        if told.kind == EventKind::Switch {
+            self.st.switched_at_s.get_or_insert(t_s);
+            self.st.learn = learn_status(&self.learner);
+            self.save_checkpoint("switch", out);
         }
     }
 
@@ -160,7 +143,7 @@ impl Control {
         let t_s = s.time_us as f64 * 1e-6;
         if s.time_us >= self.learning.next_log_us {
             self.learning.next_log_us = s.time_us + (1e6 / self.cfg.records.log_rate_hz) as u64;
-            let r = self.ctl.reference_at(s.time_us);
+            let r = self.learner.reference_at(s.time_us);
             out.push(Output::Record(FlightRecord::State {
                 t_s,
                 pos_ned_m: s.pos_ned_m.into(),
@@ -180,15 +163,12 @@ impl Control {
                 bellman_residual: l.bellman_residual,
                 cost_rate: l.cost_rate,
                 mass_kg: l.mass_kg,
-                estimated_mass_kg: self
-                    .payload
-                    .as_ref()
-                    .and_then(|p| p.last_update())
-                    .map(|u| u.mass_kg),
+                estimated_mass_kg: self.learner.mass_update().map(|u| u.mass_kg),
                 true_mass_kg: self.learning.truth_mass_kg.as_ref().map(|f| f()),
                 weights: l.weights.to_vec(),
                 velocity_offset_ned_mps: self
-                    .ctl
+                    .learner
+                    .controller()
                     .velocity_offset_enu_mps()
                     .map(|c| crate::frames::ned_from_enu(&c).into()),
             }));
@@ -202,7 +182,7 @@ impl Control {
             reason: reason.into(),
             vehicle_time_s: self.st.vehicle_time_s(),
             weights: self.st.learn.weights.to_vec(),
-            controller: self.ctl.checkpoint(),
+            controller: self.learner.checkpoint(),
         };
         out.push(Output::Checkpoint(
             serde_json::to_vec_pretty(&ck).unwrap_or_default(),
@@ -211,14 +191,10 @@ impl Control {
 
     /// `summary.json` of this run.
     pub(crate) fn summary(&self, outcome: &Outcome) -> serde_json::Value {
-        let relearn = self
-            .payload
-            .as_ref()
-            .map(|p| p.relearn_records())
-            .unwrap_or_default();
+        let relearn = self.learner.relearn_records();
         let mut s = super::summary::summary_json(
             &self.cfg,
-            &self.ctl,
+            &self.learner,
             &self.st,
             outcome,
             &self.learning.cost_by_phase,

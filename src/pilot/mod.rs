@@ -4,8 +4,8 @@
 //! results, ticks and a shutdown request, each with the wall time, and
 //! queues what to do: setpoints and commands for the vehicle, telemetry for
 //! every link, flight-log records, checkpoints, solve requests. It owns the
-//! controller, the payload monitor, the failsafe, the autopilot profile and
-//! the mission state machine; it reads no clock, opens no socket and writes
+//! learner (`irl_core::learner`: controller, mass estimate, learning gate),
+//! the failsafe, the autopilot profile and the mission state machine; it reads no clock, opens no socket and writes
 //! no file. The tokio shell (`crate::daemon`) owns sockets, timers, signals
 //! and files and drives a Pilot; the protocol tests drive one on a fake
 //! clock.
@@ -14,8 +14,9 @@
 //! - [`vehicle`]: which system and component is the vehicle,
 //!   and what of its traffic is ours to read.
 //! - `control`: state -> setpoint, one per state; control modes; failsafe
-//!   checks and actions. `learning`: the bookkeeping after each update
-//!   (solve hand-off, core events, records, checkpoints).
+//!   checks and actions. `learning`: what the pilot does with the learner's
+//!   work after each update (solve hand-off, events told, records,
+//!   checkpoints).
 //! - `mission`: the flight sequence as a state machine (vehicle, streams,
 //!   parameters, take-off, offboard handshake, fly, hand back), with
 //!   `request` for commands and parameter reads that are retried.
@@ -47,8 +48,9 @@ use mavlink::MavHeader;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
-use crate::controller::{Controller, SolveResult};
+use crate::controller::SolveResult;
 use crate::failsafe::TriggerName;
+use crate::learner::Learner;
 use crate::record::FlightRecord;
 
 pub use out::Output;
@@ -117,8 +119,8 @@ pub struct PilotOptions {
 pub struct PilotReport {
     /// How it ended.
     pub outcome: Outcome,
-    /// The controller with everything it learned.
-    pub controller: Controller,
+    /// The learner with everything it learned.
+    pub learner: Learner,
     /// The last status.
     pub status: Status,
     /// `summary.json` (without the shell's latency figures).
@@ -144,12 +146,8 @@ pub struct Pilot {
 }
 
 impl Pilot {
-    /// A pilot flying `controller` (fresh, or resumed from a checkpoint).
-    pub fn new(
-        cfg: Arc<Config>,
-        controller: Controller,
-        opts: PilotOptions,
-    ) -> Result<Self, String> {
+    /// A pilot flying `learner` (fresh, or resumed from a checkpoint).
+    pub fn new(cfg: Arc<Config>, learner: Learner, opts: PilotOptions) -> Self {
         let mut out = Out::default();
         out.record(
             0.0,
@@ -177,16 +175,16 @@ impl Pilot {
             out.record(0.0, crate::record::EventKind::Statustext, text.clone());
             first_words = Some((MavSeverity::MAV_SEVERITY_WARNING, text));
         }
-        Ok(Self {
+        Self {
             vehicle: Vehicle::new(&cfg.link),
-            control: Control::new(cfg.clone(), controller, opts.truth_mass_kg)?,
+            control: Control::new(cfg.clone(), learner, opts.truth_mass_kg),
             mission: Mission::new(opts.resumed && opts.resume_refused.is_none()),
             telemetry: Telemetry::new(cfg.link.telemetry_rate_hz),
             cfg,
             out,
             now: Duration::ZERO,
             first_words,
-        })
+        }
     }
 
     /// Takes one input at wall time `now` (any monotonic origin); what to do
@@ -314,11 +312,11 @@ impl Pilot {
         self.out
             .record(t_s, crate::record::EventKind::End, format!("{outcome:?}"));
         let rest = self.out.drain();
-        let (controller, status) = self.control.into_parts();
+        let (learner, status) = self.control.into_parts();
         (
             PilotReport {
                 outcome,
-                controller,
+                learner,
                 status,
                 summary,
                 wrong_sysid: self.vehicle.wrong_sysid,

@@ -1,7 +1,7 @@
 //! The end-of-run `summary.json`: learned vs optimal weights, costs, flight facts.
 
 use crate::config::Config;
-use crate::controller::Controller;
+use crate::learner::Learner;
 
 use crate::supervisor::Phase;
 
@@ -16,12 +16,12 @@ use super::Outcome;
 /// demo fill them).
 pub(super) fn summary_json(
     cfg: &Config,
-    ctl: &Controller,
+    learner: &Learner,
     st: &Status,
     outcome: &Outcome,
     cost_by_phase: &std::collections::BTreeMap<Phase, (f64, f64)>,
 ) -> serde_json::Value {
-    let status = learn_status(ctl);
+    let status = learn_status(learner);
     let w = status.weights;
     let actor: Vec<Vec<f64>> = (0..3).map(|i| w[9 + 5 * i..14 + 5 * i].to_vec()).collect();
     let c = &cfg.controller;
@@ -38,14 +38,14 @@ pub(super) fn summary_json(
             .filter(|(_, t)| *t > 0.0)
             .map(|(c, t)| c / t)
     };
-    let sup = ctl.supervisor();
+    let sup = learner.controller().supervisor();
     serde_json::json!({
         "learned": {
             "actor": actor,
             "critic": w[..9].to_vec(),
             "converged_at_s": sup.converged_at_s(),
             "switched_at_s": sup.switched_at_s(),
-            "iterations": ctl.telemetry().iteration,
+            "iterations": learner.telemetry().iteration,
             "phase": status.phase,
         },
         "optimal": {
