@@ -64,7 +64,7 @@ controller:
     residual_max: 0.2
     switch_blend_s: 0.5
     fallback_error_m: 2.0
-  # Online mass estimation (src/mass.rs, docs/payload.md). The paper vehicle
+  # Online mass estimation (core/src/mass.rs, docs/payload.md). The paper vehicle
   # has ideal motors; a setpoint acts one state period (10 ms at 100 Hz)
   # after its state in the bundled SITL's lockstep (thrust_delay_s; a few ms
   # free-running or on a UART). No gusts: a small disturbance term, so that a
@@ -75,7 +75,7 @@ controller:
     thrust_delay_s: 0.01
     disturbance_accel_std_mps2: 0.05
     disturbance_time_s: 1.0
-  # Mass-change detection, which starts re-learning (src/change_detect.rs).
+  # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
   mass_change:
     enabled: true
     rel_threshold: 0.10

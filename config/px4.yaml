@@ -170,7 +170,7 @@ controller:
     residual_max: 0.2
     switch_blend_s: 0.5
     fallback_error_m: 2.0
-  # Online mass estimation (src/mass.rs, docs/payload.md). Set
+  # Online mass estimation (core/src/mass.rs, docs/payload.md). Set
   # motor_time_constant_s to your motors' lag and thrust_delay_s to the
   # link + autopilot delay (a few ms over a UART); raise
   # disturbance_accel_std_mps2 in gusty air (steadier, slower after a step).
@@ -183,7 +183,7 @@ controller:
     thrust_delay_s: 0.005
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
-  # Mass-change detection, which starts re-learning (src/change_detect.rs).
+  # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
   # SIH_MASS 1.0 -> 1.3 in flight: step in (12) 0.16 s after, confirmed
   # 2.5 s after, re-learned and switched 10 s after.
   mass_change:

@@ -73,7 +73,7 @@ controller:
     residual_max: 0.2
     switch_blend_s: 0.5
     fallback_error_m: 2.0
-  # Online mass estimation (src/mass.rs, docs/payload.md): first-order motors
+  # Online mass estimation (core/src/mass.rs, docs/payload.md): first-order motors
   # of 0.05 s, a setpoint acting one 10 ms state period after its state
   # (lockstep), vertical gusts of ~0.2 m/s^2 correlated over ~1 s.
   mass_estimator:
@@ -82,7 +82,7 @@ controller:
     thrust_delay_s: 0.01
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
-  # Mass-change detection, which starts re-learning (src/change_detect.rs).
+  # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
   mass_change:
     enabled: true
     rel_threshold: 0.10

@@ -485,8 +485,9 @@ mod tests {
         assert_eq!(f.check_stale(11.0), None, "latched");
     }
 
-    /// Review finding 8: NaN states before control starts (PX4 before EKF
-    /// alignment) are dropped but must not use up the latch.
+    /// NaN states before control starts (PX4 sends them before its EKF has
+    /// aligned) are dropped but must not use up the latch, or the first real
+    /// invalid state in flight would find the failsafe already spent.
     #[test]
     fn invalid_states_before_control_do_not_use_up_the_latch() {
         let mut f = Failsafe::new(FailsafeConfig::default());
@@ -537,8 +538,8 @@ mod tests {
         assert!(t.ends_control(f.config()));
     }
 
-    /// Review finding 5: states not newer than the last valid one are
-    /// dropped and do not refresh the stale clock; a reboot-sized jump back
+    /// States not newer than the last valid one (a reordering or
+    /// duplicating link) are dropped and do not refresh the stale clock; a reboot-sized jump back
     /// fires once control runs, and only restarts the clock before.
     #[test]
     fn time_must_increase() {

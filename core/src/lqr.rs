@@ -1,4 +1,5 @@
-//! The closed-form optimum per axis (the test oracle of paper-notes.md): the
+//! The closed-form optimum per axis (the test oracle of the learner, whose
+//! weights must match it: docs/learning.md, "Measured"): the
 //! double integrator p' = v, m v' = u with cost q_p p^2 + q_v v^2 + r u^2
 //! (the small-signal form of (14)-(15)). The paper's "optimal control law
 //! without considering input saturation".
@@ -102,7 +103,8 @@ mod tests {
         assert!((2.0 * o.p12 - 2.242).abs() < 1e-12);
         let w = ideal_weights(1.121, 1.0, 1.0, 1.0, 10.0);
         assert!((w.actor[1][1] - 0.180_056).abs() < 1e-6);
-        // Heavier vehicle of paper-notes finding 5: K2 = sqrt(2 m + 1).
+        // A 30 % heavier vehicle (a payload, docs/payload.md): with Q = I,
+        // R = I, K2 = sqrt(2 m + 1).
         assert!((axis_optimum(1.457, 1.0, 1.0, 1.0).k_velocity - 1.978_383).abs() < 1e-6);
     }
 

@@ -196,7 +196,7 @@ mod tests {
         }
     }
 
-    /// Review finding 3: the mass estimate at 0.7 x nominal puts m g below
+    /// The mass estimate at 0.7 x nominal puts m g below
     /// kappa = 10 N; a full downward u_c must still give an upright thrust
     /// axis and a positive thrust, not an inverted attitude target.
     #[test]

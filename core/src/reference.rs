@@ -236,7 +236,9 @@ mod tests {
             assert!((s.pos_enu_m - hand).norm() < 1e-12);
             numeric_derivatives_match(&r, t);
         }
-        // Peak acceleration: 4 a_y (pi/60)^2 = 0.01097 on y (paper-notes: 0.011).
+        // Peak acceleration: 4 a_y (pi/60)^2 = 0.01097 m/s^2 on y: so small that
+        // any controller with feed-forward tracks the figure-8 within
+        // millimetres; costs differ in transients (initial error, gusts, mass).
         let amax = (0..1200)
             .map(|k| r.sample(k as f64 * 0.1).acc_enu_mps2.norm())
             .fold(0.0, f64::max);

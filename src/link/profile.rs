@@ -337,7 +337,7 @@ mod tests {
         assert!(Autopilot::Ardupilot.is_offboard(&h));
     }
 
-    /// Review finding 10: PX4 takes NAV_TAKEOFF param7 as AMSL, so the
+    /// PX4 takes NAV_TAKEOFF param7 as AMSL (docs/daemon.md, "Beside PX4"), so the
     /// relative altitude goes to MIS_TAKEOFF_ALT and param7 is NaN; ArduPilot
     /// takes the relative altitude in param7.
     #[test]

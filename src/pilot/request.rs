@@ -132,8 +132,9 @@ mod tests {
     use super::*;
     use crate::link::profile;
 
-    /// Review finding 11: an ACK of the same command meant for a GCS (or
-    /// another companion) behind a router is not ours.
+    /// An ACK of the same command meant for a GCS (or another companion)
+    /// behind a router is not ours: behind a router the vehicle also acks
+    /// the ground station's commands (docs/daemon.md, "What it does").
     #[test]
     fn acks_for_other_components_are_not_ours() {
         let cmd = profile::Autopilot::Px4.set_mode_command((1, 1), 0).command;

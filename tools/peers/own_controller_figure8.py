@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Baseline: the autopilot's OWN position controller flying the daemon's
-figure-8 (src/reference.rs, eq. 52), for comparison with irl-pilot.
+figure-8 (core/src/reference.rs, eq. 52), for comparison with irl-pilot.
 
     python3 tools/peers/own_controller_figure8.py --stack px4 [--instance 8]
     python3 tools/peers/own_controller_figure8.py --stack ardupilot --speedup 5

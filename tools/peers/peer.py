@@ -1,5 +1,6 @@
-"""Helpers to run the real PX4 / ArduCopter SITLs of /work/shared/peers and
-talk to them as a companion computer would (pymavlink, MAVLink 2).
+"""Helpers to run the real PX4 / ArduCopter SITLs (`PEERS_DIR`, default
+/work/shared/peers: the directory with px4-sitl/run.sh and arducopter/run.sh)
+and talk to them as a companion computer would (pymavlink, MAVLink 2).
 
     from peer import Stack, Link
     with Stack("px4", 8) as st:           # starts run.sh, waits for the port
@@ -9,7 +10,8 @@ talk to them as a companion computer would (pymavlink, MAVLink 2).
                                           # leaving the block stops the stack
 
 Only instance numbers 1, 2, 3, 8 and 9 are meant for these tools (others
-belong to colleagues and CI; tests/real_px4.rs flies PX4 instance 2). The
+are left to concurrent test runs on the same machine; tests/real_px4.rs and
+tests/real_ardupilot.rs fly instance 2; PEER_ANY_INSTANCE=1 lifts the check). The
 stacks run under `nice -n 5`. Every process started here is
 stopped by its process-group id in Stack.stop() (also on exceptions and on
 SIGINT/SIGTERM of the script).
