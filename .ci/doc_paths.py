@@ -22,8 +22,9 @@ Not checked, by rule:
   - generated output: under GENERATED_DIRS (irl-out/, target/), and bare
     names with an OUTPUT_EXTENSIONS ending (summary.json, mass.png,
     px4-f8.json: what a run writes; no such file is in the repository);
-  - a bare name in a fenced block (`check-config bad.yaml`: commands there
-    take the user's files; with a folder, `config/px4.yaml`, it is checked);
+  - a bare name in a command, i.e. among other words in a code span or in a
+    fenced block (`check-config bad.yaml`: commands take the user's files;
+    with a folder, `check-config config/px4.yaml`, it is checked);
   - a word with a `/` and no extension whose first segment is no folder of
     the repository or of a crate's source (m/s, p50/p99, dv_up/dt,
     answers/timeouts: units, ratios and prose, not paths).
@@ -112,16 +113,18 @@ URL_LINK = re.compile(r"\[([^\]]*)\]\(\s*<?[a-z]+:[^)]*\)")
 
 
 def candidates(line, fenced):
-    """(word, is_link) pairs of one line that may name a path."""
+    """(word, is_link, in_command) of one line that may name a path;
+    in_command: the word is one of several in a code span or block."""
     if fenced:
         spans = [line]
     else:
         for m in LINK.finditer(INLINE.sub("", line)):
-            yield m.group(1), True
+            yield m.group(1), True, False
         spans = [m.group(2) for m in INLINE.finditer(URL_LINK.sub("", line))]
     for span in spans:
-        for word in re.split(r"[\s=]+", span):
-            yield word, False
+        words = [w for w in re.split(r"[\s=]+", span) if w]
+        for word in words:
+            yield word, False, fenced or len(words) > 1
 
 
 def clean(word, root):
@@ -188,9 +191,9 @@ def check(root):
                 if FENCE.match(line):
                     fenced = not fenced
                     continue
-                for word, is_link in candidates(line, fenced):
+                for word, is_link, in_command in candidates(line, fenced):
                     c = clean(word, root)
-                    if c is None or (fenced and "/" not in c[0]):
+                    if c is None or (in_command and "/" not in c[0]):
                         continue
                     path, anchor = c
                     check.checked += 1
@@ -230,7 +233,8 @@ Skipped: `../shared/peers`, `/etc/irl-pilot/config.yaml`, `DIR/summary.json`,
 `irl-out/flight.jsonl`, `./irl-out`, `summary.json`, `udpin:0.0.0.0:14540`,
 `https://mavlink.io/x.md`, `m/s`, `p50/p99`, `<dir>/x.rs`, `*.png`,
 `serial:/dev/ttyAMA0:921600`, `irl_core::config::limits`, `answers/timeouts`,
-`target/release/irl-pilot`, [`telemetry.py`](https://github.com/o/r/telemetry.py).
+`target/release/irl-pilot`, [`telemetry.py`](https://github.com/o/r/telemetry.py),
+`irl-pilot check-config my.yaml`.
 
 ```sh
 $ irl-pilot check-config bad.yaml
@@ -251,7 +255,7 @@ SELF_TEST_MISSING = [
     "README.md:10: docs/daemon.md#no-such-section",
     "README.md:10: nowhere.rs",
     "README.md:10: #no-such-anchor",
-    "README.md:20: sitl/scenarios/gone.yaml",
+    "README.md:21: sitl/scenarios/gone.yaml",
     "docs/sub.md:2: ../tools/gone.md",
     "docs/sub.md:3: docs/daemon.md",
 ]

@@ -67,11 +67,11 @@ controller:
   # Cost weights: what the learner optimises. Per axis K1 = sqrt(q_position
   # / r) N/m, K2 = sqrt((2 m sqrt(q_position r) + q_velocity) / r) N/(m/s).
   # q_position/r buys stiffness: the figure-8 error here is mostly the steady
-  # offset K2 b / K1 from ArduCopter's 1.8 cm/s velocity-estimate bias (b,
-  # measured), so a stiffer position weight tracks closer (q 1: 4.4 cm RMS,
-  # 25: 1.9 cm, 100: 1.2 cm; ArduCopter's own controller 2.4 cm) but costs
-  # larger, noisier actor weights (quadratic terms 0.007 at 25, 0.02 at 100,
-  # over the 0.01 bound) and more force; q_velocity adds damping; r prices
+  # offset K2 b / K1 from ArduCopter's velocity-estimate bias b, so a
+  # stiffer position weight tracks closer but costs larger, noisier actor
+  # weights (at 100 the quadratic terms pass the 0.01 bound) and more force
+  # (measured: docs/autopilots.md, "Numbers behind the settings", and the
+  # cost-weight table of "Beside ArduPilot Copter"); q_velocity adds damping; r prices
   # force (thrust and tilt). Behaviour gains are kept within
   # supervisor.gain_ratio_max of the learned ones.
   cost:

@@ -7,7 +7,8 @@
 # `-u 14580 -m onboard -o 14540` (this file's default link). Offboard loss:
 # COM_OF_LOSS_T (1 s) then COM_OBL_RC_ACT; set COM_OBL_RC_ACT = 5 (Hold)
 # when no RC is bound: the default (0, Position) descends and lands without
-# sticks (measured on PX4 SIH: 2.6 m in 4 s).
+# sticks (measured on PX4 SIH: docs/autopilots.md, "Numbers behind the
+# settings").
 #
 # Replace vehicle.mass_kg with your vehicle's mass; the hover thrust is read
 # from MPC_THR_HOVER (mission.hover_thrust: vehicle) and the mass estimator
@@ -17,12 +18,12 @@
 # quad, accelerometer noise 0.4/1.2/1.0 m/s^2 in the hover), not the paper's
 # literal one (config/paper.yaml): the pipeline of config/realistic.yaml
 # (smoothed regression on the total force, external-force observer) with
-# stiffer cost weights and stronger probing. Measured with
-# tools/peers/px4_eval.py and tests/real_px4.rs (docs/autopilots.md,
-# "Flying the daemon beside PX4"): switch 10.5 s after the OFFBOARD entry,
-# actor within 1.3% of the closed form for the estimated mass, figure-8 RMS
-# 0.29-0.34 m against PX4's own position controller's 0.39-0.44 m on the
-# same figure-8 and SIH. Every value that differs from paper.yaml says why.
+# stiffer cost weights and stronger probing. What it learns and how it
+# tracks against PX4's own position controller, measured with
+# tools/peers/px4_eval.py and tests/real_px4.rs: the README's table (rows
+# "beside real PX4 SIH") and docs/autopilots.md, "Flying the daemon beside
+# PX4". Every value that differs from paper.yaml says why; the measurements
+# behind each are in docs/autopilots.md, "Numbers behind the settings".
 link:
   url: "udpin:0.0.0.0:14540"      # PX4 SITL onboard link; serial:/dev/ttyAMA0:921600 on TELEM2
   gcs_url: null                    # e.g. "udpout:192.168.1.10:14550" for QGroundControl
@@ -72,9 +73,10 @@ controller:
   # q_velocity) / r) N/(m/s). q_position / r trades tracking error for
   # control effort: 16 gives K_p = 4 N/m, K_v = 3.1 N/(m/s) at 1.1 kg
   # (natural frequency 1.9 rad/s, damping 0.74) - stiff enough to hold the
-  # slow wander that SIH's vibration noise drives (0.31-0.35 m RMS; the
-  # paper's q = r = 1, K_p = 1 N/m, tracked 0.72 m, q_position 4: 0.59 m,
-  # 9: 0.41 m), soft enough for PX4's attitude loop, and the thrust noise it
+  # slow wander that SIH's vibration noise drives (the softer weights, the
+  # paper's q = r = 1 among them, tracked it worse: the cost-weight row of
+  # docs/autopilots.md, "Numbers behind the settings"), soft enough for
+  # PX4's attitude loop, and the thrust noise it
   # passes from the state noise stays small (tilt commands ~1 deg). Higher
   # q_velocity damps more and tracks less; a larger r does the opposite of
   # q_position. kappa_n bounds |u_c| (about 0.9 g at 1.1 kg).
@@ -94,9 +96,9 @@ controller:
   # the position, so with the raw velocity it settled K_v / K_p x offset off
   # the reference, and the learning data, centred off the origin, grew
   # quadratic actor terms. The filter takes the slow part of the velocity
-  # from the position (docs/learning.md): measured on SIH over 9 flights,
-  # quadratic terms 0.0032-0.0077 (0.004-0.018 without) and figure-8 RMS
-  # 0.17-0.22 m (0.29-0.35 m without).
+  # from the position (docs/learning.md); on SIH it made the quadratic actor
+  # terms and the figure-8 error smaller (docs/autopilots.md, "Numbers
+  # behind the settings").
   velocity_offset:
     enabled: true
     time_constant_s: 3.0
@@ -106,8 +108,8 @@ controller:
     yaw:
       # psi_d is free in (13): keep the heading PX4 had at the take-over. A
       # fixed heading yaws the vehicle at the entry, in the first seconds of
-      # learning data (nose east: quadratic actor terms 0.011-0.024 on SIH,
-      # 0.005-0.011 with the heading held).
+      # learning data, which roughly doubled the quadratic actor terms on
+      # SIH (docs/autopilots.md, "Numbers behind the settings").
       mode: hold_initial
     observer:
       delta_s: 0.05
@@ -122,15 +124,16 @@ controller:
   # Flown while learning; the gate keeps the learned gains within
   # supervisor.gain_ratio_max (4) of these: 1.5 leaves the learned 4 N/m and
   # 3.1 N/(m/s) inside it and lets the probing move the vehicle enough for
-  # the regression (stiffer behaviour gains, 2: quadratic terms 0.02).
+  # the regression (stiffer behaviour gains moved it too little: larger
+  # quadratic terms; docs/autopilots.md, "Numbers behind the settings").
   behaviour:
     k_position_n_per_m: 1.5
     k_velocity_n_per_mps: 1.5
   # Probing while learning (5% of it while monitoring): 1.2 N horizontal,
   # 0.6 N vertical excite the regression above SIH's noise. The quadratic
-  # actor terms (p^2, p v, v^2) are fitted to noise: 0.3 N left them at
-  # 0.025, 0.8 N at 0.011-0.016, 1.2 N at 0.006-0.011 (1.5 N: no better,
-  # 0.006-0.011).
+  # actor terms (p^2, p v, v^2) are fitted to noise: they shrink with the
+  # probing up to 1.2 N and no further (docs/autopilots.md, "Numbers behind
+  # the settings").
   probing:
     enabled: true
     amplitude_n: [1.2, 1.2, 0.6]
@@ -140,8 +143,9 @@ controller:
     method: least_squares
     applied_control: total_force
     interval_s: 0.1
-    # At least 6 s of data in the first solve (the paper: 3 s): with 3 s a
-    # flight converged after 7.5 s with a quadratic actor term of 0.037.
+    # At least 6 s of data in the first solve (the paper: 3 s): with 3 s the
+    # first solves converged on too little data, with large quadratic actor
+    # terms (docs/autopilots.md, "Numbers behind the settings").
     min_data_s: 6.0
     solve_every_s: 1.0
     max_window_s: 100.0
@@ -149,7 +153,8 @@ controller:
     max_policy_iterations: 30
     policy_tolerance: 1.0e-6
     # Three solves in a row within 0.5% (the paper: two): one more second of
-    # data before the switch. 0.2% x 3 switched 15-18 s after the entry.
+    # data before the switch. A tighter tolerance switched too late for the
+    # 15 s target (docs/autopilots.md, "Numbers behind the settings").
     convergence_tolerance: 0.005
     convergence_consecutive: 3
     # Offline smoothing of the stored state before the regression: without
@@ -174,9 +179,10 @@ controller:
   # motor_time_constant_s to your motors' lag and thrust_delay_s to the
   # link + autopilot delay (a few ms over a UART); raise
   # disturbance_accel_std_mps2 in gusty air (steadier, slower after a step).
-  # On PX4 SIH it estimates 1.09-1.10 kg for SIH_MASS 1.0: the mass in the
+  # On PX4 SIH it estimates a little more than SIH_MASS: the mass in the
   # units of the thrust model anchored on MPC_THR_HOVER 0.5 (SIH hovers at
-  # 0.490), which is the mass (12) and the closed form need.
+  # 0.490), which is the mass (12) and the closed form need
+  # (docs/autopilots.md, "Numbers behind the settings").
   mass_estimator:
     enabled: true
     motor_time_constant_s: 0.05
@@ -184,8 +190,8 @@ controller:
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
   # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
-  # SIH_MASS 1.0 -> 1.3 in flight: step in (12) 0.16 s after, confirmed
-  # 2.5 s after, re-learned and switched 10 s after.
+  # An SIH_MASS step in flight is found, confirmed and re-learned: the
+  # times are in docs/autopilots.md, "Numbers behind the settings".
   mass_change:
     enabled: true
     rel_threshold: 0.10

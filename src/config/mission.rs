@@ -146,7 +146,8 @@ mod tests {
 pub enum HandBack {
     /// Hold position with no stick input: PX4 AUTO.LOITER, ArduPilot GUIDED
     /// (not LOITER, which follows the throttle stick: with no radio it
-    /// descends at full pilot speed, 2.0-2.2 m/s measured on ArduCopter 4.7).
+    /// descends at full pilot speed: docs/autopilots.md, "Numbers behind the
+    /// settings").
     /// Refused by the autopilot (no position estimate): land instead.
     Hold,
     /// Land where it is (PX4 AUTO.LAND, ArduPilot LAND).

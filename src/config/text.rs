@@ -4,10 +4,11 @@
 //! all defaults), and a cap on the nesting of flow collections (`[`, `{`).
 //!
 //! The nesting cap exists because libyaml's scanner is quadratic in the
-//! flow depth: measured with serde_yaml 0.9, 16 kB of `[` take 0.5 s and
-//! 200 kB 70-89 s before serde_yaml's own recursion limit refuses them. Here
-//! the depth is counted in one pass and the file refused at the first
-//! collection past [`MAX_FLOW_DEPTH`]; whatever this scanner misjudges
+//! flow depth: 200 kB of `[` took over a minute of CPU before serde_yaml's
+//! own recursion limit refused them (measured: docs/daemon.md,
+//! "Configuration"). Here the depth is counted in one pass and the file
+//! refused at the first collection past [`MAX_FLOW_DEPTH`]; whatever this
+//! scanner misjudges
 //! (quoting is only approximated), [`MAX_FLOW_COLLECTIONS`] bounds the
 //! total count of openers anywhere in the text, so libyaml never sees more
 //! than that depth (~80 ms worst case).

@@ -512,9 +512,10 @@ impl Mission {
         );
         // The autopilot may fly its own mode before its heartbeat
         // says so: the mass estimator must not read its thrust as
-        // ours (measured on PX4 SIH: a false "mass step" to 0.92 kg
-        // from 1.09 kg before AUTO.LOITER showed, into the summary
-        // and the checkpoint). The controller flies on until then.
+        // ours (on PX4 SIH it found a false "mass step" before
+        // AUTO.LOITER showed, and wrote it into the summary and the
+        // checkpoint: docs/autopilots.md, "Numbers behind the
+        // settings"). The controller flies on until then.
         control.freeze_mass_estimate();
         self.ending = Some(o);
         self.step = Step::HandBack {

@@ -26,17 +26,18 @@ fn answer_text(a: Answer) -> String {
 pub(super) const STILL_VERTICAL_MPS: f64 = 0.3;
 /// ...and the vehicle is not being flown somewhere below this horizontal
 /// one. Not the climb's 0.3 m/s in 3-D: PX4 SIH's own AUTO.LOITER wanders
-/// at 0.2-0.45 m/s horizontally (measured, `px4_eval.py --daemon-first`),
-/// and with a 3-D bound the daemon waited 8.8-9.5 s after AUTO.LOITER for
-/// a lull in that noise.
+/// faster than that horizontally, and with a 3-D bound the daemon waited
+/// seconds after AUTO.LOITER for a lull in that noise (measured:
+/// docs/autopilots.md, "Numbers behind the settings").
 pub(super) const STILL_HORIZONTAL_MPS: f64 = 1.0;
 /// Both held this long in vehicle time, so that the slow sample at the
 /// top of an overshoot or a pause in a manual climb is not taken for its
 /// end...
 pub(super) const STILL_FOR_US: u64 = 1_000_000;
 /// ...with the altitude within this of where that second began: the tail
-/// of PX4's climb in AUTO.LOITER is slow (0.1-0.3 m/s over its last 0.3 m,
-/// measured on SIH) but not over; SIH's hold moves 0.05-0.07 m a second.
+/// of PX4's climb in AUTO.LOITER is slow but not over, while SIH's hold
+/// moves less than this in a second (docs/autopilots.md, "Numbers behind
+/// the settings").
 pub(super) const STILL_ALTITUDE_M: f64 = 0.1;
 
 /// Slow enough for the take-off to be over (see the bounds above).
@@ -52,7 +53,7 @@ impl Mission {
     /// off in GUIDED, its hover mode too, so it has none) and for 1 s of
     /// vehicle time slower than 0.3 m/s vertically and 1 m/s horizontally,
     /// the altitude within 0.1 m (PX4 ends AUTO.TAKEOFF below the altitude
-    /// and climbs on in AUTO.LOITER: measured 1.6-1.8 m of 2.5). The window
+    /// and climbs on in AUTO.LOITER: docs/autopilots.md). The window
     /// starts again when the altitude leaves it. No setpoint leaves before (the
     /// hold stream starts then), so nothing the daemon does can cut the
     /// take-off short. `engage: pilot` waits for IN_AIR only: the pilot
