@@ -61,7 +61,6 @@ PATHY = re.compile(r"^[A-Za-z0-9_.][A-Za-z0-9_./-]*$")
 STRIP = "\"'`()[]{},;!?"
 LINE_SUFFIX = re.compile(r":\d+(-\d+)?$")
 CAPS_SEGMENT = re.compile(r"^[A-Z][A-Z0-9_]*$")
-SHORT_SEGMENT = re.compile(r"^[A-Za-z0-9.]{1,2}$|^[0-9.]+$")
 
 
 def doc_files(root):
@@ -208,15 +207,11 @@ def check(root):
                         and anchor not in anchors(found)
                     ):
                         missing.append(f"{rel_doc}:{n}: {path}#{anchor}")
-                if is_link_only_anchor(line):
+                if not fenced:
                     for a in re.findall(r"\]\(#([^)\s]+)\)", line):
                         if a not in anchors(doc):
                             missing.append(f"{rel_doc}:{n}: #{a}")
     return missing
-
-
-def is_link_only_anchor(line):
-    return "](#" in line
 
 
 SELF_TEST_DOC = """# Sample
