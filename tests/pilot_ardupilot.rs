@@ -1,321 +1,22 @@
 //! The daemon's ArduPilot paths on a fake clock, with `config/ardupilot.yaml`:
-//! a [`Pilot`] beside [`FakeArdupilot`], a sans-IO ArduCopter stand-in
-//! written from what docs/autopilots.md measured on ArduCopter 4.7 SITL
-//! (modes GUIDED 4, LOITER 5, LAND 9, BRAKE 17, GUIDED_NOGPS 20; no
-//! ODOMETRY: its interval is DENIED; LOCAL_POSITION_NED and
-//! ATTITUDE_QUATERNION stamped with the same `time_boot_ms`; NAV_TAKEOFF
-//! only in GUIDED and armed; arming FAILED until the EKF uses GPS;
-//! ATTITUDE_TARGET.thrust is the thrust GUIDED flies). Time advances 1 ms
+//! a `Pilot` beside `irl_testkit::ardupilot::FakeArdupilot`, the sans-IO
+//! ArduCopter stand-in written from what docs/autopilots.md measured on
+//! ArduCopter 4.7 SITL, flown by the testkit's `Drive`. Time advances 1 ms
 //! per step, so every bound is exact. The PX4 paths are in
 //! `pilot_protocol.rs`.
 
-use std::collections::HashMap;
-use std::sync::Arc;
 use std::time::Duration;
 
 use irl_pilot::config::{Config, HandBack};
 use irl_pilot::failsafe::TriggerName;
-use irl_pilot::learner::Learner;
 use irl_pilot::link::profile::ardupilot as ap;
-use irl_pilot::pilot::{Input, Outcome, Output, Pilot, PilotOptions, PilotReport};
+use irl_pilot::pilot::{Input, Outcome, PilotReport};
 use irl_pilot::record::FlightRecord;
+use irl_testkit::ardupilot::{FakeArdupilot, HOVER_FLOWN};
+use irl_testkit::{ardupilot_flight, Drive};
 use mavlink::dialects::common::*;
-use mavlink::{MavHeader, MessageData};
+
 use nalgebra::{UnitQuaternion, Vector3};
-
-const STEP: Duration = Duration::from_millis(1);
-const BRAKE: u32 = 17;
-/// The thrust ArduCopter SITL's GUIDED flies in its hover (measured 0.366).
-const HOVER_FLOWN: f32 = 0.366;
-/// MOT_THST_HOVER at boot (0.39), for the thrust while the climb brakes.
-const MOT_THST_HOVER: f32 = 0.39;
-
-/// What the stand-in received and did.
-#[derive(Debug, Default)]
-struct Log {
-    /// SET_ATTITUDE_TARGET: (time, mode it arrived in, message).
-    setpoints: Vec<(Duration, u32, SET_ATTITUDE_TARGET_DATA)>,
-    /// COMMAND_LONG: (time, mode it arrived in, command, param1, param2,
-    /// param7, result).
-    commands: Vec<(Duration, u32, MavCmd, f32, f32, f32, MavResult)>,
-    /// STATUSTEXTs (chunks joined).
-    texts: Vec<String>,
-    /// LOCAL_POSITION_NED published in GUIDED_NOGPS.
-    positions_in_nogps: u64,
-}
-
-/// ArduCopter on its companion port (SERIAL1); see the module docs.
-struct FakeArdupilot {
-    mode: u32,
-    armed: bool,
-    /// Arm attempts to answer FAILED before one is ACCEPTED.
-    arm_failures: u32,
-    /// The EKF has a position (an origin): LOCAL_POSITION_NED flows, GUIDED
-    /// and BRAKE are accepted. Without it both are DENIED (hold refused).
-    position: bool,
-    guid_options: f32,
-    pos_ned_m: [f32; 3],
-    vel_ned_mps: [f32; 3],
-    yaw_rad: f32,
-    /// NAV_TAKEOFF target altitude (m above home) while climbing.
-    climb_to: Option<f32>,
-    /// Vehicle time the GUIDED hover began (after the climb), ms.
-    hover_since_ms: Option<u32>,
-    /// SET_MESSAGE_INTERVAL in force: message id -> interval, ms.
-    intervals: HashMap<u32, u32>,
-    last_ms: u32,
-    seq: u8,
-    chunks: String,
-    log: Log,
-}
-
-fn command_ack(command: MavCmd, result: MavResult, h: &MavHeader) -> MavMessage {
-    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-        command,
-        result,
-        progress: 0,
-        result_param2: 0,
-        target_system: h.system_id as u8,
-        target_component: h.component_id,
-    })
-}
-
-impl FakeArdupilot {
-    /// On the ground in STABILIZE (0), disarmed, EKF with a position.
-    fn new() -> Self {
-        Self {
-            mode: 0,
-            armed: false,
-            arm_failures: 0,
-            position: true,
-            guid_options: 8.0,
-            pos_ned_m: [0.0; 3],
-            vel_ned_mps: [0.0; 3],
-            yaw_rad: 0.0,
-            climb_to: None,
-            hover_since_ms: None,
-            intervals: HashMap::new(),
-            last_ms: 0,
-            seq: 0,
-            chunks: String::new(),
-            log: Log::default(),
-        }
-    }
-
-    /// Boot time: 10 s before the test's zero.
-    fn time_ms(now: Duration) -> u32 {
-        now.as_millis() as u32 + 10_000
-    }
-
-    fn due(&self, id: u32, t_ms: u32) -> bool {
-        self.intervals.get(&id).is_some_and(|&i| t_ms % i == 0)
-    }
-
-    fn header(&mut self) -> MavHeader {
-        self.seq = self.seq.wrapping_add(1);
-        MavHeader {
-            system_id: 1,
-            component_id: 1,
-            sequence: self.seq,
-        }
-    }
-
-    fn landed(&self) -> MavLandedState {
-        if self.pos_ned_m[2] < -0.1 {
-            MavLandedState::MAV_LANDED_STATE_IN_AIR
-        } else {
-            MavLandedState::MAV_LANDED_STATE_ON_GROUND
-        }
-    }
-
-    /// Everything due up to `now`: one vehicle millisecond at a time.
-    fn poll(&mut self, now: Duration) -> Vec<(MavHeader, MavMessage)> {
-        let mut out = Vec::new();
-        let t_end = Self::time_ms(now);
-        while self.last_ms < t_end {
-            self.last_ms = if self.last_ms == 0 {
-                t_end
-            } else {
-                self.last_ms + 1
-            };
-            self.tick(self.last_ms, &mut out);
-        }
-        out.into_iter().map(|m| (self.header(), m)).collect()
-    }
-
-    fn tick(&mut self, t_ms: u32, out: &mut Vec<MavMessage>) {
-        // The climb: 1 m/s up to the take-off altitude, then the GUIDED hover.
-        if let Some(alt) = self.climb_to {
-            if -self.pos_ned_m[2] < alt {
-                self.vel_ned_mps = [0.0, 0.0, -1.0];
-                self.pos_ned_m[2] -= 0.001;
-            } else {
-                self.vel_ned_mps = [0.0; 3];
-                self.climb_to = None;
-                self.hover_since_ms = Some(t_ms);
-            }
-        }
-        if t_ms % 200 == 0 {
-            let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
-            if self.armed {
-                base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
-            }
-            out.push(MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                custom_mode: self.mode,
-                mavtype: MavType::MAV_TYPE_QUADROTOR,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-                base_mode,
-                system_status: MavState::MAV_STATE_ACTIVE,
-                mavlink_version: 3,
-            }));
-        }
-        if self.due(EXTENDED_SYS_STATE_DATA::ID, t_ms) {
-            out.push(MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
-                vtol_state: MavVtolState::MAV_VTOL_STATE_MC,
-                landed_state: self.landed(),
-            }));
-        }
-        if self.due(HIGHRES_IMU_DATA::ID, t_ms) {
-            out.push(MavMessage::HIGHRES_IMU(HIGHRES_IMU_DATA {
-                time_usec: t_ms as u64 * 1000,
-                zacc: -9.81,
-                ..Default::default()
-            }));
-        }
-        if self.due(LOCAL_POSITION_NED_DATA::ID, t_ms) && self.position {
-            let (p, v) = (self.pos_ned_m, self.vel_ned_mps);
-            out.push(MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
-                time_boot_ms: t_ms,
-                x: p[0],
-                y: p[1],
-                z: p[2],
-                vx: v[0],
-                vy: v[1],
-                vz: v[2],
-            }));
-            if self.mode == ap::GUIDED_NOGPS {
-                self.log.positions_in_nogps += 1;
-            }
-        }
-        if self.due(ATTITUDE_QUATERNION_DATA::ID, t_ms) {
-            let q = UnitQuaternion::from_euler_angles(0.0, 0.0, self.yaw_rad as f64);
-            out.push(MavMessage::ATTITUDE_QUATERNION(ATTITUDE_QUATERNION_DATA {
-                time_boot_ms: t_ms,
-                q1: q.w as f32,
-                q2: q.i as f32,
-                q3: q.j as f32,
-                q4: q.k as f32,
-                ..Default::default()
-            }));
-        }
-        if self.due(ATTITUDE_TARGET_DATA::ID, t_ms) && self.mode == ap::GUIDED && self.armed {
-            // GUIDED's own thrust: MOT_THST_HOVER while climbing and for
-            // the first second of the hover (braking), the flown hover after.
-            let braking = self.hover_since_ms.is_none_or(|t0| t_ms < t0 + 1000);
-            out.push(MavMessage::ATTITUDE_TARGET(ATTITUDE_TARGET_DATA {
-                time_boot_ms: t_ms,
-                q: [1.0, 0.0, 0.0, 0.0],
-                thrust: if braking { MOT_THST_HOVER } else { HOVER_FLOWN },
-                ..Default::default()
-            }));
-        }
-    }
-
-    fn on_message(
-        &mut self,
-        now: Duration,
-        h: &MavHeader,
-        m: &MavMessage,
-    ) -> Vec<(MavHeader, MavMessage)> {
-        let reply = match m {
-            MavMessage::SET_ATTITUDE_TARGET(sp) => {
-                self.log.setpoints.push((now, self.mode, sp.clone()));
-                None
-            }
-            MavMessage::COMMAND_LONG(c) => {
-                let r = self.command(c);
-                self.log
-                    .commands
-                    .push((now, self.mode, c.command, c.param1, c.param2, c.param7, r));
-                Some(command_ack(c.command, r, h))
-            }
-            MavMessage::PARAM_REQUEST_READ(p) => {
-                let name = String::from_utf8_lossy(&p.param_id[..])
-                    .trim_end_matches('\0')
-                    .to_string();
-                let value = match name.as_str() {
-                    "GUID_OPTIONS" => self.guid_options,
-                    "MOT_THST_HOVER" => MOT_THST_HOVER,
-                    _ => 0.0,
-                };
-                Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-                    param_value: value,
-                    param_count: 1,
-                    param_index: 0,
-                    param_id: p.param_id,
-                    param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
-                }))
-            }
-            MavMessage::STATUSTEXT(t) => {
-                let text = String::from_utf8_lossy(&t.text[..]).to_string();
-                let end = text.find('\0');
-                self.chunks.push_str(&text[..end.unwrap_or(text.len())]);
-                if t.id == 0 || end.is_some() {
-                    self.log.texts.push(std::mem::take(&mut self.chunks));
-                }
-                None
-            }
-            _ => None,
-        };
-        reply.into_iter().map(|m| (self.header(), m)).collect()
-    }
-
-    fn command(&mut self, c: &COMMAND_LONG_DATA) -> MavResult {
-        use MavResult::*;
-        match c.command {
-            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
-                let id = c.param1 as u32;
-                if id == ODOMETRY_DATA::ID {
-                    // "No ap_message for mavlink id (331)"
-                    return MAV_RESULT_DENIED;
-                }
-                self.intervals
-                    .insert(id, (c.param2 / 1000.0).round() as u32);
-                MAV_RESULT_ACCEPTED
-            }
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 => {
-                if self.arm_failures > 0 {
-                    self.arm_failures -= 1;
-                    MAV_RESULT_FAILED
-                } else {
-                    self.armed = true;
-                    MAV_RESULT_ACCEPTED
-                }
-            }
-            MavCmd::MAV_CMD_NAV_TAKEOFF => {
-                if self.mode == ap::GUIDED && self.armed {
-                    self.climb_to = Some(c.param7);
-                    MAV_RESULT_ACCEPTED
-                } else {
-                    MAV_RESULT_FAILED
-                }
-            }
-            MavCmd::MAV_CMD_DO_SET_MODE => {
-                let mode = c.param2 as u32;
-                let needs_position = mode == ap::GUIDED || mode == BRAKE || mode == ap::LOITER;
-                if needs_position && !self.position {
-                    return MAV_RESULT_DENIED;
-                }
-                if mode == ap::LAND {
-                    self.vel_ned_mps = [0.0, 0.0, 0.5];
-                }
-                self.mode = mode;
-                MAV_RESULT_ACCEPTED
-            }
-            _ => MAV_RESULT_UNSUPPORTED,
-        }
-    }
-}
 
 /// `config/ardupilot.yaml` with a short mission and a level hover reference.
 fn config() -> Config {
@@ -328,115 +29,36 @@ fn config() -> Config {
     c
 }
 
-/// A pilot and the stand-in on one fake clock.
-struct Flight {
-    pilot: Option<Pilot>,
-    ap: FakeArdupilot,
-    now: Duration,
-    records: Vec<FlightRecord>,
+/// A pilot and the stand-in on one fake clock, ticked every step.
+type Flight = Drive<FakeArdupilot>;
+
+/// What these tests do and read beside the ArduCopter stand-in.
+trait ArduFlight: Sized {
+    fn in_nogps(&mut self);
+    /// Runs until the pilot ends (or `input` first), then finishes.
+    fn end_after(self, input: Option<Input<'_>>, limit: Duration) -> (PilotReport, Self);
+    /// DO_SET_MODE commands: (time, mode asked, result).
+    fn modes(&self) -> Vec<(Duration, u32, MavResult)>;
+    fn commands(&self, cmd: MavCmd) -> Vec<(Duration, u32, f32, f32, MavResult)>;
+    fn said(&self, text: &str) -> bool;
 }
 
-impl Flight {
-    fn new(cfg: Config, ap: FakeArdupilot) -> Self {
-        let learner = Learner::new(&cfg.controller).unwrap();
-        let pilot = Pilot::new(Arc::new(cfg), learner, PilotOptions::default());
-        let mut f = Self {
-            pilot: Some(pilot),
-            ap,
-            now: Duration::ZERO,
-            records: Vec::new(),
-        };
-        f.input(Input::Tick);
-        f
-    }
-
-    fn done(&self) -> bool {
-        self.pilot.as_ref().unwrap().outcome().is_some()
-    }
-
-    fn input(&mut self, input: Input<'_>) {
-        let pilot = self.pilot.as_mut().unwrap();
-        pilot.handle(self.now, input);
-        let me = MavHeader {
-            system_id: pilot.sysid() as u32,
-            component_id: 191,
-            sequence: 0,
-        };
-        let (mut answers, mut solved) = (Vec::new(), Vec::new());
-        while let Some(o) = pilot.poll_output() {
-            match o {
-                Output::Setpoint(m) | Output::Vehicle(m) | Output::AllLinks(m) => {
-                    answers.extend(self.ap.on_message(self.now, &me, &m))
-                }
-                Output::Record(r) => self.records.push(r),
-                Output::Solve(req) => solved.push(req.solve()),
-                Output::Gcs(_) | Output::Checkpoint(_) => {}
-            }
-        }
-        for (h, m) in answers {
-            self.input(Input::Vehicle(&h, &m));
-        }
-        for r in solved {
-            self.input(Input::Solved(Box::new(r)));
-        }
-    }
-
-    fn step(&mut self) {
-        self.now += STEP;
-        for (h, m) in self.ap.poll(self.now) {
-            if self.done() {
-                return;
-            }
-            self.input(Input::Vehicle(&h, &m));
-        }
-        if !self.done() {
-            self.input(Input::Tick);
-        }
-    }
-
-    fn run_until(&mut self, what: &str, limit: Duration, f: impl Fn(&Flight) -> bool) {
-        let end = self.now + limit;
-        while !f(self) {
-            assert!(self.now < end, "no {what} within {limit:?}");
-            assert!(!self.done(), "ended before {what}: {:?}", self.outcome());
-            self.step();
-        }
-    }
-
-    fn run_for(&mut self, d: Duration) {
-        let end = self.now + d;
-        while self.now < end && !self.done() {
-            self.step();
-        }
-    }
-
-    fn outcome(&self) -> Option<Outcome> {
-        self.pilot.as_ref().unwrap().outcome().cloned()
-    }
-
+impl ArduFlight for Flight {
     fn in_nogps(&mut self) {
         self.run_until("GUIDED_NOGPS", Duration::from_secs(30), |f| {
-            f.ap.mode == ap::GUIDED_NOGPS
+            f.vehicle.mode == ap::GUIDED_NOGPS
         });
     }
 
-    /// Runs until the pilot ends (or `input` first), then finishes.
-    fn end(mut self, input: Option<Input<'_>>, limit: Duration) -> (PilotReport, Self) {
+    fn end_after(mut self, input: Option<Input<'_>>, limit: Duration) -> (PilotReport, Self) {
         if let Some(i) = input {
             self.input(i);
         }
-        let end = self.now + limit;
-        while !self.done() {
-            assert!(self.now < end, "the run did not end within {limit:?}");
-            self.step();
-        }
-        let (report, _) = self.pilot.take().unwrap().finish();
-        (report, self)
+        self.end(limit)
     }
 
-    /// DO_SET_MODE commands: (time, mode asked, result).
     fn modes(&self) -> Vec<(Duration, u32, MavResult)> {
-        self.ap
+        self.vehicle
             .log
             .commands
             .iter()
@@ -446,7 +68,7 @@ impl Flight {
     }
 
     fn commands(&self, cmd: MavCmd) -> Vec<(Duration, u32, f32, f32, MavResult)> {
-        self.ap
+        self.vehicle
             .log
             .commands
             .iter()
@@ -456,7 +78,7 @@ impl Flight {
     }
 
     fn said(&self, text: &str) -> bool {
-        self.ap.log.texts.iter().any(|t| t == text)
+        self.vehicle.log.texts.iter().any(|t| t == text)
     }
 }
 
@@ -469,7 +91,7 @@ impl Flight {
 fn guided_takeoff_arm_retries_then_guided_nogps_with_no_setpoint_before() {
     let mut fake = FakeArdupilot::new();
     fake.arm_failures = 2;
-    let mut f = Flight::new(config(), fake);
+    let mut f = ardupilot_flight(config(), fake);
     f.in_nogps();
     let t_nogps = f.modes().last().unwrap().0;
     f.run_for(Duration::from_secs(1));
@@ -480,7 +102,7 @@ fn guided_takeoff_arm_retries_then_guided_nogps_with_no_setpoint_before() {
         .map(|c| c.2 as u32)
         .collect();
     assert_eq!(asked, vec![32, 31, 105, 245, 83], "no ODOMETRY (331) asked");
-    assert_eq!(f.ap.intervals[&32], 10, "100 Hz");
+    assert_eq!(f.vehicle.intervals[&32], 10, "100 Hz");
     let modes = f.modes();
     assert_eq!(
         modes.iter().map(|m| m.1).collect::<Vec<_>>(),
@@ -518,15 +140,19 @@ fn guided_takeoff_arm_retries_then_guided_nogps_with_no_setpoint_before() {
         "{hover:?}"
     );
     assert!(f.said("IRL: taking off to 2.0 m"));
-    assert!(f.said("IRL: MOT_THST_HOVER 0.390"), "{:?}", f.ap.log.texts);
+    assert!(
+        f.said("IRL: MOT_THST_HOVER 0.390"),
+        "{:?}",
+        f.vehicle.log.texts
+    );
     assert!(
         f.said("IRL: hover thrust flown 0.366"),
         "{:?}",
-        f.ap.log.texts
+        f.vehicle.log.texts
     );
     assert!(f.said("IRL: GUIDED_NOGPS accepted, learning"));
 
-    let sp = &f.ap.log.setpoints;
+    let sp = &f.vehicle.log.setpoints;
     assert!(!sp.is_empty());
     assert!(
         sp.iter().all(|s| s.1 == ap::GUIDED_NOGPS),
@@ -540,9 +166,9 @@ fn guided_takeoff_arm_retries_then_guided_nogps_with_no_setpoint_before() {
         "{}",
         sp[0].2.thrust
     );
-    let (report, f) = f.end(Some(Input::Shutdown), Duration::from_secs(5));
+    let (report, f) = f.end_after(Some(Input::Shutdown), Duration::from_secs(5));
     assert_eq!(report.outcome, Outcome::Shutdown);
-    assert_eq!(f.ap.mode, ap::GUIDED, "hand-back to hold is GUIDED");
+    assert_eq!(f.vehicle.mode, ap::GUIDED, "hand-back to hold is GUIDED");
 }
 
 /// One state per LOCAL_POSITION_NED (joined with the ATTITUDE_QUATERNION
@@ -555,23 +181,26 @@ fn guided_takeoff_arm_retries_then_guided_nogps_with_no_setpoint_before() {
 fn one_state_per_position_sample_in_ned() {
     let mut fake = FakeArdupilot::new();
     fake.yaw_rad = std::f32::consts::FRAC_PI_2;
-    let mut f = Flight::new(config(), fake);
+    let mut f = ardupilot_flight(config(), fake);
     f.in_nogps();
     f.run_for(Duration::from_millis(200));
-    let (n_sp, n_pos) = (f.ap.log.setpoints.len(), f.ap.log.positions_in_nogps);
+    let (n_sp, n_pos) = (
+        f.vehicle.log.setpoints.len(),
+        f.vehicle.log.positions_in_nogps,
+    );
     f.run_for(Duration::from_secs(1));
-    assert_eq!(f.ap.log.positions_in_nogps - n_pos, 100);
+    assert_eq!(f.vehicle.log.positions_in_nogps - n_pos, 100);
     assert_eq!(
-        f.ap.log.setpoints.len() - n_sp,
+        f.vehicle.log.setpoints.len() - n_sp,
         100,
         "one setpoint per position"
     );
-    assert!(f.ap.log.setpoints[n_sp..]
+    assert!(f.vehicle.log.setpoints[n_sp..]
         .windows(2)
         .all(|w| w[1].2.time_boot_ms == w[0].2.time_boot_ms + 10));
 
-    f.ap.vel_ned_mps = [0.5, 0.0, 0.0];
-    let n = f.ap.log.setpoints.len();
+    f.vehicle.vel_ned_mps = [0.5, 0.0, 0.0];
+    let n = f.vehicle.log.setpoints.len();
     f.run_for(Duration::from_millis(100));
     let last_state = f
         .records
@@ -589,10 +218,10 @@ fn one_state_per_position_sample_in_ned() {
         .unwrap();
     assert_eq!(last_state.1, [0.5, 0.0, 0.0], "NED velocity as sent");
     assert!((last_state.2[2] + 2.0).abs() < 0.01, "{:?}", last_state.2);
-    let t_ms = FakeArdupilot::time_ms(f.now);
+    let t_ms = FakeArdupilot::time_ms(f.now());
     assert!(last_state.0 <= t_ms as f64 * 1e-3 && last_state.0 > t_ms as f64 * 1e-3 - 0.1);
     // The thrust direction in NED, R(q) (0, 0, -1): moving north, brake south.
-    let sp = &f.ap.log.setpoints.last().unwrap().2;
+    let sp = &f.vehicle.log.setpoints.last().unwrap().2;
     let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
         sp.q[0] as f64,
         sp.q[1] as f64,
@@ -600,7 +229,7 @@ fn one_state_per_position_sample_in_ned() {
         sp.q[3] as f64,
     ));
     let thrust_dir = q * Vector3::new(0.0, 0.0, -1.0);
-    assert!(f.ap.log.setpoints.len() > n);
+    assert!(f.vehicle.log.setpoints.len() > n);
     assert!(
         thrust_dir.x < -0.01,
         "thrust {thrust_dir} does not brake north motion"
@@ -621,17 +250,17 @@ fn one_state_per_position_sample_in_ned() {
 fn mission_end_hands_back_to_guided_and_the_stream_stops_with_the_command() {
     let mut cfg = config();
     cfg.mission.duration_s = 2.0;
-    let f = Flight::new(cfg, FakeArdupilot::new());
-    let (report, f) = f.end(None, Duration::from_secs(40));
+    let f = ardupilot_flight(cfg, FakeArdupilot::new());
+    let (report, f) = f.end_after(None, Duration::from_secs(40));
     assert_eq!(report.outcome, Outcome::Completed);
     let last = *f.modes().last().unwrap();
     assert_eq!(
         (last.1, last.2),
         (ap::GUIDED, MavResult::MAV_RESULT_ACCEPTED)
     );
-    assert!(f.ap.log.setpoints.iter().all(|s| s.0 <= last.0));
+    assert!(f.vehicle.log.setpoints.iter().all(|s| s.0 <= last.0));
     assert!(f.said("IRL: hand back to Hold accepted"));
-    let flown = f.ap.log.setpoints.len() as f64;
+    let flown = f.vehicle.log.setpoints.len() as f64;
     assert!((flown - 200.0).abs() <= 2.0, "2 s at 100 Hz: {flown}");
 }
 
@@ -640,11 +269,11 @@ fn mission_end_hands_back_to_guided_and_the_stream_stops_with_the_command() {
 /// so the hold becomes LAND. The same refusal on SIGTERM lands too.
 #[test]
 fn without_a_position_the_hand_back_lands() {
-    let mut f = Flight::new(config(), FakeArdupilot::new());
+    let mut f = ardupilot_flight(config(), FakeArdupilot::new());
     f.in_nogps();
     f.run_for(Duration::from_millis(500));
-    f.ap.position = false;
-    let t_lost = f.now;
+    f.vehicle.position = false;
+    let t_lost = f.now();
     f.run_until("hand-back", Duration::from_secs(2), |f| {
         f.modes().last().unwrap().1 == ap::LAND
     });
@@ -661,26 +290,26 @@ fn without_a_position_the_hand_back_lands() {
         delay >= Duration::from_millis(490) && delay <= Duration::from_millis(502),
         "{delay:?}"
     );
-    assert!(f.ap.log.setpoints.iter().all(|s| s.0 <= m[0].0));
+    assert!(f.vehicle.log.setpoints.iter().all(|s| s.0 <= m[0].0));
     assert!(f.said("IRL: hold refused, landing"));
-    let (report, _) = f.end(Some(Input::Shutdown), Duration::from_secs(5));
+    let (report, _) = f.end_after(Some(Input::Shutdown), Duration::from_secs(5));
     assert_eq!(report.outcome, Outcome::Shutdown);
     assert_eq!(report.status.failsafes, vec![TriggerName::StateStale]);
 
     // SIGTERM with GUIDED refused (the position went as the signal came).
-    let mut f = Flight::new(config(), FakeArdupilot::new());
+    let mut f = ardupilot_flight(config(), FakeArdupilot::new());
     f.in_nogps();
     f.run_for(Duration::from_millis(300));
-    f.ap.position = false;
-    let t = f.now;
-    let (report, f) = f.end(Some(Input::Shutdown), Duration::from_secs(5));
+    f.vehicle.position = false;
+    let t = f.now();
+    let (report, f) = f.end_after(Some(Input::Shutdown), Duration::from_secs(5));
     assert_eq!(report.outcome, Outcome::Shutdown);
     let m: Vec<_> = f.modes().into_iter().filter(|m| m.0 >= t).collect();
     assert_eq!(
         m.iter().map(|m| m.1).collect::<Vec<_>>(),
         vec![ap::GUIDED, ap::LAND]
     );
-    assert_eq!(f.ap.mode, ap::LAND);
+    assert_eq!(f.vehicle.mode, ap::LAND);
 }
 
 /// `hand_back: land` asks for LAND (9) directly.
@@ -688,12 +317,12 @@ fn without_a_position_the_hand_back_lands() {
 fn hand_back_land_is_mode_9() {
     let mut cfg = config();
     cfg.mission.hand_back = HandBack::Land;
-    let mut f = Flight::new(cfg, FakeArdupilot::new());
+    let mut f = ardupilot_flight(cfg, FakeArdupilot::new());
     f.in_nogps();
     f.run_for(Duration::from_millis(300));
-    let (_, f) = f.end(Some(Input::Shutdown), Duration::from_secs(5));
+    let (_, f) = f.end_after(Some(Input::Shutdown), Duration::from_secs(5));
     assert_eq!(f.modes().last().unwrap().1, ap::LAND);
-    assert_eq!(f.ap.mode, ap::LAND);
+    assert_eq!(f.vehicle.mode, ap::LAND);
 }
 
 /// Arming refused until the take-off timeout (5 s here): retried every
@@ -704,7 +333,7 @@ fn arming_refused_until_the_takeoff_timeout_aborts() {
     cfg.mission.takeoff_timeout_s = 5.0;
     let mut fake = FakeArdupilot::new();
     fake.arm_failures = u32::MAX;
-    let (report, f) = Flight::new(cfg, fake).end(None, Duration::from_secs(10));
+    let (report, f) = ardupilot_flight(cfg, fake).end_after(None, Duration::from_secs(10));
     assert_eq!(
         report.outcome,
         Outcome::Aborted {
@@ -714,7 +343,7 @@ fn arming_refused_until_the_takeoff_timeout_aborts() {
     let arms = f.commands(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM);
     assert!(arms.len() == 6, "{} tries in 5 s", arms.len());
     assert!(f.commands(MavCmd::MAV_CMD_NAV_TAKEOFF).is_empty());
-    assert!(f.ap.log.setpoints.is_empty());
+    assert!(f.vehicle.log.setpoints.is_empty());
 }
 
 /// No EKF origin yet: LOCAL_POSITION_NED never comes (its interval ACCEPTED,
@@ -723,7 +352,7 @@ fn arming_refused_until_the_takeoff_timeout_aborts() {
 fn no_local_position_ned_aborts_naming_it() {
     let mut fake = FakeArdupilot::new();
     fake.position = false;
-    let (report, f) = Flight::new(config(), fake).end(None, Duration::from_secs(10));
+    let (report, f) = ardupilot_flight(config(), fake).end_after(None, Duration::from_secs(10));
     match report.outcome {
         Outcome::Aborted { reason } => assert_eq!(
             reason,
@@ -743,7 +372,7 @@ fn no_local_position_ned_aborts_naming_it() {
 fn guid_options_without_bit_3_aborts() {
     let mut fake = FakeArdupilot::new();
     fake.guid_options = 0.0;
-    let (report, f) = Flight::new(config(), fake).end(None, Duration::from_secs(10));
+    let (report, f) = ardupilot_flight(config(), fake).end_after(None, Duration::from_secs(10));
     assert_eq!(
         report.outcome,
         Outcome::Aborted {
@@ -767,9 +396,9 @@ fn the_pilots_guided_takeoff_is_waited_out() {
     fake.armed = true;
     fake.mode = ap::GUIDED;
     fake.climb_to = Some(2.0);
-    let mut f = Flight::new(cfg, fake);
+    let mut f = ardupilot_flight(cfg, fake);
     f.in_nogps();
-    let hover_ms = f.ap.hover_since_ms.expect("climbed") as i64;
+    let hover_ms = f.vehicle.hover_since_ms.expect("climbed") as i64;
     let nogps = f.modes();
     assert_eq!(
         nogps.iter().map(|m| m.1).collect::<Vec<_>>(),
@@ -783,9 +412,14 @@ fn the_pilots_guided_takeoff_is_waited_out() {
     assert!(
         f.said("IRL: hover thrust flown 0.366"),
         "{:?}",
-        f.ap.log.texts
+        f.vehicle.log.texts
     );
     assert!(f.commands(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).is_empty());
     assert!(f.commands(MavCmd::MAV_CMD_NAV_TAKEOFF).is_empty());
-    assert!(f.ap.log.setpoints.iter().all(|s| s.1 == ap::GUIDED_NOGPS));
+    assert!(f
+        .vehicle
+        .log
+        .setpoints
+        .iter()
+        .all(|s| s.1 == ap::GUIDED_NOGPS));
 }

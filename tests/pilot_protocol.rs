@@ -13,12 +13,12 @@ use irl_pilot::config::{Anchor, Config, HoverThrustSource, ReferenceConfig};
 use irl_pilot::failsafe::TriggerName;
 use irl_pilot::learner::Learner;
 use irl_pilot::link::profile::px4;
-use irl_pilot::pilot::{Input, Outcome, Output, Pilot, PilotOptions, PilotReport};
+use irl_pilot::pilot::{Input, Outcome, Output, Pilot, PilotOptions};
 use irl_pilot::record::{EventKind, FlightRecord};
+use irl_testkit::{px4_flight as flight, Drive};
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavType};
 use mavlink::MavHeader;
 
-const STEP: Duration = Duration::from_millis(1);
 
 fn config() -> Config {
     let mut c = Config::default();
@@ -32,19 +32,6 @@ fn config() -> Config {
     c
 }
 
-/// A pilot and the stand-in on one fake clock, with what the pilot wrote.
-struct Flight {
-    pilot: Option<Pilot>,
-    px4: FakePx4,
-    now: Duration,
-    records: Vec<FlightRecord>,
-    checkpoints: Vec<serde_json::Value>,
-    /// What the pilot sent to the ground-station link only.
-    gcs: Vec<MavMessage>,
-    /// Solves asked for.
-    solve_count: usize,
-}
-
 fn companion(sysid: u8) -> MavHeader {
     MavHeader {
         system_id: sysid as u32,
@@ -53,155 +40,67 @@ fn companion(sysid: u8) -> MavHeader {
     }
 }
 
-impl Flight {
-    fn new(cfg: Config) -> Self {
-        let learner = Learner::new(&cfg.controller).unwrap();
-        let pilot = Pilot::new(Arc::new(cfg), learner, PilotOptions::default());
-        let mut f = Self {
-            pilot: Some(pilot),
-            px4: FakePx4::new(100.0),
-            now: Duration::ZERO,
-            records: Vec::new(),
-            checkpoints: Vec::new(),
-            gcs: Vec::new(),
-            solve_count: 0,
-        };
-        f.input(Input::Tick);
-        f
-    }
+/// A pilot and the stand-in on one fake clock, ticked every step.
+type Flight = Drive<FakePx4>;
 
-    fn pilot(&self) -> &Pilot {
-        self.pilot.as_ref().expect("running")
-    }
+/// What these tests read of the PX4 stand-in.
+trait Px4Flight {
+    fn offboard(&self) -> bool;
+    fn fly_into_offboard(&mut self);
+    /// DO_SET_MODE commands at or after `t`: (time, main mode, result).
+    fn mode_commands_after(&self, t: Duration) -> Vec<(Duration, f32, MavResult)>;
+    /// A command from QGroundControl (255, 190) on the ground-station link;
+    /// the result of its ACK.
+    fn command(&mut self, cmd: MavCmd, p1: f32) -> Option<MavResult>;
+    fn solves(&self) -> usize;
+}
 
-    fn done(&self) -> bool {
-        self.pilot().outcome().is_some()
-    }
-
-    /// Hands an input to the pilot and delivers everything that follows
-    /// (the vehicle's answers, inline solves) at the same instant.
-    fn input(&mut self, input: Input<'_>) {
-        let pilot = self.pilot.as_mut().expect("running");
-        pilot.handle(self.now, input);
-        let mut answers = Vec::new();
-        let mut solved = Vec::new();
-        while let Some(o) = pilot.poll_output() {
-            match o {
-                Output::Gcs(m) => self.gcs.push(m),
-                Output::Setpoint(m) | Output::Vehicle(m) | Output::AllLinks(m) => {
-                    answers.extend(self.px4.on_message(self.now, &companion(pilot.sysid()), &m));
-                }
-                Output::Record(r) => self.records.push(r),
-                Output::Checkpoint(b) => self.checkpoints.push(serde_json::from_slice(&b).unwrap()),
-                Output::Solve(req) => {
-                    self.solve_count += 1;
-                    solved.push(req.solve())
-                }
-            }
-        }
-        for (h, m) in answers {
-            self.input(Input::Vehicle(&h, &m));
-        }
-        for r in solved {
-            self.input(Input::Solved(Box::new(r)));
-        }
-    }
-
-    /// A message to the pilot as `(sysid, compid)`.
-    fn inject(&mut self, sysid: u8, compid: u8, m: &MavMessage) {
-        let h = MavHeader {
-            system_id: sysid as u32,
-            component_id: compid,
-            sequence: 0,
-        };
-        self.input(Input::Vehicle(&h, m));
-    }
-
-    /// One millisecond: the vehicle publishes what is due, the pilot ticks.
-    fn step(&mut self) {
-        self.now += STEP;
-        for (h, m) in self.px4.poll(self.now) {
-            if self.done() {
-                return;
-            }
-            self.input(Input::Vehicle(&h, &m));
-        }
-        if !self.done() {
-            self.input(Input::Tick);
-        }
-    }
-
-    fn run_for(&mut self, d: Duration) {
-        let end = self.now + d;
-        while self.now < end && !self.done() {
-            self.step();
-        }
-    }
-
-    /// Steps until `f` holds; fails after `limit` of fake time.
-    fn run_until(&mut self, what: &str, limit: Duration, f: impl Fn(&Flight) -> bool) {
-        let end = self.now + limit;
-        while !f(self) {
-            assert!(self.now < end, "no {what} within {limit:?}");
-            assert!(
-                !self.done(),
-                "run ended before {what}: {:?}",
-                self.pilot().outcome()
-            );
-            self.step();
-        }
-    }
-
+impl Px4Flight for Flight {
     fn offboard(&self) -> bool {
-        px4::main_mode(self.px4.ctl.custom_mode) == px4::MAIN_OFFBOARD
+        px4::main_mode(self.vehicle.ctl.custom_mode) == px4::MAIN_OFFBOARD
     }
 
     fn fly_into_offboard(&mut self) {
         self.run_until("offboard", Duration::from_secs(10), |f| f.offboard());
     }
 
-    /// Runs until the pilot ends (at most `limit` of fake time), then finishes.
-    fn end(mut self, limit: Duration) -> (PilotReport, Self) {
-        let end = self.now + limit;
-        while !self.done() {
-            assert!(self.now < end, "the run did not end within {limit:?}");
-            self.step();
-        }
-        self.shutdown_now()
-    }
-
-    /// SIGTERM: the pilot hands back (answers at once here), then finishes.
-    fn stop(mut self) -> (PilotReport, Self) {
-        self.input(Input::Shutdown);
-        let limit = self.now + Duration::from_secs(5);
-        while !self.done() {
-            assert!(self.now < limit, "hand-back did not end");
-            self.step();
-        }
-        self.shutdown_now()
-    }
-
-    fn shutdown_now(mut self) -> (PilotReport, Self) {
-        let (report, rest) = self.pilot.take().unwrap().finish();
-        for o in rest {
-            match o {
-                Output::Record(r) => self.records.push(r),
-                Output::Checkpoint(b) => self.checkpoints.push(serde_json::from_slice(&b).unwrap()),
-                _ => panic!("finish queued {o:?}"),
-            }
-        }
-        (report, self)
-    }
-
-    /// DO_SET_MODE commands at or after `t`: (time, main mode, result).
     fn mode_commands_after(&self, t: Duration) -> Vec<(Duration, f32, MavResult)> {
-        self.px4
+        self.vehicle
             .log
             .commands
             .iter()
             .filter(|c| c.0 >= t && c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
             .map(|c| (c.0, c.2, c.3))
             .collect()
+    }
+
+    fn command(&mut self, cmd: MavCmd, p1: f32) -> Option<MavResult> {
+        let h = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        let n = self.gcs.len();
+        self.input(Input::Gcs(&h, &gcs_command(cmd, p1, 191)));
+        let acks: Vec<_> = self.gcs[n..]
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::COMMAND_ACK(a) => Some(a.clone()),
+                _ => None,
+            })
+            .collect();
+        assert!(acks.len() <= 1, "{acks:?}");
+        acks.first().map(|a| {
+            assert_eq!(
+                (a.command, a.target_system, a.target_component),
+                (cmd, 255, 190)
+            );
+            a.result
+        })
+    }
+
+    fn solves(&self) -> usize {
+        self.solve_count
     }
 }
 
@@ -211,7 +110,7 @@ fn offboard_is_refused_before_the_stream_and_accepted_after() {
     // Ask for offboard almost at once: the vehicle must refuse until the
     // stream has run for 0.9 s, and the pilot must keep streaming and retry.
     cfg.mission.stream_before_offboard_s = 0.02;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(500));
     f.inject(1, 1, &FakePx4::timesync_request());
@@ -219,7 +118,7 @@ fn offboard_is_refused_before_the_stream_and_accepted_after() {
     let (report, f) = f.stop();
     assert_eq!(report.outcome, Outcome::Shutdown);
 
-    let log = &f.px4.log;
+    let log = &f.vehicle.log;
     let modes: Vec<_> = log
         .commands
         .iter()
@@ -263,7 +162,7 @@ fn offboard_is_refused_before_the_stream_and_accepted_after() {
         .find(|c| c.1 == MavCmd::MAV_CMD_DO_SET_MODE)
         .unwrap();
     assert_eq!(last.2, px4::MAIN_AUTO as f32);
-    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LOITER);
+    assert_eq!(px4::sub_mode(f.vehicle.ctl.custom_mode), px4::SUB_LOITER);
     // Identity: ONBOARD_CONTROLLER, component 191, the vehicle's sysid.
     assert!(!log.heartbeats.is_empty());
     assert!(log
@@ -306,12 +205,12 @@ fn offboard_is_refused_before_the_stream_and_accepted_after() {
 
 #[test]
 fn offboard_loss_stops_setpoints_and_does_not_fight_the_pilot() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(300));
     // The pilot takes over (POSCTL).
-    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
-    let t_switch = f.now;
+    f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
+    let t_switch = f.now();
     let (report, f) = f.end(Duration::from_secs(1));
     assert_eq!(
         report.outcome,
@@ -319,7 +218,7 @@ fn offboard_loss_stops_setpoints_and_does_not_fight_the_pilot() {
             trigger: TriggerName::OffboardLost
         }
     );
-    let log = &f.px4.log;
+    let log = &f.vehicle.log;
     // Heartbeats come at 5 Hz: the next one ends the stream.
     let last_sp = log.setpoints.last().unwrap().0;
     assert!(
@@ -341,12 +240,12 @@ fn offboard_loss_stops_setpoints_and_does_not_fight_the_pilot() {
 
 #[test]
 fn stale_state_hands_back_after_exactly_its_timeout_and_stays_up() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(300));
-    f.px4.ctl.odometry = false;
-    let t_stop = f.now;
-    let n_at_stop = f.px4.log.setpoints.len();
+    f.vehicle.ctl.odometry = false;
+    let t_stop = f.now();
+    let n_at_stop = f.vehicle.log.setpoints.len();
     f.run_until("hand-back", Duration::from_secs(2), |f| {
         !f.mode_commands_after(t_stop).is_empty()
     });
@@ -363,12 +262,17 @@ fn stale_state_hands_back_after_exactly_its_timeout_and_stays_up() {
     f.run_for(Duration::from_secs(5));
     assert!(!f.done(), "{:?}", f.pilot().outcome());
     assert_eq!(
-        f.px4.log.setpoints.len(),
+        f.vehicle.log.setpoints.len(),
         n_at_stop,
         "no setpoint without a state"
     );
-    assert!(f.px4.log.texts.iter().any(|t| t.contains("state stale")));
-    assert!(f.px4.log.texts.iter().any(|t| t.contains("standby")));
+    assert!(f
+        .vehicle
+        .log
+        .texts
+        .iter()
+        .any(|t| t.contains("state stale")));
+    assert!(f.vehicle.log.texts.iter().any(|t| t.contains("standby")));
     let (report, f) = f.stop();
     assert_eq!(report.outcome, Outcome::Shutdown);
     assert_eq!(report.status.failsafes, vec![TriggerName::StateStale]);
@@ -381,11 +285,11 @@ fn stale_state_hands_back_after_exactly_its_timeout_and_stays_up() {
 
 #[test]
 fn nan_states_get_no_setpoint_then_hand_back() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(200));
-    let n0 = f.px4.log.setpoints.len();
-    f.px4.ctl.nan_state = true;
+    let n0 = f.vehicle.log.setpoints.len();
+    f.vehicle.ctl.nan_state = true;
     let (report, f) = f.end(Duration::from_secs(3));
     assert_eq!(
         report.outcome,
@@ -393,13 +297,17 @@ fn nan_states_get_no_setpoint_then_hand_back() {
             trigger: TriggerName::InvalidState
         }
     );
-    assert_eq!(f.px4.log.setpoints.len(), n0, "a NaN state was answered");
+    assert_eq!(
+        f.vehicle.log.setpoints.len(),
+        n0,
+        "a NaN state was answered"
+    );
     assert!(report.status.states_dropped >= 5);
 }
 
 #[test]
 fn other_systems_and_components_are_ignored_and_counted() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     let far = FakePx4::odometry(900_000_000, [100.0, -50.0, -30.0], [15.0, 0.0, 0.0]);
     for _ in 0..50 {
@@ -417,20 +325,20 @@ fn other_systems_and_components_are_ignored_and_counted() {
     assert_eq!(report.wrong_sysid, 50);
     // No setpoint answered the injected states, and none chased them.
     assert!(f
-        .px4
+        .vehicle
         .log
         .setpoints
         .iter()
         .all(|s| s.1.time_boot_ms != 900_000));
-    assert!(f.px4.log.setpoints.iter().all(|s| s.1.q[0] > 0.99));
+    assert!(f.vehicle.log.setpoints.iter().all(|s| s.1.q[0] > 0.99));
 }
 
 #[test]
 fn a_flood_of_strangers_does_not_hold_off_the_stale_check() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
-    f.px4.ctl.odometry = false;
-    let t_stop = f.now;
+    f.vehicle.ctl.odometry = false;
+    let t_stop = f.now();
     let far = FakePx4::odometry(5_000_000, [0.0, 0.0, -1.5], [0.0; 3]);
     let handed_back = |f: &Flight| {
         f.mode_commands_after(t_stop)
@@ -443,7 +351,7 @@ fn a_flood_of_strangers_does_not_hold_off_the_stale_check() {
         }
         f.step();
         assert!(
-            f.now - t_stop < Duration::from_secs(2),
+            f.now() - t_stop < Duration::from_secs(2),
             "no failsafe under the flood"
         );
     }
@@ -460,12 +368,12 @@ fn a_flood_of_strangers_does_not_hold_off_the_stale_check() {
 
 #[test]
 fn tracking_error_beyond_the_bound_hands_back_while_streaming() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(200));
     // The vehicle is suddenly 6 m from its (hover) reference.
-    f.px4.ctl.pos_ned_m = [6.0, 0.0, -1.5];
-    let t_jump = f.now;
+    f.vehicle.ctl.pos_ned_m = [6.0, 0.0, -1.5];
+    let t_jump = f.now();
     let (report, f) = f.end(Duration::from_secs(3));
     assert_eq!(
         report.outcome,
@@ -479,11 +387,17 @@ fn tracking_error_beyond_the_bound_hands_back_while_streaming() {
         cmd.0 - t_jump <= Duration::from_millis(11),
         "next state fires it"
     );
-    assert!(f.px4.log.texts.iter().any(|t| t.contains("track err")));
+    assert!(f.vehicle.log.texts.iter().any(|t| t.contains("track err")));
     // The stream runs on (level hold) through the hand-back command, so the
     // autopilot switches mode before it could see a stream loss, and stops
     // once the mode is confirmed by the next heartbeat (5 Hz).
-    let after: Vec<_> = f.px4.log.setpoints.iter().filter(|s| s.0 > cmd.0).collect();
+    let after: Vec<_> = f
+        .vehicle
+        .log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > cmd.0)
+        .collect();
     assert!(
         !after.is_empty(),
         "setpoints stopped before the hand-back command"
@@ -501,11 +415,11 @@ fn tracking_error_beyond_the_bound_hands_back_while_streaming() {
 /// replayed frames) get no setpoint and do not hold off the stale failsafe.
 #[test]
 fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(300));
-    f.px4.ctl.odometry = false;
-    let t_stop = f.now;
+    f.vehicle.ctl.odometry = false;
+    let t_stop = f.now();
     let base_us = FakePx4::time_us(t_stop) - 400_000;
     let mut i = 0;
     while f.mode_commands_after(t_stop).is_empty() {
@@ -522,7 +436,7 @@ fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
     assert_eq!(report.status.failsafes, vec![TriggerName::StateStale]);
     assert!(f.mode_commands_after(t_stop)[0].0 - t_stop <= Duration::from_millis(502));
     assert!(
-        f.px4.log.setpoints.iter().all(|s| s.0 <= t_stop),
+        f.vehicle.log.setpoints.iter().all(|s| s.0 <= t_stop),
         "answered old states"
     );
     assert!(
@@ -536,11 +450,11 @@ fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
 /// (autopilot reboot) hands back.
 #[test]
 fn vehicle_clock_reset_hands_back() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(300));
-    f.px4.ctl.odometry = false;
-    let t_reset = f.now;
+    f.vehicle.ctl.odometry = false;
+    let t_reset = f.now();
     let mut i = 0;
     while !f.done() {
         f.inject(
@@ -552,7 +466,7 @@ fn vehicle_clock_reset_hands_back() {
         f.run_for(Duration::from_millis(10));
         assert!(i < 100, "still flying on a reset clock");
     }
-    let (report, f) = f.shutdown_now();
+    let (report, f) = f.finish();
     assert_eq!(
         report.outcome,
         Outcome::Failsafe {
@@ -563,23 +477,34 @@ fn vehicle_clock_reset_hands_back() {
     // once (the run ends when a heartbeat confirms the mode).
     let cmd = f.mode_commands_after(t_reset)[0];
     assert_eq!((cmd.0, cmd.1), (t_reset, px4::MAIN_AUTO as f32));
-    assert!(f.px4.log.setpoints.iter().all(|s| s.1.time_boot_ms >= 1000));
-    assert!(f.px4.log.texts.iter().any(|t| t.contains("clock")));
+    assert!(f
+        .vehicle
+        .log
+        .setpoints
+        .iter()
+        .all(|s| s.1.time_boot_ms >= 1000));
+    assert!(f.vehicle.log.texts.iter().any(|t| t.contains("clock")));
 }
 
 /// Between the fallback and the hand-back bounds (3 m, with 2.5 m / 5 m):
 /// the behaviour policy flies on, no mode command, the mission goes on.
 #[test]
 fn tracking_error_fallback_keeps_flying() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(200));
-    f.px4.ctl.pos_ned_m = [3.0, 0.0, -1.5];
-    let t_jump = f.now;
+    f.vehicle.ctl.pos_ned_m = [3.0, 0.0, -1.5];
+    let t_jump = f.now();
     f.run_for(Duration::from_secs(1));
     assert!(!f.done(), "the mission must go on after a fallback");
-    let t_stop = f.now;
-    let answered = f.px4.log.setpoints.iter().filter(|s| s.0 > t_jump).count();
+    let t_stop = f.now();
+    let answered = f
+        .vehicle
+        .log
+        .setpoints
+        .iter()
+        .filter(|s| s.0 > t_jump)
+        .count();
     assert_eq!(answered, 100, "one setpoint per state for 1 s");
     assert!(f.mode_commands_after(t_jump).is_empty());
     let (report, f) = f.stop();
@@ -589,7 +514,7 @@ fn tracking_error_fallback_keeps_flying() {
         f.mode_commands_after(t_stop).len() == 1,
         "the shutdown's hand-back"
     );
-    assert!(f.px4.log.texts.iter().any(|t| t.contains("behaviour")));
+    assert!(f.vehicle.log.texts.iter().any(|t| t.contains("behaviour")));
     assert_eq!(report.summary["learned"]["phase"], "behaviour");
 }
 
@@ -599,8 +524,8 @@ fn tracking_error_fallback_keeps_flying() {
 fn no_landed_state_aborts_instead_of_flying() {
     let mut cfg = config();
     cfg.mission.hover_thrust = HoverThrustSource::Config;
-    let mut f = Flight::new(cfg);
-    f.px4.ctl.landed_state = false;
+    let mut f = flight(cfg);
+    f.vehicle.ctl.landed_state = false;
     let (report, f) = f.end(Duration::from_secs(15));
     match &report.outcome {
         Outcome::Aborted { reason } => assert!(reason.contains("landed state"), "{reason}"),
@@ -616,18 +541,23 @@ fn no_landed_state_aborts_instead_of_flying() {
 fn heartbeats_missing_while_states_flow_is_not_vehicle_lost() {
     let mut cfg = config();
     cfg.link.heartbeat_timeout_s = 0.6;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(200));
-    f.px4.ctl.heartbeat = false;
-    let n0 = f.px4.log.setpoints.len();
+    f.vehicle.ctl.heartbeat = false;
+    let n0 = f.vehicle.log.setpoints.len();
     f.run_for(Duration::from_secs(3));
     assert!(!f.done(), "{:?}", f.pilot().outcome());
     // 3 s of states at 100 Hz, every one answered.
-    assert!(f.px4.log.setpoints.len() - n0 >= 299);
+    assert!(f.vehicle.log.setpoints.len() - n0 >= 299);
     let (report, f) = f.stop();
     assert!(report.status.failsafes.is_empty());
-    assert!(!f.px4.log.texts.iter().any(|t| t.contains("heartbeat lost")));
+    assert!(!f
+        .vehicle
+        .log
+        .texts
+        .iter()
+        .any(|t| t.contains("heartbeat lost")));
 }
 
 /// Nothing at all heard (a cut link) for `heartbeat_timeout_s`, with a
@@ -637,11 +567,11 @@ fn vehicle_silence_stops_setpoints() {
     let mut cfg = config();
     cfg.link.heartbeat_timeout_s = 0.6;
     cfg.failsafe.state_timeout_s = 2.0;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(200));
-    f.px4.ctl.link_cut = true;
-    let t_off = f.now;
+    f.vehicle.ctl.link_cut = true;
+    let t_off = f.now();
     let (report, f) = f.end(Duration::from_secs(2));
     assert_eq!(
         report.outcome,
@@ -650,7 +580,7 @@ fn vehicle_silence_stops_setpoints() {
         }
     );
     // The last frame came at most 10 ms before; lost 0.6 s after it.
-    let (first, last) = (&f.px4.log, f.now);
+    let (first, last) = (&f.vehicle.log, f.now());
     assert!(first.setpoints.last().unwrap().0 <= t_off);
     assert!(last >= t_off + Duration::from_millis(590), "{last:?}");
     assert!(last <= t_off + Duration::from_millis(601), "{last:?}");
@@ -660,11 +590,11 @@ fn vehicle_silence_stops_setpoints() {
 /// 500 ms: a lossy link in one direction delays the mission, nothing more.
 #[test]
 fn lost_answers_are_retried() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     // The first stream request's ACK and the first hover-thrust read are lost.
-    f.px4.ctl.drop_answers = 1;
+    f.vehicle.ctl.drop_answers = 1;
     f.fly_into_offboard();
-    let log = &f.px4.log;
+    let log = &f.vehicle.log;
     let intervals: Vec<_> = log
         .commands
         .iter()
@@ -682,12 +612,12 @@ fn lost_answers_are_retried() {
 #[test]
 fn the_pilot_is_deterministic() {
     let fly = || {
-        let mut f = Flight::new(config());
+        let mut f = flight(config());
         f.fly_into_offboard();
-        f.px4.ctl.pos_ned_m = [0.3, -0.2, -1.2];
+        f.vehicle.ctl.pos_ned_m = [0.3, -0.2, -1.2];
         f.run_for(Duration::from_secs(2));
         let (_, f) = f.stop();
-        f.px4
+        f.vehicle
             .log
             .setpoints
             .iter()
@@ -713,20 +643,20 @@ fn the_pilot_is_deterministic() {
 /// their stamp, one setpoint per pair, and the switch is announced.
 #[test]
 fn refused_odometry_falls_back_to_local_position_and_attitude() {
-    let mut f = Flight::new(config());
-    f.px4.ctl.no_odometry = true;
+    let mut f = flight(config());
+    f.vehicle.ctl.no_odometry = true;
     f.fly_into_offboard();
-    let n0 = f.px4.log.setpoints.len();
+    let n0 = f.vehicle.log.setpoints.len();
     f.run_for(Duration::from_secs(1));
     assert_eq!(
-        f.px4.log.setpoints.len() - n0,
+        f.vehicle.log.setpoints.len() - n0,
         100,
         "one setpoint per 100 Hz pair"
     );
     // Each answers the pair's stamp.
-    assert_eq!(f.px4.log.rtt_us.len(), f.px4.log.setpoints.len());
+    assert_eq!(f.vehicle.log.rtt_us.len(), f.vehicle.log.setpoints.len());
     let asked: Vec<f32> = f
-        .px4
+        .vehicle
         .log
         .commands
         .iter()
@@ -738,14 +668,14 @@ fn refused_odometry_falls_back_to_local_position_and_attitude() {
         "{asked:?}"
     );
     assert!(
-        f.px4
+        f.vehicle
             .log
             .texts
             .iter()
             .any(|t| t
                 == "IRL: ODOMETRY DENIED, state from LOCAL_POSITION_NED + ATTITUDE_QUATERNION"),
         "{:?}",
-        f.px4.log.texts
+        f.vehicle.log.texts
     );
     let (report, _) = f.stop();
     assert_eq!(report.outcome, Outcome::Shutdown);
@@ -758,8 +688,8 @@ fn refused_odometry_falls_back_to_local_position_and_attitude() {
 fn a_missing_state_stream_is_named_in_the_abort() {
     let mut cfg = config();
     cfg.link.state_source = irl_pilot::config::StateSourceConfig::Odometry;
-    let mut f = Flight::new(cfg);
-    f.px4.ctl.no_odometry = true;
+    let mut f = flight(cfg);
+    f.vehicle.ctl.no_odometry = true;
     let (report, _) = f.end(Duration::from_secs(15));
     match &report.outcome {
         Outcome::Aborted { reason } => assert_eq!(
@@ -774,45 +704,50 @@ fn a_missing_state_stream_is_named_in_the_abort() {
 /// masked (3), or PX4 publishes them as a second rate setpoint.
 #[test]
 fn px4_gets_the_yaw_rate_feed_forward_only() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_millis(100));
     assert!(f
-        .px4
+        .vehicle
         .log
         .setpoints
         .iter()
         .all(|s| s.1.type_mask.bits() == 3));
     let mut cfg = config();
     cfg.link.body_rates = irl_pilot::config::BodyRatesConfig::All;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     f.fly_into_offboard();
-    assert!(f.px4.log.setpoints.iter().all(|s| s.1.type_mask.is_empty()));
+    assert!(f
+        .vehicle
+        .log
+        .setpoints
+        .iter()
+        .all(|s| s.1.type_mask.is_empty()));
 }
 
 /// A hold the vehicle refuses (no position estimate) becomes a landing.
 #[test]
 fn a_refused_hold_lands() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
-    f.px4.ctl.refuse_hold = true;
+    f.vehicle.ctl.refuse_hold = true;
     f.step();
-    let t = f.now;
+    let t = f.now();
     let (report, f) = f.stop();
     assert_eq!(report.outcome, Outcome::Shutdown);
     let modes = f.mode_commands_after(t);
     assert_eq!(modes.len(), 2, "{modes:?}");
     assert_eq!(modes[0].2, MavResult::MAV_RESULT_DENIED);
     assert_eq!(modes[1].1, px4::MAIN_AUTO as f32);
-    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LAND);
+    assert_eq!(px4::sub_mode(f.vehicle.ctl.custom_mode), px4::SUB_LAND);
     assert!(f
-        .px4
+        .vehicle
         .log
         .texts
         .iter()
         .any(|t| t.contains("hold refused, landing")));
     assert!(f
-        .px4
+        .vehicle
         .log
         .texts
         .iter()
@@ -869,11 +804,11 @@ fn an_unanswered_request_is_given_up_and_announced() {
     let mut cfg = config();
     // (`auto` would take the state from LOCAL_POSITION_NED instead.)
     cfg.link.state_source = irl_pilot::config::StateSourceConfig::Odometry;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     // The 5 answers to the first stream request (ODOMETRY, 331) are lost.
-    f.px4.ctl.drop_answers = 5;
+    f.vehicle.ctl.drop_answers = 5;
     f.fly_into_offboard();
-    let log = &f.px4.log;
+    let log = &f.vehicle.log;
     let odom: Vec<_> = log
         .commands
         .iter()
@@ -912,23 +847,23 @@ fn a_cut_link_is_survived_and_reengaged() {
     for cut_ms in [500u64, 2000, 10_000] {
         let mut cfg = config();
         cfg.mission.reengage = true;
-        let mut f = Flight::new(cfg);
+        let mut f = flight(cfg);
         f.fly_into_offboard();
         f.run_for(Duration::from_secs(3));
         let before = f.pilot().status().clone();
         assert!(before.learn.iteration > 0 || before.flight_time_s > 2.9);
-        f.px4.ctl.link_cut = true;
-        let t_cut = f.now;
+        f.vehicle.ctl.link_cut = true;
+        let t_cut = f.now();
         f.run_for(Duration::from_millis(cut_ms));
         // The vehicle is 3 m away when the link returns (beyond the
         // 2.5 m fallback bound, were the reference not moved to it).
-        f.px4.ctl.pos_ned_m = [3.0, 0.0, -1.5];
-        f.px4.ctl.link_cut = false;
-        let t_back = f.now;
+        f.vehicle.ctl.pos_ned_m = [3.0, 0.0, -1.5];
+        f.vehicle.ctl.link_cut = false;
+        let t_back = f.now();
         f.run_until("re-engaged", Duration::from_secs(10), |f| {
-            f.offboard() && f.px4.log.texts.iter().any(|t| t.contains("re-engaged"))
+            f.offboard() && f.vehicle.log.texts.iter().any(|t| t.contains("re-engaged"))
         });
-        let took = f.now - t_back;
+        let took = f.now() - t_back;
         eprintln!("link cut {cut_ms} ms: re-engaged {took:?} after the link returned");
         // 10 states, the 1 s stream before offboard, the handshake (PX4
         // wants 0.9 s of stream), a hand-back first after a short cut.
@@ -949,7 +884,7 @@ fn a_cut_link_is_survived_and_reengaged() {
             report.status.failsafes
         );
         assert!(offboard_requests_after(&f, t_cut) >= 1);
-        let texts = &f.px4.log.texts;
+        let texts = &f.vehicle.log.texts;
         assert!(texts.iter().any(|t| t.contains("re-engaging")), "{texts:?}");
     }
 }
@@ -958,24 +893,24 @@ fn a_cut_link_is_survived_and_reengaged() {
 /// hand-back but never asks for offboard again.
 #[test]
 fn without_reengage_the_standby_never_takes_the_vehicle() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_secs(1));
-    f.px4.ctl.link_cut = true;
-    let t_cut = f.now;
+    f.vehicle.ctl.link_cut = true;
+    let t_cut = f.now();
     f.run_for(Duration::from_secs(2));
-    f.px4.ctl.link_cut = false;
+    f.vehicle.ctl.link_cut = false;
     f.run_for(Duration::from_secs(5));
     assert!(!f.done());
     assert_eq!(offboard_requests_after(&f, t_cut), 0);
     assert!(f
-        .px4
+        .vehicle
         .log
         .texts
         .iter()
         .any(|t| t == "IRL: state back, not re-engaging (reengage off)"));
     assert_eq!(
-        px4::sub_mode(f.px4.ctl.custom_mode),
+        px4::sub_mode(f.vehicle.ctl.custom_mode),
         px4::SUB_LOITER,
         "left in the hold"
     );
@@ -989,24 +924,24 @@ fn without_reengage_the_standby_never_takes_the_vehicle() {
 fn a_mode_the_pilot_chose_is_never_overridden() {
     let mut cfg = config();
     cfg.mission.reengage = true;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     f.fly_into_offboard();
     f.run_for(Duration::from_secs(1));
     // State stream stops (heartbeats still flow): hand-back to LOITER.
-    f.px4.ctl.odometry = false;
-    let t_stop = f.now;
+    f.vehicle.ctl.odometry = false;
+    let t_stop = f.now();
     f.run_for(Duration::from_secs(2));
-    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LOITER);
+    assert_eq!(px4::sub_mode(f.vehicle.ctl.custom_mode), px4::SUB_LOITER);
     // The pilot switches to POSCTL, then back to LOITER on the radio.
-    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
+    f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
     f.run_for(Duration::from_millis(500));
-    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, px4::SUB_LOITER);
-    f.px4.ctl.odometry = true;
+    f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, px4::SUB_LOITER);
+    f.vehicle.ctl.odometry = true;
     f.run_for(Duration::from_secs(5));
     assert_eq!(offboard_requests_after(&f, t_stop), 0);
     assert_eq!(f.mode_commands_after(t_stop).len(), 1, "the hand-back only");
     assert!(f
-        .px4
+        .vehicle
         .log
         .texts
         .iter()
@@ -1023,12 +958,12 @@ fn a_mode_the_pilot_chose_is_never_overridden() {
 fn the_pilot_engages_and_disengages_from_the_radio() {
     let mut cfg = config();
     cfg.mission.engage = irl_pilot::config::Engage::Pilot;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     f.run_until("hold stream", Duration::from_secs(10), |f| {
-        f.px4.log.setpoints.len() > 100
+        f.vehicle.log.setpoints.len() > 100
     });
     assert!(f.pilot().status().fly_since_us.is_none(), "not flying yet");
-    let hover = f.px4.log.setpoints.last().unwrap().1.thrust;
+    let hover = f.vehicle.log.setpoints.last().unwrap().1.thrust;
     assert!(
         (hover - 0.42).abs() < 1e-6,
         "hold at the hover thrust: {hover}"
@@ -1036,19 +971,19 @@ fn the_pilot_engages_and_disengages_from_the_radio() {
     let mut flown = 0.0;
     let mut iterations = 0;
     for round in 0..3 {
-        f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
+        f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
         f.run_for(Duration::from_secs(3));
         let st = f.pilot().status().clone();
         assert!(st.fly_since_us.is_some(), "round {round}");
         assert!(st.flight_time_s > flown, "round {round}: flying");
         assert!(st.learn.iteration >= iterations, "learning kept");
         (flown, iterations) = (st.flight_time_s, st.learn.iteration);
-        f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
+        f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_POSCTL, 0);
         f.run_for(Duration::from_millis(500));
-        let n = f.px4.log.setpoints.len();
+        let n = f.vehicle.log.setpoints.len();
         f.run_for(Duration::from_secs(1));
         // Hold setpoints stream on (so the pilot can switch back).
-        let holds = &f.px4.log.setpoints[n..];
+        let holds = &f.vehicle.log.setpoints[n..];
         assert!(holds.len() >= 99, "round {round}: {}", holds.len());
         // Level, at one thrust (the hover thrust at the mass estimate).
         assert!(holds
@@ -1056,7 +991,7 @@ fn the_pilot_engages_and_disengages_from_the_radio() {
             .all(|s| s.1.thrust == holds[0].1.thrust && s.1.q[0] > 0.999));
         assert_eq!(f.pilot().status().learn.iteration, iterations);
     }
-    let texts = &f.px4.log.texts;
+    let texts = &f.vehicle.log.texts;
     assert_eq!(
         texts.iter().filter(|t| t.contains("by pilot")).count(),
         3,
@@ -1083,24 +1018,28 @@ fn the_pilot_engages_and_disengages_from_the_radio() {
 /// for it, the flight time stays the real one.
 #[test]
 fn a_state_far_in_the_future_is_not_believed() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.run_for(Duration::from_secs(1));
-    let t_us = FakePx4::time_us(f.now) + 1_000_000_000;
-    let n0 = f.px4.log.setpoints.len();
+    let t_us = FakePx4::time_us(f.now()) + 1_000_000_000;
+    let n0 = f.vehicle.log.setpoints.len();
     f.inject(1, 1, &FakePx4::odometry(t_us, [0.0, 0.0, -1.5], [0.0; 3]));
-    assert_eq!(f.px4.log.setpoints.len(), n0, "answered the future state");
+    assert_eq!(
+        f.vehicle.log.setpoints.len(),
+        n0,
+        "answered the future state"
+    );
     f.run_for(Duration::from_secs(2));
     let st = f.pilot().status().clone();
     assert!(st.failsafes.is_empty(), "{:?}", st.failsafes);
     assert!(st.flight_time_s < 3.1, "{}", st.flight_time_s);
-    assert!(f.px4.log.setpoints.len() - n0 >= 199);
+    assert!(f.vehicle.log.setpoints.len() - n0 >= 199);
     // A real jump of the vehicle's clock (here 5 s) is believed on the third
     // state: two states get no setpoint, then the flight goes on.
-    f.px4.ctl.time_offset_us = 5_000_000;
-    let n1 = f.px4.log.setpoints.len();
+    f.vehicle.ctl.time_offset_us = 5_000_000;
+    let n1 = f.vehicle.log.setpoints.len();
     f.run_for(Duration::from_millis(100));
-    let n = f.px4.log.setpoints.len() - n1;
+    let n = f.vehicle.log.setpoints.len() - n1;
     assert!((8..=9).contains(&n), "{n}");
     let (report, _) = f.stop();
     assert!(report.status.failsafes.is_empty());
@@ -1117,44 +1056,11 @@ fn gcs_command(cmd: MavCmd, p1: f32, comp: u8) -> MavMessage {
     })
 }
 
-impl Flight {
-    /// A command from QGroundControl (255, 190) on the ground-station link;
-    /// the result of its ACK.
-    fn command(&mut self, cmd: MavCmd, p1: f32) -> Option<MavResult> {
-        let h = MavHeader {
-            system_id: 255,
-            component_id: 190,
-            sequence: 0,
-        };
-        let n = self.gcs.len();
-        self.input(Input::Gcs(&h, &gcs_command(cmd, p1, 191)));
-        let acks: Vec<_> = self.gcs[n..]
-            .iter()
-            .filter_map(|m| match m {
-                MavMessage::COMMAND_ACK(a) => Some(a.clone()),
-                _ => None,
-            })
-            .collect();
-        assert!(acks.len() <= 1, "{acks:?}");
-        acks.first().map(|a| {
-            assert_eq!(
-                (a.command, a.target_system, a.target_component),
-                (cmd, 255, 190)
-            );
-            a.result
-        })
-    }
-
-    fn solves(&self) -> usize {
-        self.solve_count
-    }
-}
-
 /// The documented command set on the ground-station link: every command to
 /// component 191 is acked with what it did.
 #[test]
 fn ground_station_commands_are_acked_and_obeyed() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.run_until("vehicle", Duration::from_secs(1), |f| {
         f.pilot().status().vehicle.is_some()
     });
@@ -1214,7 +1120,7 @@ fn ground_station_commands_are_acked_and_obeyed() {
     f.run_for(Duration::from_secs(3));
     assert!(f.solves() > n, "no solve after resume");
     // Hand back to land, commanded: the run ends `commanded`.
-    let t = f.now;
+    let t = f.now();
     assert_eq!(
         f.command(MavCmd::MAV_CMD_USER_2, 2.0),
         Some(MAV_RESULT_ACCEPTED)
@@ -1223,13 +1129,13 @@ fn ground_station_commands_are_acked_and_obeyed() {
     assert_eq!(report.outcome, Outcome::Commanded);
     let cmd = f.mode_commands_after(t)[0];
     assert_eq!(cmd.1, px4::MAIN_AUTO as f32);
-    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_LAND);
+    assert_eq!(px4::sub_mode(f.vehicle.ctl.custom_mode), px4::SUB_LAND);
 }
 
 /// A command to us forwarded on the vehicle link is answered there.
 #[test]
 fn a_command_on_the_vehicle_link_is_acked_there() {
-    let mut f = Flight::new(config());
+    let mut f = flight(config());
     f.fly_into_offboard();
     f.inject(255, 190, &gcs_command(MavCmd::MAV_CMD_USER_3, 1.0, 191));
     f.inject(
@@ -1238,7 +1144,7 @@ fn a_command_on_the_vehicle_link_is_acked_there() {
         &gcs_command(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 191),
     );
     assert_eq!(
-        f.px4.log.acks,
+        f.vehicle.log.acks,
         vec![
             (MavCmd::MAV_CMD_USER_3, MavResult::MAV_RESULT_ACCEPTED),
             (
@@ -1260,33 +1166,33 @@ fn engaged_by_the_pilot_a_cut_link_stops_and_resumes_the_stream() {
     let mut cfg = config();
     cfg.mission.engage = irl_pilot::config::Engage::Pilot;
     cfg.mission.vehicle_timeout_s = 5.0;
-    let mut f = Flight::new(cfg);
+    let mut f = flight(cfg);
     f.run_until("hold stream", Duration::from_secs(10), |f| {
-        f.px4.log.setpoints.len() > 100
+        f.vehicle.log.setpoints.len() > 100
     });
-    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
+    f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
     f.run_for(Duration::from_secs(2));
-    f.px4.ctl.link_cut = true;
+    f.vehicle.ctl.link_cut = true;
     f.run_for(Duration::from_secs(3));
-    f.px4.ctl.link_cut = false;
+    f.vehicle.ctl.link_cut = false;
     // PX4 left OFFBOARD after 1 s without setpoints (AUTO.LOITER): hold.
-    let n = f.px4.log.setpoints.len();
+    let n = f.vehicle.log.setpoints.len();
     f.run_for(Duration::from_secs(1));
-    assert!(f.px4.log.setpoints.len() - n >= 85, "stream not back");
+    assert!(f.vehicle.log.setpoints.len() - n >= 85, "stream not back");
     assert!(f
-        .px4
+        .vehicle
         .log
         .texts
         .iter()
         .any(|t| t == "IRL: state back, holding"));
     // The pilot engages again: flying.
     let flown = f.pilot().status().flight_time_s;
-    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
+    f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_OFFBOARD, 0);
     f.run_for(Duration::from_secs(1));
     assert!(f.pilot().status().flight_time_s > flown + 0.9);
     // Silence for longer than vehicle_timeout_s ends the run.
-    f.px4.ctl.link_cut = true;
-    let t_cut = f.now;
+    f.vehicle.ctl.link_cut = true;
+    let t_cut = f.now();
     let (report, f) = f.end(Duration::from_secs(7));
     assert_eq!(
         report.outcome,
@@ -1294,7 +1200,7 @@ fn engaged_by_the_pilot_a_cut_link_stops_and_resumes_the_stream() {
             trigger: TriggerName::VehicleLost
         }
     );
-    assert!(f.now - t_cut >= Duration::from_secs(5));
+    assert!(f.now() - t_cut >= Duration::from_secs(5));
     assert!(f.mode_commands_after(Duration::ZERO).is_empty());
     assert_eq!(
         report.status.failsafes,
@@ -1312,7 +1218,7 @@ fn engaged_by_the_pilot_a_cut_link_stops_and_resumes_the_stream() {
 /// then a hold that wanders at 0.45 m/s horizontally (SIH's noise) from
 /// 10 s.
 fn px4_takeoff_script(f: &mut Flight) {
-    let t = f.now.as_secs_f64();
+    let t = f.now().as_secs_f64();
     let (mode, vel, z) = if t < 3.0 {
         (px4::SUB_TAKEOFF, [0.0, 0.0, -0.5], -0.5 * t)
     } else if t < 5.0 {
@@ -1327,19 +1233,19 @@ fn px4_takeoff_script(f: &mut Flight) {
         (px4::SUB_LOITER, [0.45, 0.0, 0.05], -2.9)
     };
     // Until the daemon has commanded a mode.
-    if px4::main_mode(f.px4.ctl.custom_mode) == px4::MAIN_AUTO {
-        f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, mode);
+    if px4::main_mode(f.vehicle.ctl.custom_mode) == px4::MAIN_AUTO {
+        f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, mode);
     }
-    f.px4.ctl.vel_ned_mps = vel;
-    f.px4.ctl.pos_ned_m = [0.0, 0.0, z as f32];
+    f.vehicle.ctl.vel_ned_mps = vel;
+    f.vehicle.ctl.pos_ned_m = [0.0, 0.0, z as f32];
 }
 
 fn takeoff_flight(timeout_s: f64) -> Flight {
     let mut cfg = config();
     cfg.mission.arm_and_takeoff = false;
     cfg.mission.takeoff_timeout_s = timeout_s;
-    let mut f = Flight::new(cfg);
-    f.px4.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, px4::SUB_TAKEOFF);
+    let mut f = flight(cfg);
+    f.vehicle.ctl.custom_mode = px4::custom_mode(px4::MAIN_AUTO, px4::SUB_TAKEOFF);
     px4_takeoff_script(&mut f);
     f
 }
@@ -1353,11 +1259,11 @@ fn takeoff_flight(timeout_s: f64) -> Flight {
 fn the_daemon_takes_over_only_after_the_pilots_takeoff() {
     let mut f = takeoff_flight(30.0);
     while !f.offboard() {
-        assert!(f.now < Duration::from_secs(15), "no offboard");
+        assert!(f.now() < Duration::from_secs(15), "no offboard");
         f.step();
         px4_takeoff_script(&mut f);
     }
-    let log = &f.px4.log;
+    let log = &f.vehicle.log;
     let first_sp = log.setpoints[0].0;
     assert!(
         first_sp >= Duration::from_millis(11000) && first_sp <= Duration::from_millis(11020),
@@ -1398,15 +1304,15 @@ fn the_daemon_takes_over_only_after_the_pilots_takeoff() {
 #[test]
 fn a_shutdown_during_the_pilots_climb_commands_nothing() {
     let mut f = takeoff_flight(30.0);
-    while f.now < Duration::from_secs(2) {
+    while f.now() < Duration::from_secs(2) {
         f.step();
         px4_takeoff_script(&mut f);
     }
     let (report, f) = f.stop();
     assert_eq!(report.outcome, Outcome::Shutdown);
-    assert!(f.px4.log.setpoints.is_empty());
+    assert!(f.vehicle.log.setpoints.is_empty());
     assert!(f.mode_commands_after(Duration::ZERO).is_empty());
-    assert_eq!(px4::sub_mode(f.px4.ctl.custom_mode), px4::SUB_TAKEOFF);
+    assert_eq!(px4::sub_mode(f.vehicle.ctl.custom_mode), px4::SUB_TAKEOFF);
 }
 
 /// A take-off that is not over within `takeoff_timeout_s` (wall) aborts
@@ -1415,17 +1321,17 @@ fn a_shutdown_during_the_pilots_climb_commands_nothing() {
 fn a_takeoff_that_does_not_end_aborts_naming_why() {
     let mut f = takeoff_flight(4.0);
     while !f.done() {
-        assert!(f.now < Duration::from_secs(6), "no abort");
+        assert!(f.now() < Duration::from_secs(6), "no abort");
         f.step();
         px4_takeoff_script(&mut f);
     }
-    let (report, f) = f.shutdown_now();
+    let (report, f) = f.finish();
     assert_eq!(
         report.outcome,
         Outcome::Aborted {
             reason: "vehicle airborne but not steady: still in its take-off mode".into()
         }
     );
-    assert!(f.px4.log.setpoints.is_empty());
+    assert!(f.vehicle.log.setpoints.is_empty());
     assert!(f.mode_commands_after(Duration::ZERO).is_empty());
 }

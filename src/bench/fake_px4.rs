@@ -446,3 +446,18 @@ impl FakePx4 {
         })
     }
 }
+
+impl crate::pilot::drive::Vehicle for FakePx4 {
+    fn poll(&mut self, now: Duration) -> Vec<(MavHeader, MavMessage)> {
+        FakePx4::poll(self, now)
+    }
+
+    fn on_message(
+        &mut self,
+        now: Duration,
+        from: &MavHeader,
+        m: &MavMessage,
+    ) -> Vec<(MavHeader, MavMessage)> {
+        FakePx4::on_message(self, now, from, m)
+    }
+}

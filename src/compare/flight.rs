@@ -19,156 +19,128 @@ use mavlink::MavHeader;
 
 use crate::config::Config;
 use crate::learner::Learner;
-use crate::pilot::{Input, Outcome, Output, Pilot, PilotOptions, Status};
+use crate::pilot::drive::{Drive, Vehicle};
+use crate::pilot::{Outcome, Pilot, PilotOptions, Status};
 use crate::record::{EventKind, FlightRecord};
 
-/// Component id the pilot sends as (the daemon's).
-const COMPANION_COMPID: u8 = 191;
-
-/// The pilot gets a tick at least this often (the shell ticks every 20 ms).
+/// The pilot gets a tick at least this often (the shell ticks after 20 ms
+/// without input).
 const TICK: Duration = Duration::from_millis(20);
+
+/// The SITL's PX4 endpoint as a vehicle of the drive loop: its clock is
+/// the plant's, one physics step per step of the loop.
+struct SitlPx4 {
+    ep: Endpoint,
+    seq: u8,
+}
+
+impl SitlPx4 {
+    fn out(&mut self) -> Vec<(MavHeader, MavMessage)> {
+        let (sysid, mut seq) = (self.ep.system_id() as u32, self.seq);
+        let out = self
+            .ep
+            .take_out()
+            .map(|(_, m)| {
+                let h = MavHeader {
+                    system_id: sysid,
+                    component_id: COMPONENT_ID,
+                    sequence: seq,
+                };
+                seq = seq.wrapping_add(1);
+                (h, m)
+            })
+            .collect();
+        self.seq = seq;
+        out
+    }
+}
+
+impl Vehicle for SitlPx4 {
+    fn poll(&mut self, now: Duration) -> Vec<(MavHeader, MavMessage)> {
+        while Duration::from_micros(self.ep.sim().time_us()) < now {
+            self.ep.advance();
+        }
+        self.ep.publish_due();
+        self.out()
+    }
+
+    fn on_message(
+        &mut self,
+        _now: Duration,
+        from: &MavHeader,
+        m: &MavMessage,
+    ) -> Vec<(MavHeader, MavMessage)> {
+        self.ep.handle(0, from, m);
+        self.out()
+    }
+}
 
 /// A pilot and the vehicle on one simulated clock.
 pub struct PilotFlight {
-    pilot: Pilot,
-    vehicle: Endpoint,
-    /// Messages from the vehicle not yet handed to the pilot.
-    inbox: Vec<(usize, MavMessage)>,
-    vehicle_seq: u8,
-    companion_seq: u8,
-    next_tick: Duration,
-    /// The flight log's events (vehicle time s, kind): the core's events
-    /// (solves, convergence, switch...) as the pilot recorded them.
-    events: Vec<(f64, EventKind)>,
+    drive: Drive<SitlPx4>,
 }
 
 impl PilotFlight {
-    /// `cfg` flown by a fresh controller against `scenario` (noise seed `seed`).
+    /// `cfg` flown by a fresh learner against `scenario` (noise seed `seed`).
     pub fn new(cfg: Config, scenario: &Scenario, seed: u64) -> Result<Self, String> {
         let learner = Learner::new(&cfg.controller).map_err(|e| e.to_string())?;
         let pilot = Pilot::new(Arc::new(cfg), learner, PilotOptions::default());
-        let mut f = Self {
-            pilot,
-            vehicle: Endpoint::new(scenario, seed, 1),
-            inbox: Vec::new(),
-            vehicle_seq: 0,
-            companion_seq: 0,
-            next_tick: Duration::ZERO,
-            events: Vec::new(),
+        let vehicle = SitlPx4 {
+            ep: Endpoint::new(scenario, seed, 1),
+            seq: 0,
         };
-        f.pilot.handle(Duration::ZERO, Input::Tick);
-        f.drain_pilot();
-        Ok(f)
+        let step = Duration::from_micros(vehicle.ep.sim().dt_us());
+        Ok(Self {
+            drive: Drive::new(pilot, vehicle, step, TICK),
+        })
     }
 
-    /// The pilot's wall time: the simulated time.
-    fn now(&self) -> Duration {
-        Duration::from_micros(self.vehicle.sim().time_us())
-    }
-
-    /// One physics step: the vehicle publishes what is due, the pilot answers
-    /// everything at that instant, then the plant advances.
+    /// One physics step: the plant advances, the vehicle publishes what is
+    /// due, the pilot answers everything at that instant.
     pub fn step(&mut self) {
-        self.vehicle.publish_due();
-        self.deliver_vehicle();
-        let now = self.now();
-        if now >= self.next_tick && self.outcome().is_none() {
-            self.next_tick = now + TICK;
-            self.pilot.handle(now, Input::Tick);
-            self.drain_pilot();
-            self.deliver_vehicle();
-        }
-        self.vehicle.advance();
-    }
-
-    /// Hands every queued vehicle message to the pilot, and the vehicle's
-    /// answers to those, until both are quiet.
-    fn deliver_vehicle(&mut self) {
-        loop {
-            self.inbox.extend(self.vehicle.take_out());
-            if self.inbox.is_empty() {
-                return;
-            }
-            let now = self.now();
-            for (_, m) in std::mem::take(&mut self.inbox) {
-                if self.outcome().is_some() {
-                    return;
-                }
-                let h = MavHeader {
-                    system_id: self.vehicle.system_id() as u32,
-                    component_id: COMPONENT_ID,
-                    sequence: self.vehicle_seq,
-                };
-                self.vehicle_seq = self.vehicle_seq.wrapping_add(1);
-                self.pilot.handle(now, Input::Vehicle(&h, &m));
-                self.drain_pilot();
-            }
-        }
-    }
-
-    /// Everything the pilot queued: messages to the vehicle, solves inline
-    /// (their results handed back once the queue is empty), the events of
-    /// the flight log; other records, checkpoints and ground-station
-    /// messages have no reader here.
-    fn drain_pilot(&mut self) {
-        loop {
-            let mut solved = Vec::new();
-            while let Some(o) = self.pilot.poll_output() {
-                match o {
-                    Output::Setpoint(m) | Output::Vehicle(m) | Output::AllLinks(m) => {
-                        let h = MavHeader {
-                            system_id: self.pilot.sysid() as u32,
-                            component_id: COMPANION_COMPID,
-                            sequence: self.companion_seq,
-                        };
-                        self.companion_seq = self.companion_seq.wrapping_add(1);
-                        self.vehicle.handle(0, &h, &m);
-                    }
-                    Output::Solve(req) => solved.push(req.solve()),
-                    Output::Record(FlightRecord::Event { t_s, kind, .. }) => {
-                        self.events.push((t_s, kind))
-                    }
-                    Output::Gcs(_) | Output::Record(_) | Output::Checkpoint(_) => {}
-                }
-            }
-            if solved.is_empty() {
-                return;
-            }
-            for r in solved {
-                self.pilot.handle(self.now(), Input::Solved(Box::new(r)));
-            }
-        }
+        self.drive.step();
     }
 
     /// Advances the plant alone (the pilot is not asked) to the instant the
     /// next state is due: where a bare-controller flight takes over.
     pub fn advance_to_next_state(&mut self) {
-        while !self.vehicle.odometry_due(0) {
-            self.vehicle.advance();
+        let ep = &mut self.drive.vehicle.ep;
+        while !ep.odometry_due(0) {
+            ep.advance();
         }
     }
 
     /// What the pilot knows.
     pub fn status(&self) -> &Status {
-        self.pilot.status()
+        self.drive.pilot().status()
     }
 
     /// Set once the mission ended (aborted, failsafe, duration flown).
     pub fn outcome(&self) -> Option<&Outcome> {
-        self.pilot.outcome()
+        self.drive.outcome()
     }
 
     /// The plant.
     pub fn sim(&self) -> &Sim {
-        self.vehicle.sim()
+        self.drive.vehicle.ep.sim()
     }
 
     /// Ends the flight where it is (no hand-back: the plant is frozen here)
     /// and returns the plant, the learner with what it learned and the
-    /// flight log's events.
+    /// flight log's events (vehicle time s, kind): the core's events
+    /// (solves, convergence, switch...) as the pilot recorded them.
     pub fn into_parts(self) -> (Sim, Learner, Vec<(f64, EventKind)>) {
-        let sim = self.vehicle.sim().clone();
-        let (report, _) = self.pilot.finish();
-        (sim, report.learner, self.events)
+        let sim = self.sim().clone();
+        let events = self
+            .drive
+            .records
+            .iter()
+            .filter_map(|r| match r {
+                FlightRecord::Event { t_s, kind, .. } => Some((*t_s, *kind)),
+                _ => None,
+            })
+            .collect();
+        let (report, _) = self.drive.finish();
+        (sim, report.learner, events)
     }
 }

@@ -22,6 +22,8 @@
 //!   `request` for commands and parameter reads that are retried.
 //! - `telemetry`: heartbeat, NAMED_VALUE_FLOAT / `irl_w` and STATUSTEXT.
 //! - `summary`: `summary.json` at the end of the run.
+//! - [`drive`]: the one loop that flies a pilot against a sans-IO vehicle
+//!   on a simulated clock (the protocol tests, `compare`).
 //!
 //! Time: control and learning run on the vehicle's clock (the state's
 //! `time_usec`); timeouts, retries, the stale-state check and heartbeats on
@@ -29,6 +31,7 @@
 
 mod commands;
 mod control;
+pub mod drive;
 mod events;
 mod learning;
 mod mission;
