@@ -53,26 +53,54 @@ fn realistic_scenario_learns_within_2_percent_and_costs_within_3() {
     }
 }
 
+/// Why the shipped config smooths and regresses on the total force: the
+/// same noisy flight (same seed, same 20 s) learns with them and does not
+/// with the paper-literal regressor (the commanded thrust through the
+/// measured attitude, raw samples). Both flights solve from the same data
+/// rate; the literal one's weights stay off the optimum or never pass the
+/// gate, the shipped one's land within 2 %.
 #[test]
-fn without_smoothing_and_total_force_the_noisy_realistic_case_is_not_learned() {
-    // The reason for those two choices: with the paper-literal regressor the
-    // same flight never passes the gate (or learns nonsense).
+fn smoothing_and_total_force_are_what_learn_the_noisy_realistic_case() {
     let root = env!("CARGO_MANIFEST_DIR");
-    let mut cfg = Config::from_file(format!("{root}/config/realistic.yaml"))
+    let shipped = Config::from_file(format!("{root}/config/realistic.yaml"))
         .unwrap()
         .controller;
-    cfg.learner.smoother.enabled = false;
-    cfg.learner.applied_control = irl_pilot::config::AppliedControl::MeasuredAttitude;
+    let mut literal = shipped.clone();
+    literal.learner.smoother.enabled = false;
+    literal.learner.applied_control = irl_pilot::config::AppliedControl::MeasuredAttitude;
     let sc =
         irl_sitl::Scenario::from_file(format!("{root}/sitl/scenarios/realistic.yaml")).unwrap();
     let opts = CompareOptions {
         max_learning_s: 20.0,
         ..Default::default()
     };
-    let r = run_compare(&cfg, &sc, &opts).unwrap();
+    let good = run_compare(&shipped, &sc, &opts).unwrap().learned;
+    let bad = run_compare(&literal, &sc, &opts).unwrap().learned;
+    eprintln!(
+        "shipped: switched {:?}, actor {:.3} %, residual {:.2e}, {} solves; \
+         paper-literal: switched {:?}, actor {:.3} %, residual {:.2e}, {} solves",
+        good.switched_at_s,
+        good.actor_max_rel_error * 100.0,
+        good.residual,
+        good.solves,
+        bad.switched_at_s,
+        bad.actor_max_rel_error * 100.0,
+        bad.residual,
+        bad.solves
+    );
+    assert!(good.switched_at_s.is_some(), "{good:?}");
+    assert!(good.actor_max_rel_error < 0.02, "{good:?}");
+    // The literal flight did learn (solved on its data) ...
+    assert!(bad.solves >= 3, "{bad:?}");
+    // ... and what it learned is not the optimum.
     assert!(
-        r.learned.switched_at_s.is_none() || r.learned.actor_max_rel_error > 0.02,
-        "{:?}",
-        r.learned
+        bad.switched_at_s.is_none() || bad.actor_max_rel_error > 0.02,
+        "{bad:?}"
+    );
+    assert!(
+        bad.actor_max_rel_error > 5.0 * good.actor_max_rel_error,
+        "paper-literal {} vs shipped {}",
+        bad.actor_max_rel_error,
+        good.actor_max_rel_error
     );
 }

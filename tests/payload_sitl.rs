@@ -177,6 +177,9 @@ fn payload_steps_are_estimated_held_and_relearned() {
     );
 }
 
+/// At constant mass in noisy and gusty air: no confirmed change and no
+/// re-learning, while the estimator ran the whole flight and tracked the
+/// true mass (so the quiet is the estimator's, not its absence).
 #[test]
 fn no_relearning_in_realistic_or_gusty_air() {
     for sc in ["sitl/scenarios/realistic.yaml", "sitl/scenarios/gusts.yaml"] {
@@ -187,6 +190,30 @@ fn no_relearning_in_realistic_or_gusty_air() {
             Some(0),
             "{sc}"
         );
+        // From 20 s on (after the take-over and the estimator's first
+        // seconds): an estimate in every learning record, within 2 % of the
+        // truth, and the mass in (12) with it.
+        let (mut n, mut worst_est, mut worst_used) = (0, 0.0f64, 0.0f64);
+        for l in log.iter().filter(|r| r["type"] == "learning") {
+            if f(l, "t_s") < 20.0 {
+                continue;
+            }
+            let truth = f(l, "true_mass_kg");
+            let est = l["estimated_mass_kg"]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{sc}: no mass estimate in {l}"));
+            worst_est = worst_est.max((est / truth - 1.0).abs());
+            worst_used = worst_used.max((f(l, "mass_kg") / truth - 1.0).abs());
+            n += 1;
+        }
+        eprintln!(
+            "{sc}: {n} learning records, estimate within {:.2} % of the truth, mass in use within {:.2} %",
+            worst_est * 100.0,
+            worst_used * 100.0
+        );
+        assert!(n > 1000, "{sc}: {n} learning records after 20 s");
+        assert!(worst_est <= 0.02, "{sc}: estimate {worst_est}");
+        assert!(worst_used <= 0.02, "{sc}: mass in use {worst_used}");
     }
 }
 

@@ -19,7 +19,6 @@ use irl_testkit::{px4_flight as flight, Drive};
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavType};
 use mavlink::MavHeader;
 
-
 fn config() -> Config {
     let mut c = Config::default();
     c.controller.reference = ReferenceConfig::Hover {

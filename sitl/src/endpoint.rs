@@ -59,13 +59,72 @@ const SENSOR_PREARM: u32 = 0x1000_0000;
 
 /// The lockstep state message.
 pub const ODOMETRY_ID: u32 = 331;
-/// Index of ODOMETRY in [`STREAMS`] (checked by a test).
-const ODOMETRY_SLOT: usize = 21;
+/// Index of ODOMETRY in [`STREAMS`], found when the crate compiles (a
+/// table without ODOMETRY does not compile).
+const ODOMETRY_SLOT: usize = stream_slot(ODOMETRY_ID);
 
+const fn stream_slot(id: u32) -> usize {
+    let mut i = 0;
+    while i < STREAMS.len() {
+        if STREAMS[i].0 == id {
+            return i;
+        }
+        i += 1;
+    }
+    panic!("message id not in STREAMS")
+}
+
+/// The lockstep boundary is the ODOMETRY stream's own schedule: due exactly
+/// on the physics steps where an ODOMETRY then goes out, at the default
+/// 30 Hz and at the 100 Hz a SET_MESSAGE_INTERVAL asks for.
 #[cfg(test)]
 #[test]
-fn odometry_slot_is_odometry() {
-    assert_eq!(STREAMS[ODOMETRY_SLOT].0, ODOMETRY_ID);
+fn odometry_is_due_exactly_when_one_is_published() {
+    use mavlink::dialects::common::{MavCmd, COMMAND_LONG_DATA};
+    let mut ep = Endpoint::new(&Scenario::default(), 1, 1);
+    let count = |ep: &mut Endpoint, seconds: f64| {
+        let (mut due_steps, mut published) = (0, 0);
+        let steps = (seconds * 1e6 / ep.sim().dt_us() as f64).round() as usize;
+        for _ in 0..steps {
+            let due = ep.odometry_due(0);
+            ep.publish_due();
+            let odo = ep
+                .take_out()
+                .filter(|(_, m)| matches!(m, MavMessage::ODOMETRY(_)))
+                .count();
+            assert_eq!(odo, usize::from(due), "due {due}, published {odo}");
+            due_steps += usize::from(due);
+            published += odo;
+            ep.advance();
+        }
+        (due_steps, published)
+    };
+    let (due, n) = count(&mut ep, 1.0);
+    assert_eq!(due, n);
+    assert!(
+        (29..=31).contains(&n),
+        "{n} ODOMETRY in 1 s at the default 30 Hz"
+    );
+    let h = MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: 0,
+    };
+    ep.handle(
+        0,
+        &h,
+        &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            param1: ODOMETRY_ID as f32,
+            param2: 10_000.0,
+            target_system: ep.system_id(),
+            target_component: 1,
+            ..Default::default()
+        }),
+    );
+    let _ = ep.take_out().count();
+    let (_, n) = count(&mut ep, 1.0);
+    assert!((99..=101).contains(&n), "{n} ODOMETRY in 1 s at 100 Hz");
 }
 
 #[derive(Debug, Clone)]
