@@ -265,7 +265,7 @@ impl VehicleConfig {
                 ),
             ));
         }
-        self.thrust.validate(&format!("{p}.thrust"))
+        Ok(self.thrust.validate(&format!("{p}.thrust"))?)
     }
 }
 

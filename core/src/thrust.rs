@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ConfigError, Range};
+use irl_range::{Range, RangeError};
 
 /// `controller.vehicle.thrust`: the actuation between a setpoint and the
 /// force it makes.
@@ -35,7 +35,7 @@ impl Default for ThrustResponse {
 
 impl ThrustResponse {
     /// Refuses a delay outside [0, 0.5) s or a time constant outside [0, 1) s.
-    pub fn validate(&self, path: &str) -> Result<(), ConfigError> {
+    pub fn validate(&self, path: &str) -> Result<(), RangeError> {
         Range::at_least(0.0)
             .below(0.5)
             .check(&format!("{path}.delay_s"), self.delay_s, "s")?;
@@ -43,8 +43,7 @@ impl ThrustResponse {
             &format!("{path}.time_constant_s"),
             self.time_constant_s,
             "s",
-        )?;
-        Ok(())
+        )
     }
 
     /// The lag over one step of `dt_s` with `commanded` acting throughout,
