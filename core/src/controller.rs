@@ -484,6 +484,44 @@ struct StepData {
     prev: Option<LastStep>,
 }
 
+/// When the learner's next solve is due (while learning: every
+/// `solve_every_s` of new data once `min_data_s` is in; once learned: the
+/// monitor's evaluation), and the one that is out (at most one).
+#[derive(Debug, Clone, Copy, Default)]
+struct SolveSchedule {
+    /// A solve is due at the next request.
+    due: bool,
+    /// Controller time the request went out, s (None: none out).
+    in_flight_since_s: Option<f64>,
+    /// Seconds of data in the buffer at the last request.
+    data_at_last_request_s: f64,
+}
+
+/// Remark 4's monitor: the Bellman residual of the learned policy on a
+/// rolling window of fresh flight.
+#[derive(Debug, Clone, Copy)]
+struct Monitor {
+    /// Samples of the learned phase are being collected.
+    active: bool,
+    /// Relative Bellman residual on recent data (NaN: none yet).
+    residual: f64,
+    /// The last result not yet taken: (request time_us, residual).
+    fresh: Option<(u64, f64)>,
+    /// Controller time of the last evaluation request, s.
+    last_request_s: f64,
+}
+
+impl Default for Monitor {
+    fn default() -> Self {
+        Self {
+            active: false,
+            residual: f64::NAN,
+            fresh: None,
+            last_request_s: 0.0,
+        }
+    }
+}
+
 /// The learning outer-loop controller.
 #[derive(Debug, Clone)]
 pub struct Controller {
@@ -505,18 +543,12 @@ pub struct Controller {
     /// The first update anchors the reference at the vehicle whatever its
     /// `anchor` (a resumed flight: [`Controller::resume`]).
     anchor_here: bool,
-    data_at_last_request_s: f64,
-    solve_due: bool,
-    in_flight_since_s: Option<f64>,
+    /// When the next solve is due and whether one is out.
+    solves: SolveSchedule,
+    /// Remark 4's monitor of the learned policy.
+    monitor: Monitor,
     cost_rate: f64,
     position_error_m: f64,
-    /// Relative Bellman residual of the learned policy on recent data.
-    monitor_residual: f64,
-    /// The last monitoring result not yet taken: (request time_us, residual).
-    monitor_fresh: Option<(u64, f64)>,
-    /// Samples of the learned phase are being collected for monitoring.
-    monitoring: bool,
-    last_monitor_request_s: f64,
     dob: DisturbanceObserver,
     /// The velocity estimate's offset against the position's rate.
     vel_offset: VelocityOffset,
@@ -560,15 +592,10 @@ impl Controller {
             last: None,
             gap_pending: false,
             anchor_here: false,
-            data_at_last_request_s: 0.0,
-            solve_due: false,
-            in_flight_since_s: None,
+            solves: SolveSchedule::default(),
             cost_rate: 0.0,
             position_error_m: 0.0,
-            monitor_residual: f64::NAN,
-            monitor_fresh: None,
-            monitoring: false,
-            last_monitor_request_s: 0.0,
+            monitor: Monitor::default(),
             dob: DisturbanceObserver::new(
                 cfg.outer_loop.disturbance_observer.bandwidth_radps,
                 cfg.outer_loop.disturbance_observer.max_force_n,
@@ -737,12 +764,8 @@ impl Controller {
         self.learn_pending();
         self.sup.request_relearn(reason, now_us);
         self.buffer.clear();
-        self.data_at_last_request_s = 0.0;
-        self.solve_due = false;
-        self.in_flight_since_s = None;
-        self.monitor_residual = f64::NAN;
-        self.monitor_fresh = None;
-        self.monitoring = false;
+        self.solves = SolveSchedule::default();
+        self.monitor = Monitor::default();
         if let Some(l) = self.last.as_mut() {
             l.recorded = false;
         }
@@ -791,21 +814,21 @@ impl Controller {
             Phase::Learning => None,
             // Without excitation the residual is undetermined (O(1) in
             // steady flight): no monitoring then, so no false evidence.
-            Phase::Learned if self.monitoring && self.monitor_excited() => {
+            Phase::Learned if self.monitor.active && self.monitor_excited() => {
                 self.sup.learned().copied()
             }
             _ => return None,
         };
-        if !self.solve_due || self.in_flight_since_s.is_some() {
+        if !self.solves.due || self.solves.in_flight_since_s.is_some() {
             return None;
         }
         if evaluate.is_some() {
-            self.last_monitor_request_s = self.last.map(|l| l.t_s).unwrap_or(0.0);
+            self.monitor.last_request_s = self.last.map(|l| l.t_s).unwrap_or(0.0);
         }
         let last = self.last?;
-        self.solve_due = false;
-        self.in_flight_since_s = Some(last.t_s);
-        self.data_at_last_request_s = self.buffer.span_s();
+        self.solves.due = false;
+        self.solves.in_flight_since_s = Some(last.t_s);
+        self.solves.data_at_last_request_s = self.buffer.span_s();
         Some(SolveRequest {
             generation: self.sup.generation(),
             time_us: last.time_us,
@@ -825,13 +848,13 @@ impl Controller {
     /// Bring a solve result back. Stale results are ignored.
     pub fn apply_solve(&mut self, result: SolveResult) {
         if result.generation == self.sup.generation() {
-            self.in_flight_since_s = None;
+            self.solves.in_flight_since_s = None;
         }
         if result.evaluation {
             if result.generation == self.sup.generation() && self.sup.phase() == Phase::Learned {
                 if let Ok(sol) = &result.outcome {
-                    self.monitor_residual = sol.residual_rel.iter().cloned().fold(0.0, f64::max);
-                    self.monitor_fresh = Some((result.time_us, self.monitor_residual));
+                    self.monitor.residual = sol.residual_rel.iter().cloned().fold(0.0, f64::max);
+                    self.monitor.fresh = Some((result.time_us, self.monitor.residual));
                 }
             }
             return;
@@ -859,7 +882,7 @@ impl Controller {
     /// weights on the last `monitor_window_s` of flight). For the
     /// change detector's Bellman test (Remark 4).
     pub fn take_monitor_residual(&mut self) -> Option<(u64, f64)> {
-        self.monitor_fresh.take()
+        self.monitor.fresh.take()
     }
 
     /// A snapshot for telemetry.
@@ -874,7 +897,7 @@ impl Controller {
             },
         };
         let residual = match self.sup.phase() {
-            Phase::Learned => self.monitor_residual,
+            Phase::Learned => self.monitor.residual,
             _ => self
                 .sup
                 .last_solution()
@@ -988,8 +1011,8 @@ impl Controller {
     /// supervisor enters `Behaviour` with `policy` as behaviour policy.
     pub fn set_fixed_policy(&mut self, policy: BehaviourPolicy, now_us: u64) {
         self.sup.fly_fixed(policy, now_us);
-        self.solve_due = false;
-        self.in_flight_since_s = None;
+        self.solves.due = false;
+        self.solves.in_flight_since_s = None;
     }
 
     /// The reference at a vehicle time (after the first update fixed its
@@ -1206,12 +1229,12 @@ impl Controller {
         let t = d.t;
         // Monitoring (Remark 4): once the learned policy flies, keep a rolling
         // window of samples for the Bellman-residual evaluation.
-        if self.sup.phase() == Phase::Learned && !self.monitoring && !d.external {
+        if self.sup.phase() == Phase::Learned && !self.monitor.active && !d.external {
             self.buffer.clear();
-            self.monitoring = true;
-            self.last_monitor_request_s = t;
+            self.monitor.active = true;
+            self.monitor.last_request_s = t;
         }
-        let monitor = self.monitoring && self.sup.phase() == Phase::Learned;
+        let monitor = self.monitor.active && self.sup.phase() == Phase::Learned;
         let recorded = (self.sup.collecting() || monitor) && d.airborne && !d.external;
         if recorded {
             let (u_left, u_right, du_left, du_right) = self.applied_control(d);
@@ -1230,9 +1253,9 @@ impl Controller {
             });
             self.schedule_solve(monitor, t, d.time_us);
         }
-        if let Some(since) = self.in_flight_since_s {
+        if let Some(since) = self.solves.in_flight_since_s {
             if t - since > SOLVE_TIMEOUT_S {
-                self.in_flight_since_s = None;
+                self.solves.in_flight_since_s = None;
             }
         }
         recorded
@@ -1291,16 +1314,16 @@ impl Controller {
             let w = self.cfg.supervisor.monitor_window_s;
             self.buffer.keep_last_s(w);
             if self.buffer.span_s() >= 0.8 * w
-                && t - self.last_monitor_request_s >= l.solve_every_s - 1e-9
+                && t - self.monitor.last_request_s >= l.solve_every_s - 1e-9
             {
-                self.solve_due = true;
+                self.solves.due = true;
             }
         } else if span >= l.max_window_s || self.buffer.len() >= self.buffer_capacity() {
             self.sup.window_exhausted(time_us);
         } else if span >= l.min_data_s
-            && span - self.data_at_last_request_s >= l.solve_every_s - 1e-9
+            && span - self.solves.data_at_last_request_s >= l.solve_every_s - 1e-9
         {
-            self.solve_due = true;
+            self.solves.due = true;
         }
     }
 
