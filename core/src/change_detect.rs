@@ -25,6 +25,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::config::Range;
 use crate::mass::{MassUpdate, SampleStatus, SkipReason};
 
 /// A configuration value is out of its valid range.
@@ -88,67 +89,53 @@ impl Default for MassChangeConfig {
 impl MassChangeConfig {
     /// Refuse values that would make the detector meaningless, naming the key.
     pub fn validate(&self) -> Result<(), ChangeConfigError> {
-        let err = |key, reason: String| Err(ChangeConfigError { key, reason });
-        if !(self.rel_threshold.is_finite() && self.rel_threshold > 0.0 && self.rel_threshold < 1.0)
-        {
-            return err(
-                "rel_threshold",
-                format!("must be in (0, 1), got {}", self.rel_threshold),
-            );
-        }
-        if !(self.sigma_threshold.is_finite()
-            && self.sigma_threshold >= 0.0
-            && self.sigma_threshold <= 1000.0)
-        {
-            return err(
-                "sigma_threshold",
-                format!("must be in [0, 1000], got {}", self.sigma_threshold),
-            );
-        }
-        if !(self.max_std_rel.is_finite() && self.max_std_rel > 0.0 && self.max_std_rel <= 1.0) {
-            return err(
-                "max_std_rel",
-                format!("must be in (0, 1], got {}", self.max_std_rel),
-            );
-        }
-        if !(self.reference_max_std_rel.is_finite()
-            && self.reference_max_std_rel > 0.0
-            && self.reference_max_std_rel <= 1.0)
-        {
-            return err(
-                "reference_max_std_rel",
-                format!("must be in (0, 1], got {}", self.reference_max_std_rel),
-            );
-        }
+        let check = |range: Range, key: &'static str, x: f64, unit: &str| {
+            range.check(key, x, unit).map_err(|e| ChangeConfigError {
+                key,
+                reason: e.reason,
+            })
+        };
         let day = crate::limits::MAX_DURATION_S;
-        if !(self.confirm_s.is_finite() && self.confirm_s >= 0.0 && self.confirm_s <= day) {
-            return err(
-                "confirm_s",
-                format!("must be in [0, {day}] s, got {}", self.confirm_s),
-            );
-        }
-        if !(self.rearm_s.is_finite() && self.rearm_s >= 0.0 && self.rearm_s <= day) {
-            return err(
-                "rearm_s",
-                format!("must be in [0, {day}] s, got {}", self.rearm_s),
-            );
-        }
+        check(
+            Range::positive().below(1.0),
+            "rel_threshold",
+            self.rel_threshold,
+            "",
+        )?;
+        check(
+            Range::closed(0.0, 1000.0),
+            "sigma_threshold",
+            self.sigma_threshold,
+            "",
+        )?;
+        check(
+            Range::positive().at_most(1.0),
+            "max_std_rel",
+            self.max_std_rel,
+            "",
+        )?;
+        check(
+            Range::positive().at_most(1.0),
+            "reference_max_std_rel",
+            self.reference_max_std_rel,
+            "",
+        )?;
+        check(Range::closed(0.0, day), "confirm_s", self.confirm_s, "s")?;
+        check(Range::closed(0.0, day), "rearm_s", self.rearm_s, "s")?;
+        // `null` disables the test.
         if let Some(t) = self.bellman_threshold {
-            if !(t.is_finite() && t > 0.0 && t <= 1e6) {
-                return err(
-                    "bellman_threshold",
-                    format!("must be in (0, 1e6] or null, got {t}"),
-                );
-            }
+            check(Range::positive().at_most(1e6), "bellman_threshold", t, "")?;
         }
-        let max = crate::limits::MAX_CONSECUTIVE as u32;
-        if !(1..=max).contains(&self.bellman_consecutive) {
-            return err(
-                "bellman_consecutive",
-                format!("must be in [1, {max}], got {}", self.bellman_consecutive),
-            );
-        }
-        Ok(())
+        irl_range::check_count(
+            "bellman_consecutive",
+            self.bellman_consecutive as usize,
+            1,
+            crate::limits::MAX_CONSECUTIVE,
+        )
+        .map_err(|e| ChangeConfigError {
+            key: "bellman_consecutive",
+            reason: e.reason,
+        })
     }
 }
 

@@ -188,25 +188,23 @@ impl Default for VelocityOffsetConfig {
 
 impl VelocityOffsetConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        let checks = [
-            ("time_constant_s", self.time_constant_s, 0.1, 600.0),
-            ("max_mps", self.max_mps, 0.0, limits::MAX_SPEED_MPS),
-            (
-                "reset_step_m",
-                self.reset_step_m,
-                0.0,
-                limits::MAX_DISTANCE_M,
-            ),
-        ];
-        for (key, x, lo, hi) in checks {
-            if !(x.is_finite() && x > lo && x <= hi) {
-                return Err(invalid(
-                    &format!("{p}.{key}"),
-                    format!("must be a finite number in ({lo}, {hi}], got {x}"),
-                ));
-            }
-        }
-        Ok(())
+        Range::above(0.1).at_most(600.0).check(
+            &format!("{p}.time_constant_s"),
+            self.time_constant_s,
+            "s",
+        )?;
+        positive_max(
+            &format!("{p}.max_mps"),
+            self.max_mps,
+            limits::MAX_SPEED_MPS,
+            "m/s",
+        )?;
+        positive_max(
+            &format!("{p}.reset_step_m"),
+            self.reset_step_m,
+            limits::MAX_DISTANCE_M,
+            "m",
+        )
     }
 }
 
@@ -247,24 +245,13 @@ impl VehicleConfig {
             limits::MAX_MASS_KG,
             "kg",
         )?;
-        if !(self.gravity_mps2.is_finite() && (9.7..=9.9).contains(&self.gravity_mps2)) {
-            return Err(invalid(
-                &format!("{p}.gravity_mps2"),
-                format!(
-                    "must be in [9.7, 9.9] m/s^2 (the Earth's surface gravity), got {}",
-                    self.gravity_mps2
-                ),
-            ));
-        }
-        if !(self.hover_thrust_norm > 0.0 && self.hover_thrust_norm < 1.0) {
-            return Err(invalid(
-                &format!("{p}.hover_thrust_norm"),
-                format!(
-                    "must lie strictly between 0 and 1, got {}",
-                    self.hover_thrust_norm
-                ),
-            ));
-        }
+        // The Earth's surface gravity, poles to equator and altitude.
+        Range::closed(9.7, 9.9).check(&format!("{p}.gravity_mps2"), self.gravity_mps2, "m/s^2")?;
+        Range::positive().below(1.0).check(
+            &format!("{p}.hover_thrust_norm"),
+            self.hover_thrust_norm,
+            "",
+        )?;
         self.thrust.validate(&format!("{p}.thrust"))
     }
 }
@@ -443,12 +430,6 @@ impl ReferenceConfig {
                 dwell_s,
                 ..
             } => {
-                if points_enu_m.is_empty() {
-                    return Err(invalid(
-                        &format!("{p}.points_enu_m"),
-                        "needs at least one waypoint",
-                    ));
-                }
                 count(
                     &format!("{p}.points_enu_m"),
                     points_enu_m.len(),
@@ -573,16 +554,14 @@ impl OuterLoopConfig {
                 "rad",
             )?;
         }
-        positive(&format!("{p}.observer.delta_s"), self.observer.delta_s)?;
-        if self.observer.delta_s > 1.0 {
-            return Err(invalid(
-                &format!("{p}.observer.delta_s"),
-                format!(
-                    "is a time scale in seconds (paper's 20 means 1/20 s); {} s is too slow for attitude feed-forward (max 1)",
-                    self.observer.delta_s
-                ),
-            ));
-        }
+        // A time scale in seconds (the paper's 20 means 1/20 s); above 1 s
+        // it is too slow for attitude feed-forward.
+        positive_max(
+            &format!("{p}.observer.delta_s"),
+            self.observer.delta_s,
+            1.0,
+            "s",
+        )?;
         positive_max(
             &format!("{p}.observer.lambda1"),
             self.observer.lambda1,
@@ -694,14 +673,12 @@ impl ProbingConfig {
                 "s",
             )?;
         }
-        let f = self.monitor_fraction;
-        if !(f.is_finite() && (0.0..=1.0).contains(&f)) {
-            return Err(ConfigError::Invalid {
-                key: format!("{p}.monitor_fraction"),
-                reason: format!("must be in [0, 1], got {f}"),
-            });
-        }
-        Ok(())
+        non_negative_max(
+            &format!("{p}.monitor_fraction"),
+            self.monitor_fraction,
+            1.0,
+            "",
+        )
     }
 }
 
@@ -870,18 +847,11 @@ impl LearnerConfig {
             ));
         }
         // Beyond 1e16 a double cannot tell the columns apart.
-        if !(self.max_condition.is_finite()
-            && self.max_condition > 1.0
-            && self.max_condition <= 1e16)
-        {
-            return Err(invalid(
-                &format!("{p}.max_condition"),
-                format!(
-                    "must be a finite number in (1, 1e16], got {}",
-                    self.max_condition
-                ),
-            ));
-        }
+        Range::above(1.0).at_most(1e16).check(
+            &format!("{p}.max_condition"),
+            self.max_condition,
+            "",
+        )?;
         count(
             &format!("{p}.max_policy_iterations"),
             self.max_policy_iterations,
@@ -982,18 +952,11 @@ impl Default for SupervisorConfig {
 
 impl SupervisorConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        if !(self.gain_ratio_max.is_finite()
-            && self.gain_ratio_max > 1.0
-            && self.gain_ratio_max <= 100.0)
-        {
-            return Err(invalid(
-                &format!("{p}.gain_ratio_max"),
-                format!(
-                    "must be a finite number in (1, 100], got {}",
-                    self.gain_ratio_max
-                ),
-            ));
-        }
+        Range::above(1.0).at_most(100.0).check(
+            &format!("{p}.gain_ratio_max"),
+            self.gain_ratio_max,
+            "",
+        )?;
         positive_max(
             &format!("{p}.monotone_range_m"),
             self.monotone_range_m,

@@ -11,7 +11,7 @@
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{AppliedControl, ControllerConfig, LearnerMethod, YawConfig};
+use crate::config::{AppliedControl, ControllerConfig, LearnerMethod, Range, YawConfig};
 use crate::disturbance::DisturbanceObserver;
 use crate::frames;
 use crate::irl::cost::stage_cost;
@@ -237,6 +237,15 @@ pub struct CheckpointInvalid {
     pub reason: String,
 }
 
+impl From<crate::config::RangeError> for CheckpointInvalid {
+    fn from(e: crate::config::RangeError) -> Self {
+        CheckpointInvalid {
+            field: e.key,
+            reason: e.reason,
+        }
+    }
+}
+
 fn refuse(field: impl Into<String>, reason: impl Into<String>) -> Result<(), CheckpointInvalid> {
     Err(CheckpointInvalid {
         field: field.into(),
@@ -262,17 +271,13 @@ fn check_actor(field: &str, a: &ActorWeights, max_abs: f64) -> Result<(), Checkp
 }
 
 fn check_weight(field: &str, x: f64, max_abs: f64) -> Result<(), CheckpointInvalid> {
-    if x.is_finite() && x.abs() <= max_abs {
-        Ok(())
+    // `f64::MAX`: only finite (the daemon bounds them, `resume` does not).
+    let range = if max_abs < f64::MAX {
+        Range::abs_at_most(max_abs)
     } else {
-        refuse(
-            field,
-            format!(
-                "must be a finite weight with |w| <= {max_abs}, got {}",
-                crate::config::num(x)
-            ),
-        )
-    }
+        Range::finite()
+    };
+    Ok(range.check(field, x, "")?)
 }
 
 impl Checkpoint {
@@ -310,17 +315,9 @@ impl Checkpoint {
         let fp = self.fingerprint.as_ref().unwrap_or(&own);
         if let Some(f) = &self.fingerprint {
             let pos = |k: &str, x: f64, max: f64| {
-                if x.is_finite() && x > 0.0 && x <= max {
-                    Ok(())
-                } else {
-                    refuse(
-                        format!("fingerprint.{k}"),
-                        format!(
-                            "must be a finite number in (0, {max}], got {}",
-                            crate::config::num(x)
-                        ),
-                    )
-                }
+                Range::positive()
+                    .at_most(max)
+                    .check(&format!("fingerprint.{k}"), x, "")
             };
             pos("mass_kg", f.mass_kg, limits::MAX_MASS_KG)?;
             pos("q_position", f.q_position, limits::MAX_COST_WEIGHT)?;
@@ -336,7 +333,7 @@ impl Checkpoint {
         let m = self.mass_estimate_kg;
         // The estimator clamps to exactly these bounds: allow rounding.
         let slack = 1e-9 * hi;
-        if !(m.is_finite() && m >= lo - slack && m <= hi + slack) {
+        if !Range::closed(lo - slack, hi + slack).contains(m) {
             return refuse(
                 "mass_estimate_kg",
                 format!(
@@ -349,14 +346,10 @@ impl Checkpoint {
             );
         }
         let ht = self.hover_thrust_norm;
-        if !(ht > 0.0 && ht < 1.0) {
-            return refuse(
-                "hover_thrust_norm",
-                format!("must lie strictly between 0 and 1, got {ht}"),
-            );
-        }
+        let thrust_norm = Range::positive().below(1.0);
+        thrust_norm.check("hover_thrust_norm", ht, "")?;
         let ht_nominal = ht * m0 / m;
-        if !(ht_nominal > 0.0 && ht_nominal < 1.0) {
+        if !thrust_norm.contains(ht_nominal) {
             return refuse(
                 "hover_thrust_norm",
                 format!(
@@ -375,15 +368,11 @@ impl Checkpoint {
                     ("k_position", *k_position, g_p, "N/m"),
                     ("k_velocity", *k_velocity, g_v, "N/(m/s)"),
                 ] {
-                    if !(x.is_finite() && x > 0.0 && x <= limits::MAX_GAIN) {
-                        return refuse(
-                            format!("behaviour.{k}"),
-                            format!(
-                                "must be a finite gain in (0, {}] {unit}, got {x}",
-                                limits::MAX_GAIN
-                            ),
-                        );
-                    }
+                    Range::positive().at_most(limits::MAX_GAIN).check(
+                        &format!("behaviour.{k}"),
+                        x,
+                        unit,
+                    )?;
                     if (x - configured).abs() > 1e-9 * configured {
                         return refuse(
                             format!("behaviour.{k}"),
@@ -414,18 +403,14 @@ impl Checkpoint {
         if let Some(s) = &self.last_solution {
             check_weights("last_solution.weights", &s.weights, max_weight_abs)?;
             for i in 0..3 {
-                // NaN: not computed (written as null).
-                if s.residual_rel[i] < 0.0 || s.residual_rel[i].is_infinite() {
-                    return refuse(
-                        format!("last_solution.residual_rel[{i}]"),
-                        format!("must be a finite number >= 0, got {}", s.residual_rel[i]),
-                    );
-                }
-                if s.condition[i] < 0.0 || s.condition[i].is_infinite() {
-                    return refuse(
-                        format!("last_solution.condition[{i}]"),
-                        format!("must be a finite number >= 0, got {}", s.condition[i]),
-                    );
+                for (k, x) in [
+                    ("residual_rel", s.residual_rel[i]),
+                    ("condition", s.condition[i]),
+                ] {
+                    // NaN: not computed (written as null).
+                    if !x.is_nan() {
+                        Range::non_negative().check(&format!("last_solution.{k}[{i}]"), x, "")?;
+                    }
                 }
             }
             if s.iterations > limits::MAX_POLICY_ITERATIONS && s.iterations > s.rows {

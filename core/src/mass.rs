@@ -58,6 +58,7 @@
 
 use std::collections::VecDeque;
 
+use crate::config::Range;
 use crate::thrust::ThrustResponse;
 
 use nalgebra::{UnitQuaternion, Vector3};
@@ -183,7 +184,16 @@ impl Default for MassEstimatorConfig {
     }
 }
 
-fn check(ok: bool, key: &'static str, reason: impl Into<String>) -> Result<(), MassConfigError> {
+/// `x` in `range` (`unit` for the message), else the key and Range's reason.
+fn check(range: Range, key: &'static str, x: f64, unit: &str) -> Result<(), MassConfigError> {
+    range.check(key, x, unit).map_err(|e| MassConfigError {
+        key,
+        reason: e.reason,
+    })
+}
+
+/// A relation between two keys (not a range of one number).
+fn relate(ok: bool, key: &'static str, reason: impl Into<String>) -> Result<(), MassConfigError> {
     if ok {
         Ok(())
     } else {
@@ -194,152 +204,159 @@ fn check(ok: bool, key: &'static str, reason: impl Into<String>) -> Result<(), M
     }
 }
 
-fn pos(v: f64) -> bool {
-    v.is_finite() && v > 0.0
-}
-
-fn nonneg(v: f64) -> bool {
-    v.is_finite() && v >= 0.0
-}
-
 impl MassEstimatorConfig {
     /// Refuse values that would make the filter meaningless, naming the key.
     pub fn validate(&self) -> Result<(), MassConfigError> {
+        let unit = Range::closed(0.0, 1.0);
+        let hour = Range::closed(0.0, 3600.0);
         check(
-            pos(self.hover_thrust_prior_std) && self.hover_thrust_prior_std < 1.0,
+            Range::positive().below(1.0),
             "hover_thrust_prior_std",
-            format!("must be in (0, 1), got {}", self.hover_thrust_prior_std),
+            self.hover_thrust_prior_std,
+            "",
         )?;
         check(
-            nonneg(self.hover_thrust_process_noise) && self.hover_thrust_process_noise <= 1.0,
+            unit,
             "hover_thrust_process_noise",
-            format!("must be in [0, 1], got {}", self.hover_thrust_process_noise),
+            self.hover_thrust_process_noise,
+            "",
         )?;
         check(
-            pos(self.accel_noise_min_mps2),
+            Range::positive().at_most(100.0),
             "accel_noise_min_mps2",
-            format!("must be > 0, got {}", self.accel_noise_min_mps2),
+            self.accel_noise_min_mps2,
+            "m/s^2",
         )?;
         check(
-            pos(self.accel_noise_max_mps2)
-                && self.accel_noise_max_mps2 >= self.accel_noise_min_mps2
-                && self.accel_noise_max_mps2 <= 100.0,
+            Range::positive().at_most(100.0),
+            "accel_noise_max_mps2",
+            self.accel_noise_max_mps2,
+            "m/s^2",
+        )?;
+        relate(
+            self.accel_noise_max_mps2 >= self.accel_noise_min_mps2,
             "accel_noise_max_mps2",
             format!(
-                "must be in [accel_noise_min_mps2 ({}), 100] m/s^2, got {}",
+                "must be at least accel_noise_min_mps2 = {} m/s^2, got {}",
                 self.accel_noise_min_mps2, self.accel_noise_max_mps2
             ),
         )?;
-        check(
+        relate(
             self.accel_noise_std_mps2 >= self.accel_noise_min_mps2
                 && self.accel_noise_std_mps2 <= self.accel_noise_max_mps2,
             "accel_noise_std_mps2",
             format!(
-                "must lie in [accel_noise_min_mps2, accel_noise_max_mps2] = [{}, {}], got {}",
+                "must lie in [accel_noise_min_mps2, accel_noise_max_mps2] = [{}, {}] m/s^2, got {}",
                 self.accel_noise_min_mps2, self.accel_noise_max_mps2, self.accel_noise_std_mps2
             ),
         )?;
+        check(hour, "noise_adapt_time_s", self.noise_adapt_time_s, "s")?;
         check(
-            nonneg(self.noise_adapt_time_s) && self.noise_adapt_time_s <= 3600.0,
-            "noise_adapt_time_s",
-            format!("must be in [0, 3600] s, got {}", self.noise_adapt_time_s),
-        )?;
-        check(
-            self.gate_sigma.is_finite() && self.gate_sigma >= 1.0 && self.gate_sigma <= 1000.0,
+            Range::closed(1.0, 1000.0),
             "gate_sigma",
-            format!("must be in [1, 1000], got {}", self.gate_sigma),
+            self.gate_sigma,
+            "",
         )?;
         check(
-            pos(self.step_min_rel) && self.step_min_rel < 0.5,
+            Range::positive().below(0.5),
             "step_min_rel",
-            format!("must be in (0, 0.5), got {}", self.step_min_rel),
+            self.step_min_rel,
+            "",
         )?;
         check(
-            nonneg(self.disturbance_accel_std_mps2) && self.disturbance_accel_std_mps2 <= 100.0,
+            Range::closed(0.0, 100.0),
             "disturbance_accel_std_mps2",
-            format!(
-                "must be in [0, 100] m/s^2, got {}",
-                self.disturbance_accel_std_mps2
-            ),
+            self.disturbance_accel_std_mps2,
+            "m/s^2",
         )?;
         check(
-            pos(self.disturbance_time_s) && self.disturbance_time_s <= 3600.0,
+            Range::positive().at_most(3600.0),
             "disturbance_time_s",
-            format!("must be in (0, 3600] s, got {}", self.disturbance_time_s),
+            self.disturbance_time_s,
+            "s",
         )?;
         check(
-            pos(self.step_threshold) && self.step_threshold <= 1e6,
+            Range::positive().at_most(1e6),
             "step_threshold",
-            format!("must be in (0, 1e6], got {}", self.step_threshold),
+            self.step_threshold,
+            "",
         )?;
+        // 0 = off.
         check(
-            nonneg(self.jump_sigma) && self.jump_sigma <= 1000.0,
+            Range::closed(0.0, 1000.0),
             "jump_sigma",
-            format!("must be in [0, 1000] (0 = off), got {}", self.jump_sigma),
+            self.jump_sigma,
+            "",
         )?;
+        irl_range::check_count("jump_samples", self.jump_samples, 1, 50).map_err(|e| {
+            MassConfigError {
+                key: "jump_samples",
+                reason: e.reason,
+            }
+        })?;
         check(
-            (1..=50).contains(&self.jump_samples),
-            "jump_samples",
-            format!("must be in [1, 50], got {}", self.jump_samples),
-        )?;
-        check(
-            pos(self.step_lookback_s) && self.step_lookback_s <= 30.0,
+            Range::positive().at_most(30.0),
             "step_lookback_s",
-            format!("must be in (0, 30], got {}", self.step_lookback_s),
+            self.step_lookback_s,
+            "s",
         )?;
+        check(hour, "transient_max_s", self.transient_max_s, "s")?;
         check(
-            nonneg(self.transient_max_s) && self.transient_max_s <= 3600.0,
-            "transient_max_s",
-            format!("must be in [0, 3600] s, got {}", self.transient_max_s),
-        )?;
-        check(
-            nonneg(self.drag_per_s) && self.drag_per_s <= 100.0,
+            Range::closed(0.0, 100.0),
             "drag_per_s",
-            format!("must be in [0, 100] 1/s, got {}", self.drag_per_s),
+            self.drag_per_s,
+            "1/s",
         )?;
         check(
-            nonneg(self.thrust_min_norm) && self.thrust_min_norm < 1.0,
+            Range::at_least(0.0).below(1.0),
             "thrust_min_norm",
-            format!("must be in [0, 1), got {}", self.thrust_min_norm),
+            self.thrust_min_norm,
+            "",
         )?;
         check(
-            self.thrust_max_norm.is_finite()
-                && self.thrust_max_norm > self.thrust_min_norm
-                && self.thrust_max_norm <= 1.0,
+            Range::positive().at_most(1.0),
+            "thrust_max_norm",
+            self.thrust_max_norm,
+            "",
+        )?;
+        relate(
+            self.thrust_max_norm > self.thrust_min_norm,
             "thrust_max_norm",
             format!(
-                "must be in (thrust_min_norm = {}, 1], got {}",
+                "must exceed thrust_min_norm = {}, got {}",
                 self.thrust_min_norm, self.thrust_max_norm
             ),
         )?;
         check(
-            pos(self.max_tilt_deg) && self.max_tilt_deg < 90.0,
+            Range::positive().below(90.0),
             "max_tilt_deg",
-            format!("must be in (0, 90), got {}", self.max_tilt_deg),
+            self.max_tilt_deg,
+            "deg",
         )?;
         check(
-            pos(self.velocity_window_s) && self.velocity_window_s <= 2.0,
+            Range::positive().at_most(2.0),
             "velocity_window_s",
-            format!("must be in (0, 2], got {}", self.velocity_window_s),
+            self.velocity_window_s,
+            "s",
         )?;
         check(
-            pos(self.max_dt_s) && self.max_dt_s <= 60.0,
+            Range::positive().at_most(60.0),
             "max_dt_s",
-            format!("must be in (0, 60] s, got {}", self.max_dt_s),
+            self.max_dt_s,
+            "s",
         )?;
         check(
-            pos(self.mass_ratio_min) && self.mass_ratio_min < 1.0,
+            Range::positive().below(1.0),
             "mass_ratio_min",
-            format!("must be in (0, 1), got {}", self.mass_ratio_min),
+            self.mass_ratio_min,
+            "",
         )?;
         check(
-            self.mass_ratio_max.is_finite()
-                && self.mass_ratio_max > 1.0
-                && self.mass_ratio_max <= 10.0,
+            Range::above(1.0).at_most(10.0),
             "mass_ratio_max",
-            format!("must be in (1, 10], got {}", self.mass_ratio_max),
-        )?;
-        Ok(())
+            self.mass_ratio_max,
+            "",
+        )
     }
 }
 
@@ -354,8 +371,8 @@ pub enum MassEstimatorError {
     Parameter {
         /// Parameter name.
         name: &'static str,
-        /// The valid range.
-        expected: &'static str,
+        /// The valid range (`> 0`, `in (0, 1)`).
+        expected: String,
         /// The value given.
         value: f64,
     },
@@ -540,30 +557,24 @@ impl MassEstimator {
         gravity_mps2: f64,
     ) -> Result<Self, MassEstimatorError> {
         cfg.validate()?;
-        let param = |name, expected, value: f64, ok: bool| {
-            if ok && value.is_finite() {
+        let param = |name, range: Range, value: f64| {
+            if range.contains(value) {
                 Ok(())
             } else {
                 Err(MassEstimatorError::Parameter {
                     name,
-                    expected,
+                    expected: range.to_string(),
                     value,
                 })
             }
         };
-        param(
-            "nominal_mass_kg",
-            "> 0",
-            nominal_mass_kg,
-            nominal_mass_kg > 0.0,
-        )?;
+        param("nominal_mass_kg", Range::positive(), nominal_mass_kg)?;
         param(
             "hover_thrust_norm",
-            "in (0, 1)",
+            Range::positive().below(1.0),
             hover_thrust_norm,
-            hover_thrust_norm > 0.0 && hover_thrust_norm < 1.0,
         )?;
-        param("gravity_mps2", "> 0", gravity_mps2, gravity_mps2 > 0.0)?;
+        param("gravity_mps2", Range::positive(), gravity_mps2)?;
         let mut est = Self {
             cfg: cfg.clone(),
             thrust: *thrust,
@@ -634,7 +645,7 @@ impl MassEstimator {
     /// sample it also moves the prior there. Out-of-range values are ignored
     /// (returns false).
     pub fn set_nominal_hover_thrust_norm(&mut self, hover_thrust_norm: f64) -> bool {
-        if !(hover_thrust_norm.is_finite() && hover_thrust_norm > 0.0 && hover_thrust_norm < 1.0) {
+        if !Range::positive().below(1.0).contains(hover_thrust_norm) {
             return false;
         }
         if !self.ever_used {
