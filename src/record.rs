@@ -213,6 +213,7 @@ pub fn validate_checkpoint(
     ck: &DaemonCheckpoint,
     cfg: &crate::config::Config,
 ) -> Result<(), crate::controller::CheckpointInvalid> {
+    use crate::config::Range;
     use crate::controller::CheckpointInvalid;
     let refuse = |field: &str, reason: String| {
         Err(CheckpointInvalid {
@@ -241,29 +242,17 @@ pub fn validate_checkpoint(
     }
     let t = ck.vehicle_time_s;
     // Vehicle time since boot: a year is far beyond any flight.
-    if !(t.is_finite() && (0.0..=3.2e7).contains(&t)) {
-        return refuse(
-            "vehicle_time_s",
-            format!("must be a time since boot in [0, 3.2e7] s, got {t}"),
-        );
-    }
+    Range::closed(0.0, 3.2e7).check("vehicle_time_s", t, "s")?;
     if ck.weights.len() != 24 {
         return refuse(
             "weights",
             format!("must hold 24 weights, got {}", ck.weights.len()),
         );
     }
+    // The learner-divergence bound `failsafe.max_weight_abs`.
     let max = cfg.failsafe.max_weight_abs;
     for (i, w) in ck.weights.iter().enumerate() {
-        if !(w.is_finite() && w.abs() <= max) {
-            return refuse(
-                &format!("weights[{i}]"),
-                format!(
-                    "must be a finite weight with |w| <= {max} (failsafe.max_weight_abs), got {}",
-                    crate::config::num(*w)
-                ),
-            );
-        }
+        Range::abs_at_most(max).check(&format!("weights[{i}]"), *w, "")?;
     }
     ck.controller
         .validate(&cfg.controller, max)

@@ -73,7 +73,11 @@ impl FailsafeConfig {
         )?;
         // A 2000 deg/s gyro saturates at 35 rad/s.
         within("max_rate_radps", self.max_rate_radps, 50.0, "rad/s")?;
-        within("max_tilt_deg", self.max_tilt_deg, 90.0, "deg")?;
+        irl_core::config::Range::positive().below(90.0).check(
+            &format!("{p}.max_tilt_deg"),
+            self.max_tilt_deg,
+            "deg",
+        )?;
         within(
             "tracking_fallback_m",
             self.tracking_fallback_m,
@@ -87,12 +91,6 @@ impl FailsafeConfig {
             "m",
         )?;
         within("max_weight_abs", self.max_weight_abs, 1e6, "")?;
-        if self.max_tilt_deg >= 90.0 {
-            return Err(ConfigError::Invalid {
-                key: format!("{p}.max_tilt_deg"),
-                reason: format!("must be below 90 deg, got {}", self.max_tilt_deg),
-            });
-        }
         irl_core::config::count(
             &format!("{p}.max_invalid_states"),
             self.max_invalid_states as usize,

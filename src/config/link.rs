@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use irl_core::config::ConfigError;
+use irl_core::config::{count, non_negative_max, positive_max, ConfigError};
 
 use super::signing::SigningConfig;
 
@@ -88,39 +88,31 @@ impl LinkConfig {
         if let Some(g) = &self.gcs_url {
             check_url(g).map_err(|r| bad("gcs_url", r))?;
         }
-        let in_range = |k: &str, x: f64, lo: f64, hi: f64, unit: &str| {
-            if x.is_finite() && x > lo && x <= hi {
-                Ok(())
-            } else {
-                Err(bad(k, format!("must be in ({lo}, {hi}] {unit}, got {x}")))
-            }
-        };
-        in_range("stream_rate_hz", self.stream_rate_hz, 0.0, 1000.0, "Hz")?;
-        if !(0.0..=1.0).contains(&self.min_rate_fraction) {
-            return Err(bad(
-                "min_rate_fraction",
-                format!("must be in [0, 1], got {}", self.min_rate_fraction),
-            ));
-        }
-        in_range("telemetry_rate_hz", self.telemetry_rate_hz, 0.0, 50.0, "Hz")?;
-        if self.realtime_priority > 99 {
-            return Err(bad(
-                "realtime_priority",
-                format!("must be 0 (off) or 1-99, got {}", self.realtime_priority),
-            ));
-        }
-        in_range(
-            "heartbeat_timeout_s",
+        let key = |k: &str| format!("{p}.{k}");
+        positive_max(&key("stream_rate_hz"), self.stream_rate_hz, 1000.0, "Hz")?;
+        non_negative_max(&key("min_rate_fraction"), self.min_rate_fraction, 1.0, "")?;
+        positive_max(
+            &key("telemetry_rate_hz"),
+            self.telemetry_rate_hz,
+            50.0,
+            "Hz",
+        )?;
+        // 0 = off.
+        count(
+            &key("realtime_priority"),
+            self.realtime_priority.into(),
+            0,
+            99,
+        )?;
+        positive_max(
+            &key("heartbeat_timeout_s"),
             self.heartbeat_timeout_s,
-            0.0,
             60.0,
             "s",
         )?;
-        if let Some(us) = self.cpu_dma_latency_us.filter(|&us| us > 1_000_000) {
-            return Err(bad(
-                "cpu_dma_latency_us",
-                format!("must be at most 1000000 us (1 s), got {us}"),
-            ));
+        // At most 1 s.
+        if let Some(us) = self.cpu_dma_latency_us {
+            count(&key("cpu_dma_latency_us"), us as usize, 0, 1_000_000)?;
         }
         if let Some(s) = &self.signing {
             s.validate(&format!("{p}.signing"))?;

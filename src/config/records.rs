@@ -41,12 +41,12 @@ impl RecordsConfig {
                 reason: "must not be empty".into(),
             });
         }
-        if !(self.log_rate_hz.is_finite() && self.log_rate_hz > 0.0 && self.log_rate_hz <= 1000.0) {
-            return Err(ConfigError::Invalid {
-                key: format!("{p}.log_rate_hz"),
-                reason: format!("must be in (0, 1000] Hz, got {}", self.log_rate_hz),
-            });
-        }
+        irl_core::config::positive_max(
+            &format!("{p}.log_rate_hz"),
+            self.log_rate_hz,
+            1000.0,
+            "Hz",
+        )?;
         let name = self.checkpoint_file.as_str();
         if name.is_empty()
             || name.len() > 200
