@@ -3,9 +3,10 @@
 //!
 //! Every section is optional and defaults to the paper's ideal case, so a
 //! scenario only states what it changes. Unknown keys are refused
-//! (`deny_unknown_fields`) and every number is checked by [`Scenario::validate`],
-//! whose errors name the key path and the reason.
+//! (`deny_unknown_fields`) and every number is checked by [`Scenario::validate`]
+//! through `irl_range::Range`, whose errors name the key path and the reason.
 
+use irl_range::{Range, RangeError};
 use serde::Deserialize;
 use std::path::Path;
 
@@ -22,6 +23,15 @@ pub enum ScenarioError {
     Yaml(#[from] serde_yaml::Error),
     #[error("scenario key `{key}`: {reason}")]
     Invalid { key: String, reason: String },
+}
+
+impl From<RangeError> for ScenarioError {
+    fn from(e: RangeError) -> Self {
+        ScenarioError::Invalid {
+            key: e.key,
+            reason: e.reason,
+        }
+    }
 }
 
 fn invalid(key: impl Into<String>, reason: impl Into<String>) -> ScenarioError {
@@ -433,12 +443,7 @@ impl Scenario {
         }
         positive("vehicle.max_thrust_n", v.max_thrust_n)?;
         positive("vehicle.gravity_mps2", v.gravity_mps2)?;
-        if !(0.0..=1.0).contains(&v.thrust_curve_factor) {
-            return Err(invalid(
-                "vehicle.thrust_curve_factor",
-                format!("must be in 0..=1, got {}", v.thrust_curve_factor),
-            ));
-        }
+        Range::closed(0.0, 1.0).check("vehicle.thrust_curve_factor", v.thrust_curve_factor, "")?;
         if let Some(t) = v.max_torque_nm {
             for (i, x) in t.iter().enumerate() {
                 positive(&format!("vehicle.max_torque_nm[{i}]"), *x)?;
@@ -488,21 +493,15 @@ impl Scenario {
         positive("position_control.max_speed_xy_mps", p.max_speed_xy_mps)?;
         positive("position_control.max_climb_mps", p.max_climb_mps)?;
         positive("position_control.max_descent_mps", p.max_descent_mps)?;
-        if !(p.max_tilt_rad > 0.0 && p.max_tilt_rad < 1.5) {
-            return Err(invalid(
-                "position_control.max_tilt_rad",
-                format!("must be in (0, 1.5) rad, got {}", p.max_tilt_rad),
-            ));
-        }
+        Range::positive().below(1.5).check(
+            "position_control.max_tilt_rad",
+            p.max_tilt_rad,
+            "rad",
+        )?;
         positive("position_control.takeoff_alt_m", p.takeoff_alt_m)?;
         positive("position_control.land_speed_mps", p.land_speed_mps)?;
         let hz = self.physics.rate_hz;
-        if !(hz.is_finite() && (50.0..=100_000.0).contains(&hz)) {
-            return Err(invalid(
-                "physics.rate_hz",
-                format!("must be in 50..=100000 Hz, got {hz}"),
-            ));
-        }
+        Range::closed(50.0, 100_000.0).check("physics.rate_hz", hz, "Hz")?;
         if (1e6 / hz).fract() != 0.0 {
             return Err(invalid(
                 "physics.rate_hz",
@@ -522,31 +521,20 @@ impl Scenario {
                 "an airborne start needs initial.position_ned_m down < 0",
             ));
         }
-        if !self.initial.yaw_rad.is_finite() {
-            return Err(invalid("initial.yaw_rad", "must be finite"));
-        }
+        Range::finite().check("initial.yaw_rad", self.initial.yaw_rad, "rad")?;
         let x = &self.px4;
-        if x.system_id == 0 {
-            return Err(invalid("px4.system_id", "0 is the broadcast id"));
-        }
+        // 0 is the broadcast id.
+        irl_range::check_count("px4.system_id", x.system_id.into(), 1, 255)?;
         positive("px4.com_of_loss_t_s", x.com_of_loss_t_s)?;
-        if !(0..=7).contains(&x.com_obl_rc_act) {
-            return Err(invalid(
-                "px4.com_obl_rc_act",
-                format!("PX4 accepts 0..=7, got {}", x.com_obl_rc_act),
-            ));
-        }
+        // The values PX4 accepts.
+        Range::closed(0.0, 7.0).check("px4.com_obl_rc_act", x.com_obl_rc_act.into(), "")?;
         positive("px4.com_disarm_land_s", x.com_disarm_land_s)?;
         positive("px4.com_disarm_prflt_s", x.com_disarm_prflt_s)?;
-        if !self.home.lat_deg.is_finite() || self.home.lat_deg.abs() >= 85.0 {
-            return Err(invalid("home.lat_deg", "must be within +-85 degrees"));
-        }
-        if !self.home.lon_deg.is_finite() || self.home.lon_deg.abs() > 180.0 {
-            return Err(invalid("home.lon_deg", "must be within +-180 degrees"));
-        }
-        if !self.home.alt_m.is_finite() {
-            return Err(invalid("home.alt_m", "must be finite"));
-        }
+        Range::above(-85.0)
+            .below(85.0)
+            .check("home.lat_deg", self.home.lat_deg, "deg")?;
+        Range::abs_at_most(180.0).check("home.lon_deg", self.home.lon_deg, "deg")?;
+        Range::finite().check("home.alt_m", self.home.alt_m, "m")?;
         check_faults("link_faults", &self.link_faults)?;
         for (i, e) in self.events.iter().enumerate() {
             let k = format!("events[{i}]");
@@ -598,45 +586,26 @@ impl Scenario {
     }
 }
 
+// Shorthands over [`Range`]: every number of a scenario is checked by it.
+
 fn positive(key: &str, x: f64) -> Result<(), ScenarioError> {
-    if x.is_finite() && x > 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!("must be a finite number > 0, got {x}"),
-        ))
-    }
+    Ok(Range::positive().check(key, x, "")?)
 }
 
 fn non_negative(key: &str, x: f64) -> Result<(), ScenarioError> {
-    if x.is_finite() && x >= 0.0 {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!("must be a finite number >= 0, got {x}"),
-        ))
-    }
+    Ok(Range::non_negative().check(key, x, "")?)
 }
 
+/// Each component finite; the key is the vector's.
 fn finite3(key: &str, x: [f64; 3]) -> Result<(), ScenarioError> {
-    if x.iter().all(|v| v.is_finite()) {
-        Ok(())
-    } else {
-        Err(invalid(key, format!("must be finite, got {x:?}")))
+    for v in x {
+        Range::finite().check(key, v, "")?;
     }
+    Ok(())
 }
 
 fn probability(key: &str, x: f64) -> Result<(), ScenarioError> {
-    if (0.0..=1.0).contains(&x) {
-        Ok(())
-    } else {
-        Err(invalid(
-            key,
-            format!("must be a probability in 0..=1, got {x}"),
-        ))
-    }
+    Ok(Range::closed(0.0, 1.0).check(key, x, "")?)
 }
 
 fn check_gusts(key: &str, g: &GustConfig) -> Result<(), ScenarioError> {
@@ -701,6 +670,44 @@ mod tests {
                 other => panic!("{yaml}: expected Invalid({key}), got {other:?}"),
             }
         }
+    }
+
+    #[test]
+    fn a_bad_value_is_refused_by_range_with_its_key_path() {
+        let cases = [
+            (
+                "link_faults:\n  loss: 1.5\n",
+                Range::closed(0.0, 1.0).check("link_faults.loss", 1.5, ""),
+            ),
+            (
+                "home:\n  lat_deg: 90\n",
+                Range::above(-85.0)
+                    .below(85.0)
+                    .check("home.lat_deg", 90.0, "deg"),
+            ),
+            (
+                "events:\n  - at_s: -2\n    mass_scale: 1.1\n",
+                Range::non_negative().check("events[0].at_s", -2.0, ""),
+            ),
+            (
+                "wind:\n  gusts:\n    time_constant_s: 0\n",
+                Range::positive().check("wind.gusts.time_constant_s", 0.0, ""),
+            ),
+        ];
+        for (yaml, expected) in cases {
+            let expected = expected.unwrap_err();
+            match Scenario::from_yaml_str(yaml) {
+                Err(ScenarioError::Invalid { key, reason }) => {
+                    assert_eq!((key, reason), (expected.key, expected.reason), "{yaml}")
+                }
+                other => panic!("{yaml}: expected Invalid, got {other:?}"),
+            }
+        }
+        let e = Scenario::from_yaml_str("physics:\n  rate_hz: 10\n").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "scenario key `physics.rate_hz`: must be a finite number in [50, 100000] Hz, got 10"
+        );
     }
 
     #[test]

@@ -23,6 +23,7 @@ use crate::link::{self, Decoded, LinkMode, LinkUrl};
 use crate::scenario::{LinkFaults, Scenario};
 use crate::sim::Measurement;
 use crate::vehicle::Mode;
+use irl_range::Range;
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
 use rand::SeedableRng;
@@ -269,22 +270,18 @@ pub async fn spawn(scenario: Scenario, opts: ServerOptions) -> Result<ServerHand
 /// The clock options make sense: a positive finite speed, a lockstep
 /// timeout, a positive idle speed.
 fn check_clock(opts: &ServerOptions) -> Result<(), ServerError> {
+    let positive = |key: &str, x: f64| {
+        Range::positive()
+            .check(key, x, "")
+            .map_err(|e| ServerError::Clock(format!("{} {}", e.key, e.reason)))
+    };
     match opts.clock {
-        ClockMode::Speed(x) if !(x.is_finite() && x > 0.0) => {
-            return Err(ServerError::Clock(format!("speed must be > 0, got {x}")));
+        ClockMode::Speed(x) => positive("speed", x)?,
+        ClockMode::Lockstep { timeout } => {
+            positive("lockstep timeout", timeout.as_secs_f64())?;
         }
-        ClockMode::Lockstep { timeout } if timeout.is_zero() => {
-            return Err(ServerError::Clock("lockstep timeout must be > 0".into()));
-        }
-        _ => {}
     }
-    if !(opts.idle_speed.is_finite() && opts.idle_speed > 0.0) {
-        return Err(ServerError::Clock(format!(
-            "idle speed must be > 0, got {}",
-            opts.idle_speed
-        )));
-    }
-    Ok(())
+    positive("idle speed", opts.idle_speed)
 }
 
 /// Link `i` bound (`udpin`: its address; `udpout`: any port, the peer
