@@ -116,7 +116,7 @@ fn check_config_cli_names_the_key_and_fails() {
     );
 }
 
-/// Issue 11, item 6: a blank, truncated-to-nothing or comment-only file is
+/// A blank, truncated-to-nothing or comment-only file is
 /// refused instead of flying every default; `{}` still means the defaults.
 #[test]
 fn empty_and_comment_only_files_are_refused() {
@@ -139,9 +139,8 @@ fn empty_and_comment_only_files_are_refused() {
     assert!(e.contains("no key"), "{e}");
 }
 
-/// Issue 11, item 6: the values the issue measured as accepted, and an
-/// upper bound on every duration, mass, count and rate, each refused with
-/// its key path.
+/// Values once accepted by mistake, and an upper bound on every duration,
+/// mass, count and rate, each refused with its key path.
 #[test]
 fn absurd_magnitudes_are_refused_with_the_key_path() {
     for (yaml, key) in [
@@ -193,8 +192,8 @@ fn absurd_magnitudes_are_refused_with_the_key_path() {
     assert!(Config::from_yaml_str("controller:\n  vehicle:\n    mass_kg: 100\n    hover_thrust_norm: 0.5\n  cost:\n    kappa_n: 10\n").is_ok());
 }
 
-/// Issue 11, item 6: 200 kB of `[` (70-89 s of CPU in serde_yaml before
-/// this check) and other pathological texts are refused in well under a
+/// 200 kB of `[` (over a minute of CPU in serde_yaml before this check:
+/// docs/daemon.md, "Configuration") and other pathological texts are refused in well under a
 /// second, before serde_yaml sees them; the size cap holds.
 #[test]
 fn pathological_yaml_is_refused_quickly() {

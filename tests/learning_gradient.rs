@@ -22,8 +22,9 @@ fn least_squares_and_gradient_law_on_the_same_flight() {
     );
     assert!(g.least_squares_actor_max_rel_error < 0.01);
     assert!(g.gradient.iter().all(|w| w.is_finite()));
-    // paper-notes finding 2: (39) with Gamma = diag(50 I9, 5 I15) barely moves
-    // in 100 s; least squares is at the optimum.
+    // The gradient law (39) with Gamma = diag(50 I9, 5 I15) barely moves in
+    // 100 s (docs/learning.md, "Least squares vs the gradient law"); least
+    // squares is at the optimum.
     assert!(g.gradient_actor_max_rel_error > g.least_squares_actor_max_rel_error);
     assert!(g.gradient_progress.abs() < 0.5, "{}", g.gradient_progress);
     // ...but it did run: a no-op or a zero learning rate would leave the

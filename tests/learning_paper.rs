@@ -43,7 +43,8 @@ fn paper_scenario_learns_the_closed_form_optimum_within_15_s() {
         "converged {conv} s, switched {sw} s"
     );
     assert!(r.cost.learned <= 1.01 * r.cost.optimal, "{:?}", r.cost);
-    // The behaviour policy costs clearly more (paper-notes: ~18-22%).
+    // The behaviour policy costs clearly more (21-24 % above the optimum
+    // on the paper scenario: docs/learning.md, "Measured").
     assert!(
         r.ratio.behaviour > 1.1 && r.ratio.behaviour < 1.35,
         "{:?}",

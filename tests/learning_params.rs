@@ -64,6 +64,7 @@ fn stiff_position_weight() {
 
 #[test]
 fn paper_mass_after_payload() {
-    // paper-notes finding 5: m = 1.457 with Q = I, R = I gives K2 = 1.9785.
+    // After a +30 % payload, m = 1.457 with Q = I, R = I gives
+    // K2 = sqrt(2m+1) = 1.9784.
     check(1.457, 1.0, 1.0, 1.0, 10.0);
 }

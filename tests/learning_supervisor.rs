@@ -378,8 +378,9 @@ fn after_a_gap_the_reference_continues_from_the_vehicle() {
     assert!((moved.vel_enu_mps - before.vel_enu_mps).norm() > 1e-3);
 }
 
-/// A resumed flight starts where the vehicle is, `anchor: absolute` too:
-/// one of 20 resumes fell back at once (2.14 m from the absolute reference).
+/// A resumed flight starts where the vehicle is, `anchor: absolute` too: a
+/// reference metres away is a fallback at once (measured: docs/daemon.md,
+/// `records`).
 #[test]
 fn a_resumed_flight_starts_at_the_vehicle() {
     use irl_pilot::config::{Anchor, ReferenceConfig};

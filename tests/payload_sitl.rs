@@ -1,13 +1,13 @@
-//! Issue 5 acceptance: the daemon flies through payload changes and
+//! Acceptance: the daemon flies through payload changes and
 //! re-learns (Remark 4), end to end: `irl-pilot demo`'s path (bundled SITL
 //! in-process, lockstep over loopback UDP, the daemon, summary.json and the
-//! flight log). Asserts the issue's numbers.
+//! flight log). Asserts the targets of the README's payload rows.
 
 use std::path::Path;
 
 use irl_pilot::demo::{self, DemoClock, DemoOptions};
 
-/// Issue 5: back within 5 cm of the reference altitude at most 5 s after a
+/// Back within 5 cm of the reference altitude at most 5 s after a
 /// payload step (and staying there until the next one).
 const SETTLE_BOUND_S: f64 = 5.0;
 

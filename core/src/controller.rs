@@ -575,8 +575,8 @@ impl Controller {
             .map_err(|e| ControllerError::Checkpoint(e.to_string()))?;
         let mut c = Controller::new(cfg)?;
         // The vehicle is wherever the last run left it: a reference metres
-        // away would be a step the supervisor falls back from at once (2.14 m
-        // measured with `anchor: absolute` in 1 of 20 resumes).
+        // away would be a step the supervisor falls back from at once
+        // (measured with `anchor: absolute`: docs/daemon.md, `records`).
         c.anchor_here = true;
         if cp.fingerprint.as_ref() != Some(&Fingerprint::of(cfg)) {
             // Learned for other parameters: nothing in it is ours; learn afresh.

@@ -2,8 +2,8 @@
 //!
 //! The outer loop needs the vehicle's mass in (12) (`u_f = m_hat |u_c + g e3 + ..|`):
 //! with a wrong mass the gravity bias makes the vehicle sag and breaks the
-//! z-axis regression (paper-notes finding 5). Under the linear thrust model
-//! of the contract,
+//! z-axis regression (a 30 % error sags the vehicle ~3.3 m: docs/payload.md).
+//! Under the linear thrust model of docs/payload.md, "Thrust model",
 //!
 //! ```text
 //! thrust_n = thrust_norm * m_nominal * g / hover_thrust_nominal
@@ -1368,8 +1368,8 @@ mod tests {
     /// A noise-free +30 % step at every phase of the 0.1 s velocity window:
     /// once the step is found, the re-fitted estimate must stay on the new
     /// mass. A velocity window that began before the step, fused after the
-    /// re-fit, pulled it 6-8 % back towards the old mass (issue 5's slow
-    /// altitude recovery).
+    /// re-fit, pulled it 6-8 % back towards the old mass (the slow altitude
+    /// recovery after a payload step, docs/payload.md).
     #[test]
     fn a_velocity_window_straddling_a_step_does_not_pull_the_refit_back() {
         let cfg = MassEstimatorConfig {

@@ -91,7 +91,9 @@ pub enum Input<'a> {
     Vehicle(&'a MavHeader, &'a MavMessage),
     /// A policy-iteration solve asked for with [`Output::Solve`] finished.
     Solved(Box<SolveResult>),
-    /// Only time passed (the shell ticks at least every 20 ms).
+    /// Only time passed: the shell sends one after 20 ms without any other
+    /// input handed to the pilot (none while states flow), and one for a
+    /// malformed frame on the vehicle link.
     Tick,
     /// Stop: hand the vehicle back, save, end (SIGTERM, SIGINT).
     Shutdown,
