@@ -16,6 +16,9 @@ use irl_pilot::failsafe::TriggerName;
 use irl_pilot::link::profile::px4;
 use tokio::sync::watch;
 
+mod common;
+use common::{on_the_test_clock, prereq};
+
 fn config(fake: &FakeVehicle, dir: &std::path::Path) -> Config {
     let mut c = Config::default();
     c.controller.reference = ReferenceConfig::Hover {
@@ -76,8 +79,18 @@ async fn start_daemon(
     watch::Sender<bool>,
     tokio::task::JoinHandle<Result<RunReport, daemon::DaemonError>>,
 ) {
+    start_daemon_with(cfg, RunOptions::new).await
+}
+
+async fn start_daemon_with(
+    cfg: Config,
+    opts: fn(watch::Receiver<bool>) -> RunOptions,
+) -> (
+    watch::Sender<bool>,
+    tokio::task::JoinHandle<Result<RunReport, daemon::DaemonError>>,
+) {
     let (tx, rx) = watch::channel(false);
-    let h = tokio::spawn(daemon::run(cfg, RunOptions::new(rx)));
+    let h = tokio::spawn(daemon::run(cfg, opts(rx)));
     (tx, h)
 }
 
@@ -384,7 +397,10 @@ fn frame_path_pushes_toward_the_reference() {
 
 /// Under systemd (NOTIFY_SOCKET, WATCHDOG_USEC/PID) the daemon says READY=1,
 /// feeds WATCHDOG=1 from its control loop well within the period, and says
-/// STOPPING=1 on SIGTERM before exiting 0.
+/// STOPPING=1 on SIGTERM before exiting 0. Real time (the daemon as a
+/// process), but no fixed wait: it reads the socket until READY, ten
+/// watchdog pings and OFFBOARD are there (about 2 s at a 600 ms period),
+/// with a bound only a dead daemon reaches.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn sd_notify_ready_watchdog_stopping() {
     let fake = FakeVehicle::start(100.0).await.unwrap();
@@ -419,9 +435,17 @@ async fn sd_notify_ready_watchdog_stopping() {
         .spawn()
         .unwrap();
     let mut msgs: Vec<(std::time::Instant, String)> = Vec::new();
+    let dogs_in = |msgs: &[(std::time::Instant, String)]| {
+        msgs.iter().filter(|m| m.1.contains("WATCHDOG=1")).count()
+    };
     let t0 = std::time::Instant::now();
     let mut buf = [0u8; 512];
-    while t0.elapsed() < Duration::from_secs(4) {
+    while !(msgs.iter().any(|m| m.1.contains("READY=1")) && dogs_in(&msgs) >= 10 && offboard(&fake))
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no READY, 10 watchdog pings and OFFBOARD within 30 s: {msgs:?}"
+        );
         if let Ok(n) = sock.recv(&mut buf) {
             msgs.push((
                 std::time::Instant::now(),
@@ -429,14 +453,13 @@ async fn sd_notify_ready_watchdog_stopping() {
             ));
         }
     }
-    assert!(offboard(&fake), "the daemon flies");
     let st = std::process::Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
         .unwrap();
     assert!(st.success());
     let t_term = std::time::Instant::now();
-    while t_term.elapsed() < Duration::from_secs(3) {
+    while t_term.elapsed() < Duration::from_secs(10) {
         if let Ok(n) = sock.recv(&mut buf) {
             msgs.push((
                 std::time::Instant::now(),
@@ -455,7 +478,7 @@ async fn sd_notify_ready_watchdog_stopping() {
         .filter(|m| m.1.contains("WATCHDOG=1") && m.0 < t_term)
         .map(|m| m.0)
         .collect();
-    assert!(dogs.len() >= 10, "{} watchdog pings in 4 s", dogs.len());
+    assert!(dogs.len() >= 10, "{} watchdog pings", dogs.len());
     for w in dogs.windows(2) {
         assert!(
             w[1] - w[0] < Duration::from_millis(600),
@@ -467,11 +490,14 @@ async fn sd_notify_ready_watchdog_stopping() {
 
 /// Runs the daemon for `seconds` against `tests/pymavlink/fake_px4_for_daemon.py`
 /// (with `key_hex`: a signed link); the script's JSON report and the daemon's.
+/// `None` (the test returns, having said it skipped) without a Python for
+/// pymavlink: `prereq::python`.
 async fn fly_pymavlink_px4(
     seconds: u32,
     key_hex: Option<&str>,
     edit: impl FnOnce(&mut Config),
-) -> (serde_json::Value, RunReport) {
+) -> Option<(serde_json::Value, RunReport)> {
+    let python = prereq::python()?;
     use std::io::{BufRead, BufReader};
     let script = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -479,14 +505,11 @@ async fn fly_pymavlink_px4(
     );
     let mut args = vec![script.to_string(), seconds.to_string()];
     args.extend(key_hex.map(str::to_string));
-    let mut py = match std::process::Command::new("python3")
+    let mut py = std::process::Command::new(&python)
         .args(&args)
         .stdout(std::process::Stdio::piped())
         .spawn()
-    {
-        Ok(p) => p,
-        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
-    };
+        .unwrap_or_else(|e| panic!("{}: {e}", python.display()));
     let mut out = BufReader::new(py.stdout.take().unwrap());
     let mut line = String::new();
     out.read_line(&mut line).unwrap();
@@ -527,7 +550,7 @@ async fn fly_pymavlink_px4(
         .expect("the daemon's run");
     let r: serde_json::Value =
         serde_json::from_str(&report).unwrap_or_else(|e| panic!("{e}: {report}"));
-    (r, run)
+    Some((r, run))
 }
 
 /// pymavlink (an independent MAVLink implementation) plays PX4 and decodes
@@ -535,7 +558,9 @@ async fn fly_pymavlink_px4(
 /// they answer, telemetry names, the `irl_w` array, the offboard handshake.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pymavlink_decodes_the_daemon() {
-    let (r, _) = fly_pymavlink_px4(4, None, |_| {}).await;
+    let Some((r, _)) = fly_pymavlink_px4(4, None, |_| {}).await else {
+        return;
+    };
     assert_eq!(r["bad"], 0, "{r}");
     let hb = &r["heartbeats"][0];
     // sysid 1, comp 191, ONBOARD_CONTROLLER (18), autopilot INVALID (8), base_mode 0, ACTIVE (4)
@@ -587,7 +612,7 @@ async fn signed_link_verified_by_pymavlink_refuses_forgeries() {
     let key_file = kdir.path().join("signing.key");
     std::fs::write(&key_file, &key).unwrap();
     std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
-    let (r, run) = fly_pymavlink_px4(4, Some(&key), |c| {
+    let Some((r, run)) = fly_pymavlink_px4(4, Some(&key), |c| {
         c.link.signing = Some(irl_pilot::config::SigningConfig {
             key_file,
             vehicle_link_id: 1,
@@ -596,7 +621,10 @@ async fn signed_link_verified_by_pymavlink_refuses_forgeries() {
             timestamp_file: "signing-timestamp".into(),
         });
     })
-    .await;
+    .await
+    else {
+        return;
+    };
     assert_eq!(r["bad"], 0, "pymavlink refused frames of the daemon: {r}");
     assert_eq!(r["badsig"], 0, "{r}");
     assert!(r["goodsig"].as_u64().unwrap() > 100, "{r}");
@@ -616,7 +644,7 @@ async fn signed_link_verified_by_pymavlink_refuses_forgeries() {
 
     // The same with `allow_unsigned`: the unsigned forgery gets through
     // and ends the flight, so the check above can fail.
-    let (r, run) = fly_pymavlink_px4(4, Some(&key), |c| {
+    let Some((r, run)) = fly_pymavlink_px4(4, Some(&key), |c| {
         c.link.signing = Some(irl_pilot::config::SigningConfig {
             key_file: kdir.path().join("signing.key"),
             vehicle_link_id: 1,
@@ -625,7 +653,10 @@ async fn signed_link_verified_by_pymavlink_refuses_forgeries() {
             timestamp_file: "signing-timestamp".into(),
         });
     })
-    .await;
+    .await
+    else {
+        return;
+    };
     assert!(run.link.unsigned_accepted > 0, "{:?} {r}", run.link);
     assert_eq!(
         run.outcome,
@@ -1010,8 +1041,11 @@ async fn rejected_checkpoint_is_announced_and_kept_while_flying_fresh() {
 
 /// A daemon on `udpin` (a free port; the vehicle sends first) flying the
 /// stand-in, in OFFBOARD: the stand-in, the daemon's address, its records
-/// directory, the stop switch and the run.
-async fn udpin_daemon_in_offboard() -> (
+/// directory, the stop switch and the run. `opts`: `RunOptions::new` (the
+/// daemon as deployed, real time) or `on_the_test_clock`.
+async fn udpin_daemon_in_offboard(
+    opts: fn(watch::Receiver<bool>) -> RunOptions,
+) -> (
     FakeVehicle,
     std::net::SocketAddr,
     tempfile::TempDir,
@@ -1028,7 +1062,7 @@ async fn udpin_daemon_in_offboard() -> (
     let dir = tempfile::tempdir().unwrap();
     let mut cfg = config(&fake, dir.path());
     cfg.link.url = format!("udpin:{daemon_addr}");
-    let (stop, h) = start_daemon(cfg).await;
+    let (stop, h) = start_daemon_with(cfg, opts).await;
     fake.connect(daemon_addr);
     wait_offboard(&fake).await;
     (fake, daemon_addr, dir, stop, h)
@@ -1042,7 +1076,7 @@ async fn udpin_daemon_in_offboard() -> (
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
     use mavlink::dialects::common::*;
-    let (fake, daemon_addr, _dir, stop, h) = udpin_daemon_in_offboard().await;
+    let (fake, daemon_addr, _dir, stop, h) = udpin_daemon_in_offboard(RunOptions::new).await;
     let stranger = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let frame = |m: &MavMessage| {
         let mut b = Vec::new();
@@ -1094,11 +1128,13 @@ async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
 /// do not re-arm its tick: with the vehicle silent (link cut) and a flood of
 /// COMMAND_LONGs every 2 ms, the pilot's timers still run (heartbeats, the
 /// stale-state failsafe's announcement and hand-back keep reaching the
-/// vehicle's address).
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+/// vehicle's address). On a paused clock (simulated time: the flood, the
+/// daemon's timers and the stand-in's on one clock), so the counts are
+/// exact, not bounds loosened for a loaded machine.
+#[tokio::test(start_paused = true)]
 async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
     use mavlink::dialects::common::*;
-    let (fake, daemon_addr, _dir, stop, h) = udpin_daemon_in_offboard().await;
+    let (fake, daemon_addr, _dir, stop, h) = udpin_daemon_in_offboard(on_the_test_clock).await;
     let stranger = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let mut cmd = Vec::new();
     mavlink::write_v2_msg(
@@ -1118,23 +1154,33 @@ async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
     .unwrap();
     fake.control(|c| c.link_cut = true);
     let before = fake.datagrams_received();
-    let mut every = tokio::time::interval(std::time::Duration::from_millis(2));
+    let t0 = tokio::time::Instant::now();
+    let mut every = tokio::time::interval(Duration::from_millis(2));
+    let mut sent = 0u64;
+    // 2.5 s of flood.
     for _ in 0..1250 {
         every.tick().await;
         stranger.send_to(&cmd, daemon_addr).await.unwrap();
+        sent += 1;
     }
+    let flood = t0.elapsed();
     let during = fake.datagrams_received() - before;
     stop.send(true).unwrap();
     let report = h.await.unwrap().unwrap();
     assert!(
-        report.link.foreign_peer >= 1200,
-        "the flood arrived: {:?}",
+        (flood.as_secs_f64() - 2.498).abs() < 0.01,
+        "the flood took {flood:?} of the test's clock"
+    );
+    assert_eq!(
+        report.link.foreign_peer, sent,
+        "every command of the flood arrived and was dropped: {:?}",
         report.link
     );
-    // 2.5 s: heartbeats at 1 Hz, the failsafe's STATUSTEXT, the hand-back
-    // command (4-6 datagrams); one at most if the flood held the tick off.
+    // 2.5 s: heartbeats at 1 Hz (2-3), the failsafe's STATUSTEXT, the
+    // hand-back command: 4 at least; one at most if the flood held the
+    // tick off.
     assert!(
-        during >= 3,
+        during >= 4,
         "{during} datagrams to the vehicle during the flood"
     );
     assert!(

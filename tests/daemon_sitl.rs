@@ -1,6 +1,9 @@
 //! The daemon against the bundled SITL over real UDP on 127.0.0.1 (port 0):
 //! the full paper mission in lockstep, the same against the `irl-sitl`
-//! binary at --speed 10, SIGTERM hand-back, and resume after kill -9.
+//! binary at --speed 10 (the suite's end-to-end run in real time: two
+//! processes, the daemon's control thread), SIGTERM hand-back and resume
+//! after kill -9 (the daemon as a process, waits on what the SITL sees, no
+//! fixed sleeps), and the take-off in simulated time (a paused clock).
 //! Release mode: `cargo test --release --test daemon_sitl`.
 
 use std::io::{BufRead, BufReader};
@@ -15,8 +18,8 @@ use irl_sitl::vehicle::Mode;
 
 mod common;
 use common::{
-    checkpoint, daemon_config, lockstep_paper_sitl, root, signal, sitl_binary, sitl_in_process,
-    spawn_daemon, wait_for,
+    checkpoint, daemon_config, lockstep_paper_sitl, on_the_test_clock, root, signal, sitl_binary,
+    sitl_in_process, spawn_daemon, wait_for,
 };
 use tokio::sync::watch;
 
@@ -199,7 +202,12 @@ async fn sigterm_hands_back_saves_and_exits_zero() {
     let cfg = daemon_config(dir.path(), &sitl.local_addrs()[0].to_string());
     let mut child = spawn_daemon(&cfg, false);
     wait_for("offboard", 15.0, || sitl.status().mode == Mode::Offboard).await;
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    // Flying: the vehicle has acted on 50 more of its setpoints.
+    let n0 = sitl.stats().proto.setpoints;
+    wait_for("50 setpoints in OFFBOARD", 15.0, || {
+        sitl.stats().proto.setpoints >= n0 + 50
+    })
+    .await;
     signal(&child, "-TERM");
     let t0 = Instant::now();
     let status = child.wait().unwrap();
@@ -250,7 +258,12 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
         sitl.status().mode == Mode::Offboard
     })
     .await;
-    tokio::time::sleep(Duration::from_millis(800)).await;
+    // The resumed flight: 80 states answered in OFFBOARD.
+    let n0 = sitl.stats().proto.setpoints;
+    wait_for("80 setpoints after the resume", 15.0, || {
+        sitl.stats().proto.setpoints >= n0 + 80
+    })
+    .await;
     signal(&child, "-TERM");
     assert!(child.wait().unwrap().success());
     let after = checkpoint(dir.path()).unwrap();
@@ -283,8 +296,9 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
 /// Review finding 10: take-off from the ground to an altitude other than the
 /// vehicle's MIS_TAKEOFF_ALT (2.5 m in the SITL). PX4 reads NAV_TAKEOFF's
 /// param7 as AMSL, so the daemon sets MIS_TAKEOFF_ALT and sends NaN; the
-/// vehicle must reach the configured 3.7 m before offboard.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+/// vehicle must reach the configured 3.7 m before offboard. Simulated time
+/// (a paused clock: `common::on_the_test_clock`).
+#[tokio::test(start_paused = true)]
 async fn takes_off_from_the_ground_to_the_configured_altitude() {
     let _turn = CLOSED_LOOP.lock().await;
     let yaml = std::fs::read_to_string(root().join("sitl/scenarios/paper.yaml")).unwrap();
@@ -298,9 +312,9 @@ async fn takes_off_from_the_ground_to_the_configured_altitude() {
         scenario,
         ServerOptions {
             links: vec!["udpin:127.0.0.1:0".into()],
-            clock: ClockMode::Speed(5.0),
+            clock: ClockMode::Speed(1.0),
             seed: 1,
-            idle_speed: 5.0,
+            idle_speed: 1.0,
         },
     )
     .await
@@ -313,10 +327,7 @@ async fn takes_off_from_the_ground_to_the_configured_altitude() {
     cfg.mission.duration_s = 2.0;
     cfg.records.dir = dir.path().to_path_buf();
     let (_stop, rx) = tokio::sync::watch::channel(false);
-    let h = tokio::spawn(irl_pilot::daemon::run(
-        cfg,
-        irl_pilot::daemon::RunOptions::new(rx),
-    ));
+    let h = tokio::spawn(irl_pilot::daemon::run(cfg, on_the_test_clock(rx)));
     wait_for("offboard", 20.0, || sitl.status().mode == Mode::Offboard).await;
     let z = sitl.truth().pos_ned_m[2];
     assert!(

@@ -1,16 +1,20 @@
 //! Fault injection, daemon against the bundled SITL over UDP on 127.0.0.1:
 //! a bad radio (loss, jitter that reorders, duplicates: the SITL's own
-//! `link_faults`, in simulation time, seeded), and SIGKILLs at random moments
-//! (half of them inside the shutdown checkpoint or summary write). What each case does
-//! and the figures: docs/reliability.md. Longer runs than CI's, from the
-//! environment: `IRL_FAULT_SECONDS` (bad radio, default 60 s of real time),
-//! `IRL_FAULT_KILLS` (default 20).
+//! `link_faults`, seeded) and link cuts, both in simulated time (a paused
+//! tokio clock drives the SITL, its link faults and the daemon's timers in
+//! this process: the flights run as fast as the CPU allows, the same way on
+//! a loaded machine); a stranger fuzzing the daemon's port and SIGKILLs at
+//! random moments (half of them inside the shutdown checkpoint or summary
+//! write), both against the daemon as a process in real time. What each case
+//! does and the figures: docs/reliability.md. Longer runs than CI's, from
+//! the environment: `IRL_FAULT_SECONDS` (bad radio, default the paper's
+//! 200 s of flight), `IRL_FAULT_KILLS` (default 20).
 //! Release mode: `cargo test --release --test fault_injection`.
 
 use std::time::{Duration, Instant};
 
 use irl_pilot::config::Config;
-use irl_pilot::daemon::{self, Outcome, RunOptions};
+use irl_pilot::daemon::{self, Outcome};
 use irl_pilot::record::{read_flight_log, FlightRecord};
 use irl_sitl::server::ClockMode;
 use irl_sitl::vehicle::Mode;
@@ -19,11 +23,12 @@ use tokio::sync::watch;
 
 mod common;
 use common::{
-    checkpoint, daemon_config, lockstep_paper_sitl, root, signal, sitl_in_process, spawn_daemon,
-    wait_for,
+    checkpoint, daemon_config, lockstep_paper_sitl, on_the_test_clock, root, signal,
+    sitl_in_process, spawn_daemon, wait_for,
 };
 
-/// Closed loops in real time: one at a time on a 2-core machine.
+/// The flights in real time take turns (a 2-core machine); the simulated
+/// ones take a turn too, so as not to slow the real-time ones down.
 static CLOSED_LOOP: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
 fn env_or(name: &str, default: f64) -> f64 {
@@ -34,13 +39,14 @@ fn env_or(name: &str, default: f64) -> f64 {
 }
 
 /// 30 % of the frames lost in each direction, 0-50 ms of jitter (frames
-/// overtake each other), 5 % duplicated, from the first second, in real
-/// time: the daemon finds the vehicle, enters OFFBOARD, learns, switches
-/// and completes its mission with no failsafe; the link counters see it.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+/// overtake each other), 5 % duplicated, from the first second, in
+/// simulated time: the daemon finds the vehicle, enters OFFBOARD, learns,
+/// switches and completes its mission with no failsafe; the link counters
+/// see it.
+#[tokio::test(start_paused = true)]
 async fn bad_radio_learns_switches_and_completes() {
     let _turn = CLOSED_LOOP.lock().await;
-    let seconds = env_or("IRL_FAULT_SECONDS", 60.0);
+    let seconds = env_or("IRL_FAULT_SECONDS", 200.0);
     let paper = std::fs::read_to_string(root().join("sitl/scenarios/paper.yaml")).unwrap();
     let scenario = format!(
         "{paper}\nlink_faults: {{loss: 0.3, delay_ms: 0, jitter_ms: 50, duplicate: 0.05}}\n"
@@ -52,9 +58,11 @@ async fn bad_radio_learns_switches_and_completes() {
     cfg.mission.duration_s = seconds;
     cfg.records.dir = dir.path().to_path_buf();
     let (_stop, rx) = watch::channel(false);
-    let t0 = Instant::now();
-    let r = daemon::run(cfg, RunOptions::new(rx)).await.unwrap();
+    let (t0, wall) = (tokio::time::Instant::now(), Instant::now());
+    let r = daemon::run(cfg, on_the_test_clock(rx)).await.unwrap();
+    let took = t0.elapsed().as_secs_f64();
     let stats = sitl.stats();
+    let sim_s = sitl.sim_time_us() as f64 * 1e-6;
     sitl.shutdown().await;
     let events: Vec<String> = read_flight_log(&dir.path().join("flight.jsonl"))
         .unwrap()
@@ -72,7 +80,14 @@ async fn bad_radio_learns_switches_and_completes() {
     );
     assert!(r.failsafes.is_empty(), "{:?}", r.failsafes);
     assert!(r.flight_time_s >= seconds, "{}", r.flight_time_s);
-    assert!(t0.elapsed().as_secs_f64() < seconds + 30.0);
+    // Simulated time: the SITL's clock and the daemon's ran together (it
+    // flew on the vehicle's time, not ahead of or behind it), and finding
+    // the vehicle through the bad radio took less than 30 s of it.
+    assert!(took < seconds + 30.0, "{took} s of simulated time");
+    assert!(
+        (sim_s - took).abs() < 1.0,
+        "SITL at {sim_s} s, clock at {took} s"
+    );
     let switched = r.summary["learned"]["switched_at_s"].as_f64();
     assert!(
         switched.is_some_and(|s| s <= 20.0),
@@ -82,17 +97,18 @@ async fn bad_radio_learns_switches_and_completes() {
     assert!(actor <= 0.03, "actor {:.2}% off", actor * 100.0);
     assert!(quad <= 0.01, "quadratic actor term {quad}");
     // The faults were there: about 30 % of the vehicle's frames missing,
-    // the SITL dropped as many of ours and duplicated some.
+    // the SITL dropped as many of ours and duplicated and delayed some.
     let seen = r.link.received as f64;
     let gaps = r.link.sequence_gaps as f64;
     assert!((0.2..0.4).contains(&(gaps / (seen + gaps))), "{:?}", r.link);
     assert!(
-        stats.rx_fault_dropped > 0 && stats.tx_duplicated > 0,
+        stats.rx_fault_dropped > 0 && stats.tx_duplicated > 0 && stats.tx_delayed > 0,
         "{stats:?}"
     );
     eprintln!(
-        "bad radio {seconds} s: switched at {:.1} s, actor {:.3}% off, received {}, gaps {}, \
-         SITL dropped {} of ours, duplicated {}",
+        "bad radio {seconds} s (simulated, {:.1} s wall): switched at {:.1} s, actor {:.3}% off, \
+         received {}, gaps {}, SITL dropped {} of ours, duplicated {}",
+        wall.elapsed().as_secs_f64(),
         switched.unwrap(),
         actor * 100.0,
         r.link.received,
@@ -387,14 +403,15 @@ async fn a_stranger_fuzzing_and_spoofing_the_link_changes_nothing() {
 }
 
 /// Link cuts of 0.5 s, 2 s and 10 s (the SITL's link dead both ways), in
-/// real time, with the vehicle's offboard-loss action Hold
+/// simulated time (the daemon's stale-state timer and the vehicle's
+/// offboard-loss timer on the same paused clock), with the vehicle's offboard-loss action Hold
 /// (COM_OBL_RC_ACT 5, as docs/autopilots.md recommends) and
 /// `mission.reengage` on. The vehicle fails safe by itself (2 s, 10 s: in
 /// AUTO.LOITER with its failsafe flag before the link returns); the daemon
 /// hands back on the stale state, stays up, and re-engages with the policy
 /// it had each time the stream returns: no re-learning, no other failsafe,
 /// the mission completes.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[tokio::test(start_paused = true)]
 async fn link_cuts_fail_safe_and_reengage_the_same_policy() {
     let _turn = CLOSED_LOOP.lock().await;
     let paper = std::fs::read_to_string(root().join("sitl/scenarios/paper.yaml")).unwrap();
@@ -428,7 +445,7 @@ async fn link_cuts_fail_safe_and_reengage_the_same_policy() {
         })
     };
     let (_stop, rx) = watch::channel(false);
-    let r = daemon::run(cfg, RunOptions::new(rx)).await.unwrap();
+    let r = daemon::run(cfg, on_the_test_clock(rx)).await.unwrap();
     watcher.abort();
     let samples = samples.lock().unwrap().clone();
     // The vehicle failed safe by itself in each cut longer than COM_OF_LOSS_T.

@@ -27,7 +27,9 @@ impl Drop for Killed {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pymavlink_commands_the_daemon_over_the_gcs_link() {
-    common::python_with_pymavlink();
+    let Some(python) = common::python() else {
+        return;
+    };
     let mut child = Command::new(sitl_binary())
         .args(["--scenario"])
         .arg(root().join("sitl/scenarios/paper.yaml"))
@@ -45,7 +47,7 @@ async fn pymavlink_commands_the_daemon_over_the_gcs_link() {
     let sitl_addr = line.trim().rsplit(' ').next().unwrap().to_string();
     assert!(sitl_addr.starts_with("127.0.0.1:"), "{line}");
 
-    let mut py = Command::new("python3")
+    let mut py = Command::new(&python)
         .arg(root().join("tests/pymavlink/gcs_commands.py"))
         .arg("60")
         .stdout(Stdio::piped())

@@ -8,7 +8,7 @@
 //!
 //! Needs the peer: `IRL_PEERS_DIR` (default `../shared/peers` from the
 //! repository root) must hold `arducopter/run.sh`; without it the test
-//! fails and says so. ArduCopter instance 2 (SERIAL0 tcp 5780, SERIAL1 tcp
+//! skips and says so (fails under `IRL_REQUIRE_PEERS=1`). ArduCopter instance 2 (SERIAL0 tcp 5780, SERIAL1 tcp
 //! 5782), in real time (`-s 1`): the numbers asserted are the ones the issue
 //! asks for at the speed a vehicle flies, and the whole run is about 100 s
 //! wall (40 s of it the SITL's EKF waiting for GPS).
@@ -121,7 +121,9 @@ fn f64s(v: &serde_json::Value) -> Vec<f64> {
 
 #[test]
 fn daemon_learns_and_hands_back_beside_arducopter() {
-    let run_sh = peers::run_sh("arducopter");
+    let Some(run_sh) = peers::run_sh("arducopter") else {
+        return;
+    };
     let work = tempfile::tempdir().unwrap();
     let records = work.path().join("records");
     std::fs::create_dir_all(&records).unwrap();

@@ -10,7 +10,8 @@
 //!   parameter read is never answered).
 //!
 //! The vehicle stays on the ground (`mission.arm_and_takeoff` off), so each
-//! run ends by itself. Wall time about 35 s.
+//! run ends by itself. Wall time about 35 s. Skips (loudly) without the
+//! peer or a Python for pymavlink: `tests/prereq/mod.rs`.
 
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
@@ -85,7 +86,13 @@ fn key_file(dir: &Path, name: &str, hex: &str) -> PathBuf {
 
 #[test]
 fn signed_companion_link_with_real_ardupilot() {
-    let run_sh = peers::run_sh("arducopter");
+    let Some(run_sh) = peers::run_sh("arducopter") else {
+        return;
+    };
+    // The ground station that sets signing up is pymavlink.
+    let Some(python) = peers::prereq::python() else {
+        return;
+    };
     let instance: u16 = std::env::var("IRL_AP_SIGNING_INSTANCE")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -102,11 +109,11 @@ fn signed_companion_link_with_real_ardupilot() {
         "ArduCopter",
     );
     let key = "a7".repeat(32);
-    let setup = Command::new("python3")
+    let setup = Command::new(&python)
         .arg(repo().join("tests/ardupilot/setup_signing.py"))
         .args([&serial0.to_string(), &key])
         .output()
-        .expect("python3 with pymavlink (pip install pymavlink)");
+        .expect("running the venv's python");
     assert!(
         String::from_utf8_lossy(&setup.stdout).contains("READY"),
         "signing setup on ArduCopter failed: {}{}",

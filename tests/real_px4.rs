@@ -17,7 +17,8 @@
 //! printed and reported, see HOLD_MAX_M).
 //!
 //! Needs the PX4 peer: `IRL_PEERS_DIR` (default `../shared/peers` from the
-//! repository root) must hold `px4-sitl/run.sh`. PX4 instance 2 (onboard
+//! repository root) must hold `px4-sitl/run.sh`; without it the test skips
+//! and says so (fails under `IRL_REQUIRE_PEERS=1`). PX4 instance 2 (onboard
 //! link udp 14542, system id 3; `IRL_PX4_FLIGHT_INSTANCE` overrides it).
 //! Wall time about 80 s: PX4 SIH runs in real time.
 
@@ -147,7 +148,9 @@ fn flight_config(instance: u16, records: &Path) -> String {
 
 #[test]
 fn learns_and_switches_beside_px4_sih() {
-    let run_sh = peers::run_sh("px4-sitl");
+    let Some(run_sh) = peers::run_sh("px4-sitl") else {
+        return;
+    };
     let instance: u16 = std::env::var("IRL_PX4_FLIGHT_INSTANCE")
         .ok()
         .and_then(|s| s.parse().ok())

@@ -516,7 +516,12 @@ impl Server {
         let (w0, s0) = *self
             .anchor
             .get_or_insert((now_wall, self.endpoint.sim().time_us()));
-        let target_us = s0 + ((now_wall - w0).as_secs_f64() * speed * 1e6) as u64;
+        // Integer nanoseconds and a rounding margin: at `wake` (below) the
+        // target has reached the next step, so the step is taken. (Seconds
+        // as f64 could land a nanosecond short of it at `wake`, and under a
+        // paused test clock, which stands still while a task is ready,
+        // that wait-and-recompute would repeat forever.)
+        let target_us = s0 + ((now_wall - w0).as_nanos() as f64 * speed * 1e-3 + 1e-3) as u64;
         let dt = self.endpoint.sim().dt_us();
         if self.endpoint.sim().time_us() + dt <= target_us {
             self.endpoint.advance();
@@ -537,7 +542,7 @@ impl Server {
         *steps_since_yield = 0;
         self.publish_shared();
         let next_sim = self.endpoint.sim().time_us() + dt;
-        let wake = w0 + Duration::from_secs_f64((next_sim - s0) as f64 / speed * 1e-6);
+        let wake = w0 + Duration::from_nanos(((next_sim - s0) as f64 * 1e3 / speed).ceil() as u64);
         let links = &self.links;
         let buf = &mut self.rx_buf;
         let got = tokio::select! {

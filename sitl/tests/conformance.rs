@@ -8,26 +8,20 @@
 //! COMMAND_ACK results, the OFFBOARD entry and loss behaviour) and fails on
 //! any difference not documented in docs/sitl.md.
 //!
-//! Needs `python3` with pymavlink and the PX4 peer: `IRL_PEERS_DIR` (default
-//! `../shared/peers` from the repository root) must hold `px4-sitl/run.sh`.
+//! Needs a Python for pymavlink (`target/py-venv`) and the PX4 peer:
+//! `IRL_PEERS_DIR` (default `../shared/peers` from the repository root) must
+//! hold `px4-sitl/run.sh`; without either the test skips and says so (fails
+//! under `IRL_REQUIRE_PEERS=1` / `IRL_REQUIRE_PYTHON=1`: `tests/prereq`).
 //! PX4 instance `IRL_PX4_INSTANCE` (default 5; onboard link udp 14540+N).
 //! Wall time about 50 s (PX4 runs in real time). The table is printed and
 //! written to `target/tmp/conformance-px4-sih.md` (or `IRL_CONFORMANCE_TABLE`).
 
 mod common;
-use common::python_with_pymavlink;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::Scenario;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
-
-fn peers_dir() -> PathBuf {
-    match std::env::var_os("IRL_PEERS_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/peers"),
-    }
-}
 
 /// The PX4 process; SIGTERM (then SIGKILL) on drop, so a failing test does
 /// not leave it running.
@@ -48,11 +42,11 @@ impl Drop for Px4 {
     }
 }
 
-fn run_client(port: u16, out: &Path) -> std::thread::JoinHandle<(bool, String)> {
+fn run_client(python: &Path, port: u16, out: &Path) -> std::thread::JoinHandle<(bool, String)> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/conformance/client.py");
-    let out = out.to_path_buf();
+    let (python, out) = (python.to_path_buf(), out.to_path_buf());
     std::thread::spawn(move || {
-        let o = Command::new("python3")
+        let o = Command::new(python)
             .arg(script)
             .args(["--port", &port.to_string()])
             .stderr(Stdio::piped())
@@ -72,15 +66,12 @@ fn run_client(port: u16, out: &Path) -> std::thread::JoinHandle<(bool, String)> 
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn irl_sitl_behaves_like_px4_sih() {
-    let peers = peers_dir();
-    let run_sh = peers.join("px4-sitl/run.sh");
-    assert!(
-        run_sh.exists(),
-        "PX4 peer not found at {}: set IRL_PEERS_DIR to the directory holding px4-sitl/run.sh \
-         (default ../shared/peers relative to the repository root)",
-        run_sh.display()
-    );
-    python_with_pymavlink();
+    let Some(run_sh) = common::peer("px4-sitl") else {
+        return;
+    };
+    let Some(python) = common::python() else {
+        return;
+    };
     let instance: u16 = std::env::var("IRL_PX4_INSTANCE")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -91,11 +82,11 @@ async fn irl_sitl_behaves_like_px4_sih() {
     let sitl_json = dir.path().join("sitl.json");
 
     // the clients listen first (udpin), like a companion beside PX4 SITL
-    let px4_client = run_client(14540 + instance, &px4_json);
+    let px4_client = run_client(&python, 14540 + instance, &px4_json);
     let free = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
     let sitl_port = free.local_addr().unwrap().port();
     drop(free);
-    let sitl_client = run_client(sitl_port, &sitl_json);
+    let sitl_client = run_client(&python, sitl_port, &sitl_json);
     std::thread::sleep(Duration::from_millis(500));
 
     let px4 = Px4(Command::new(&run_sh)
@@ -134,7 +125,7 @@ async fn irl_sitl_behaves_like_px4_sih() {
     assert!(px4_ok, "client against PX4 failed:\n{px4_out}");
     assert!(sitl_ok, "client against irl-sitl failed:\n{sitl_out}");
 
-    let cmp = Command::new("python3")
+    let cmp = Command::new(&python)
         .arg(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/tests/conformance/compare.py"

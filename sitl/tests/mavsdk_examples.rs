@@ -4,8 +4,10 @@
 //! telemetry (gps_info, position, home, battery, in_air, landed_state,
 //! flight_mode, attitude_euler, altitude), parameters, take-off and land,
 //! OFFBOARD velocity NED / body, position NED and attitude setpoints,
-//! offboard.stop, auto-disarm. Needs `pip install mavsdk==3.17.4` (its wheel
-//! ships mavsdk_server); `IRL_MAVSDK_PYTHON` names another interpreter.
+//! offboard.stop, auto-disarm. Needs `mavsdk==3.17.4` (its wheel ships
+//! mavsdk_server), which `tests/prereq` installs into `target/py-venv` on
+//! first use (skipped loudly without a Python; `IRL_MAVSDK_PYTHON`, or
+//! `IRL_PYTHON` for all the Python tests, names another interpreter).
 
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::Scenario;
@@ -13,30 +15,26 @@ use std::process::Command;
 
 const SPEED: f64 = 2.0;
 
-fn python() -> String {
-    std::env::var("IRL_MAVSDK_PYTHON").unwrap_or_else(|_| "python3".into())
-}
+mod common;
 
-fn mavsdk_3() {
-    let py = python();
-    let out = Command::new(&py)
+/// MAVSDK-Python's gRPC API (mavsdk 3.x, what its stock examples use) in `py`.
+fn mavsdk_3(py: &std::path::Path) {
+    let out = Command::new(py)
         .args([
             "-c",
             "import importlib.metadata as m, sys; v = m.version('mavsdk'); \
              print(v); sys.exit(0 if int(v.split('.')[0]) < 4 else 3)",
         ])
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "{py} needs MAVSDK-Python's gRPC API (mavsdk 3.x, what its stock examples use): \
-             run `pip install mavsdk==3.17.4`, or set IRL_MAVSDK_PYTHON to a python that has it \
-             (found: {} {})",
-            String::from_utf8_lossy(&o.stdout).trim(),
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => panic!("{py} is missing ({e}); install python3 and `pip install mavsdk==3.17.4`"),
-    }
+        .output()
+        .unwrap_or_else(|e| panic!("{}: {e}", py.display()));
+    assert!(
+        out.status.success(),
+        "{} needs MAVSDK-Python's gRPC API (mavsdk 3.x, what its stock examples use) \
+         (found: {} {})",
+        py.display(),
+        String::from_utf8_lossy(&out.stdout).trim(),
+        String::from_utf8_lossy(&out.stderr).trim()
+    );
 }
 
 fn free_port() -> u16 {
@@ -46,7 +44,14 @@ fn free_port() -> u16 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn mavsdk_python_flies_the_sitl_like_px4() {
-    mavsdk_3();
+    let py = match std::env::var_os("IRL_MAVSDK_PYTHON") {
+        Some(p) => std::path::PathBuf::from(p),
+        None => match common::python() {
+            Some(p) => p,
+            None => return,
+        },
+    };
+    mavsdk_3(&py);
     let scenario = Scenario::from_file(concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/scenarios/px4-sih.yaml"
@@ -69,7 +74,6 @@ async fn mavsdk_python_flies_the_sitl_like_px4() {
     .await
     .unwrap();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/mavsdk/flights.py");
-    let py = python();
     let out = tokio::task::spawn_blocking(move || {
         Command::new(py)
             .args(["-W", "ignore", script])

@@ -1,10 +1,10 @@
 //! pymavlink (an independent MAVLink implementation) flies the in-process
 //! server: heartbeat fields, a 100 Hz message interval, MPC_THR_HOVER, arming,
 //! the OFFBOARD entry rule, a climb and hover on attitude/thrust setpoints,
-//! and the offboard-loss failsafe. Needs `python3` with `pip install pymavlink`.
+//! and the offboard-loss failsafe. Needs a Python for pymavlink (made in
+//! `target/py-venv` on first use; skipped loudly without: `tests/prereq`).
 
 mod common;
-use common::python_with_pymavlink;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 use irl_sitl::vehicle::Mode;
 use irl_sitl::Scenario;
@@ -14,7 +14,9 @@ const SPEED: f64 = 4.0;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pymavlink_flies_the_sitl() {
-    python_with_pymavlink();
+    let Some(python) = common::python() else {
+        return;
+    };
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/paper.yaml");
     let mut scenario = Scenario::from_file(path).unwrap();
     // start on the ground, disarmed, as a real vehicle would
@@ -36,7 +38,7 @@ async fn pymavlink_flies_the_sitl() {
     let port = h.local_addrs()[0].port();
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/pymavlink/interop.py");
     let out = tokio::task::spawn_blocking(move || {
-        Command::new("python3")
+        Command::new(&python)
             .arg(script)
             .args(["--port", &port.to_string()])
             .args(["--speed", &SPEED.to_string()])

@@ -1,10 +1,13 @@
-//! [`FakePx4`] on a UDP socket (127.0.0.1, port 0) and the wall clock. It
+//! [`FakePx4`] on a UDP socket (127.0.0.1, port 0) and tokio's clock (the
+//! wall clock, or simulated time under a paused test runtime). It
 //! uses the `mavlink` crate's sans-IO codec on a plain socket, not the
 //! daemon's link code.
 
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio::time::Instant;
 
 use mavlink::dialects::common::MavMessage;
 use mavlink::{MavHeader, MavlinkVersion};
@@ -109,7 +112,7 @@ impl FakeVehicle {
         *self.received.borrow()
     }
 
-    /// Wall time since start.
+    /// Time since start (tokio's clock).
     pub fn elapsed(&self) -> Duration {
         self.start.elapsed()
     }

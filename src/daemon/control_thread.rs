@@ -49,7 +49,10 @@ pub(super) struct ControlEnd {
 struct Loop {
     io: ControlIo,
     pilot: Pilot,
-    t0: Instant,
+    /// The pilot's clock: tokio's, which is the monotonic clock on a vehicle
+    /// and simulated time under a paused test runtime (the fault and
+    /// protocol tests fly the in-process SITL on it).
+    t0: tokio::time::Instant,
     solver: Solver,
     solved_tx: mpsc::UnboundedSender<SolveResult>,
     latency: LatencyHistogram,
@@ -227,7 +230,7 @@ async fn open_and_run(
     let lp = Loop {
         io: make_io(link),
         pilot,
-        t0: Instant::now(),
+        t0: tokio::time::Instant::now(),
         solver: Solver::new(),
         solved_tx,
         latency: LatencyHistogram::new(),

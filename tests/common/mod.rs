@@ -1,6 +1,6 @@
 //! What the daemon tests share: the daemon as a process beside the bundled
 //! SITL in-process, waiting on either without fixed sleeps, and the check
-//! for the Python client some of them drive.
+//! for the Python client some of them drive (`prereq`).
 #![allow(dead_code)] // each test file uses a part
 
 use std::path::{Path, PathBuf};
@@ -8,7 +8,11 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use irl_pilot::config::Config;
+use irl_pilot::daemon::RunOptions;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
+
+#[path = "../prereq/mod.rs"]
+pub mod prereq;
 
 /// The repository root.
 pub fn root() -> &'static Path {
@@ -61,6 +65,21 @@ pub fn spawn_daemon(cfg: &Path, resume: bool) -> Child {
         .stderr(Stdio::null())
         .spawn()
         .unwrap()
+}
+
+/// The daemon in this process on the test's runtime, for a test under
+/// `#[tokio::test(start_paused = true)]` (simulated time): its control loop
+/// as a task beside the SITL's or the stand-in's (a thread of its own would
+/// bring its own runtime, whose clock runs in real time) and each solve
+/// inline (a solve on another thread would let the paused clock run on
+/// while it computes). The SITL, its link faults, the daemon's timers and
+/// the test's waits then share one clock that runs as fast as the CPU
+/// allows: the same flight on a loaded machine as on an idle one.
+pub fn on_the_test_clock(shutdown: tokio::sync::watch::Receiver<bool>) -> RunOptions {
+    let mut o = RunOptions::new(shutdown);
+    o.control_thread = false;
+    o.solve_inline = true;
+    o
 }
 
 /// Polls `f` every 20 ms; fails the test after `timeout_s`.
@@ -124,18 +143,9 @@ pub async fn sitl_in_process(
     .unwrap()
 }
 
-/// Fails with the install command when python3 or pymavlink is missing
-/// (these tests must not pass by skipping).
-pub fn python_with_pymavlink() {
-    let out = Command::new("python3")
-        .args(["-c", "import pymavlink"])
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "pymavlink is missing: run `pip install pymavlink==2.4.50` ({})",
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
-    }
+/// A Python with pymavlink (the pinned packages, in `target/py-venv`), or
+/// `None` when there can be none: the test then returns, having said
+/// loudly that it skipped (fails under `IRL_REQUIRE_PYTHON=1`, as in CI).
+pub fn python() -> Option<PathBuf> {
+    prereq::python()
 }

@@ -1,5 +1,5 @@
 //! What the tests that fly the real stacks of `../shared/peers` share:
-//! where the peers are, and their processes in a group of their own that
+//! where the peers are (or that they are not: [`prereq`]), and their processes in a group of their own that
 //! is stopped on drop, so a failing test leaves nothing running.
 
 use std::os::unix::process::CommandExt;
@@ -7,25 +7,14 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-/// `IRL_PEERS_DIR`, default `../shared/peers` from the repository root.
-pub fn peers_dir() -> PathBuf {
-    match std::env::var_os("IRL_PEERS_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/peers"),
-    }
-}
+#[path = "../prereq/mod.rs"]
+pub mod prereq;
 
-/// The peer's `run.sh` (`px4-sitl` or `arducopter`); fails the test, saying
-/// how to point at the peers, when it is not there.
-pub fn run_sh(peer: &str) -> PathBuf {
-    let p = peers_dir().join(peer).join("run.sh");
-    assert!(
-        p.exists(),
-        "{peer} peer not found at {}: set IRL_PEERS_DIR to the directory holding {peer}/run.sh \
-         (default ../shared/peers relative to the repository root)",
-        p.display()
-    );
-    p
+/// The peer's `run.sh` (`px4-sitl` or `arducopter`), or `None` when it is
+/// not there: the test then returns, having said loudly that it skipped
+/// (fails under `IRL_REQUIRE_PEERS=1`, as in CI). See [`prereq`].
+pub fn run_sh(peer: &str) -> Option<PathBuf> {
+    prereq::peer(peer)
 }
 
 /// A child in its own process group; the whole group gets SIGTERM, then

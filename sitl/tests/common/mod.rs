@@ -1,19 +1,8 @@
-//! Shared by the SITL tests that drive a Python client.
+//! Shared by the SITL tests that drive a Python client or a real stack:
+//! the workspace's `tests/prereq` (found, or skipped loudly; required in CI).
+#![allow(dead_code, unused_imports)] // each test file uses a part
 
-use std::process::Command;
+#[path = "../../../tests/prereq/mod.rs"]
+pub mod prereq;
 
-/// Fails with the install command when python3 or pymavlink is missing
-/// (these tests must not pass by skipping).
-pub fn python_with_pymavlink() {
-    let out = Command::new("python3")
-        .args(["-c", "import pymavlink"])
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "pymavlink is missing: run `pip install pymavlink==2.4.50` ({})",
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
-    }
-}
+pub use prereq::{peer, python};
