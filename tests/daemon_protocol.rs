@@ -16,8 +16,7 @@ use irl_pilot::failsafe::TriggerName;
 use irl_pilot::link::profile::px4;
 use tokio::sync::watch;
 
-mod common;
-use common::{on_the_test_clock, prereq};
+mod prereq;
 
 fn config(fake: &FakeVehicle, dir: &std::path::Path) -> Config {
     let mut c = Config::default();
@@ -1042,7 +1041,8 @@ async fn rejected_checkpoint_is_announced_and_kept_while_flying_fresh() {
 /// A daemon on `udpin` (a free port; the vehicle sends first) flying the
 /// stand-in, in OFFBOARD: the stand-in, the daemon's address, its records
 /// directory, the stop switch and the run. `opts`: `RunOptions::new` (the
-/// daemon as deployed, real time) or `on_the_test_clock`.
+/// daemon as deployed, real time) or `RunOptions::on_callers_runtime`
+/// (under `start_paused`: simulated time).
 async fn udpin_daemon_in_offboard(
     opts: fn(watch::Receiver<bool>) -> RunOptions,
 ) -> (
@@ -1134,7 +1134,8 @@ async fn udpin_pins_the_vehicle_peer_and_drops_spoofed_frames() {
 #[tokio::test(start_paused = true)]
 async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
     use mavlink::dialects::common::*;
-    let (fake, daemon_addr, _dir, stop, h) = udpin_daemon_in_offboard(on_the_test_clock).await;
+    let (fake, daemon_addr, _dir, stop, h) =
+        udpin_daemon_in_offboard(RunOptions::on_callers_runtime).await;
     let stranger = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let mut cmd = Vec::new();
     mavlink::write_v2_msg(

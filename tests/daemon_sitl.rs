@@ -18,8 +18,8 @@ use irl_sitl::vehicle::Mode;
 
 mod common;
 use common::{
-    checkpoint, daemon_config, lockstep_paper_sitl, on_the_test_clock, root, signal, sitl_binary,
-    sitl_in_process, spawn_daemon, wait_for,
+    checkpoint, daemon_config, lockstep_paper_sitl, root, signal, sitl_binary, sitl_in_process,
+    spawn_daemon, wait_for,
 };
 use tokio::sync::watch;
 
@@ -297,7 +297,7 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
 /// vehicle's MIS_TAKEOFF_ALT (2.5 m in the SITL). PX4 reads NAV_TAKEOFF's
 /// param7 as AMSL, so the daemon sets MIS_TAKEOFF_ALT and sends NaN; the
 /// vehicle must reach the configured 3.7 m before offboard. Simulated time
-/// (a paused clock: `common::on_the_test_clock`).
+/// (a paused clock: `RunOptions::on_callers_runtime`).
 #[tokio::test(start_paused = true)]
 async fn takes_off_from_the_ground_to_the_configured_altitude() {
     let _turn = CLOSED_LOOP.lock().await;
@@ -327,7 +327,10 @@ async fn takes_off_from_the_ground_to_the_configured_altitude() {
     cfg.mission.duration_s = 2.0;
     cfg.records.dir = dir.path().to_path_buf();
     let (_stop, rx) = tokio::sync::watch::channel(false);
-    let h = tokio::spawn(irl_pilot::daemon::run(cfg, on_the_test_clock(rx)));
+    let h = tokio::spawn(irl_pilot::daemon::run(
+        cfg,
+        RunOptions::on_callers_runtime(rx),
+    ));
     wait_for("offboard", 20.0, || sitl.status().mode == Mode::Offboard).await;
     let z = sitl.truth().pos_ned_m[2];
     assert!(

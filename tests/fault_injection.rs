@@ -14,7 +14,7 @@
 use std::time::{Duration, Instant};
 
 use irl_pilot::config::Config;
-use irl_pilot::daemon::{self, Outcome};
+use irl_pilot::daemon::{self, Outcome, RunOptions};
 use irl_pilot::record::{read_flight_log, FlightRecord};
 use irl_sitl::server::ClockMode;
 use irl_sitl::vehicle::Mode;
@@ -23,8 +23,8 @@ use tokio::sync::watch;
 
 mod common;
 use common::{
-    checkpoint, daemon_config, lockstep_paper_sitl, on_the_test_clock, root, signal,
-    sitl_in_process, spawn_daemon, wait_for,
+    checkpoint, daemon_config, lockstep_paper_sitl, root, signal, sitl_in_process, spawn_daemon,
+    wait_for,
 };
 
 /// The flights in real time take turns (a 2-core machine); the simulated
@@ -59,7 +59,9 @@ async fn bad_radio_learns_switches_and_completes() {
     cfg.records.dir = dir.path().to_path_buf();
     let (_stop, rx) = watch::channel(false);
     let (t0, wall) = (tokio::time::Instant::now(), Instant::now());
-    let r = daemon::run(cfg, on_the_test_clock(rx)).await.unwrap();
+    let r = daemon::run(cfg, RunOptions::on_callers_runtime(rx))
+        .await
+        .unwrap();
     let took = t0.elapsed().as_secs_f64();
     let stats = sitl.stats();
     let sim_s = sitl.sim_time_us() as f64 * 1e-6;
@@ -445,7 +447,9 @@ async fn link_cuts_fail_safe_and_reengage_the_same_policy() {
         })
     };
     let (_stop, rx) = watch::channel(false);
-    let r = daemon::run(cfg, on_the_test_clock(rx)).await.unwrap();
+    let r = daemon::run(cfg, RunOptions::on_callers_runtime(rx))
+        .await
+        .unwrap();
     watcher.abort();
     let samples = samples.lock().unwrap().clone();
     // The vehicle failed safe by itself in each cut longer than COM_OF_LOSS_T.

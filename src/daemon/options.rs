@@ -67,6 +67,23 @@ impl RunOptions {
             control_thread: true,
         }
     }
+
+    /// Options for a run on the caller's runtime: the control loop as a
+    /// task of it (no thread of its own) and each solve inline. What a
+    /// lockstep SITL in the same process needs, and a test on a paused
+    /// tokio clock (`#[tokio::test(start_paused = true)]`): the in-process
+    /// SITL, its link faults, the daemon's timers and the test's waits then
+    /// share one simulated clock that runs as fast as the CPU allows (a
+    /// thread of its own would bring a runtime whose clock runs in real
+    /// time; a solve elsewhere would let the paused clock run on while it
+    /// computes). Never on a vehicle.
+    pub fn on_callers_runtime(shutdown: watch::Receiver<bool>) -> Self {
+        Self {
+            solve_inline: true,
+            control_thread: false,
+            ..Self::new(shutdown)
+        }
+    }
 }
 
 /// Latency of the control path inside the daemon (frame decoded -> setpoint

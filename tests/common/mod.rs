@@ -8,7 +8,6 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use irl_pilot::config::Config;
-use irl_pilot::daemon::RunOptions;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 
 #[path = "../prereq/mod.rs"]
@@ -65,21 +64,6 @@ pub fn spawn_daemon(cfg: &Path, resume: bool) -> Child {
         .stderr(Stdio::null())
         .spawn()
         .unwrap()
-}
-
-/// The daemon in this process on the test's runtime, for a test under
-/// `#[tokio::test(start_paused = true)]` (simulated time): its control loop
-/// as a task beside the SITL's or the stand-in's (a thread of its own would
-/// bring its own runtime, whose clock runs in real time) and each solve
-/// inline (a solve on another thread would let the paused clock run on
-/// while it computes). The SITL, its link faults, the daemon's timers and
-/// the test's waits then share one clock that runs as fast as the CPU
-/// allows: the same flight on a loaded machine as on an idle one.
-pub fn on_the_test_clock(shutdown: tokio::sync::watch::Receiver<bool>) -> RunOptions {
-    let mut o = RunOptions::new(shutdown);
-    o.control_thread = false;
-    o.solve_inline = true;
-    o
 }
 
 /// Polls `f` every 20 ms; fails the test after `timeout_s`.
