@@ -1,6 +1,6 @@
 //! What the daemon tests share: the daemon as a process beside the bundled
 //! SITL in-process, waiting on either without fixed sleeps, and the check
-//! for the Python client some of them drive.
+//! for the Python client some of them drive (`prereq`).
 #![allow(dead_code)] // each test file uses a part
 
 use std::path::{Path, PathBuf};
@@ -9,6 +9,9 @@ use std::time::{Duration, Instant};
 
 use irl_pilot::config::Config;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
+
+#[path = "../prereq/mod.rs"]
+pub mod prereq;
 
 /// The repository root.
 pub fn root() -> &'static Path {
@@ -124,18 +127,9 @@ pub async fn sitl_in_process(
     .unwrap()
 }
 
-/// Fails with the install command when python3 or pymavlink is missing
-/// (these tests must not pass by skipping).
-pub fn python_with_pymavlink() {
-    let out = Command::new("python3")
-        .args(["-c", "import pymavlink"])
-        .output();
-    match out {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "pymavlink is missing: run `pip install pymavlink==2.4.50` ({})",
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => panic!("python3 is missing ({e}); install it, then `pip install pymavlink`"),
-    }
+/// A Python with pymavlink (the pinned packages, in `target/py-venv`), or
+/// `None` when there can be none: the test then returns, having said
+/// loudly that it skipped (fails under `IRL_REQUIRE_PYTHON=1`, as in CI).
+pub fn python() -> Option<PathBuf> {
+    prereq::python()
 }
