@@ -16,7 +16,7 @@ use irl_pilot::failsafe::TriggerName;
 use irl_pilot::link::profile::px4;
 use tokio::sync::watch;
 
-mod prereq;
+use irl_testkit::prereq;
 
 fn config(fake: &FakeVehicle, dir: &std::path::Path) -> Config {
     let mut c = Config::default();

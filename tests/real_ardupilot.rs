@@ -25,7 +25,7 @@ use mavlink::dialects::common::{
 };
 use mavlink::{MavConnection, MavHeader, MavlinkVersion, MessageData};
 
-mod peers;
+use irl_testkit::peers;
 use peers::Group;
 
 const INSTANCE: u16 = 2;

@@ -11,7 +11,7 @@
 //!
 //! The vehicle stays on the ground (`mission.arm_and_takeoff` off), so each
 //! run ends by itself. Wall time about 35 s. Skips (loudly) without the
-//! peer or a Python for pymavlink: `tests/prereq/mod.rs`.
+//! peer or a Python for pymavlink: `testkit/src/prereq.rs`.
 
 use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
@@ -19,7 +19,7 @@ use std::process::{Command, Stdio};
 
 use irl_pilot::config::{Config, SigningConfig};
 
-mod peers;
+use irl_testkit::peers;
 use peers::Group;
 
 fn repo() -> &'static Path {
@@ -90,7 +90,7 @@ fn signed_companion_link_with_real_ardupilot() {
         return;
     };
     // The ground station that sets signing up is pymavlink.
-    let Some(python) = peers::prereq::python() else {
+    let Some(python) = irl_testkit::prereq::python() else {
         return;
     };
     let instance: u16 = std::env::var("IRL_AP_SIGNING_INSTANCE")

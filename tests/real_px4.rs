@@ -28,7 +28,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-mod peers;
+use irl_testkit::peers;
 use peers::Group;
 
 /// Mission length (vehicle s): the switch comes ~9 s after the entry, then

@@ -9,10 +9,6 @@
 //! Cargo.toml keeps them out of the default run, which has them here).
 //! Without the peers each skips, saying so (`IRL_REQUIRE_PEERS=1`: fails).
 
-// Each flight file declares `mod peers;` (it builds alone too), so the
-// helpers are in here three times.
-#![allow(clippy::duplicate_mod)]
-
 #[path = "real_px4.rs"]
 mod real_px4;
 

@@ -11,7 +11,7 @@
 //! Needs a Python for pymavlink (`target/py-venv`) and the PX4 peer:
 //! `IRL_PEERS_DIR` (default `../shared/peers` from the repository root) must
 //! hold `px4-sitl/run.sh`; without either the test skips and says so (fails
-//! under `IRL_REQUIRE_PEERS=1` / `IRL_REQUIRE_PYTHON=1`: `tests/prereq`).
+//! under `IRL_REQUIRE_PEERS=1` / `IRL_REQUIRE_PYTHON=1`: `testkit/src/prereq.rs`).
 //! PX4 instance `IRL_PX4_INSTANCE` (default 5; onboard link udp 14540+N).
 //! Wall time about 50 s (PX4 runs in real time). The table is printed and
 //! written to `target/tmp/conformance-px4-sih.md` (or `IRL_CONFORMANCE_TABLE`).

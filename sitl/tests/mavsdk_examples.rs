@@ -5,7 +5,7 @@
 //! flight_mode, attitude_euler, altitude), parameters, take-off and land,
 //! OFFBOARD velocity NED / body, position NED and attitude setpoints,
 //! offboard.stop, auto-disarm. Needs `mavsdk==3.17.4` (its wheel ships
-//! mavsdk_server), which `tests/prereq` installs into `target/py-venv` on
+//! mavsdk_server), which `testkit/src/prereq.rs` installs into `target/py-venv` on
 //! first use (skipped loudly without a Python; `IRL_MAVSDK_PYTHON`, or
 //! `IRL_PYTHON` for all the Python tests, names another interpreter).
 

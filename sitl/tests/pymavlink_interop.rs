@@ -2,7 +2,7 @@
 //! server: heartbeat fields, a 100 Hz message interval, MPC_THR_HOVER, arming,
 //! the OFFBOARD entry rule, a climb and hover on attitude/thrust setpoints,
 //! and the offboard-loss failsafe. Needs a Python for pymavlink (made in
-//! `target/py-venv` on first use; skipped loudly without: `tests/prereq`).
+//! `target/py-venv` on first use; skipped loudly without: `testkit/src/prereq.rs`).
 
 mod common;
 use irl_sitl::server::{self, ClockMode, ServerOptions};

@@ -9,8 +9,13 @@
 //!   `irl-pilot bench` needs on a socket) and [`ardupilot::FakeArdupilot`].
 //! - [`px4_flight`], [`ardupilot_flight`]: a fresh learner's pilot beside
 //!   each, ticked every millisecond.
+//! - [`prereq`]: what a test needs from outside Rust (the real stacks of
+//!   `../shared/peers`, a Python venv with the pinned packages), found or
+//!   skipped loudly; [`peers`]: the real stacks' processes and flight logs.
 
 pub mod ardupilot;
+pub mod peers;
+pub mod prereq;
 
 use std::sync::Arc;
 use std::time::Duration;

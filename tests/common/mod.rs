@@ -10,8 +10,7 @@ use std::time::{Duration, Instant};
 use irl_pilot::config::Config;
 use irl_sitl::server::{self, ClockMode, ServerOptions};
 
-#[path = "../prereq/mod.rs"]
-pub mod prereq;
+pub use irl_testkit::prereq;
 
 /// The repository root.
 pub fn root() -> &'static Path {

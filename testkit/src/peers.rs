@@ -7,8 +7,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-#[path = "../prereq/mod.rs"]
-pub mod prereq;
+use crate::prereq;
 
 /// The peer's `run.sh` (`px4-sitl` or `arducopter`), or `None` when it is
 /// not there: the test then returns, having said loudly that it skipped
@@ -61,7 +60,6 @@ impl Drop for Group {
 
 /// 3-D RMS of the flight log's state records (position minus reference,
 /// NED) with `from_s <= t_s < to_s`.
-#[allow(dead_code)] // not every real-stack test measures tracking
 pub fn learned_tracking_rms_m(log: &[serde_json::Value], from_s: f64, to_s: f64) -> f64 {
     let errors: Vec<f64> = log
         .iter()
@@ -86,7 +84,6 @@ pub fn learned_tracking_rms_m(log: &[serde_json::Value], from_s: f64, to_s: f64)
 }
 
 /// The daemon's flight log (`flight.jsonl`), one JSON value per record.
-#[allow(dead_code)] // the signing test reads no flight log
 pub fn flight_log(path: &Path) -> Vec<serde_json::Value> {
     use std::io::BufRead;
     std::io::BufReader::new(std::fs::File::open(path).unwrap())

@@ -1,10 +1,10 @@
 //! What a test needs from outside Rust, found or skipped in one place, for
 //! every test crate of the workspace (the sitl crate's tests include this
-//! file too):
+//! file by path):
 //!
 //! - [`peer`]: a real flight stack of `../shared/peers` (or `IRL_PEERS_DIR`);
 //! - [`python`]: a Python with the pinned packages of
-//!   `tests/python-requirements.txt`, in a virtual environment of its own
+//!   `testkit/python-requirements.txt`, in a virtual environment of its own
 //!   under `target/py-venv`, made on first use (once, whatever runs in
 //!   parallel: a lock file orders the test binaries).
 //!
