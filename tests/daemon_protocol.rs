@@ -224,7 +224,7 @@ async fn telemetry_reaches_the_gcs_link_with_the_vehicle_sysid() {
     assert_eq!(seen.len(), 4, "GCS saw {seen:?}");
 }
 
-/// Review finding 13: an aborted mission (here: no vehicle) exits with its
+/// An aborted mission (here: no vehicle) exits with its
 /// own status, 2, which the systemd unit does not restart
 /// (RestartPreventExitStatus=2); a crash stays 1 and is restarted.
 #[test]
@@ -261,7 +261,7 @@ fn aborted_mission_exits_2_and_systemd_does_not_restart_it() {
     assert!(lines.contains(&"RestartPreventExitStatus=2 3"));
 }
 
-/// Review finding 6: `--resume` (which the systemd unit always passes) does
+/// `--resume` (which the systemd unit always passes) does
 /// not fly a learned policy for parameters other than the configured ones,
 /// nor one the safety gate refuses.
 #[test]
@@ -318,7 +318,7 @@ fn resume_refuses_a_policy_learned_for_other_parameters() {
     );
 }
 
-/// Review finding 7: MPC_THR_HOVER is the hover thrust at the nominal mass;
+/// MPC_THR_HOVER is the hover thrust at the nominal mass;
 /// after a resume with a payload mass estimate (1.3 x nominal) the thrust
 /// slope must still come from the nominal mass, so hovering at the estimate
 /// takes 1.3 x MPC_THR_HOVER.
@@ -341,7 +341,7 @@ fn hover_thrust_anchors_to_the_nominal_mass_after_resume() {
     assert!((ctl.hover_thrust_norm() - 0.42).abs() < 1e-12);
 }
 
-/// Review finding 18: the daemon-side frame path without a SITL. A vehicle
+/// The daemon-side frame path without a SITL. A vehicle
 /// 1 m south of its hover reference must be pushed north (the thrust vector
 /// R(q_ned_frd) * [0, 0, -T] has a positive north component, i.e. the nose
 /// pitches down), one 1 m west pushed east, whatever its yaw; one 1 m below
@@ -700,7 +700,7 @@ fn files_in(dir: &std::path::Path) -> Vec<String> {
     v
 }
 
-/// Issue 11, item 1: every checkpoint field is validated as strictly as
+/// Every checkpoint field is validated as strictly as
 /// the configuration. Each hand-edited or corrupt checkpoint is refused
 /// with the field named, and moved aside byte for byte (never left where
 /// the run would overwrite it); a valid one resumes and stays in place.
@@ -929,7 +929,7 @@ fn moved_aside_files_are_never_overwritten_and_stale_temp_files_go() {
     );
 }
 
-/// Issue 11, item 1 under systemd: `run --resume` with a corrupt checkpoint
+/// Under systemd, `run --resume` with a corrupt checkpoint
 /// and the temp files of killed runs no longer exits 1 (restarted every 2 s
 /// forever): the checkpoint is moved aside, the temp files removed, the
 /// reason logged, and the run goes on fresh (here to an aborted mission, as

@@ -293,7 +293,7 @@ async fn resume_after_kill_9_keeps_what_was_learned() {
     sitl.shutdown().await;
 }
 
-/// Review finding 10: take-off from the ground to an altitude other than the
+/// Take-off from the ground to an altitude other than the
 /// vehicle's MIS_TAKEOFF_ALT (2.5 m in the SITL). PX4 reads NAV_TAKEOFF's
 /// param7 as AMSL, so the daemon sets MIS_TAKEOFF_ALT and sends NaN; the
 /// vehicle must reach the configured 3.7 m before offboard. Simulated time

@@ -410,7 +410,7 @@ fn tracking_error_beyond_the_bound_hands_back_while_streaming() {
     }
 }
 
-/// Review finding 5: states not newer than the last one (reordered or
+/// States not newer than the last one (reordered or
 /// replayed frames) get no setpoint and do not hold off the stale failsafe.
 #[test]
 fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
@@ -445,7 +445,7 @@ fn old_states_are_dropped_and_do_not_hold_off_the_stale_failsafe() {
     );
 }
 
-/// Review finding 5: the vehicle clock starting again near zero in flight
+/// The vehicle clock starting again near zero in flight
 /// (autopilot reboot) hands back.
 #[test]
 fn vehicle_clock_reset_hands_back() {
@@ -517,7 +517,7 @@ fn tracking_error_fallback_keeps_flying() {
     assert_eq!(report.summary["learned"]["phase"], "behaviour");
 }
 
-/// Review finding 4: a vehicle that never reports its landed state is not
+/// A vehicle that never reports its landed state is not
 /// taken for airborne: the mission aborts and never asks for offboard.
 #[test]
 fn no_landed_state_aborts_instead_of_flying() {

@@ -1,4 +1,4 @@
-//! The daemon beside the real ArduCopter SITL (issue 10), as a user
+//! The daemon beside the real ArduCopter SITL, as a user
 //! following docs/autopilots.md deploys it: the shipped
 //! `config/ardupilot.yaml` with only the link URL (SERIAL1), the records
 //! directory and a shorter mission changed; `GUID_OPTIONS` 8 set from the
