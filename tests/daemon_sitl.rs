@@ -97,6 +97,24 @@ async fn paper_mission_in_lockstep_over_udp() {
     assert!(b >= 1.1 * o, "behaviour {b} vs optimal {o}");
     // Tracking with the learned policy on the figure-8.
     assert!(r.learned_rmse_m.unwrap() < 0.05, "{:?}", r.learned_rmse_m);
+    // summary.json says so itself (what the tools read): the learned phase
+    // tracks better than the behaviour policy under probing noise, and the
+    // optimum it is judged against is the one for the mass in use.
+    let t = &r.daemon.summary["tracking"];
+    let (tb, tl) = (
+        t["behaviour_rms_m"].as_f64().unwrap(),
+        t["learned_rms_m"].as_f64().unwrap(),
+    );
+    assert!(tl < 0.05 && tl < tb, "learned {tl} m, behaviour {tb} m");
+    let o = &r.daemon.summary["optimal_for_mass_in_use"];
+    assert_eq!(o["mass_kg"], r.daemon.summary["flight"]["mass_estimate_kg"]);
+    // Q = R = I, kappa 10: K2/kappa = sqrt(2 m + 1) / 10 at the estimate.
+    let m = o["mass_kg"].as_f64().unwrap();
+    let k2 = o["actor"][0][1].as_f64().unwrap();
+    assert!(
+        ((2.0 * m + 1.0).sqrt() / 10.0 - k2).abs() < 1e-9,
+        "{k2} at {m} kg"
+    );
     // Records and figures.
     for f in [
         "summary.json",

@@ -33,13 +33,25 @@ pub(crate) fn learn_status(learner: &Learner) -> LearnStatus {
     }
 }
 
+/// Time integrals over one phase of the flight.
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct PhaseSums {
+    /// Integral of the cost rate (the integrand of (14)).
+    pub cost: f64,
+    /// Integral of the squared 3-D position error, m^2 s.
+    pub error_m2_s: f64,
+    /// Time in the phase, s.
+    pub time_s: f64,
+}
+
 /// Record schedules and per-phase sums.
 pub(crate) struct Learning {
     next_log_us: u64,
     next_learn_log_us: u64,
     truth_mass_kg: Option<Arc<dyn Fn() -> f64 + Send + Sync>>,
-    /// Integral of the cost rate and time, per phase (for summary.json).
-    cost_by_phase: BTreeMap<Phase, (f64, f64)>,
+    /// Integrals of the cost rate and the squared tracking error, and the
+    /// time, per phase (for summary.json).
+    by_phase: BTreeMap<Phase, PhaseSums>,
     last_fly_us: Option<u64>,
 }
 
@@ -49,7 +61,7 @@ impl Learning {
             next_log_us: 0,
             next_learn_log_us: 0,
             truth_mass_kg,
-            cost_by_phase: BTreeMap::new(),
+            by_phase: BTreeMap::new(),
             last_fly_us: None,
         }
     }
@@ -99,14 +111,16 @@ impl Control {
         self.st.learn = learn_status(&self.learner);
         if let Some(prev) = self.learning.last_fly_us {
             let dt = s.time_us.saturating_sub(prev) as f64 * 1e-6;
-            if dt < 0.5 && self.st.learn.cost_rate.is_finite() {
+            let err_m = self.learner.telemetry().position_error_m;
+            if dt < 0.5 && self.st.learn.cost_rate.is_finite() && err_m.is_finite() {
                 let e = self
                     .learning
-                    .cost_by_phase
+                    .by_phase
                     .entry(self.st.learn.phase)
-                    .or_insert((0.0, 0.0));
-                e.0 += self.st.learn.cost_rate * dt;
-                e.1 += dt;
+                    .or_default();
+                e.cost += self.st.learn.cost_rate * dt;
+                e.error_m2_s += err_m * err_m * dt;
+                e.time_s += dt;
             }
         }
         self.learning.last_fly_us = Some(s.time_us);
@@ -197,7 +211,7 @@ impl Control {
             &self.learner,
             &self.st,
             outcome,
-            &self.learning.cost_by_phase,
+            &self.learning.by_phase,
         );
         s["relearn"] = super::summary::relearn_json(&relearn);
         s

@@ -5,39 +5,46 @@ use crate::learner::Learner;
 
 use crate::supervisor::Phase;
 
-use super::learning::learn_status;
+use super::learning::{learn_status, PhaseSums};
 use super::status::Status;
 use super::Outcome;
 
 /// `summary.json`: the keys of `compare` (learned, optimal, cost) plus the
-/// flight's own (outcome, flight time, failsafes). Flight costs are the mean
-/// cost rate (integrand of (14)) per phase; `optimal` and `px4_default`
-/// cannot be flown in the same flight and are null here (`compare` and the
-/// demo fill them).
+/// flight's own (outcome, flight time, failsafes, tracking). Flight costs are
+/// the mean cost rate (integrand of (14)) per phase; `optimal` and
+/// `px4_default` cannot be flown in the same flight and are null here
+/// (`compare` and the demo fill them). `optimal` is the closed-form optimum
+/// for the configured mass, `optimal_for_mass_in_use` for the estimate the
+/// learner flies with at the end: what the learned weights are judged
+/// against, so that no tool re-derives it.
 pub(super) fn summary_json(
     cfg: &Config,
     learner: &Learner,
     st: &Status,
     outcome: &Outcome,
-    cost_by_phase: &std::collections::BTreeMap<Phase, (f64, f64)>,
+    by_phase: &std::collections::BTreeMap<Phase, PhaseSums>,
 ) -> serde_json::Value {
     let status = learn_status(learner);
     let w = status.weights;
     let actor: Vec<Vec<f64>> = (0..3).map(|i| w[9 + 5 * i..14 + 5 * i].to_vec()).collect();
     let c = &cfg.controller;
-    let opt = crate::lqr::ideal_weights(
-        c.vehicle.mass_kg,
-        c.cost.q_position,
-        c.cost.q_velocity,
-        c.cost.r,
-        c.cost.kappa_n,
-    );
-    let mean = |p: Phase| {
-        cost_by_phase
-            .get(&p)
-            .filter(|(_, t)| *t > 0.0)
-            .map(|(c, t)| c / t)
+    let optimum = |mass_kg: f64| {
+        let o = crate::lqr::ideal_weights(
+            mass_kg,
+            c.cost.q_position,
+            c.cost.q_velocity,
+            c.cost.r,
+            c.cost.kappa_n,
+        );
+        serde_json::json!({
+            "mass_kg": mass_kg,
+            "actor": o.actor.iter().map(|a| a.to_vec()).collect::<Vec<_>>(),
+            "critic": o.critic.to_vec(),
+        })
     };
+    let sums = |p: Phase| by_phase.get(&p).filter(|s| s.time_s > 0.0);
+    let mean = |p: Phase| sums(p).map(|s| s.cost / s.time_s);
+    let rms_m = |p: Phase| sums(p).map(|s| (s.error_m2_s / s.time_s).sqrt());
     let sup = learner.controller().supervisor();
     serde_json::json!({
         "learned": {
@@ -48,16 +55,19 @@ pub(super) fn summary_json(
             "iterations": learner.telemetry().iteration,
             "phase": status.phase,
         },
-        "optimal": {
-            "actor": opt.actor.iter().map(|a| a.to_vec()).collect::<Vec<_>>(),
-            "critic": opt.critic.to_vec(),
-        },
+        "optimal": optimum(c.vehicle.mass_kg),
+        "optimal_for_mass_in_use": optimum(status.mass_kg),
         "cost": {
             "behaviour": mean(Phase::Learning),
             "learned": mean(Phase::Learned),
             "optimal": serde_json::Value::Null,
             "px4_default": serde_json::Value::Null,
             "unit": "mean cost rate over the phase in flight, 1/s",
+        },
+        "tracking": {
+            "behaviour_rms_m": rms_m(Phase::Learning),
+            "learned_rms_m": rms_m(Phase::Learned),
+            "unit": "RMS of the 3-D distance to the reference over the phase in flight, m",
         },
         "flight": {
             "outcome": outcome,

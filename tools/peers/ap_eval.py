@@ -72,13 +72,11 @@ def analyse(out_dir, watch_rows, cfg):
     if learned.get("switched_at_s") is not None and entry is not None:
         res["switch_after_entry_s"] = round(learned["switched_at_s"], 2)
     a = learned.get("actor")
-    # the closed-form optimum (core/src/lqr.rs) for the mass estimate in use
-    c = cfg["controller"]["cost"]
-    m = s["flight"]["mass_estimate_kg"]
-    k1 = (c["q_position"] / c["r"]) ** 0.5
-    k2 = ((2 * m * (c["q_position"] * c["r"]) ** 0.5 + c["q_velocity"]) / c["r"]) ** 0.5
-    o = [[k1 / c["kappa_n"], k2 / c["kappa_n"], 0, 0, 0]] * 3
-    res["optimal_actor_for_mass_in_use"] = {"mass_kg": m, "actor_row": o[0][:2]}
+    # the closed-form optimum for the mass estimate in use, as the daemon
+    # wrote it (core/src/lqr.rs, src/pilot/summary.rs)
+    opt = s["optimal_for_mass_in_use"]
+    o = opt["actor"]
+    res["optimal_actor_for_mass_in_use"] = {"mass_kg": opt["mass_kg"], "actor_row": o[0][:2]}
     if a:
         rel = [max(abs(a[i][j] - o[i][j]) / abs(o[i][j]) for j in (0, 1)) for i in range(3)]
         res["actor_rel_err_max"] = max(rel)
