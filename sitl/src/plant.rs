@@ -25,6 +25,28 @@ pub struct BodyParams {
     pub angular_damping_nm_per_radps: f64,
     /// Motor lag time constant, s; `None` = ideal actuators.
     pub motor_tau_s: Option<f64>,
+    /// Total rotor disc area, m^2, for the thrust lost to air flowing into
+    /// the discs ([`inflow_thrust_factor`]); 0 = no inflow effect.
+    pub prop_disc_area_m2: f64,
+}
+
+/// Sea-level air density, kg/m^3.
+pub const AIR_DENSITY_KGPM3: f64 = 1.225;
+
+/// The fraction of its static thrust a rotor disc gives with air flowing
+/// into it at `inflow_mps` along the thrust axis (climbing through the air,
+/// or a downdraft): momentum theory's hover induced velocity
+/// `v_h = sqrt(T / (2 rho A))`, and a thrust that falls linearly to zero at
+/// `2 v_h`, as ArduPilot's SITL motor model has it (`SIM_Motor`
+/// `calc_thrust`). Air flowing out of the disc (an updraft, a descent) gives
+/// no gain: the effect is one-sided, so turbulence costs thrust on average
+/// and a gust looks, to an accelerometer, like mass.
+pub fn inflow_thrust_factor(thrust_n: f64, inflow_mps: f64, prop_disc_area_m2: f64) -> f64 {
+    if prop_disc_area_m2 <= 0.0 || thrust_n <= 0.0 || inflow_mps <= 0.0 {
+        return 1.0;
+    }
+    let v_hover_mps = (thrust_n / (2.0 * AIR_DENSITY_KGPM3 * prop_disc_area_m2)).sqrt();
+    (1.0 - inflow_mps / (2.0 * v_hover_mps)).clamp(0.0, 1.0)
 }
 
 /// Inputs held constant over a step (zero-order hold).
@@ -98,13 +120,20 @@ pub fn accel_ned(p: &BodyParams, s: &BodyState, u: &StepInput) -> Vector3<f64> {
     // normalised quaternion, in closed form (R(q) of a non-unit q is |q|^2 R(q/|q|)).
     let q = &s.q_ned_frd;
     let (w, x, y, z) = (q.w, q.i, q.j, q.k);
-    let k = -s.thrust_n.max(0.0) / (w * w + x * x + y * y + z * z);
-    let thrust_ned = Vector3::new(
-        2.0 * (x * z + w * y) * k,
-        2.0 * (y * z - w * x) * k,
-        (w * w - x * x - y * y + z * z) * k,
-    );
-    let drag_ned = -(s.vel_ned_mps - u.wind_ned_mps) * p.drag_n_per_mps;
+    let n2 = w * w + x * x + y * y + z * z;
+    // Body z (down) in NED, of the normalised attitude.
+    let z_body_ned = Vector3::new(
+        2.0 * (x * z + w * y),
+        2.0 * (y * z - w * x),
+        w * w - x * x - y * y + z * z,
+    ) / n2;
+    let air_ned = s.vel_ned_mps - u.wind_ned_mps;
+    // Air into the discs: the body moving up (-z body) through the air.
+    let inflow_mps = -air_ned.dot(&z_body_ned);
+    let thrust_n = s.thrust_n.max(0.0);
+    let thrust_n = thrust_n * inflow_thrust_factor(thrust_n, inflow_mps, p.prop_disc_area_m2);
+    let thrust_ned = -z_body_ned * thrust_n;
+    let drag_ned = -air_ned * p.drag_n_per_mps;
     (thrust_ned + drag_ned) / p.mass_kg + Vector3::new(0.0, 0.0, p.gravity_mps2)
 }
 

@@ -176,16 +176,31 @@ pub struct AeroConfig {
     pub drag_n_per_mps: f64,
     /// Angular damping, N m per rad/s: tau = -c omega.
     pub angular_damping_nm_per_radps: f64,
+    /// Total rotor disc area, m^2: air flowing into the discs (a climb
+    /// through the air, a downdraft) costs thrust as in ArduPilot's SITL
+    /// motor model (`plant::inflow_thrust_factor`). 0 = no such loss.
+    pub prop_disc_area_m2: f64,
 }
 
-/// Wind: a constant part plus first-order Gauss-Markov gusts.
+/// Wind: a constant part plus first-order Gauss-Markov gusts, plus
+/// ArduPilot's turbulence.
 #[derive(Debug, Clone, Deserialize, PartialEq, Default)]
 #[serde(deny_unknown_fields, default)]
 pub struct WindConfig {
     /// Mean wind velocity in NED, m/s (the air moves this way).
     pub constant_ned_mps: [f64; 3],
     pub gusts: GustConfig,
+    /// Turbulence as ArduCopter's SITL makes it for `SIM_WIND_TURB` (m/s,
+    /// 0 = off): a vertical and a horizontal air velocity, each first-order
+    /// (standard deviation this value, correlation time
+    /// [`TURBULENCE_TIME_S`]), the horizontal one in a direction drawn
+    /// afresh every physics step.
+    pub turbulence_mps: f64,
 }
+
+/// Correlation time of ArduPilot's turbulence: its filter coefficient 0.98
+/// per step of its 1200 Hz physics, -1 / (1200 ln 0.98) s.
+pub const TURBULENCE_TIME_S: f64 = 0.041_25;
 
 /// Gusts: per NED axis an Ornstein-Uhlenbeck process (Dryden-like, first order).
 #[derive(Debug, Clone, Deserialize, PartialEq)]
@@ -397,6 +412,8 @@ pub struct Event {
     pub wind_ned_mps: Option<[f64; 3]>,
     /// New gust process.
     pub gusts: Option<GustConfig>,
+    /// New turbulence (`wind.turbulence_mps`), m/s.
+    pub turbulence_mps: Option<f64>,
     /// New link faults.
     pub link_faults: Option<LinkFaults>,
     /// Which link (0-based, in `--link` order) `link_faults` applies to; all when absent.
@@ -464,6 +481,8 @@ impl Scenario {
             positive("motors.time_constant_s", self.motors.time_constant_s)?;
         }
         non_negative("aero.drag_n_per_mps", self.aero.drag_n_per_mps)?;
+        non_negative("aero.prop_disc_area_m2", self.aero.prop_disc_area_m2)?;
+        non_negative("wind.turbulence_mps", self.wind.turbulence_mps)?;
         non_negative(
             "aero.angular_damping_nm_per_radps",
             self.aero.angular_damping_nm_per_radps,
@@ -564,6 +583,9 @@ impl Scenario {
             if let Some(g) = &e.gusts {
                 check_gusts(&format!("{k}.gusts"), g)?;
             }
+            if let Some(t) = e.turbulence_mps {
+                non_negative(&format!("{k}.turbulence_mps"), t)?;
+            }
             if let Some(f) = &e.link_faults {
                 check_faults(&format!("{k}.link_faults"), f)?;
             }
@@ -577,6 +599,7 @@ impl Scenario {
                 && e.mass_scale.is_none()
                 && e.wind_ned_mps.is_none()
                 && e.gusts.is_none()
+                && e.turbulence_mps.is_none()
                 && e.link_faults.is_none()
             {
                 return Err(invalid(k, "an event must change something"));

@@ -5,7 +5,7 @@
 
 use crate::attitude::AttitudeController;
 use crate::plant::{self, BodyParams, BodyState, StepInput};
-use crate::scenario::{GustConfig, LinkFaults, MotorModel, Scenario};
+use crate::scenario::{GustConfig, LinkFaults, MotorModel, Scenario, TURBULENCE_TIME_S};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -110,6 +110,10 @@ pub struct Sim {
     wind_const_ned_mps: Vector3<f64>,
     gusts: GustConfig,
     gust_ned_mps: Vector3<f64>,
+    turbulence_mps: f64,
+    /// ArduPilot's turbulence state: (horizontal, vertical down) m/s.
+    turb_hv_mps: (f64, f64),
+    turb_ned_mps: Vector3<f64>,
     process_rng: ChaCha8Rng,
     noise_rng: ChaCha8Rng,
     events: Vec<TimedEvent>,
@@ -136,6 +140,7 @@ impl Sim {
                 MotorModel::Ideal => None,
                 MotorModel::FirstOrder => Some(scenario.motors.time_constant_s),
             },
+            prop_disc_area_m2: scenario.aero.prop_disc_area_m2,
         };
         let init = &scenario.initial;
         let hover = scenario.hover_thrust_norm();
@@ -177,6 +182,9 @@ impl Sim {
             wind_const_ned_mps: Vector3::from(scenario.wind.constant_ned_mps),
             gusts: scenario.wind.gusts.clone(),
             gust_ned_mps: Vector3::zeros(),
+            turbulence_mps: scenario.wind.turbulence_mps,
+            turb_hv_mps: (0.0, 0.0),
+            turb_ned_mps: Vector3::zeros(),
             process_rng,
             noise_rng,
             events,
@@ -244,6 +252,7 @@ impl Sim {
                 self.gust_ned_mps[i] = 0.0;
             }
         }
+        self.step_turbulence(dt_s);
         let (thrust_cmd_n, torque_cmd) = if self.armed {
             let q = self.state.attitude();
             let mut tau = self.ctl.torque_frd_nm(
@@ -396,9 +405,31 @@ impl Sim {
         self.landed
     }
 
-    /// Current air velocity (constant + gust), NED, m/s.
+    /// Current air velocity (constant + gust + turbulence), NED, m/s.
     pub fn wind_ned_mps(&self) -> Vector3<f64> {
-        self.wind_const_ned_mps + self.gust_ned_mps
+        self.wind_const_ned_mps + self.gust_ned_mps + self.turb_ned_mps
+    }
+
+    /// ArduPilot's turbulence (`SIM_WIND_TURB`), rate-independent: both
+    /// speeds first-order with the exact discretisation for `dt_s`, the
+    /// horizontal one's direction uniform and new every step.
+    fn step_turbulence(&mut self, dt_s: f64) {
+        let sigma = self.turbulence_mps;
+        if sigma <= 0.0 {
+            self.turb_hv_mps = (0.0, 0.0);
+            self.turb_ned_mps = Vector3::zeros();
+            return;
+        }
+        let a = (-dt_s / TURBULENCE_TIME_S).exp();
+        let b = sigma * (1.0 - a * a).sqrt();
+        let (h, v) = self.turb_hv_mps;
+        let nh: f64 = self.process_rng.sample(StandardNormal);
+        let nv: f64 = self.process_rng.sample(StandardNormal);
+        let h = a * h + b * nh;
+        let v = a * v + b * nv;
+        let azimuth = self.process_rng.random_range(0.0..std::f64::consts::TAU);
+        self.turb_hv_mps = (h, v);
+        self.turb_ned_mps = Vector3::new(h * azimuth.cos(), h * azimuth.sin(), v);
     }
 
     /// Teleport by `delta_pos_ned_m`, keeping everything else.
@@ -433,6 +464,9 @@ impl Sim {
             }
             if let Some(g) = e.gusts {
                 self.gusts = g;
+            }
+            if let Some(t) = e.turbulence_mps {
+                self.turbulence_mps = t;
             }
             if let Some(f) = e.link_faults {
                 self.link_changes.push(LinkFaultChange {

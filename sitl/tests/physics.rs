@@ -120,6 +120,7 @@ fn tumbling_body() -> (BodyParams, BodyState) {
         drag_n_per_mps: 0.0,
         angular_damping_nm_per_radps: 0.0,
         motor_tau_s: None,
+        prop_disc_area_m2: 0.0,
     };
     let mut s = BodyState::at_rest(Vector3::zeros(), 0.3, 0.0);
     s.omega_frd_radps = Vector3::new(3.0, -5.0, 2.0);
@@ -351,4 +352,124 @@ fn thrust_curve_factor_bends_the_thrust_model_and_moves_mpc_thr_hover() {
         (sim.truth().pos_ned_m[2] + 10.0).abs() < 1e-9,
         "hover at MPC_THR_HOVER holds"
     );
+}
+
+/// Momentum theory beside ArduPilot's motor model: a 1.1 kg vehicle's 10.8 N
+/// on 0.2 m^2 of disc has a hover induced velocity of sqrt(10.78 / 0.49) =
+/// 4.69 m/s; air into the discs at 2 m/s costs 2 / 9.38 = 21.3 % of the
+/// thrust, air out of them nothing, and at twice v_h the thrust is gone.
+#[test]
+fn air_into_the_rotor_discs_costs_thrust_and_air_out_of_them_gives_none() {
+    let t = 1.1 * 9.8;
+    let v_h = (t / (2.0 * plant::AIR_DENSITY_KGPM3 * 0.2_f64)).sqrt();
+    assert!((v_h - 4.690).abs() < 1e-3, "{v_h}");
+    let f = plant::inflow_thrust_factor(t, 2.0, 0.2);
+    assert!((f - (1.0 - 2.0 / (2.0 * v_h))).abs() < 1e-12, "{f}");
+    assert!((f - 0.787).abs() < 1e-3, "{f}");
+    assert_eq!(plant::inflow_thrust_factor(t, -2.0, 0.2), 1.0);
+    assert_eq!(plant::inflow_thrust_factor(t, 3.0 * v_h, 0.2), 0.0);
+    assert_eq!(plant::inflow_thrust_factor(t, 2.0, 0.0), 1.0);
+
+    // In the plant: level, hovering thrust, a 2 m/s downdraft (air moving
+    // down, +z NED) is air into the discs: the body accelerates down by the
+    // lost thrust over the mass. An updraft only adds drag.
+    let inertia = Matrix3::from_diagonal(&Vector3::new(0.01, 0.0082, 0.0148));
+    let p = BodyParams {
+        mass_kg: 1.1,
+        inertia_kgm2: inertia,
+        inertia_inv: inertia.try_inverse().unwrap(),
+        gravity_mps2: 9.8,
+        drag_n_per_mps: 0.0,
+        angular_damping_nm_per_radps: 0.0,
+        motor_tau_s: None,
+        prop_disc_area_m2: 0.2,
+    };
+    let s = BodyState::at_rest(Vector3::new(0.0, 0.0, -5.0), 0.0, t);
+    let input = |w_down: f64| StepInput {
+        thrust_cmd_n: t,
+        torque_cmd_frd_nm: Vector3::zeros(),
+        wind_ned_mps: Vector3::new(0.0, 0.0, w_down),
+    };
+    let down = plant::accel_ned(&p, &s, &input(2.0));
+    assert!((down.z - (1.0 - f) * t / 1.1).abs() < 1e-9, "{down}");
+    let up = plant::accel_ned(&p, &s, &input(-2.0));
+    assert!(up.z.abs() < 1e-9, "{up}");
+    // Nose down 30 deg into a 6 m/s headwind from the north: the air meets
+    // the discs from above at 6 sin 30 = 3 m/s.
+    let mut tilted = s;
+    tilted.q_ned_frd =
+        *UnitQuaternion::from_euler_angles(0.0, -30f64.to_radians(), 0.0).quaternion();
+    let u = StepInput {
+        thrust_cmd_n: t,
+        torque_cmd_frd_nm: Vector3::zeros(),
+        wind_ned_mps: Vector3::new(-6.0, 0.0, 0.0),
+    };
+    let a = plant::accel_ned(&p, &tilted, &u);
+    let f3 = plant::inflow_thrust_factor(t, 3.0, 0.2);
+    let thrust_up = -(a.z - 9.8) * 1.1;
+    let expected = t * f3 * 30f64.to_radians().cos();
+    assert!(
+        (thrust_up - expected).abs() < 1e-9,
+        "{thrust_up} vs {expected}"
+    );
+}
+
+/// ArduPilot's turbulence (`SIM_WIND_TURB` 2 m/s) in the SITL: the vertical
+/// air speed has the set standard deviation and the 41 ms correlation time,
+/// the horizontal one too, in no preferred direction, whatever the physics
+/// rate; the same seed flies the same air.
+#[test]
+fn turbulence_has_ardupilots_spread_and_correlation_time() {
+    for rate_hz in [1000.0, 400.0] {
+        let mut sc = paper();
+        sc.physics.rate_hz = rate_hz;
+        sc.wind.turbulence_mps = 2.0;
+        let mut sim = Sim::new(&sc, 7);
+        let n = (120.0 * rate_hz) as usize;
+        let mut w: Vec<Vector3<f64>> = Vec::with_capacity(n);
+        for _ in 0..n {
+            sim.step();
+            w.push(sim.wind_ned_mps());
+        }
+        let var = |f: &dyn Fn(&Vector3<f64>) -> f64| {
+            w.iter().map(|v| f(v).powi(2)).sum::<f64>() / n as f64
+        };
+        let sd_down = var(&|v| v.z).sqrt();
+        let sd_horizontal = var(&|v| v.x.hypot(v.y)).sqrt();
+        assert!(
+            (sd_down - 2.0).abs() < 0.1,
+            "{rate_hz} Hz: vertical sd {sd_down}"
+        );
+        assert!(
+            (sd_horizontal - 2.0).abs() < 0.1,
+            "{rate_hz} Hz: horizontal sd {sd_horizontal}"
+        );
+        let (sn, se) = (var(&|v| v.x).sqrt(), var(&|v| v.y).sqrt());
+        assert!(
+            (sn - se).abs() < 0.1 && (sn - 2f64.sqrt()).abs() < 0.1,
+            "{sn} {se}"
+        );
+        // Autocorrelation of the vertical speed one correlation time apart: e^-1.
+        let lag = (0.041_25 * rate_hz).round() as usize;
+        let c = (0..n - lag).map(|i| w[i].z * w[i + lag].z).sum::<f64>() / (n - lag) as f64;
+        let rho = c / (sd_down * sd_down);
+        let expected = (-(lag as f64 / rate_hz) / 0.041_25).exp();
+        assert!(
+            (rho - expected).abs() < 0.05,
+            "{rate_hz} Hz: rho {rho} vs {expected}"
+        );
+    }
+    let mut sc = paper();
+    sc.wind.turbulence_mps = 1.0;
+    let (mut a, mut b) = (Sim::new(&sc, 3), Sim::new(&sc, 3));
+    for _ in 0..1000 {
+        a.step();
+        b.step();
+    }
+    let mut c = Sim::new(&sc, 4);
+    for _ in 0..1000 {
+        c.step();
+    }
+    assert_eq!(a.wind_ned_mps(), b.wind_ned_mps());
+    assert_ne!(a.wind_ned_mps(), c.wind_ned_mps());
 }

@@ -1,0 +1,33 @@
+# Outdoor air as ArduCopter's SITL makes it (SIM_WIND_SPD 6, SIM_WIND_DIR 45,
+# SIM_WIND_TURB 2): a 6 m/s wind from the north-east (blowing south-west),
+# ArduPilot's turbulence of 2 m/s (vertical and horizontal, 41 ms correlation
+# time), and rotors that lose thrust to the air flowing into them (a climb
+# through the air, a downdraft, the headwind when leaning into it) as
+# ArduPilot's motor model has it. The realistic vehicle otherwise. Constant
+# mass: any mass step or re-learning here is the air's doing.
+name: turbulence
+vehicle:
+  mass_kg: 1.121
+  inertia_diag_kgm2: [0.01, 0.0082, 0.0148]
+  max_thrust_n: 22.0
+  gravity_mps2: 9.80665
+motors:
+  model: first_order
+  time_constant_s: 0.05
+aero:
+  drag_n_per_mps: 0.3
+  angular_damping_nm_per_radps: 0.025
+  # Four 10-inch props.
+  prop_disc_area_m2: 0.2
+wind:
+  constant_ned_mps: [-4.243, -4.243, 0.0]
+  turbulence_mps: 2.0
+noise:
+  position_m: 0.01
+  velocity_mps: 0.02
+  attitude_rad: 0.005
+  rate_radps: 0.03
+  accel_mps2: 0.5
+initial:
+  airborne: true
+  position_ned_m: [0.0, 1.0, -3.0]
