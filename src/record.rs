@@ -451,12 +451,16 @@ pub enum EventKind {
     Fallback,
     /// Re-learning started.
     Relearn,
+    /// The learning window started again (the mass moved while learning).
+    WindowRestarted,
     /// The learning window ran out.
     WindowExhausted,
     /// The controller refused a state.
     InvalidState,
     /// The mass estimator found a step; the new mass is in (12).
     MassStep,
+    /// The first settled mass estimate of the flight is in (12).
+    MassSettled,
     /// A mass change was confirmed; re-learning started.
     MassChange,
     /// A re-learned policy was switched in.

@@ -33,7 +33,9 @@ fn bench_measures_the_daemon_and_the_machine_floor() {
     }
     // The default is the vehicle configs' PM QoS request.
     assert_eq!(r["cpu_dma_latency_us"], 0, "{r}");
-    assert!(f("peak_rss_mb") > 1.0 && f("cpu_percent") > 0.0, "{r}");
+    // CPU time comes in 10 ms clock ticks: a 2 s run of a few us per state
+    // may read 0 (seen on a fresh clone); never negative or NaN.
+    assert!(f("peak_rss_mb") > 1.0 && f("cpu_percent") >= 0.0, "{r}");
 }
 
 #[test]

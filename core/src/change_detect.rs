@@ -68,6 +68,15 @@ pub struct MassChangeConfig {
     pub bellman_threshold: Option<f64>,
     /// Bellman-residual test: consecutive windows above the threshold needed.
     pub bellman_consecutive: u32,
+    /// Bellman-residual test calibrated to the air: the first this many
+    /// residuals after each switch are the learned policy's own level in
+    /// the air it flies in (turbulence leaves a residual no policy removes);
+    /// they raise no alarm, and the threshold becomes the larger of
+    /// `bellman_threshold` and `bellman_calibration_factor` times their
+    /// largest. 0 = `bellman_threshold` alone.
+    pub bellman_calibration_windows: u32,
+    /// See `bellman_calibration_windows`.
+    pub bellman_calibration_factor: f64,
 }
 
 impl Default for MassChangeConfig {
@@ -82,6 +91,8 @@ impl Default for MassChangeConfig {
             rearm_s: 3.0,
             bellman_threshold: Some(0.1),
             bellman_consecutive: 3,
+            bellman_calibration_windows: 0,
+            bellman_calibration_factor: 3.0,
         }
     }
 }
@@ -126,6 +137,22 @@ impl MassChangeConfig {
         if let Some(t) = self.bellman_threshold {
             check(Range::positive().at_most(1e6), "bellman_threshold", t, "")?;
         }
+        check(
+            Range::closed(1.0, 1000.0),
+            "bellman_calibration_factor",
+            self.bellman_calibration_factor,
+            "",
+        )?;
+        irl_range::check_count(
+            "bellman_calibration_windows",
+            self.bellman_calibration_windows as usize,
+            0,
+            1000,
+        )
+        .map_err(|e| ChangeConfigError {
+            key: "bellman_calibration_windows",
+            reason: e.reason,
+        })?;
         irl_range::check_count(
             "bellman_consecutive",
             self.bellman_consecutive as usize,
@@ -192,6 +219,9 @@ pub struct MassChangeEvent {
     /// Vehicle time when the change condition started to hold (us): the
     /// estimator's step, not the confirmation.
     pub onset_us: u64,
+    /// The Bellman test's evidence: (residual, threshold in force).
+    #[serde(default)]
+    pub residual: Option<(f64, f64)>,
 }
 
 /// The mass-change detector. Serde so that a checkpoint keeps it.
@@ -205,6 +235,10 @@ pub struct MassChangeDetector {
     /// After an event: re-arm at this time.
     rearm_at_us: Option<u64>,
     bellman_run: u32,
+    /// Residuals seen since the last switch, up to the calibration's count,
+    /// and the largest of them.
+    #[serde(default)]
+    calibration: (u32, f64),
     last_update: Option<MassUpdate>,
     events: u64,
 }
@@ -221,6 +255,7 @@ impl MassChangeDetector {
             last_time_us: None,
             rearm_at_us: None,
             bellman_run: 0,
+            calibration: (0, 0.0),
             last_update: None,
             events: 0,
         })
@@ -244,7 +279,15 @@ impl MassChangeDetector {
             self.pending_since_us = None;
             self.rearm_at_us = None;
             self.bellman_run = 0;
+            self.calibration = (0, 0.0);
         }
+    }
+
+    /// The Bellman test's threshold in force (None: the test is off).
+    pub fn bellman_threshold(&self) -> Option<f64> {
+        let t = self.cfg.bellman_threshold?;
+        let (_, level) = self.calibration;
+        Some(t.max(self.cfg.bellman_calibration_factor * level))
     }
 
     fn certain(&self, u: &MassUpdate) -> bool {
@@ -310,10 +353,18 @@ impl MassChangeDetector {
     /// data (see [`residual_exceeds`]); fires after `bellman_consecutive`
     /// consecutive exceedances. Disabled while `bellman_threshold` is null.
     pub fn observe_bellman_residual(&mut self, time_us: u64, stat: f64) -> Option<MassChangeEvent> {
-        let threshold = self.cfg.bellman_threshold?;
+        self.cfg.bellman_threshold?;
         if !self.cfg.enabled || self.rearm_at_us.is_some_and(|t| time_us < t) {
             return None;
         }
+        let (seen, level) = self.calibration;
+        if seen < self.cfg.bellman_calibration_windows {
+            if stat.is_finite() && stat >= 0.0 {
+                self.calibration = (seen + 1, level.max(stat));
+            }
+            return None;
+        }
+        let threshold = self.bellman_threshold()?;
         match residual_exceeds(stat, threshold) {
             ResidualVerdict::Exceeded => self.bellman_run += 1,
             ResidualVerdict::Consistent => self.bellman_run = 0,
@@ -324,13 +375,15 @@ impl MassChangeDetector {
         }
         let m = self.last_update.map(|u| u.mass_kg);
         let m_ref = self.reference_mass_kg.or(m).unwrap_or(f64::NAN);
-        Some(self.fire(
+        let mut ev = self.fire(
             time_us,
             time_us,
             ChangeSource::BellmanResidual,
             m_ref,
             m.unwrap_or(m_ref),
-        ))
+        );
+        ev.residual = Some((stat, threshold));
+        Some(ev)
     }
 
     fn fire(
@@ -352,6 +405,7 @@ impl MassChangeDetector {
             mass_kg: m,
             rel_change: (m - m_ref) / m_ref,
             onset_us,
+            residual: None,
         };
         tracing::info!(
             time_us,

@@ -756,6 +756,19 @@ impl Controller {
         }
     }
 
+    /// Learning data of one vehicle only: while learning, the window starts
+    /// again from now (the mass in (12) moved: the samples so far were
+    /// flown with another). Nothing happens in another phase.
+    pub fn restart_learning_window(&mut self, reason: &str, now_us: u64) {
+        if self.sup.restart_window(reason, now_us) {
+            self.buffer.clear();
+            self.solves = SolveSchedule::default();
+            if let Some(l) = self.last.as_mut() {
+                l.recorded = false;
+            }
+        }
+    }
+
     /// Control resumes after a gap (the link was lost and came back, or the
     /// pilot flew the vehicle): the next update continues the reference
     /// where it stopped (its clock does not run during the gap), translated

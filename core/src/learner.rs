@@ -192,6 +192,16 @@ impl Learner {
         if let Some(m) = step.mass_kg {
             self.ctl.set_mass_estimate_kg(m);
         }
+        // Learning data of one vehicle only: a step (or the first estimate)
+        // in (12) while learning starts the window again from it.
+        if let Some(e) = step.events.iter().find(|e| {
+            matches!(
+                e,
+                PayloadEvent::MassStep { .. } | PayloadEvent::MassSettled { .. }
+            )
+        }) {
+            self.ctl.restart_learning_window(&e.text(), s.time_us);
+        }
         if let Some(reason) = &step.relearn {
             self.relearn(reason, s.time_us);
         }

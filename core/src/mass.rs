@@ -108,6 +108,19 @@ pub struct MassEstimatorConfig {
     pub disturbance_accel_std_mps2: f64,
     /// Correlation time of those disturbances (s).
     pub disturbance_time_s: f64,
+    /// Fit the disturbance to the flight: the IMU innovations' spectral
+    /// density at zero frequency (what a correlated disturbance adds to an
+    /// average of samples) is estimated from block means of
+    /// `disturbance_block_s`, averaged over this time (s), and used where
+    /// larger than the configured model (`disturbance_accel_std_mps2`,
+    /// `disturbance_time_s`). Turbulence whose samples are correlated (a
+    /// 41 ms correlation time at 100 Hz) then widens the step tests by what
+    /// it really is, instead of raising a "mass step" every few seconds.
+    /// 0 = the configured model only.
+    pub disturbance_fit_time_s: f64,
+    /// Block length of that fit (s): several correlation times of the
+    /// turbulence, a fraction of the time a step test may take.
+    pub disturbance_block_s: f64,
     /// CUSUM alarm threshold (log-likelihood ratio, dimensionless). Larger
     /// means fewer false re-convergences and a slower reaction.
     pub step_threshold: f64,
@@ -121,6 +134,12 @@ pub struct MassEstimatorConfig {
     pub jump_samples: usize,
     /// Longest history used to re-estimate after a step (s).
     pub step_lookback_s: f64,
+    /// Persistence before a step is believed (s): after an alarm the
+    /// re-fit waits until this much flight since the change is in, so a
+    /// burst of turbulence (tens of ms of lost thrust) is judged on what
+    /// followed it, not on itself. 0 = re-fit at the alarm. At most
+    /// `step_lookback_s`.
+    pub step_confirm_s: f64,
     /// A step that is undone (back to within `step_min_rel / 2` of the
     /// estimate before it) within this time (s) was a transient force (a
     /// gust): the estimate before it is restored. 0 disables.
@@ -165,10 +184,13 @@ impl Default for MassEstimatorConfig {
             step_min_rel: 0.15,
             disturbance_accel_std_mps2: 0.2,
             disturbance_time_s: 1.0,
+            disturbance_fit_time_s: 0.0,
+            disturbance_block_s: 0.5,
             step_threshold: 8.0,
             jump_sigma: 5.0,
             jump_samples: 4,
             step_lookback_s: 3.0,
+            step_confirm_s: 0.0,
             transient_max_s: 3.0,
             drag_per_s: 0.0,
             thrust_min_norm: 0.05,
@@ -276,6 +298,18 @@ impl MassEstimatorConfig {
             "s",
         )?;
         check(
+            hour,
+            "disturbance_fit_time_s",
+            self.disturbance_fit_time_s,
+            "s",
+        )?;
+        check(
+            Range::closed(0.05, 10.0),
+            "disturbance_block_s",
+            self.disturbance_block_s,
+            "s",
+        )?;
+        check(
             Range::positive().at_most(1e6),
             "step_threshold",
             self.step_threshold,
@@ -301,6 +335,12 @@ impl MassEstimatorConfig {
             "s",
         )?;
         check(hour, "transient_max_s", self.transient_max_s, "s")?;
+        check(
+            Range::closed(0.0, self.step_lookback_s),
+            "step_confirm_s",
+            self.step_confirm_s,
+            "s",
+        )?;
         check(
             Range::closed(0.0, 100.0),
             "drag_per_s",
@@ -501,6 +541,10 @@ impl VelocityWindow {
     }
 }
 
+/// Blocks of the disturbance fit before a step is believed (with
+/// `disturbance_fit_time_s` on): 2 s at the default 0.5 s block.
+const FIT_BLOCKS_BEFORE_STEPS: u32 = 4;
+
 /// Online mass / hover-thrust estimator. Serde so that a checkpoint keeps it.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MassEstimator {
@@ -538,6 +582,21 @@ pub struct MassEstimator {
     step_change_us: Option<u64>,
     /// State before the last step re-initialisation: (x, p, time_us).
     pre_step: Option<(f64, f64, u64)>,
+    /// The fitted disturbance: the IMU innovations' spectral density at
+    /// zero frequency, (m/s^2)^2 s (None: no block yet).
+    #[serde(default)]
+    disturbance_psd: Option<f64>,
+    /// The open block of that fit: (sum of innovation x span, span s).
+    #[serde(default)]
+    psd_block: (f64, f64),
+    /// Blocks the fit has taken in (steps are believed from
+    /// [`FIT_BLOCKS_BEFORE_STEPS`] on).
+    #[serde(default)]
+    psd_blocks: u32,
+    /// An alarm waiting for `step_confirm_s` of flight since its change
+    /// time (that time, us).
+    #[serde(default)]
+    alarm_since_us: Option<u64>,
     stats: MassEstimatorStats,
     last: MassUpdate,
 }
@@ -598,6 +657,10 @@ impl MassEstimator {
             history: VecDeque::new(),
             recent_imu_nu: VecDeque::new(),
             pre_step: None,
+            disturbance_psd: None,
+            psd_block: (0.0, 0.0),
+            psd_blocks: 0,
+            alarm_since_us: None,
             stats: MassEstimatorStats::default(),
             last: MassUpdate {
                 time_us: 0,
@@ -735,6 +798,7 @@ impl MassEstimator {
         self.cusum_dec_zero_us = time_us;
         self.history.clear();
         self.recent_imu_nu.clear();
+        self.alarm_since_us = None;
     }
 
     /// One state update; call once per vehicle state.
@@ -1041,7 +1105,11 @@ impl MassEstimator {
         // noise of variance sd2 * 2 tau / dt. Both sources see the same gust,
         // so with two sources each carries it twice (counted once overall).
         let sd2 = self.cfg.disturbance_accel_std_mps2.powi(2);
-        let r_dist = sd2 * 2.0 * self.cfg.disturbance_time_s / span_s * n_sources as f64;
+        let r_model = sd2 * 2.0 * self.cfg.disturbance_time_s / span_s;
+        // The fitted density holds the white noise too: only what it adds
+        // beyond r counts as disturbance.
+        let r_fit = self.disturbance_psd.map_or(0.0, |psd| psd / span_s - r);
+        let r_dist = r_model.max(r_fit) * n_sources as f64;
         let nu = y - h * self.x;
         // Innovation variance (for the gate and the reported test) and the
         // white-equivalent one (for the gain and the step detector).
@@ -1058,11 +1126,38 @@ impl MassEstimator {
             r: r + r_dist,
         });
         // Jump test (IMU only: a velocity window is already an average).
+        if source == MeasurementSource::Imu {
+            self.fit_disturbance(nu, span_s, r);
+        }
+        // The mean of the jump test's samples: white noise averages down,
+        // a correlated disturbance only once it spans its correlation time
+        // (never more than one sample's variance).
+        let n_jump = self.cfg.jump_samples as f64;
+        let var_mean = (r / n_jump + sd2).max(
+            self.disturbance_psd
+                .map_or(0.0, |psd| (psd / (n_jump * span_s)).min(r + sd2)),
+        );
         let jump_since_us = (source == MeasurementSource::Imu && self.cfg.jump_sigma > 0.0)
-            .then(|| self.jump_test(time_us, h, nu, r, sd2))
+            .then(|| self.jump_test(time_us, h, nu, var_mean))
             .flatten();
         let mut step_detected = false;
+        let fitted =
+            self.cfg.disturbance_fit_time_s <= 0.0 || self.psd_blocks >= FIT_BLOCKS_BEFORE_STEPS;
         if let Some(since_us) = self.alarm(jump_since_us) {
+            if fitted {
+                self.alarm_since_us.get_or_insert(since_us);
+            } else {
+                // The air is not known yet (the first seconds after the
+                // take-over): the filter converges on its own, no step.
+                self.reset_detector(time_us);
+            }
+        }
+        let confirm_us = (self.cfg.step_confirm_s * 1e6) as u64;
+        if let Some(since_us) = self
+            .alarm_since_us
+            .filter(|&since| time_us >= since.saturating_add(confirm_us))
+        {
+            self.alarm_since_us = None;
             step_detected = self.refit_after_alarm(time_us, since_us);
             if step_detected {
                 self.ever_used = true;
@@ -1122,7 +1217,7 @@ impl MassEstimator {
 
     /// The IMU jump test: the mean innovation of the last `jump_samples`
     /// beyond `jump_sigma`; the time of the window's start if it fires.
-    fn jump_test(&mut self, time_us: u64, h: f64, nu: f64, r: f64, sd2: f64) -> Option<u64> {
+    fn jump_test(&mut self, time_us: u64, h: f64, nu: f64, var_mean: f64) -> Option<u64> {
         let n = self.cfg.jump_samples;
         self.recent_imu_nu.push_back((time_us, nu));
         while self.recent_imu_nu.len() > n {
@@ -1132,7 +1227,7 @@ impl MassEstimator {
             return None;
         }
         let mean = self.recent_imu_nu.iter().map(|x| x.1).sum::<f64>() / n as f64;
-        let sd_mean = (r / n as f64 + sd2 + h * h * self.p).sqrt();
+        let sd_mean = (var_mean + h * h * self.p).sqrt();
         // Only steps the re-fit would accept (more than step_min_rel
         // / 2), seen in each of the newest half of the window, so a
         // single outlier (a bump, a glitch) cannot raise it.
@@ -1203,6 +1298,46 @@ impl MassEstimator {
         }
         self.reset_detector(time_us);
         step_detected
+    }
+
+    /// One IMU innovation into the disturbance fit: block means of
+    /// `disturbance_block_s`, their square times the block length averaged
+    /// over `disturbance_fit_time_s` (the batch-means estimate of the
+    /// spectral density at zero). A block while a step test is half way to
+    /// its alarm is left out, and each is clipped at 25 times the estimate,
+    /// so that a real step cannot teach the fit that steps are noise.
+    fn fit_disturbance(&mut self, nu: f64, span_s: f64, r: f64) {
+        let fit_s = self.cfg.disturbance_fit_time_s;
+        if fit_s <= 0.0 {
+            return;
+        }
+        let (sum, span) = &mut self.psd_block;
+        *sum += nu * span_s;
+        *span += span_s;
+        if *span < self.cfg.disturbance_block_s {
+            return;
+        }
+        let (mean, block_s) = (*sum / *span, *span);
+        self.psd_block = (0.0, 0.0);
+        let testing = self.cusum_inc.max(self.cusum_dec) > 0.5 * self.cfg.step_threshold;
+        let sd2 = self.cfg.disturbance_accel_std_mps2.powi(2);
+        let model = sd2 * 2.0 * self.cfg.disturbance_time_s + r * span_s;
+        let psd = self.disturbance_psd.unwrap_or(model);
+        if testing {
+            return;
+        }
+        let sample = mean * mean * block_s;
+        self.psd_blocks = self.psd_blocks.saturating_add(1);
+        // The first blocks are averaged plainly (the configured model may be
+        // far off); then an exponential average, each block clipped.
+        let n = self.psd_blocks as f64;
+        let alpha = (block_s / fit_s).max(1.0 / n).min(1.0);
+        let sample = if n <= FIT_BLOCKS_BEFORE_STEPS as f64 {
+            sample
+        } else {
+            sample.min(25.0 * psd)
+        };
+        self.disturbance_psd = Some(psd + alpha * (sample - psd));
     }
 
     /// Adapts the measurement noise of `source` from the innovation

@@ -42,6 +42,14 @@ pub const USE_MAX_STD_REL: f64 = 0.05;
 pub enum PayloadEvent {
     /// The estimator found a step; the new mass is in (12) now.
     MassStep { time_us: u64, mass_kg: f64 },
+    /// The first certain estimate of the flight is in (12) now (it differs
+    /// from the configured mass by `rel_to_config`): a guessed mass being
+    /// corrected, not a payload change.
+    MassSettled {
+        time_us: u64,
+        mass_kg: f64,
+        rel_to_config: f64,
+    },
     /// The detector confirmed a change; re-learning started.
     ChangeDetected {
         time_us: u64,
@@ -49,9 +57,37 @@ pub enum PayloadEvent {
         rel_change: f64,
         /// Which test fired: the mass estimate or the Bellman residual.
         source: ChangeSource,
+        /// The Bellman test's residual and the threshold in force.
+        #[serde(default)]
+        residual: Option<(f64, f64)>,
     },
     /// A re-learned policy was switched in.
     Relearned(RelearnRecord),
+}
+
+/// What started a re-learning, trigger first: "mass +23% (1.379 kg)" when
+/// the estimate moved, "policy residual 0.310 over 0.090; mass 1.333 kg
+/// (-0% since the switch)" when the learned policy stopped fitting the
+/// flight, whatever the estimate did.
+pub fn trigger_text(
+    source: ChangeSource,
+    mass_kg: f64,
+    rel_change: f64,
+    residual: Option<(f64, f64)>,
+) -> String {
+    match (source, residual) {
+        (ChangeSource::MassEstimate, _) => {
+            format!("mass {:+.0}% ({mass_kg:.3} kg)", rel_change * 100.0)
+        }
+        (ChangeSource::BellmanResidual, Some((r, t))) => format!(
+            "policy residual {r:.3} over {t:.3}; mass {mass_kg:.3} kg ({:+.0}% since the switch)",
+            rel_change * 100.0
+        ),
+        (ChangeSource::BellmanResidual, None) => format!(
+            "policy residual; mass {mass_kg:.3} kg ({:+.0}% since the switch)",
+            rel_change * 100.0
+        ),
+    }
 }
 
 impl PayloadEvent {
@@ -61,18 +97,23 @@ impl PayloadEvent {
             PayloadEvent::MassStep { mass_kg, .. } => {
                 format!("mass step, {mass_kg:.3} kg in use")
             }
+            PayloadEvent::MassSettled {
+                mass_kg,
+                rel_to_config,
+                ..
+            } => format!(
+                "mass estimate {mass_kg:.3} kg ({:+.0}% from the config), in use",
+                rel_to_config * 100.0
+            ),
             PayloadEvent::ChangeDetected {
                 mass_kg,
                 rel_change,
                 source,
+                residual,
                 ..
             } => format!(
-                "mass change {:+.0}% ({}): {mass_kg:.3} kg, re-learning",
-                rel_change * 100.0,
-                match source {
-                    ChangeSource::MassEstimate => "estimate",
-                    ChangeSource::BellmanResidual => "Bellman residual",
-                }
+                "{}, re-learning",
+                trigger_text(*source, *mass_kg, *rel_change, *residual)
             ),
             PayloadEvent::Relearned(r) => format!(
                 "re-learned for {:.3} kg, actor {:.2}% from optimum",
@@ -152,6 +193,10 @@ pub struct PayloadMonitor {
     last: Option<MassUpdate>,
     pending: Option<RelearnRecord>,
     records: Vec<RelearnRecord>,
+    /// A certain estimate has been in (12) this flight: later moves are
+    /// steps, the first is the configured mass corrected.
+    #[serde(default)]
+    settled: bool,
 }
 
 impl PayloadMonitor {
@@ -183,6 +228,7 @@ impl PayloadMonitor {
             last: None,
             pending: None,
             records: Vec::new(),
+            settled: false,
         }))
     }
 
@@ -237,7 +283,10 @@ impl PayloadMonitor {
             mass_in_use_kg,
             "mass estimate"
         );
-        step.mass_kg = follow_estimate(&u, mass_in_use_kg, s.time_us, &mut step.events);
+        let nominal_kg = self.est.nominal_mass_kg();
+        let first = (!self.settled).then_some(nominal_kg);
+        step.mass_kg = follow_estimate(&u, mass_in_use_kg, s.time_us, first, &mut step.events);
+        self.settled |= step.mass_kg.is_some() || usable(&u);
         if let Some(ev) = self.detect_change(&u, monitor_residual) {
             step.mass_kg = Some(ev.mass_kg);
             step.relearn = Some(self.start_relearn(&ev, s.time_us, &mut step.events));
@@ -269,16 +318,7 @@ impl PayloadMonitor {
         time_us: u64,
         events: &mut Vec<PayloadEvent>,
     ) -> String {
-        let reason = match ev.source {
-            ChangeSource::MassEstimate => {
-                format!("mass {:.3} kg ({:+.0}%)", ev.mass_kg, ev.rel_change * 100.0)
-            }
-            ChangeSource::BellmanResidual => format!(
-                "policy no longer optimal (Bellman residual), mass {:.3} kg ({:+.0}%)",
-                ev.mass_kg,
-                ev.rel_change * 100.0
-            ),
-        };
+        let reason = trigger_text(ev.source, ev.mass_kg, ev.rel_change, ev.residual);
         self.pending = Some(RelearnRecord {
             detected_at_s: time_us as f64 * 1e-6,
             switched_at_s: None,
@@ -295,6 +335,7 @@ impl PayloadMonitor {
             mass_kg: ev.mass_kg,
             rel_change: ev.rel_change,
             source: ev.source,
+            residual: ev.residual,
         });
         reason
     }
@@ -336,10 +377,20 @@ impl PayloadMonitor {
 /// The mass (12) should use after estimate `u`: at once beyond
 /// `STEP_APPLY_REL` (a `MassStep` event), beyond `FOLLOW_BAND_REL`
 /// quietly, within it not at all (None).
+/// Certain enough to be flown with (or a step the estimator's tests passed).
+fn usable(u: &MassUpdate) -> bool {
+    u.mass_kg.is_finite()
+        && u.mass_kg > 0.0
+        && (u.std_kg < USE_MAX_STD_REL * u.mass_kg || u.step_detected)
+}
+
+/// `first_of_config_kg`: the configured mass while no estimate has been
+/// used yet this flight (its correction is told as such, not as a step).
 fn follow_estimate(
     u: &MassUpdate,
     used_kg: f64,
     time_us: u64,
+    first_of_config_kg: Option<f64>,
     events: &mut Vec<PayloadEvent>,
 ) -> Option<f64> {
     // A step has passed the estimator's own tests (CUSUM or jump test,
@@ -347,17 +398,21 @@ fn follow_estimate(
     // re-fitted on a few post-step samples its std is large under the
     // gust model, but holding the old mass is worse: every 10 ms of a
     // 30 % error adds ~2 cm/s of sink. It is used on the sample it is found.
-    let usable = u.mass_kg.is_finite()
-        && u.mass_kg > 0.0
-        && (u.std_kg < USE_MAX_STD_REL * u.mass_kg || u.step_detected);
-    if !usable {
+    if !usable(u) {
         return None;
     }
     let rel = (u.mass_kg - used_kg).abs() / used_kg;
     if rel > STEP_APPLY_REL {
-        events.push(PayloadEvent::MassStep {
-            time_us,
-            mass_kg: u.mass_kg,
+        events.push(match first_of_config_kg {
+            Some(config_kg) => PayloadEvent::MassSettled {
+                time_us,
+                mass_kg: u.mass_kg,
+                rel_to_config: u.mass_kg / config_kg - 1.0,
+            },
+            None => PayloadEvent::MassStep {
+                time_us,
+                mass_kg: u.mass_kg,
+            },
         });
         Some(u.mass_kg)
     } else if rel > FOLLOW_BAND_REL {

@@ -333,6 +333,14 @@ pub enum ControllerEvent {
         /// Caller's reason.
         reason: String,
     },
+    /// The learning window started again from now: its data so far were
+    /// of another vehicle (the mass in (12) moved while learning).
+    WindowRestarted {
+        /// Vehicle time, us.
+        time_us: u64,
+        /// Caller's reason.
+        reason: String,
+    },
     /// The learning window ran out before convergence.
     LearningWindowExhausted {
         /// Vehicle time, us.
@@ -612,6 +620,25 @@ impl Supervisor {
         self.switched_at_s = None;
         self.set_phase(Phase::Learning, now_us);
         self.generation
+    }
+
+    /// While learning: forget the solves so far (a result still out is of
+    /// the old data and is ignored) and learn from now on. True if it was
+    /// learning. The caller clears the data buffer.
+    pub fn restart_window(&mut self, reason: &str, now_us: u64) -> bool {
+        if self.phase != Phase::Learning {
+            return false;
+        }
+        self.events.push(ControllerEvent::WindowRestarted {
+            time_us: now_us,
+            reason: reason.to_string(),
+        });
+        self.generation += 1;
+        self.last = None;
+        self.stable = 0;
+        self.solves = 0;
+        self.converged_at_s = None;
+        true
     }
 
     /// Fly `policy` without learning from now on (phase `Behaviour`).

@@ -69,6 +69,12 @@ pub(crate) fn tell(e: &ControllerEvent) -> Told {
             format!("re-learning: {reason}"),
             true,
         ),
+        ControllerEvent::WindowRestarted { time_us, reason } => (
+            *time_us,
+            EventKind::WindowRestarted,
+            format!("learning from now: {reason}"),
+            true,
+        ),
         ControllerEvent::LearningWindowExhausted { time_us } => (
             *time_us,
             EventKind::WindowExhausted,

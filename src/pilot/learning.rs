@@ -77,6 +77,7 @@ impl Control {
                 LearnerEvent::Payload(ev) => {
                     let t_us = match &ev {
                         PayloadEvent::MassStep { time_us, .. }
+                        | PayloadEvent::MassSettled { time_us, .. }
                         | PayloadEvent::ChangeDetected { time_us, .. } => *time_us,
                         PayloadEvent::Relearned(r) => r
                             .switched_at_s
@@ -94,6 +95,7 @@ impl Control {
         let text = ev.text();
         let kind = match ev {
             PayloadEvent::MassStep { .. } => EventKind::MassStep,
+            PayloadEvent::MassSettled { .. } => EventKind::MassSettled,
             PayloadEvent::ChangeDetected { .. } => EventKind::MassChange,
             PayloadEvent::Relearned(_) => EventKind::Relearned,
         };

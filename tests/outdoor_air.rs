@@ -1,0 +1,174 @@
+//! Outdoor air, lockstep: the shipped PX4 configuration beside the bundled
+//! SITL in ArduCopter-like wind and turbulence (`sitl/scenarios/
+//! turbulence.yaml`: 6 m/s from the north-east, `SIM_WIND_TURB` 2 m/s, the
+//! rotors losing thrust to the air flowing into them), over several seeds,
+//! each flight in about a second. Before the fitted disturbance, the step
+//! persistence, the window restart and the calibrated Bellman test, the
+//! same flight raised 56 "mass steps" and 53 gate refusals at constant
+//! mass and never switched (docs/payload.md, "Outdoor air").
+
+use std::path::Path;
+
+use irl_pilot::demo::{self, DemoClock, DemoOptions};
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+struct Flight {
+    summary: serde_json::Value,
+    log: Vec<serde_json::Value>,
+}
+
+impl Flight {
+    fn events(&self, kind: &str) -> Vec<&serde_json::Value> {
+        self.log
+            .iter()
+            .filter(|r| r["type"] == "event" && r["kind"] == kind)
+            .collect()
+    }
+
+    fn first_event_s(&self, kind: &str) -> Option<f64> {
+        self.events(kind).first().and_then(|e| e["t_s"].as_f64())
+    }
+
+    /// Fraction of the state records (take-over to hand-back) in `phase`.
+    fn share(&self, phase: &str) -> f64 {
+        let states: Vec<_> = self.log.iter().filter(|r| r["type"] == "state").collect();
+        states.iter().filter(|r| r["phase"] == phase).count() as f64 / states.len() as f64
+    }
+}
+
+fn fly(scenario: &str, seed: u64, duration_s: f64) -> Flight {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = DemoOptions {
+        scenario: Some(root().join(scenario)),
+        config: Some(root().join("config/px4.yaml")),
+        out: dir.path().to_path_buf(),
+        clock: DemoClock::Lockstep,
+        progress: false,
+        duration_s: Some(duration_s),
+        seed,
+        ..Default::default()
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(demo::run(&opts)).unwrap();
+    let log = std::fs::read_to_string(dir.path().join("flight.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let summary =
+        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
+    Flight { summary, log }
+}
+
+/// Constant mass in turbulence, 8 seeds (the solver runs on its own thread,
+/// so a seed's flight varies a little from run to run; the bounds are on
+/// the 8 together). Before the outdoor-air work every one of these flights
+/// raised dozens of mass steps and none switched. Now: every flight
+/// switches (within 30 s of the take-over, 15 s in the median) and tracks
+/// better learned than under probing noise; over the 8, at most 8 mass
+/// steps and 2 re-learnings in all, at least 4 flights without either, and
+/// the median flight at least 85 % under the learned policy. What is left
+/// (a false step in about a third of the flights) is in docs/payload.md,
+/// "Outdoor air".
+#[test]
+fn constant_mass_in_turbulence_learns_once_and_raises_little() {
+    let (mut steps_all, mut relearns_all, mut clean) = (0, 0, 0);
+    let (mut switches, mut shares) = (Vec::new(), Vec::new());
+    for seed in 1..=8 {
+        let f = fly("sitl/scenarios/turbulence.yaml", seed, 120.0);
+        let entry = f
+            .log
+            .iter()
+            .find(|r| r["type"] == "event" && r["text"] == "IRL: OFFBOARD accepted, learning")
+            .and_then(|r| r["t_s"].as_f64())
+            .expect("OFFBOARD entry");
+        let after_entry = f.first_event_s("switch").map(|s| s - entry);
+        let steps = f.events("mass_step").len();
+        let relearns = f.summary["relearn"].as_array().map_or(0, Vec::len);
+        for e in f.events("mass_change") {
+            eprintln!("seed {seed}: {}", e["text"]);
+        }
+        // The first estimate replaces the configured mass at most once, as such.
+        assert!(f.events("mass_settled").len() <= 1, "seed {seed}");
+        let share = f.share("learned");
+        let t = &f.summary["tracking"];
+        let (b, l) = (
+            t["behaviour_rms_m"].as_f64().unwrap_or(f64::NAN),
+            t["learned_rms_m"].as_f64().unwrap_or(f64::NAN),
+        );
+        eprintln!(
+            "seed {seed}: switched {after_entry:.2?} s after entry, {steps} mass steps, {relearns} re-learns, {:.1} % learned, RMS learned {l:.3} m vs behaviour {b:.3} m",
+            share * 100.0
+        );
+        let switched = after_entry.unwrap_or_else(|| panic!("seed {seed}: never switched"));
+        assert!(
+            switched <= 30.0,
+            "seed {seed}: switched {switched:.1} s after entry"
+        );
+        assert!(
+            l < b && l < 0.2,
+            "seed {seed}: learned {l} m, behaviour {b} m"
+        );
+        steps_all += steps;
+        relearns_all += relearns;
+        clean += usize::from(steps == 0 && relearns == 0);
+        switches.push(switched);
+        shares.push(share);
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (v[3] + v[4]) / 2.0
+    };
+    let (sw, sh) = (median(&mut switches), median(&mut shares));
+    eprintln!(
+        "8 flights: {steps_all} mass steps, {relearns_all} re-learns, {clean} clean; median switch {sw:.2} s after entry, median {:.1} % learned",
+        sh * 100.0
+    );
+    assert!(steps_all <= 8, "{steps_all} mass steps in 8 flights");
+    assert!(
+        relearns_all <= 2,
+        "{relearns_all} re-learnings in 8 flights"
+    );
+    assert!(clean >= 4, "{clean} of 8 flights clean");
+    assert!(sw <= 15.0, "median switch {sw:.2} s after entry");
+    assert!(sh >= 0.85, "median {:.1} % learned", sh * 100.0);
+}
+
+/// A 20 % payload in the same air is still found: in (12) within 3 s,
+/// re-learned, and named as a mass change with its size.
+#[test]
+fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
+    let f = fly("sitl/scenarios/turbulence-payload.yaml", 1, 110.0);
+    let step = f
+        .events("mass_step")
+        .into_iter()
+        .map(|e| e["t_s"].as_f64().unwrap())
+        .find(|&t| t >= 60.0)
+        .expect("a mass step after the payload");
+    assert!(
+        step - 60.0 <= 3.0,
+        "found {:.2} s after the payload",
+        step - 60.0
+    );
+    let change = f.events("mass_change");
+    assert!(!change.is_empty(), "no re-learning");
+    let text = change[0]["text"].as_str().unwrap();
+    assert!(text.starts_with("mass +"), "{text}");
+    let r = &f.summary["relearn"][0];
+    assert_eq!(r["trigger"], "mass_estimate");
+    let rel = r["rel_change"].as_f64().unwrap();
+    assert!((0.1..0.3).contains(&rel), "{rel}");
+    assert!(r["switched_at_s"].as_f64().unwrap() <= 60.0 + 20.0, "{r}");
+    // Nothing before the payload.
+    assert!(f
+        .events("mass_step")
+        .iter()
+        .all(|e| e["t_s"].as_f64().unwrap() >= 60.0));
+}
