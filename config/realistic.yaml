@@ -85,24 +85,8 @@ controller:
     enabled: true
     disturbance_accel_std_mps2: 0.2
     disturbance_time_s: 1.0
-    # Outdoor air: the disturbance fitted to the flight (20 s of 0.5 s
-    # blocks; steps believed once 2 s of it are in) and a step believed
-    # only after 1 s of flight since it (docs/payload.md, "Outdoor air").
-    disturbance_fit_time_s: 20.0
-    step_confirm_s: 1.0
-    # Steps of 20 % and more are what a payload is; the jump test (a
-    # 40 ms window) cannot tell one from a burst of turbulence.
-    step_min_rel: 0.2
-    step_threshold: 12.0
-    jump_sigma: 0.0
   # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
   mass_change:
     enabled: true
-    # The Bellman test calibrated to the air: the first 5 residuals after
-    # each switch are the learned policy's own level; alarm above 5x it.
-    bellman_calibration_windows: 5
-    bellman_calibration_factor: 5.0
-    # 15 %: a payload is 20 % and more; the estimate in turbulence wanders
-    # by up to 12 % (tests/outdoor_air.rs).
-    rel_threshold: 0.15
+    rel_threshold: 0.10
     confirm_s: 2.0

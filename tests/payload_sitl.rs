@@ -165,7 +165,10 @@ fn payload_steps_are_estimated_held_and_relearned() {
         .filter_map(|e| e["text"].as_str())
         .collect();
     assert_eq!(
-        texts.iter().filter(|t| t.contains("mass change")).count(),
+        texts
+            .iter()
+            .filter(|t| t.starts_with("IRL: mass ") && t.ends_with(", re-learning"))
+            .count(),
         2
     );
     assert_eq!(
@@ -275,7 +278,7 @@ fn the_bellman_residual_alone_finds_both_changes() {
     assert_eq!(
         texts
             .iter()
-            .filter(|t| t.contains("mass change") && t.contains("Bellman residual"))
+            .filter(|t| t.starts_with("IRL: policy residual ") && t.ends_with(", re-learning"))
             .count(),
         2,
         "{texts:?}"

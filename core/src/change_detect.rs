@@ -532,4 +532,39 @@ mod tests {
             assert!(d.observe_bellman_residual(k, 1e9).is_none());
         }
     }
+
+    /// Calibrated to the air: the first residuals after a switch set the
+    /// level (here 0.05: turbulence), so 0.12 raises nothing, while three
+    /// windows at 0.4 (the policy no longer fits) fire, with the evidence.
+    /// Uncalibrated, 0.12 over the 0.1 threshold fires.
+    #[test]
+    fn the_bellman_test_learns_the_airs_level_after_each_switch() {
+        let run = |windows: u32, late: f64| {
+            let cfg = MassChangeConfig {
+                bellman_calibration_windows: windows,
+                bellman_calibration_factor: 3.0,
+                ..Default::default()
+            };
+            let mut d = MassChangeDetector::new(&cfg).unwrap();
+            d.update(&upd(0.0, 1.0, 0.001));
+            d.set_reference(1.0);
+            let mut fired = None;
+            for k in 0..20u64 {
+                let r = if k < 5 { 0.05 } else { late };
+                if let Some(ev) = d.observe_bellman_residual(k * 1_000_000, r) {
+                    fired = Some(ev);
+                }
+            }
+            (fired, d.bellman_threshold())
+        };
+        let (ev, t) = run(5, 0.12);
+        assert!(ev.is_none(), "{ev:?}");
+        assert!((t.unwrap() - 0.15).abs() < 1e-12, "{t:?}");
+        let (ev, _) = run(5, 0.4);
+        let ev = ev.expect("a policy that no longer fits");
+        assert_eq!(ev.source, ChangeSource::BellmanResidual);
+        assert_eq!(ev.residual, Some((0.4, 0.15000000000000002)));
+        let (ev, t) = run(0, 0.12);
+        assert!(ev.is_some() && t == Some(0.1), "{ev:?} {t:?}");
+    }
 }

@@ -1666,4 +1666,87 @@ mod tests {
         assert!(u.mass_kg.is_finite());
         assert_eq!(est.stats().non_finite, 1);
     }
+
+    /// Turbulence as ArduPilot makes it, seen by the accelerometer: a
+    /// vertical acceleration of 2 m/s^2 standard deviation with its 41 ms
+    /// correlation time (0.785 from one 100 Hz sample to the next), at
+    /// constant mass for 120 s, then (second run) a 20 % payload at 60 s.
+    /// Accelerometer only (harsher than the SITL flights of
+    /// `tests/outdoor_air.rs`, where the payload is found in 1.2 s). Fitted
+    /// to the flight and believed after 1 s, the estimate raises at most 2
+    /// false steps in 8 x 120 s (1 measured) and finds every payload within
+    /// 7 s (6.1 s measured); with the
+    /// configured gust model alone (the samples taken as independent) the
+    /// same air raises at least four times as many (43 measured).
+    #[test]
+    fn fitted_turbulence_raises_few_steps_and_a_payload_is_still_found() {
+        use rand::{Rng, SeedableRng};
+        let outdoor = MassEstimatorConfig {
+            fuse_velocity: false,
+            disturbance_fit_time_s: 20.0,
+            step_confirm_s: 1.0,
+            step_min_rel: 0.2,
+            step_threshold: 12.0,
+            jump_sigma: 0.0,
+            ..Default::default()
+        };
+        let unfitted = MassEstimatorConfig {
+            disturbance_fit_time_s: 0.0,
+            step_confirm_s: 0.0,
+            ..outdoor.clone()
+        };
+        let fly = |cfg: &MassEstimatorConfig, payload: bool, seed: u64| {
+            let (m0, th0, g) = (1.0, 0.5, 9.81);
+            let mut est = MassEstimator::new(cfg, &INSTANT, m0, th0, g).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let rho = (-0.01f64 / 0.041_25).exp();
+            let mut gust = 0.0;
+            let mut steps = Vec::new();
+            for k in 0..12_000u64 {
+                // Box-Muller.
+                let u1: f64 = rng.random::<f64>().max(1e-300);
+                let u2: f64 = rng.random();
+                let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                gust = rho * gust + 2.0 * (1.0 - rho * rho).sqrt() * n;
+                let m = if payload && k >= 6_000 { 1.2 * m0 } else { m0 };
+                let f_up = m0 * g / m + gust;
+                let u = est.update(
+                    k * 10_000,
+                    th0,
+                    level(),
+                    Some(Vector3::new(0.0, 0.0, -f_up)),
+                    Vector3::zeros(),
+                    true,
+                );
+                if u.step_detected {
+                    steps.push((k as f64 * 0.01, u.mass_kg));
+                }
+            }
+            (steps, est.last().mass_kg)
+        };
+        let (mut fitted_steps, mut unfitted_steps, mut slowest_s) = (0, 0, 0.0f64);
+        for seed in 1..=8 {
+            let (steps, m_end) = fly(&outdoor, false, seed);
+            fitted_steps += steps.len();
+            assert!((m_end - 1.0).abs() < 0.03, "seed {seed}: {m_end}");
+            unfitted_steps += fly(&unfitted, false, seed).0.len();
+            let (steps, m_end) = fly(&outdoor, true, seed);
+            let found = steps
+                .iter()
+                .find(|s| s.0 >= 60.0)
+                .unwrap_or_else(|| panic!("seed {seed}: payload not found: {steps:?}"));
+            slowest_s = slowest_s.max(found.0 - 60.0);
+            assert!((m_end - 1.2).abs() < 0.04, "seed {seed}: {m_end}");
+        }
+        eprintln!(
+            "8 x 120 s: {fitted_steps} false steps fitted, {unfitted_steps} unfitted; \
+             the payload found within {slowest_s:.2} s"
+        );
+        assert!(fitted_steps <= 2, "{fitted_steps} false steps");
+        assert!(
+            unfitted_steps >= 4 * fitted_steps.max(1),
+            "{unfitted_steps}"
+        );
+        assert!(slowest_s <= 7.0, "{slowest_s}");
+    }
 }

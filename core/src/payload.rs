@@ -585,4 +585,24 @@ mod tests {
             .on_switch(det[0].0, &[0.1; 24], &cost, 41_000_000)
             .is_none());
     }
+
+    /// A re-learning is named by its trigger: a mass change by its size,
+    /// the Bellman test by its residual and threshold (and what the mass
+    /// did), never "mass change +0%".
+    #[test]
+    fn every_relearning_names_its_trigger() {
+        let m = trigger_text(ChangeSource::MassEstimate, 1.345, 0.2, None);
+        assert_eq!(m, "mass +20% (1.345 kg)");
+        let b = trigger_text(
+            ChangeSource::BellmanResidual,
+            1.333,
+            -0.002,
+            Some((0.31, 0.09)),
+        );
+        assert_eq!(
+            b,
+            "policy residual 0.310 over 0.090; mass 1.333 kg (-0% since the switch)"
+        );
+        assert!(!b.starts_with("mass"));
+    }
 }
