@@ -107,6 +107,27 @@ fn constant_mass_in_turbulence_learns_once_and_raises_little() {
             "seed {seed}: switched {after_entry:.2?} s after entry, {steps} mass steps, {relearns} re-learns, {:.1} % learned, RMS learned {l:.3} m vs behaviour {b:.3} m",
             share * 100.0
         );
+        // No steady offset in the steady 6 m/s wind (the disturbance
+        // observer's feed-forward): the mean north and east error of the
+        // learned phase within 2 cm.
+        let learned: Vec<_> = f
+            .log
+            .iter()
+            .filter(|r| r["type"] == "state" && r["phase"] == "learned")
+            .collect();
+        for (axis, name) in [(0, "north"), (1, "east")] {
+            let mean = learned
+                .iter()
+                .map(|r| {
+                    r["pos_ned_m"][axis].as_f64().unwrap() - r["ref_ned_m"][axis].as_f64().unwrap()
+                })
+                .sum::<f64>()
+                / learned.len() as f64;
+            assert!(
+                mean.abs() < 0.02,
+                "seed {seed}: mean {name} error {mean:.3} m"
+            );
+        }
         let switched = after_entry.unwrap_or_else(|| panic!("seed {seed}: never switched"));
         assert!(
             switched <= 30.0,
@@ -171,4 +192,39 @@ fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
         .events("mass_step")
         .iter()
         .all(|e| e["t_s"].as_f64().unwrap() >= 60.0));
+}
+
+/// The optimum of the plant, not only of the model: in `gusts.yaml` (2 m/s
+/// wind, 1.5 m/s gusts, a 4 m/s squall) the policy learned with the
+/// shipped vehicle cost (`config/px4.yaml`, q_position 16) costs no more
+/// than the behaviour policy and PX4's default gains flown from the same
+/// state on the same cost (the demo's comparison), and no failsafe fires.
+/// With the paper's cost (`config/realistic.yaml`, Q = R = I) it does lose
+/// to PX4's gains there (127.8 against 122.2): docs/learning.md, "Which
+/// cost outdoors".
+#[test]
+fn in_gusts_the_learned_policy_costs_least_on_the_vehicle_cost() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = DemoOptions {
+        scenario: Some(root().join("sitl/scenarios/gusts.yaml")),
+        config: Some(root().join("config/px4.yaml")),
+        out: dir.path().to_path_buf(),
+        clock: DemoClock::Lockstep,
+        progress: false,
+        ..Default::default()
+    };
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    let r = rt.block_on(demo::run(&opts)).unwrap();
+    let c = &r.daemon.summary["cost"];
+    let cost = |k: &str| c[k].as_f64().unwrap_or_else(|| panic!("{k} in {c}"));
+    let (learned, behaviour, px4) = (cost("learned"), cost("behaviour"), cost("px4_default"));
+    eprintln!(
+        "gusts, px4.yaml: learned {learned:.2}, behaviour {behaviour:.2}, PX4 defaults {px4:.2}"
+    );
+    assert!(learned <= behaviour && learned <= px4, "{c}");
+    assert!(r.daemon.failsafes.is_empty(), "{:?}", r.daemon.failsafes);
 }
