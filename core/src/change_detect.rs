@@ -25,8 +25,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Range;
 use crate::mass::{MassUpdate, SampleStatus, SkipReason};
+use irl_range::Range;
 
 /// A configuration value is out of its valid range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

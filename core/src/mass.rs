@@ -58,8 +58,8 @@
 
 use std::collections::VecDeque;
 
-use crate::config::Range;
 use crate::thrust::ThrustResponse;
+use irl_range::Range;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
