@@ -150,6 +150,9 @@ controller:
     residual_max: 0.2
     switch_blend_s: 0.5
     fallback_error_m: 2.0
+    # A window that ran out (max_window_s of probing without an accepted
+    # policy) is tried again this long after, with a fresh window.
+    retry_after_s: 30.0
   # Online mass estimation (core/src/mass.rs, docs/payload.md); it models
   # the thrust with vehicle.thrust (set time_constant_s to your motors' lag
   # and delay_s to the link + autopilot delay, a few ms over a UART); raise

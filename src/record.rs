@@ -455,6 +455,8 @@ pub enum EventKind {
     WindowRestarted,
     /// The learning window ran out.
     WindowExhausted,
+    /// Learning is tried again after a window ran out.
+    LearningRetried,
     /// The controller refused a state.
     InvalidState,
     /// The mass estimator found a step; the new mass is in (12).

@@ -934,6 +934,12 @@ pub struct SupervisorConfig {
     /// Rolling window of learned-phase data on which the learned policy's
     /// Bellman residual is evaluated (telemetry `bellman_residual`), s.
     pub monitor_window_s: f64,
+    /// Time under probing noise is bounded by `learner.max_window_s`; once
+    /// a window ran out (the gate kept refusing, or nothing converged) the
+    /// last accepted policy (or the behaviour policy) flies without
+    /// probing, and after this long learning is tried again with a fresh
+    /// window, s. 0 = never again this flight.
+    pub retry_after_s: f64,
 }
 
 impl Default for SupervisorConfig {
@@ -946,6 +952,7 @@ impl Default for SupervisorConfig {
             switch_blend_s: 0.5,
             fallback_error_m: 2.0,
             monitor_window_s: 5.0,
+            retry_after_s: 0.0,
         }
     }
 }
@@ -986,6 +993,12 @@ impl SupervisorConfig {
             &format!("{p}.monitor_window_s"),
             self.monitor_window_s,
             limits::MAX_LEARNING_WINDOW_S,
+            "s",
+        )?;
+        non_negative_max(
+            &format!("{p}.retry_after_s"),
+            self.retry_after_s,
+            limits::MAX_DURATION_S,
             "s",
         )
     }

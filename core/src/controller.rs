@@ -1334,6 +1334,10 @@ impl Controller {
         self.position_error_m = perr;
         if d.airborne {
             self.sup.check_tracking(perr, d.time_us);
+            if self.sup.retry_if_due(d.time_us) {
+                self.buffer.clear();
+                self.solves = SolveSchedule::default();
+            }
         }
         let cfgc = &self.cfg.cost;
         self.cost_rate = stage_cost(

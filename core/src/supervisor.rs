@@ -346,6 +346,14 @@ pub enum ControllerEvent {
         /// Vehicle time, us.
         time_us: u64,
     },
+    /// Learning is tried again (`supervisor.retry_after_s` after a window
+    /// ran out), with a fresh window and probing.
+    LearningRetried {
+        /// Vehicle time, us.
+        time_us: u64,
+        /// Seconds since the window ran out.
+        after_s: f64,
+    },
     /// A state with NaN or infinity was refused.
     InvalidState {
         /// Vehicle time, us.
@@ -370,6 +378,9 @@ pub struct Supervisor {
     converged_at_s: Option<f64>,
     switched_at_s: Option<f64>,
     solves: usize,
+    /// When the last learning window ran out (for `retry_after_s`).
+    #[serde(default)]
+    exhausted_at_us: Option<u64>,
     #[serde(skip)]
     events: Vec<ControllerEvent>,
 }
@@ -403,6 +414,7 @@ impl Supervisor {
             converged_at_s: None,
             switched_at_s: None,
             solves: 0,
+            exhausted_at_us: None,
             events: Vec::new(),
         }
     }
@@ -577,13 +589,45 @@ impl Supervisor {
         true
     }
 
-    /// The learning window ran out: fly the behaviour policy without probing.
+    /// The learning window ran out: fly the behaviour policy (after a
+    /// re-learning, the last accepted policy) without probing, and try
+    /// again `retry_after_s` later.
     pub fn window_exhausted(&mut self, now_us: u64) {
         if self.phase == Phase::Learning {
             self.events
                 .push(ControllerEvent::LearningWindowExhausted { time_us: now_us });
             self.set_phase(Phase::Behaviour, now_us);
+            self.exhausted_at_us = Some(now_us);
         }
+    }
+
+    /// Is a retry due (`retry_after_s` since a window ran out, still
+    /// flying the behaviour policy)? If so, learning starts again with a
+    /// fresh window: true, and the caller clears the data buffer.
+    pub fn retry_if_due(&mut self, now_us: u64) -> bool {
+        let retry_s = self.cfg.retry_after_s;
+        let Some(t0) = self.exhausted_at_us else {
+            return false;
+        };
+        if self.phase != Phase::Behaviour || retry_s <= 0.0 {
+            return false;
+        }
+        let after_s = now_us.saturating_sub(t0) as f64 * 1e-6;
+        if after_s + 1e-9 < retry_s {
+            return false;
+        }
+        self.exhausted_at_us = None;
+        self.events.push(ControllerEvent::LearningRetried {
+            time_us: now_us,
+            after_s,
+        });
+        self.generation += 1;
+        self.last = None;
+        self.stable = 0;
+        self.solves = 0;
+        self.converged_at_s = None;
+        self.set_phase(Phase::Learning, now_us);
+        true
     }
 
     /// Check the tracking error while the learned policy flies.
@@ -739,5 +783,42 @@ mod tests {
         assert_eq!(blend_factor(2.0, 0.0, 1.0), 1.0);
         assert!((blend_factor(0.5, 0.0, 1.0) - 0.5).abs() < 1e-15);
         assert_eq!(blend_factor(0.0, 0.0, 0.0), 1.0);
+    }
+
+    /// Bounded time under probing noise: a window that ran out flies the
+    /// behaviour policy without probing, and `retry_after_s` later (not
+    /// before) learning starts again with a fresh generation, saying so;
+    /// with 0 it never does.
+    #[test]
+    fn an_exhausted_window_is_retried_after_retry_after_s() {
+        let b = BehaviourPolicy::Linear {
+            k_position: 1.0,
+            k_velocity: 1.0,
+        };
+        for retry in [30.0, 0.0] {
+            let cfg = SupervisorConfig {
+                retry_after_s: retry,
+                ..Default::default()
+            };
+            let mut sup = Supervisor::new(cfg, b, 10.0, 0.01, 3, true);
+            sup.window_exhausted(100_000_000);
+            assert_eq!(sup.phase(), Phase::Behaviour);
+            let g = sup.generation();
+            assert!(!sup.retry_if_due(129_900_000));
+            let again = sup.retry_if_due(130_000_000);
+            assert_eq!(again, retry > 0.0, "retry {retry}");
+            if again {
+                assert_eq!(sup.phase(), Phase::Learning);
+                assert_eq!(sup.generation(), g + 1);
+                assert!(sup.drain_events().iter().any(|e| matches!(
+                    e,
+                    ControllerEvent::LearningRetried { after_s, .. } if (*after_s - 30.0).abs() < 1e-9
+                )));
+                // Once: the next window is a window of its own.
+                assert!(!sup.retry_if_due(200_000_000));
+            } else {
+                assert_eq!(sup.phase(), Phase::Behaviour);
+            }
+        }
     }
 }

@@ -78,7 +78,13 @@ pub(crate) fn tell(e: &ControllerEvent) -> Told {
         ControllerEvent::LearningWindowExhausted { time_us } => (
             *time_us,
             EventKind::WindowExhausted,
-            "learning window exhausted".to_string(),
+            "learning window exhausted: flying on without probing".to_string(),
+            true,
+        ),
+        ControllerEvent::LearningRetried { time_us, after_s } => (
+            *time_us,
+            EventKind::LearningRetried,
+            format!("learning again, {after_s:.0} s after the window ran out"),
             true,
         ),
         ControllerEvent::InvalidState { time_us } => (
