@@ -22,6 +22,11 @@ aero:
 wind:
   constant_ned_mps: [-4.243, -4.243, 0.0]
   turbulence_mps: 2.0
+  # ArduCopter's default profile (SIM_WIND_T 0, SIM_WIND_T_ALT 60): at 3 m
+  # the 6 m/s wind blows sqrt(3 / 60) x 6 = 1.3 m/s.
+  profile:
+    kind: square_root
+    full_altitude_m: 60.0
 noise:
   position_m: 0.01
   velocity_mps: 0.02

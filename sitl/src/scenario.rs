@@ -196,6 +196,50 @@ pub struct WindConfig {
     /// [`TURBULENCE_TIME_S`]), the horizontal one in a direction drawn
     /// afresh every physics step.
     pub turbulence_mps: f64,
+    /// How the constant wind varies with height above the ground, as
+    /// ArduCopter's SITL has it (`SIM_WIND_T`, `SIM_WIND_T_ALT`,
+    /// `SIM_WIND_T_COEF`); gusts and turbulence are not scaled.
+    pub profile: WindProfile,
+}
+
+/// The constant wind against height (ArduPilot's `SIM_WIND_T`).
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum WindProfile {
+    /// The same at every height (`SIM_WIND_T` 1).
+    #[default]
+    Uniform,
+    /// Below `full_altitude_m` the speed is `sqrt(h / full_altitude_m)`
+    /// of the full speed (`SIM_WIND_T` 0, ArduPilot's default, 60 m).
+    SquareRoot {
+        /// Height of the full speed, m (`SIM_WIND_T_ALT`).
+        full_altitude_m: f64,
+    },
+    /// The speed changes by `coef_mps_per_m` per metre from
+    /// `full_altitude_m`, never below zero (`SIM_WIND_T` 2).
+    Linear {
+        /// Height of the full speed, m (`SIM_WIND_T_ALT`).
+        full_altitude_m: f64,
+        /// Change per metre of height, (m/s)/m (`SIM_WIND_T_COEF`).
+        coef_mps_per_m: f64,
+    },
+}
+
+impl WindProfile {
+    /// The speed of a `full_mps` wind at `height_m` above the ground.
+    pub fn speed_at(&self, full_mps: f64, height_m: f64) -> f64 {
+        match *self {
+            WindProfile::Uniform => full_mps,
+            WindProfile::SquareRoot { full_altitude_m } if height_m < full_altitude_m => {
+                full_mps * (height_m.max(0.0) / full_altitude_m).sqrt()
+            }
+            WindProfile::SquareRoot { .. } => full_mps,
+            WindProfile::Linear {
+                full_altitude_m,
+                coef_mps_per_m,
+            } => (full_mps + (height_m - full_altitude_m) * coef_mps_per_m).max(0.0),
+        }
+    }
 }
 
 /// Correlation time of ArduPilot's turbulence: its filter coefficient 0.98
@@ -483,6 +527,19 @@ impl Scenario {
         non_negative("aero.drag_n_per_mps", self.aero.drag_n_per_mps)?;
         non_negative("aero.prop_disc_area_m2", self.aero.prop_disc_area_m2)?;
         non_negative("wind.turbulence_mps", self.wind.turbulence_mps)?;
+        match self.wind.profile {
+            WindProfile::Uniform => {}
+            WindProfile::SquareRoot { full_altitude_m } => {
+                positive("wind.profile.full_altitude_m", full_altitude_m)?
+            }
+            WindProfile::Linear {
+                full_altitude_m,
+                coef_mps_per_m,
+            } => {
+                non_negative("wind.profile.full_altitude_m", full_altitude_m)?;
+                Range::finite().check("wind.profile.coef_mps_per_m", coef_mps_per_m, "(m/s)/m")?;
+            }
+        }
         non_negative(
             "aero.angular_damping_nm_per_radps",
             self.aero.angular_damping_nm_per_radps,

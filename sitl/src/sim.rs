@@ -405,9 +405,18 @@ impl Sim {
         self.landed
     }
 
-    /// Current air velocity (constant + gust + turbulence), NED, m/s.
+    /// Current air velocity (constant at this height + gust +
+    /// turbulence), NED, m/s.
     pub fn wind_ned_mps(&self) -> Vector3<f64> {
-        self.wind_const_ned_mps + self.gust_ned_mps + self.turb_ned_mps
+        let w = self.wind_const_ned_mps;
+        let horizontal = w.x.hypot(w.y);
+        let scale = if horizontal > 0.0 {
+            let height_m = -self.state.pos_ned_m.z;
+            self.scenario.wind.profile.speed_at(horizontal, height_m) / horizontal
+        } else {
+            1.0
+        };
+        Vector3::new(w.x * scale, w.y * scale, w.z) + self.gust_ned_mps + self.turb_ned_mps
     }
 
     /// ArduPilot's turbulence (`SIM_WIND_TURB`), rate-independent: both

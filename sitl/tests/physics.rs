@@ -473,3 +473,32 @@ fn turbulence_has_ardupilots_spread_and_correlation_time() {
     assert_eq!(a.wind_ned_mps(), b.wind_ned_mps());
     assert_ne!(a.wind_ned_mps(), c.wind_ned_mps());
 }
+
+/// ArduCopter's wind profile (`SIM_WIND_T` 0, its default): a 6 m/s wind
+/// set for 60 m blows sqrt(3 / 60) x 6 = 1.34 m/s at 3 m, in the same
+/// direction, and in full from 60 m up; uniform is the same everywhere.
+#[test]
+fn the_square_root_profile_weakens_the_wind_near_the_ground_as_ardupilot_does() {
+    use irl_sitl::scenario::WindProfile;
+    let p = WindProfile::SquareRoot {
+        full_altitude_m: 60.0,
+    };
+    assert!((p.speed_at(6.0, 3.0) - 6.0 * (0.05f64).sqrt()).abs() < 1e-12);
+    assert_eq!(p.speed_at(6.0, 80.0), 6.0);
+    assert_eq!(p.speed_at(6.0, -1.0), 0.0);
+    let lin = WindProfile::Linear {
+        full_altitude_m: 60.0,
+        coef_mps_per_m: 0.01,
+    };
+    assert!((lin.speed_at(6.0, 10.0) - 5.5).abs() < 1e-12);
+    assert_eq!(WindProfile::Uniform.speed_at(6.0, 3.0), 6.0);
+    let mut sc = paper();
+    sc.wind.constant_ned_mps = [-4.243, -4.243, 0.0];
+    sc.wind.profile = p;
+    sc.initial.position_ned_m = [0.0, 0.0, -3.0];
+    let sim = Sim::new(&sc, 0);
+    let w = sim.wind_ned_mps();
+    let full = 4.243f64.hypot(4.243);
+    assert!((w.x.hypot(w.y) - full * 0.05f64.sqrt()).abs() < 1e-9, "{w}");
+    assert!((w.x - w.y).abs() < 1e-12 && w.x < 0.0, "{w}");
+}
