@@ -171,6 +171,7 @@ controller:
     step_min_rel: 0.2
     step_threshold: 12.0
     jump_sigma: 0.0
+    step_significance_sigma: 4.0
   # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
   mass_change:
     enabled: true

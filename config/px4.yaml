@@ -205,6 +205,7 @@ controller:
     step_min_rel: 0.2
     step_threshold: 12.0
     jump_sigma: 0.0
+    step_significance_sigma: 4.0
   # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
   # An SIH_MASS step in flight is found, confirmed and re-learned: the
   # times are in docs/autopilots.md, "Numbers behind the settings".

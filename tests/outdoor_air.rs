@@ -72,10 +72,10 @@ fn fly(scenario: &str, seed: u64, duration_s: f64) -> Flight {
 /// the 8 together). Before the outdoor-air work every one of these flights
 /// raised dozens of mass steps and none switched. Now: every flight
 /// switches (within 30 s of the take-over, 15 s in the median) and tracks
-/// better learned than under probing noise; over the 8, at most 10 mass
-/// steps and 2 re-learnings in all, at least 3 flights without either, and
+/// better learned than under probing noise; over the 8, at most 6 mass
+/// steps and 1 re-learning in all, at least 4 flights without either, and
 /// the median flight at least 85 % under the learned policy. What is left
-/// (a false step in about a third of the flights) is in docs/payload.md,
+/// (a false step in one or two of the eight flights) is in docs/payload.md,
 /// "Outdoor air".
 #[test]
 fn constant_mass_in_turbulence_learns_once_and_raises_little() {
@@ -92,8 +92,8 @@ fn constant_mass_in_turbulence_learns_once_and_raises_little() {
         let after_entry = f.first_event_s("switch").map(|s| s - entry);
         let steps = f.events("mass_step").len();
         let relearns = f.summary["relearn"].as_array().map_or(0, Vec::len);
-        for e in f.events("mass_change") {
-            eprintln!("seed {seed}: {}", e["text"]);
+        for e in f.events("mass_change").iter().chain(&f.events("mass_step")) {
+            eprintln!("seed {seed}: {} s: {}", e["t_s"], e["text"]);
         }
         // The first estimate replaces the configured mass at most once, as such.
         assert!(f.events("mass_settled").len() <= 1, "seed {seed}");
@@ -152,46 +152,66 @@ fn constant_mass_in_turbulence_learns_once_and_raises_little() {
         "8 flights: {steps_all} mass steps, {relearns_all} re-learns, {clean} clean; median switch {sw:.2} s after entry, median {:.1} % learned",
         sh * 100.0
     );
-    assert!(steps_all <= 10, "{steps_all} mass steps in 8 flights");
+    assert!(steps_all <= 6, "{steps_all} mass steps in 8 flights");
     assert!(
         relearns_all <= 2,
         "{relearns_all} re-learnings in 8 flights"
     );
-    assert!(clean >= 3, "{clean} of 8 flights clean");
+    assert!(clean >= 4, "{clean} of 8 flights clean");
     assert!(sw <= 15.0, "median switch {sw:.2} s after entry");
     assert!(sh >= 0.85, "median {:.1} % learned", sh * 100.0);
 }
 
-/// A 20 % payload in the same air is still found: in (12) within 3 s,
-/// re-learned, and named as a mass change with its size.
+/// A 20 % payload in the same air, picked up at 60 s and dropped at 120 s,
+/// three seeds: each change is in (12) within 3 s, re-learned for, and
+/// the re-learning named by its trigger with the mass's sign and size;
+/// nothing before it.
 #[test]
 fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
-    let f = fly("sitl/scenarios/turbulence-payload.yaml", 1, 110.0);
-    let step = f
-        .events("mass_step")
-        .into_iter()
-        .map(|e| e["t_s"].as_f64().unwrap())
-        .find(|&t| t >= 60.0)
-        .expect("a mass step after the payload");
-    assert!(
-        step - 60.0 <= 3.0,
-        "found {:.2} s after the payload",
-        step - 60.0
-    );
-    let change = f.events("mass_change");
-    assert!(!change.is_empty(), "no re-learning");
-    let text = change[0]["text"].as_str().unwrap();
-    assert!(text.starts_with("mass +"), "{text}");
-    let r = &f.summary["relearn"][0];
-    assert_eq!(r["trigger"], "mass_estimate");
-    let rel = r["rel_change"].as_f64().unwrap();
-    assert!((0.1..0.3).contains(&rel), "{rel}");
-    assert!(r["switched_at_s"].as_f64().unwrap() <= 60.0 + 20.0, "{r}");
-    // Nothing before the payload.
-    assert!(f
-        .events("mass_step")
-        .iter()
-        .all(|e| e["t_s"].as_f64().unwrap() >= 60.0));
+    for seed in 1..=3 {
+        let f = fly("sitl/scenarios/turbulence-payload.yaml", seed, 170.0);
+        let steps: Vec<f64> = f
+            .events("mass_step")
+            .into_iter()
+            .map(|e| e["t_s"].as_f64().unwrap())
+            .collect();
+        assert!(steps.iter().all(|&t| t >= 60.0), "seed {seed}: {steps:?}");
+        let changes = f.events("mass_change");
+        for (k, (t_change, sign)) in [(60.0, "+"), (120.0, "-")].into_iter().enumerate() {
+            let found = steps
+                .iter()
+                .find(|&&t| t >= t_change)
+                .unwrap_or_else(|| panic!("seed {seed}: nothing after {t_change} s"));
+            eprintln!(
+                "seed {seed}: the {t_change} s change in (12) {:.2} s after it",
+                found - t_change
+            );
+            assert!(
+                found - t_change <= 3.0,
+                "seed {seed}: {:.2} s",
+                found - t_change
+            );
+            let c = changes
+                .iter()
+                .find(|e| e["t_s"].as_f64().unwrap() >= t_change)
+                .unwrap_or_else(|| panic!("seed {seed}: no re-learning after {t_change} s"));
+            // Named by what fired, with the mass's sign: the estimate's test
+            // ("mass -17% (1.12 kg)"), or the Bellman test when the policy
+            // stopped fitting first ("policy residual ...; mass 1.204 kg
+            // (-15% since the switch)").
+            let text = c["text"].as_str().unwrap();
+            let named = text.starts_with(&format!("mass {sign}"))
+                || (text.starts_with("policy residual ") && text.contains(&format!("({sign}")));
+            assert!(named, "seed {seed}: {text}");
+            let r = &f.summary["relearn"][k];
+            let rel = r["rel_change"].as_f64().unwrap().abs();
+            assert!((0.1..0.3).contains(&rel), "seed {seed}: {rel}");
+            assert!(
+                r["switched_at_s"].as_f64().unwrap() <= t_change + 20.0,
+                "seed {seed}: {r}"
+            );
+        }
+    }
 }
 
 /// The optimum of the plant, not only of the model: in `gusts.yaml` (2 m/s

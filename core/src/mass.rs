@@ -140,6 +140,11 @@ pub struct MassEstimatorConfig {
     /// followed it, not on itself. 0 = re-fit at the alarm. At most
     /// `step_lookback_s`.
     pub step_confirm_s: f64,
+    /// A re-fitted step is believed only if it is also this many of its own
+    /// standard deviations (the least squares' under the fitted
+    /// disturbance) from the estimate: a second of turbulent flight has a
+    /// spread of its own. 0 = the size test (`step_min_rel` / 2) alone.
+    pub step_significance_sigma: f64,
     /// A step that is undone (back to within `step_min_rel / 2` of the
     /// estimate before it) within this time (s) was a transient force (a
     /// gust): the estimate before it is restored. 0 disables.
@@ -191,6 +196,7 @@ impl Default for MassEstimatorConfig {
             jump_samples: 4,
             step_lookback_s: 3.0,
             step_confirm_s: 0.0,
+            step_significance_sigma: 0.0,
             transient_max_s: 3.0,
             drag_per_s: 0.0,
             thrust_min_norm: 0.05,
@@ -335,6 +341,12 @@ impl MassEstimatorConfig {
             "s",
         )?;
         check(hour, "transient_max_s", self.transient_max_s, "s")?;
+        check(
+            Range::closed(0.0, 100.0),
+            "step_significance_sigma",
+            self.step_significance_sigma,
+            "",
+        )?;
         check(
             Range::closed(0.0, self.step_lookback_s),
             "step_confirm_s",
@@ -1279,7 +1291,9 @@ impl MassEstimator {
                 self.p = pb + q_x * (time_us - t0) as f64 * 1e-6;
                 self.pre_step = None;
                 self.stats.transients += 1;
-            } else if ((x_ls - self.x) / self.x).abs() > 0.5 * d {
+            } else if ((x_ls - self.x) / self.x).abs() > 0.5 * d
+                && (x_ls - self.x).abs() > self.cfg.step_significance_sigma * shh.recip().sqrt()
+            {
                 self.pre_step = Some((self.x, self.p, time_us));
                 self.x = x_ls;
                 // Variance with the gust-equivalent noise included.
@@ -1688,6 +1702,9 @@ mod tests {
             step_min_rel: 0.2,
             step_threshold: 12.0,
             jump_sigma: 0.0,
+            // The significance test (4 sigma in the vehicle configs) is
+            // left out: in this harsher, accelerometer-only air it slows
+            // the payload to 11 s; tests/outdoor_air.rs flies it.
             ..Default::default()
         };
         let unfitted = MassEstimatorConfig {
