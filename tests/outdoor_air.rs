@@ -214,6 +214,44 @@ fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
     }
 }
 
+/// A guessed mass 40 % off (the vehicle 40 % heavier than its parameters
+/// say, from the start) in the same air: the first certain estimate is told
+/// as the configured mass corrected, learning starts from it, and one
+/// window is all it costs: switched within 15 s of the take-over, no step
+/// and no re-learning after it.
+#[test]
+fn a_config_mass_40_percent_off_costs_one_window_and_no_relearning() {
+    for seed in 1..=3 {
+        let f = fly("sitl/scenarios/turbulence-heavy.yaml", seed, 90.0);
+        let entry = f
+            .log
+            .iter()
+            .find(|r| r["type"] == "event" && r["text"] == "IRL: OFFBOARD accepted, learning")
+            .and_then(|r| r["t_s"].as_f64())
+            .expect("OFFBOARD entry");
+        let settled = f.events("mass_settled");
+        assert_eq!(settled.len(), 1, "seed {seed}");
+        let text = settled[0]["text"].as_str().unwrap();
+        eprintln!("seed {seed}: {text} at {}", settled[0]["t_s"]);
+        assert!(text.contains("% from the config"), "{text}");
+        let switch = f.first_event_s("switch").expect("switched");
+        assert!(
+            switch - entry <= 15.0,
+            "seed {seed}: switched {:.1} s after entry",
+            switch - entry
+        );
+        assert!(f.events("window_restarted").len() <= 1, "seed {seed}");
+        assert_eq!(f.events("mass_change").len(), 0, "seed {seed}");
+        assert_eq!(
+            f.summary["relearn"].as_array().map(Vec::len),
+            Some(0),
+            "seed {seed}"
+        );
+        let m = f.summary["flight"]["mass_estimate_kg"].as_f64().unwrap();
+        assert!(m / 1.121 > 1.3, "seed {seed}: {m} kg in use");
+    }
+}
+
 /// The optimum of the plant, not only of the model: in `gusts.yaml` (2 m/s
 /// wind, 1.5 m/s gusts, a 4 m/s squall) the policy learned with the
 /// shipped vehicle cost (`config/px4.yaml`, q_position 16) costs no more
