@@ -28,6 +28,15 @@ impl Flight {
             .collect()
     }
 
+    /// The OFFBOARD entry (the take-over), s.
+    fn entry_s(&self) -> f64 {
+        self.log
+            .iter()
+            .find(|r| r["type"] == "event" && r["text"] == "IRL: OFFBOARD accepted, learning")
+            .and_then(|r| r["t_s"].as_f64())
+            .expect("OFFBOARD entry")
+    }
+
     fn first_event_s(&self, kind: &str) -> Option<f64> {
         self.events(kind).first().and_then(|e| e["t_s"].as_f64())
     }
@@ -39,7 +48,9 @@ impl Flight {
     }
 }
 
-fn fly(scenario: &str, seed: u64, duration_s: f64) -> Flight {
+/// `scenario` flown by `config/px4.yaml` in lockstep (`duration_s`: the
+/// mission's, or the demo's default), its summary.json and flight log.
+fn fly(scenario: &str, seed: u64, duration_s: Option<f64>) -> Flight {
     let dir = tempfile::tempdir().unwrap();
     let opts = DemoOptions {
         scenario: Some(root().join(scenario)),
@@ -47,7 +58,7 @@ fn fly(scenario: &str, seed: u64, duration_s: f64) -> Flight {
         out: dir.path().to_path_buf(),
         clock: DemoClock::Lockstep,
         progress: false,
-        duration_s: Some(duration_s),
+        duration_s,
         seed,
         ..Default::default()
     };
@@ -82,13 +93,8 @@ fn constant_mass_in_turbulence_learns_once_and_raises_little() {
     let (mut steps_all, mut relearns_all, mut clean) = (0, 0, 0);
     let (mut switches, mut shares) = (Vec::new(), Vec::new());
     for seed in 1..=8 {
-        let f = fly("sitl/scenarios/turbulence.yaml", seed, 120.0);
-        let entry = f
-            .log
-            .iter()
-            .find(|r| r["type"] == "event" && r["text"] == "IRL: OFFBOARD accepted, learning")
-            .and_then(|r| r["t_s"].as_f64())
-            .expect("OFFBOARD entry");
+        let f = fly("sitl/scenarios/turbulence.yaml", seed, Some(120.0));
+        let entry = f.entry_s();
         let after_entry = f.first_event_s("switch").map(|s| s - entry);
         let steps = f.events("mass_step").len();
         let relearns = f.summary["relearn"].as_array().map_or(0, Vec::len);
@@ -169,7 +175,7 @@ fn constant_mass_in_turbulence_learns_once_and_raises_little() {
 #[test]
 fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
     for seed in 1..=3 {
-        let f = fly("sitl/scenarios/turbulence-payload.yaml", seed, 170.0);
+        let f = fly("sitl/scenarios/turbulence-payload.yaml", seed, Some(170.0));
         let steps: Vec<f64> = f
             .events("mass_step")
             .into_iter()
@@ -222,13 +228,8 @@ fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
 #[test]
 fn a_config_mass_40_percent_off_costs_one_window_and_no_relearning() {
     for seed in 1..=3 {
-        let f = fly("sitl/scenarios/turbulence-heavy.yaml", seed, 90.0);
-        let entry = f
-            .log
-            .iter()
-            .find(|r| r["type"] == "event" && r["text"] == "IRL: OFFBOARD accepted, learning")
-            .and_then(|r| r["t_s"].as_f64())
-            .expect("OFFBOARD entry");
+        let f = fly("sitl/scenarios/turbulence-heavy.yaml", seed, Some(90.0));
+        let entry = f.entry_s();
         let settled = f.events("mass_settled");
         assert_eq!(settled.len(), 1, "seed {seed}");
         let text = settled[0]["text"].as_str().unwrap();
@@ -262,27 +263,14 @@ fn a_config_mass_40_percent_off_costs_one_window_and_no_relearning() {
 /// cost outdoors".
 #[test]
 fn in_gusts_the_learned_policy_costs_least_on_the_vehicle_cost() {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = DemoOptions {
-        scenario: Some(root().join("sitl/scenarios/gusts.yaml")),
-        config: Some(root().join("config/px4.yaml")),
-        out: dir.path().to_path_buf(),
-        clock: DemoClock::Lockstep,
-        progress: false,
-        ..Default::default()
-    };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    let r = rt.block_on(demo::run(&opts)).unwrap();
-    let c = &r.daemon.summary["cost"];
+    let f = fly("sitl/scenarios/gusts.yaml", 1, None);
+    let c = &f.summary["cost"];
     let cost = |k: &str| c[k].as_f64().unwrap_or_else(|| panic!("{k} in {c}"));
     let (learned, behaviour, px4) = (cost("learned"), cost("behaviour"), cost("px4_default"));
     eprintln!(
         "gusts, px4.yaml: learned {learned:.2}, behaviour {behaviour:.2}, PX4 defaults {px4:.2}"
     );
     assert!(learned <= behaviour && learned <= px4, "{c}");
-    assert!(r.daemon.failsafes.is_empty(), "{:?}", r.daemon.failsafes);
+    let failsafes = &f.summary["flight"]["failsafes"];
+    assert_eq!(failsafes.as_array().map(Vec::len), Some(0), "{failsafes}");
 }

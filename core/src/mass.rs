@@ -1396,6 +1396,31 @@ mod tests {
         time_constant_s: 0.0,
     };
 
+    /// The `k`-th 100 Hz sample of a level hover at `thrust_norm`, the IMU
+    /// reading `f_up_mps2` of specific force up, at rest.
+    fn hover_at_100hz(
+        est: &mut MassEstimator,
+        k: u64,
+        thrust_norm: f64,
+        f_up_mps2: f64,
+    ) -> MassUpdate {
+        est.update(
+            k * 10_000,
+            thrust_norm,
+            level(),
+            Some(Vector3::new(0.0, 0.0, -f_up_mps2)),
+            Vector3::zeros(),
+            true,
+        )
+    }
+
+    /// A standard normal sample (Box-Muller).
+    fn gauss(rng: &mut impl rand::Rng) -> f64 {
+        let u1: f64 = rng.random::<f64>().max(1e-300);
+        let u2: f64 = rng.random();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
     fn level() -> UnitQuaternion<f64> {
         UnitQuaternion::identity()
     }
@@ -1570,7 +1595,7 @@ mod tests {
     /// samples; a single 12 m/s^2 outlier does not raise it.
     #[test]
     fn the_jump_test_finds_a_large_step_fast_and_ignores_one_outlier() {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let fly = |jump_sigma: f64, outlier: bool| {
             let cfg = MassEstimatorConfig {
                 disturbance_accel_std_mps2: 0.2,
@@ -1588,20 +1613,11 @@ mod tests {
                 } else {
                     m0
                 };
-                // Box-Muller, 0.3 m/s^2 of IMU noise.
-                let u1: f64 = rng.random::<f64>().max(1e-300);
-                let u2: f64 = rng.random();
-                let noise = 0.3 * (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                // 0.3 m/s^2 of IMU noise.
+                let noise = 0.3 * gauss(&mut rng);
                 let bump = if outlier && k == k_step { 12.0 } else { 0.0 };
                 let f_up = m0 * g / m + noise + bump;
-                let u = est.update(
-                    k * 10_000,
-                    th0,
-                    level(),
-                    Some(Vector3::new(0.0, 0.0, -f_up)),
-                    Vector3::zeros(),
-                    true,
-                );
+                let u = hover_at_100hz(&mut est, k, th0, f_up);
                 if u.step_detected && found.is_none() {
                     found = Some(k - k_step);
                 }
@@ -1694,7 +1710,7 @@ mod tests {
     /// same air raises at least four times as many (43 measured).
     #[test]
     fn fitted_turbulence_raises_few_steps_and_a_payload_is_still_found() {
-        use rand::{Rng, SeedableRng};
+        use rand::SeedableRng;
         let outdoor = MassEstimatorConfig {
             fuse_velocity: false,
             disturbance_fit_time_s: 20.0,
@@ -1720,21 +1736,11 @@ mod tests {
             let mut gust = 0.0;
             let mut steps = Vec::new();
             for k in 0..12_000u64 {
-                // Box-Muller.
-                let u1: f64 = rng.random::<f64>().max(1e-300);
-                let u2: f64 = rng.random();
-                let n = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                let n = gauss(&mut rng);
                 gust = rho * gust + 2.0 * (1.0 - rho * rho).sqrt() * n;
                 let m = if payload && k >= 6_000 { 1.2 * m0 } else { m0 };
                 let f_up = m0 * g / m + gust;
-                let u = est.update(
-                    k * 10_000,
-                    th0,
-                    level(),
-                    Some(Vector3::new(0.0, 0.0, -f_up)),
-                    Vector3::zeros(),
-                    true,
-                );
+                let u = hover_at_100hz(&mut est, k, th0, f_up);
                 if u.step_detected {
                     steps.push((k as f64 * 0.01, u.mass_kg));
                 }

@@ -621,11 +621,7 @@ impl Supervisor {
             time_us: now_us,
             after_s,
         });
-        self.generation += 1;
-        self.last = None;
-        self.stable = 0;
-        self.solves = 0;
-        self.converged_at_s = None;
+        self.new_generation();
         self.set_phase(Phase::Learning, now_us);
         true
     }
@@ -656,14 +652,20 @@ impl Supervisor {
             time_us: now_us,
             reason: reason.to_string(),
         });
+        self.new_generation();
+        self.switched_at_s = None;
+        self.set_phase(Phase::Learning, now_us);
+        self.generation
+    }
+
+    /// A fresh start of Algorithm 1's data: results still out are of the old
+    /// generation and ignored, convergence is counted anew.
+    fn new_generation(&mut self) {
         self.generation += 1;
         self.last = None;
         self.stable = 0;
         self.solves = 0;
         self.converged_at_s = None;
-        self.switched_at_s = None;
-        self.set_phase(Phase::Learning, now_us);
-        self.generation
     }
 
     /// While learning: forget the solves so far (a result still out is of
@@ -677,11 +679,7 @@ impl Supervisor {
             time_us: now_us,
             reason: reason.to_string(),
         });
-        self.generation += 1;
-        self.last = None;
-        self.stable = 0;
-        self.solves = 0;
-        self.converged_at_s = None;
+        self.new_generation();
         true
     }
 

@@ -110,18 +110,24 @@ fn free_fall_follows_g_t2_over_2_until_the_ground() {
     assert!((sim.truth().specific_force_frd_mps2[2] + g).abs() < 1e-9);
 }
 
-fn tumbling_body() -> (BodyParams, BodyState) {
+/// The paper's body at `mass_kg`, g 9.8, no drag or damping, ideal motors,
+/// `prop_disc_area_m2` of rotor disc.
+fn body(mass_kg: f64, prop_disc_area_m2: f64) -> BodyParams {
     let inertia = Matrix3::from_diagonal(&Vector3::new(0.01, 0.0082, 0.0148));
-    let p = BodyParams {
-        mass_kg: 1.121,
+    BodyParams {
+        mass_kg,
         inertia_kgm2: inertia,
         inertia_inv: inertia.try_inverse().unwrap(),
         gravity_mps2: 9.8,
         drag_n_per_mps: 0.0,
         angular_damping_nm_per_radps: 0.0,
         motor_tau_s: None,
-        prop_disc_area_m2: 0.0,
-    };
+        prop_disc_area_m2,
+    }
+}
+
+fn tumbling_body() -> (BodyParams, BodyState) {
+    let p = body(1.121, 0.0);
     let mut s = BodyState::at_rest(Vector3::zeros(), 0.3, 0.0);
     s.omega_frd_radps = Vector3::new(3.0, -5.0, 2.0);
     (p, s)
@@ -373,17 +379,7 @@ fn air_into_the_rotor_discs_costs_thrust_and_air_out_of_them_gives_none() {
     // In the plant: level, hovering thrust, a 2 m/s downdraft (air moving
     // down, +z NED) is air into the discs: the body accelerates down by the
     // lost thrust over the mass. An updraft only adds drag.
-    let inertia = Matrix3::from_diagonal(&Vector3::new(0.01, 0.0082, 0.0148));
-    let p = BodyParams {
-        mass_kg: 1.1,
-        inertia_kgm2: inertia,
-        inertia_inv: inertia.try_inverse().unwrap(),
-        gravity_mps2: 9.8,
-        drag_n_per_mps: 0.0,
-        angular_damping_nm_per_radps: 0.0,
-        motor_tau_s: None,
-        prop_disc_area_m2: 0.2,
-    };
+    let p = body(1.1, 0.2);
     let s = BodyState::at_rest(Vector3::new(0.0, 0.0, -5.0), 0.0, t);
     let input = |w_down: f64| StepInput {
         thrust_cmd_n: t,
