@@ -39,9 +39,11 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import peer  # noqa: E402
-from peer import Stack, Link, log, mavlink  # noqa: E402
+from peer import Stack, log  # noqa: E402
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+DEFAULT_BINARY = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")),
+                              "release", "irl-pilot")
 
 
 def daemon_config(instance, records, duration):
@@ -54,7 +56,9 @@ def daemon_config(instance, records, duration):
     return cfg
 
 
-def analyse(out_dir, watch_rows, cfg):
+def read_records(out_dir):
+    """The daemon's records dir: (summary.json, flight.jsonl events, flight.jsonl
+    states), the last two as lists of dicts in file order."""
     with open(os.path.join(out_dir, "summary.json")) as f:
         s = json.load(f)
     ev, states = [], []
@@ -65,8 +69,18 @@ def analyse(out_dir, watch_rows, cfg):
                 ev.append(d)
             elif d["type"] == "state":
                 states.append(d)
+    return s, ev, states
+
+
+def entry_time(events):
+    """Vehicle time (s) of the daemon's GUIDED_NOGPS entry event, or None."""
+    return next((e["t_s"] for e in events if "GUIDED_NOGPS accepted" in e.get("text", "")), None)
+
+
+def analyse(out_dir, watch_rows, cfg):
+    s, ev, states = read_records(out_dir)
     res = {"summary": {k: s[k] for k in ("learned", "optimal", "relearn", "flight")}}
-    entry = next((e["t_s"] for e in ev if "GUIDED_NOGPS accepted" in e.get("text", "")), None)
+    entry = entry_time(ev)
     learned = s["learned"]
     res["entry_t_s"] = entry
     if learned.get("switched_at_s") is not None and entry is not None:
@@ -106,17 +120,16 @@ def analyse(out_dir, watch_rows, cfg):
     return res
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--instance", type=int, default=1)
-    ap.add_argument("--speedup", type=float, default=1)
-    ap.add_argument("--duration", type=float, default=150, help="mission.duration_s (vehicle s)")
-    ap.add_argument("--sigterm-at", type=float, help="SIGTERM the daemon this long after entry")
-    ap.add_argument("--watch", type=float, default=12.0, help="s (vehicle) watched after exit")
-    ap.add_argument("--out", default="/tmp/ap-eval")
-    ap.add_argument("--binary", default=os.path.join(
-        os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")), "release", "irl-pilot"))
-    a = ap.parse_args()
+def run(instance=1, speedup=1, duration=150, sigterm_at=None, watch=12.0, out="/tmp/ap-eval",
+        binary=DEFAULT_BINARY, workdir=None, before_daemon=None):
+    """The flight main() runs, as a function (the arguments are main()'s
+    options; workdir: the stack's, default a fresh temp dir). before_daemon(st,
+    gcs), if given, is called with the stack and its SERIAL0 Link after
+    GUID_OPTIONS is set, before the wait for the EKF (wind_grid.py sets the
+    wind there). Returns the JSON main() prints; the records are in
+    out/records."""
+    a = argparse.Namespace(instance=instance, speedup=speedup, duration=duration,
+                           sigterm_at=sigterm_at, watch=watch, out=out, binary=binary)
     os.makedirs(a.out, exist_ok=True)
     records = os.path.join(a.out, "records")
     os.makedirs(records, exist_ok=True)
@@ -124,19 +137,18 @@ def main():
         os.remove(os.path.join(records, f)) if os.path.isfile(os.path.join(records, f)) else None
     result = {"instance": a.instance, "speedup": a.speedup, "duration_s": a.duration,
               "sigterm_at_s": a.sigterm_at}
-    st = Stack("ardupilot", a.instance, speedup=a.speedup)
+    st = Stack("ardupilot", a.instance, speedup=a.speedup, workdir=workdir)
     daemon = None
     try:
         st.start()
         # the ground station: SERIAL0 (Stack holds it open with a raw socket; replace it)
-        st._gcs_sock.close()
-        st._gcs_sock = None
-        gcs = Link(st.gcs_url, "ardupilot", 1, compid=190)
-        gcs.wait_autopilot(60)
+        gcs = peer.ap_gcs_link(st)
         for name, v in (("GUID_OPTIONS", 8),):
             echo = gcs.param_set(name, v)
             log("PARAM_SET", name, v, "echo", echo)
             result.setdefault("params", {})[name] = echo
+        if before_daemon is not None:
+            before_daemon(st, gcs)
         gcs.set_message_interval(193, 5)  # EKF_STATUS_REPORT
         gcs.set_message_interval(32, 20)  # LOCAL_POSITION_NED
         log("waiting for the EKF (GPS)")
@@ -189,7 +201,20 @@ def main():
         if daemon is not None and daemon.poll() is None:
             os.killpg(daemon.pid, signal.SIGKILL)
         st.stop()
-    print(json.dumps(result, indent=1))
+    return result
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--instance", type=int, default=1)
+    ap.add_argument("--speedup", type=float, default=1)
+    ap.add_argument("--duration", type=float, default=150, help="mission.duration_s (vehicle s)")
+    ap.add_argument("--sigterm-at", type=float, help="SIGTERM the daemon this long after entry")
+    ap.add_argument("--watch", type=float, default=12.0, help="s (vehicle) watched after exit")
+    ap.add_argument("--out", default="/tmp/ap-eval")
+    ap.add_argument("--binary", default=DEFAULT_BINARY)
+    a = ap.parse_args()
+    print(json.dumps(run(**vars(a)), indent=1))
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ import yaml
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import peer  # noqa: E402
-from peer import Stack, Link, RESULT, log, mavlink, px4_mode  # noqa: E402
+from peer import Stack, RESULT, log, px4_mode  # noqa: E402
 
 REPO = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 
@@ -106,20 +106,17 @@ def stats(rows, t_from, t_to):
             "max_3d_m": round(max(n3), 4)}
 
 
-def main():
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--stack", choices=("px4", "ardupilot"), required=True)
-    ap.add_argument("--instance", type=int, default=8)
-    ap.add_argument("--speedup", type=float, default=5, help="ArduCopter SITL speedup")
-    ap.add_argument("--config", help="daemon config (default config/px4.yaml or config/ardupilot.yaml)")
-    ap.add_argument("--duration", type=float, help="override mission.duration_s (vehicle s)")
-    ap.add_argument("--settle", type=float, default=10.0, help="s excluded at the start of the RMS")
-    ap.add_argument("--rate", type=float, default=50.0, help="state / setpoint rate, Hz (vehicle)")
-    ap.add_argument("--hold-s", type=float, default=2.0, help="ArduPilot: hold before the anchor")
-    ap.add_argument("--no-start", action="store_true", help="use a stack already running")
-    ap.add_argument("--csv", help="write t,pos_ned,ref_ned per state to this file")
-    ap.add_argument("--workdir")
-    a = ap.parse_args()
+def fly(stack, instance=8, speedup=5, config=None, duration=None, settle=10.0, rate=50.0,
+        hold_s=2.0, no_start=False, csv=None, workdir=None, before_takeoff=None):
+    """The flight main() runs, as a function (the arguments are main()'s
+    options). before_takeoff(st), if given, is called once the autopilot's
+    heartbeat came on the companion link, before the wait for the EKF and the
+    take-off (wind_grid.py sets the wind there). Returns (out, rows): out is
+    the JSON main() prints, rows the (t, pos_ned, ref_ned) per state of the
+    figure-8 (t from the anchor, vehicle s)."""
+    a = argparse.Namespace(stack=stack, instance=instance, speedup=speedup, config=config,
+                           duration=duration, settle=settle, rate=rate, hold_s=hold_s,
+                           no_start=no_start, csv=csv, workdir=workdir)
     cfg_path = a.config or os.path.join(REPO, "config", "px4.yaml" if a.stack == "px4" else "ardupilot.yaml")
     with open(cfg_path) as f:
         cfg = yaml.safe_load(f)
@@ -139,6 +136,8 @@ def main():
     try:
         link = st.link()
         link.wait_autopilot(60)
+        if before_takeoff is not None:
+            before_takeoff(st)
         r = link.set_message_interval(32, a.rate)
         out["lpn_interval_ack"] = RESULT.get(r)
         link.set_message_interval(30, 10)  # ATTITUDE (yaw)
@@ -251,6 +250,24 @@ def main():
     finally:
         if not a.no_start:
             st.stop()
+    return out, rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--stack", choices=("px4", "ardupilot"), required=True)
+    ap.add_argument("--instance", type=int, default=8)
+    ap.add_argument("--speedup", type=float, default=5, help="ArduCopter SITL speedup")
+    ap.add_argument("--config", help="daemon config (default config/px4.yaml or config/ardupilot.yaml)")
+    ap.add_argument("--duration", type=float, help="override mission.duration_s (vehicle s)")
+    ap.add_argument("--settle", type=float, default=10.0, help="s excluded at the start of the RMS")
+    ap.add_argument("--rate", type=float, default=50.0, help="state / setpoint rate, Hz (vehicle)")
+    ap.add_argument("--hold-s", type=float, default=2.0, help="ArduPilot: hold before the anchor")
+    ap.add_argument("--no-start", action="store_true", help="use a stack already running")
+    ap.add_argument("--csv", help="write t,pos_ned,ref_ned per state to this file")
+    ap.add_argument("--workdir")
+    a = ap.parse_args()
+    out, _ = fly(**vars(a))
     print(json.dumps(out, indent=1))
 
 

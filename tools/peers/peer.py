@@ -87,6 +87,7 @@ class Stack:
         self.proc = None
         self.logfile = None
         self._gcs_sock = None
+        self.gcs = None  # the SERIAL0 Link of ap_gcs_link(), closed by stop()
 
     # ports
     @property
@@ -174,6 +175,9 @@ class Stack:
                 self._gcs_sock.close()
             except OSError:
                 pass
+        if self.gcs is not None:
+            self.gcs.close()  # before the stack goes: its receive thread would spin on EOF
+            self.gcs = None
         if self.proc.poll() is None:
             pgid = self.proc.pid  # own session => pgid == pid
             try:
@@ -608,6 +612,41 @@ def ap_takeoff(link, alt_m, timeout_arm=120, timeout=60):
             return
         time.sleep(0.05)
     raise RuntimeError("ArduCopter take-off did not reach %.1f m" % alt_m)
+
+
+def ap_gcs_link(stack, compid=190, timeout=60):
+    """A Link on ArduCopter's ground-station port (SERIAL0) as component
+    `compid`, in place of the raw socket Stack.start() holds open there;
+    Stack.stop() closes it."""
+    if stack._gcs_sock is not None:
+        stack._gcs_sock.close()
+        stack._gcs_sock = None
+    gcs = Link(stack.gcs_url, "ardupilot", 1, compid=compid)
+    stack.gcs = gcs
+    gcs.wait_autopilot(timeout)
+    return gcs
+
+
+def ap_set_params_checked(link, params, tol=1e-4):
+    """PARAM_SET each {name: value}, then read each back with PARAM_REQUEST_READ;
+    raises RuntimeError naming every parameter whose echo or read-back is
+    missing or differs from the value by more than tol (relative, or absolute
+    below 1). Returns {name: {"set", "echo", "read_back"}}."""
+    out, bad = {}, []
+    for name, v in params.items():
+        echo = link.param_set(name, v)
+        out[name] = {"set": v, "echo": echo}
+    for name, v in params.items():
+        back = link.param_get(name)
+        out[name]["read_back"] = back
+        for what in ("echo", "read_back"):
+            got = out[name][what]
+            if got is None or abs(got - v) > tol * max(1.0, abs(v)):
+                bad.append("%s %s %r (set %r)" % (name, what, got, v))
+    log("PARAM_SET", ", ".join("%s %r -> %r" % (n, d["set"], d["read_back"]) for n, d in out.items()))
+    if bad:
+        raise RuntimeError("parameters did not take: " + "; ".join(bad))
+    return out
 
 
 def ap_request_streams(link, rates):
