@@ -35,10 +35,11 @@ STATUSTEXTs seen on SERIAL0), the fraction of the mission (entry to hand-back)
 flown in the learned phase (flight.jsonl state records' phase, time-weighted),
 figure-8 3-D RMS over the mission and over the learned phase, failsafes,
 outcome; ArduPilot's own controller's figure-8 3-D RMS over the same span
-(figure-8 time 0 to --duration) and over the span the daemon flew learned.
+(figure-8 time 0 to --duration) and over the times the daemon flew learned.
 The markdown table goes to stdout at the end, the JSON to --json (rewritten
 after every flight); --out DIR keeps each flight's records under
-DIR/w<W>-t<U>/{own,daemon}/ (default: a fresh temp dir).
+DIR/w<W>-t<U>/{own,daemon}/ (default: a fresh temp dir); --analyse FILE
+re-reads a finished grid's JSON and files and prints the table again.
 """
 
 import argparse
@@ -145,6 +146,30 @@ def outcome_text(o):
     return o
 
 
+def learned_intervals(span, t0):
+    """[[from, to], ...] figure-8 time (s from the entry) of the runs of learned
+    state records."""
+    out, start, prev = [], None, None
+    for x in span:
+        if x["phase"] == "learned":
+            if start is None:
+                start = x["t_s"]
+            prev = x["t_s"]
+        elif start is not None:
+            out.append([round(start - t0, 2), round(prev - t0, 2)])
+            start = None
+    if start is not None:
+        out.append([round(start - t0, 2), round(prev - t0, 2)])
+    return out
+
+
+def gate_reason(text):
+    """A gate refusal without its numbers: "axis 2: linearised gains not positive"."""
+    t = text.replace("gate refused: ", "")
+    return " ".join(w for w in t.split() if not any(c.isdigit() for c in w.strip("(),:"))
+                    or w.startswith("axis") or w.rstrip(":").isdigit())
+
+
 def daemon_metrics(records, statustext):
     """The grid's numbers from one daemon flight's records."""
     s, ev, states = ap_eval.read_records(records)
@@ -176,11 +201,14 @@ def daemon_metrics(records, statustext):
         "mass_steps_statustext": sum(1 for _, _, t in statustext if "mass step" in t),
         "mass_changes": sum(1 for e in ev if e.get("kind") == "mass_change"),
         "fallbacks": sum(1 for e in ev if e.get("kind") == "fallback"),
+        "gate_rejections": sum(1 for e in ev if e.get("kind") == "gate_rejected"),
+        "gate_reasons": sorted({gate_reason(e["text"]) for e in ev if e.get("kind") == "gate_rejected"}),
+        "window_exhausted": any(e.get("kind") == "window_exhausted" for e in ev),
         "phase_s": {k: round(v, 2) for k, v in sorted(phase_s.items())},
         "learned_fraction": round(phase_s.get("learned", 0.0) / total, 4) if total > 0 else None,
         "rms_mission_m": rms3(ref),
         "rms_learned_m": rms3(learned),
-        "learned_from_figure8_s": round(learned[0]["t_s"] - t0, 2) if learned else None,
+        "learned_intervals_s": learned_intervals(span, t0),
         "failsafes": flight.get("failsafes"),
         "outcome": outcome_text(flight.get("outcome")),
         "outcome_json": flight.get("outcome"),
@@ -229,6 +257,45 @@ def fly_daemon(cell_dir, air, a):
     return m
 
 
+def own_learned_span(cell, rows, duration):
+    """The own controller's figure-8 RMS over the times (figure-8 s) the daemon
+    flew in the learned phase, into cell["own"]; True if set."""
+    iv = (cell.get("daemon") or {}).get("learned_intervals_s")
+    if not rows or not iv or "error" in (cell.get("own") or {"error": 1}):
+        return False
+    sel = [r for r in rows if any(a <= r[0] <= b for a, b in iv)]
+    st = own_f8.stats(sel, 0.0, duration)
+    cell["own"]["rms_learned_span_m"] = st["rms_3d_m"] if st else None
+    cell["own"]["learned_span_samples"] = len(sel)
+    return True
+
+
+def read_own_csv(path):
+    rows = []
+    with open(path) as f:
+        next(f)
+        for line in f:
+            v = [float(x) for x in line.split(",")]
+            rows.append((v[0], tuple(v[1:4]), tuple(v[4:7])))
+    return rows
+
+
+def reanalyse(grid):
+    """Recompute the daemon's and the own controller's numbers of a finished
+    grid from the flights' files under grid["out"] (the STATUSTEXT count and
+    the lean are kept: they were seen live)."""
+    for c in grid["cells"]:
+        cell_dir = os.path.join(grid["out"], cell_name(c["wind_mps"], c["turb_mps"]))
+        dm = c.get("daemon")
+        if dm and "error" not in dm:
+            seen = [(0, 0, "mass step")] * dm.get("mass_steps_statustext", 0)
+            dm.update(daemon_metrics(os.path.join(cell_dir, "daemon", "records"), seen))
+        csv = os.path.join(cell_dir, "own", "own.csv")
+        if c.get("own") and os.path.exists(csv):
+            own_learned_span(c, read_own_csv(csv), grid["duration_s"])
+    return grid
+
+
 def fmt(x, f="%.3f"):
     return "-" if x is None else (f % x if isinstance(x, (int, float)) else str(x))
 
@@ -236,7 +303,7 @@ def fmt(x, f="%.3f"):
 def table(cells):
     head = ("| wind m/s | turb m/s | switch s | re-learns | mass steps (log / STATUSTEXT) | learned % "
             "| daemon RMS mission m | daemon RMS learned m | failsafes | outcome "
-            "| own RMS mission m | own RMS, daemon's learned span m | lean own / daemon deg |")
+            "| own RMS mission m | own RMS, daemon's learned times m | lean own / daemon deg |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for c in cells:
         dm, ow = c.get("daemon") or {}, c.get("own") or {}
@@ -296,7 +363,17 @@ def main():
     ap.add_argument("--out", help="keep each flight's records here (default: a temp dir)")
     ap.add_argument("--json", help="write the grid's JSON here")
     ap.add_argument("--binary", default=ap_eval.DEFAULT_BINARY)
+    ap.add_argument("--analyse", metavar="GRID_JSON",
+                    help="re-read a finished grid (its --json and --out files), print the table")
     a = ap.parse_args()
+    if a.analyse:
+        with open(a.analyse) as f:
+            grid = reanalyse(json.load(f))
+        if a.json:
+            with open(a.json, "w") as f:
+                json.dump(grid, f, indent=1)
+        print(table(grid["cells"]))
+        return
     if a.only != "own" and not os.access(a.binary, os.X_OK):
         raise SystemExit("no daemon binary at %s (cargo build --release -p irl-pilot, or --binary)"
                          % a.binary)
@@ -347,11 +424,7 @@ def main():
             r["cell_wall_s"] = round(time.monotonic() - t0, 1)
             cell[who] = r
             save()
-        t_l = (cell.get("daemon") or {}).get("learned_from_figure8_s")
-        if own_rows and t_l is not None:
-            st = own_f8.stats(own_rows, t_l, a.duration)
-            cell["own"]["rms_learned_span_m"] = st["rms_3d_m"] if st else None
-            cell["own"]["learned_span_s"] = [t_l, a.duration]
+        if own_learned_span(cell, own_rows, a.duration):
             save()
     save()
     print(table(grid["cells"]))
