@@ -110,7 +110,10 @@ controller:
     disturbance_observer:
       enabled: true
       bandwidth_radps: 2.0
-      max_force_n: 3.0
+      # 8 N: a 9 m/s wind on ArduCopter SITL's frame takes ~4.8 N (a 24 deg
+      # lean); at 3 N the rest showed as a 0.27 m steady offset
+      # (docs/autopilots.md, "Wind and turbulence beside ArduCopter").
+      max_force_n: 8.0
     body_rate_feed_forward: true
   behaviour:
     k_position_n_per_m: 3.0

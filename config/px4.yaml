@@ -125,7 +125,10 @@ controller:
     disturbance_observer:
       enabled: true
       bandwidth_radps: 2.0
-      max_force_n: 3.0
+      # 8 N: a 9 m/s wind on ArduCopter SITL's frame takes ~4.8 N (a 24 deg
+      # lean); at 3 N the rest showed as a 0.27 m steady offset
+      # (docs/autopilots.md, "Wind and turbulence beside ArduCopter").
+      max_force_n: 8.0
   # Flown while learning; the gate keeps the learned gains within
   # supervisor.gain_ratio_max (4) of these: 1.5 leaves the learned 4 N/m and
   # 3.1 N/(m/s) inside it and lets the probing move the vehicle enough for
