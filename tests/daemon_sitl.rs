@@ -28,7 +28,7 @@ use tokio::sync::watch;
 /// take turns.
 static CLOSED_LOOP: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
 
-/// Tolerances of the learning-core issue: actor linear weights within 1%,
+/// The learning core's tolerances: actor linear weights within 1%,
 /// quadratic actor terms below 0.005, critic within 2%.
 fn assert_learned_within_tolerance(summary: &serde_json::Value) {
     let (actor, quad, critic) = demo::weight_errors(summary);

@@ -9,8 +9,8 @@
 //! Needs the peer: `IRL_PEERS_DIR` (default `../shared/peers` from the
 //! repository root) must hold `arducopter/run.sh`; without it the test
 //! skips and says so (fails under `IRL_REQUIRE_PEERS=1`). ArduCopter instance 2 (SERIAL0 tcp 5780, SERIAL1 tcp
-//! 5782), in real time (`-s 1`): the numbers asserted are the ones the issue
-//! asks for at the speed a vehicle flies, and the whole run is about 100 s
+//! 5782), in real time (`-s 1`): the numbers asserted are the targets in
+//! docs/autopilots.md at the speed a vehicle flies; the whole run is about 100 s
 //! wall (40 s of it the SITL's EKF waiting for GPS).
 
 use std::io::Write;

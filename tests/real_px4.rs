@@ -8,12 +8,12 @@
 //! Asserted from `summary.json` and `flight.jsonl` (vehicle time): switched
 //! within 15 s of the OFFBOARD entry, the actor within 3% of the closed-form
 //! optimum for the mass in use at the switch, quadratic actor terms small
-//! (<= 0.015; the 0.01 is reported by `tools/peers/px4_eval.py`),
+//! (<= 0.015; the 0.01 target is reported by `tools/peers/px4_eval.py`),
 //! the learned policy's figure-8 RMS below PX4's own controller's, no
 //! failsafe (the daemon's, or PX4's `vehicle_status.failsafe`, polled with
 //! `px4-listener`), no re-learning, PX4 in OFFBOARD throughout, and after the
 //! hand-back PX4 holding the altitude for 10 s (within 0.5 m of PX4's
-//! estimate, what PX4 holds; the 0.3 m and SIH's ground truth are
+//! estimate, what PX4 holds; the 0.3 m target and SIH's ground truth are
 //! printed and reported, see HOLD_MAX_M).
 //!
 //! Needs the PX4 peer: `IRL_PEERS_DIR` (default `../shared/peers` from the
@@ -35,7 +35,7 @@ use peers::Group;
 /// the learned policy flies under monitoring for the rest.
 const MISSION_S: f64 = 40.0;
 /// The hand-back hold that is checked (s) and its altitude bound (m). The
-/// issue's floor is 0.3 m, measured with `tools/peers/px4_eval.py` (0.14-
+/// target is 0.3 m, measured with `tools/peers/px4_eval.py` (0.14-
 /// 0.32 m in 12 flights): PX4's own height estimate wanders against SIH's
 /// truth by up to ~1 m and its corrections move the hold by 0.1-0.3 m,
 /// daemon or not. CI fails a hand-back that does not hold (the default
@@ -45,7 +45,7 @@ const HOLD_S: f64 = 10.0;
 const HOLD_MAX_M: f64 = 0.5;
 /// Quadratic actor terms (p^2, p v, v^2): zero at the optimum; with the
 /// velocity-offset filter of px4.yaml 0.0033-0.0077 in 6 of 6 flights (the
-/// issue's floor 0.01, reported by `tools/peers/px4_eval.py`; without the
+/// target 0.01, reported by `tools/peers/px4_eval.py`; without the
 /// filter 0.004-0.018). CI allows twice the largest seen.
 const QUADRATIC_MAX: f64 = 0.015;
 /// Figure-8 RMS of the learned policy (PX4's estimate against the
@@ -306,7 +306,7 @@ fn learns_and_switches_beside_px4_sih() {
         "re-learned\n{ctx}"
     );
     let switched_after = switch - entry;
-    // The floor is 15 s (met: 10.5 s typical, reported by
+    // The target is 15 s (met: 10.5 s typical, reported by
     // tools/peers/px4_eval.py); a loaded CI machine delays the solves (13.5 s
     // beside a CPU burner, 15.5 s once at load 9), so CI allows 20 s.
     assert!(
