@@ -15,6 +15,7 @@ use irl_pilot::compare::{
 use irl_pilot::config::Config;
 use irl_pilot::controller::SolveRequest;
 use irl_pilot::learner::{Learner, LearnerEvent};
+use irl_pilot::pilot::drive::Vehicle as _;
 
 /// A learner mid-flight (learning paused: it never switches) and a recorded
 /// stream of states to feed it.

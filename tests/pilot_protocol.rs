@@ -15,7 +15,7 @@ use irl_pilot::learner::Learner;
 use irl_pilot::link::profile::px4;
 use irl_pilot::pilot::{Input, Outcome, Output, Pilot, PilotOptions};
 use irl_pilot::record::{EventKind, FlightRecord};
-use irl_testkit::{px4_flight as flight, Drive};
+use irl_testkit::{px4_flight as flight, Drive, Vehicle as _};
 use mavlink::dialects::common::{MavCmd, MavMessage, MavResult, MavType};
 use mavlink::MavHeader;
 

@@ -190,25 +190,6 @@ impl FakePx4 {
         header(self.seq)
     }
 
-    /// What the vehicle publishes up to `now`: one tick per period elapsed
-    /// (a caller that was late by more than 100 ms skips the missed ticks,
-    /// as PX4's own scheduler does not catch up either).
-    pub fn poll(&mut self, now: Duration) -> Vec<(MavHeader, MavMessage)> {
-        let mut out = Vec::new();
-        if now.saturating_sub(self.next_tick) > Duration::from_millis(100) {
-            self.next_tick = now;
-        }
-        while self.next_tick <= now {
-            let t = self.next_tick;
-            self.next_tick += self.period;
-            self.tick(t, now, &mut out);
-        }
-        if self.ctl.link_cut {
-            out.clear();
-        }
-        out
-    }
-
     /// One tick scheduled at `now`, sent at `sent_at` (the round trip counts
     /// from the send).
     fn tick(&mut self, now: Duration, sent_at: Duration, out: &mut Vec<(MavHeader, MavMessage)>) {
@@ -280,64 +261,6 @@ impl FakePx4 {
             self.log.odometry_sent += 1;
             self.odom_sent_at.insert((time_us / 1000) as u32, sent_at);
         }
-    }
-
-    /// A message from the companion at `now`; the answers to send back.
-    pub fn on_message(
-        &mut self,
-        now: Duration,
-        h: &MavHeader,
-        msg: &MavMessage,
-    ) -> Vec<(MavHeader, MavMessage)> {
-        if self.ctl.link_cut {
-            return Vec::new();
-        }
-        self.talking = true;
-        let mut replies = Vec::new();
-        match msg {
-            MavMessage::HEARTBEAT(hb) => {
-                self.log
-                    .heartbeats
-                    .push((h.system_id, h.component_id, hb.mavtype))
-            }
-            MavMessage::SET_ATTITUDE_TARGET(sp) => self.on_setpoint(now, sp),
-            MavMessage::COMMAND_LONG(c) => {
-                let result = self.command(now, c.command, c.param1, c.param2, c.param3);
-                self.log.commands.push((now, c.command, c.param2, result));
-                replies.push(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-                    command: c.command,
-                    result,
-                    progress: 0,
-                    result_param2: 0,
-                    target_system: h.system_id as u8,
-                    target_component: h.component_id,
-                }));
-            }
-            MavMessage::PARAM_REQUEST_READ(p) => {
-                let name = char_array_str(&p.param_id[..]);
-                self.log.param_requests.push((now, name.clone()));
-                replies.push(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-                    param_value: if name == "MPC_THR_HOVER" {
-                        self.ctl.hover_thrust
-                    } else {
-                        0.0
-                    },
-                    param_count: 1,
-                    param_index: 0,
-                    param_id: p.param_id,
-                    param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
-                }));
-            }
-            MavMessage::STATUSTEXT(t) => self.on_statustext(t),
-            MavMessage::NAMED_VALUE_FLOAT(v) => {
-                self.log.named_values.push(char_array_str(&v.name[..]))
-            }
-            MavMessage::DEBUG_FLOAT_ARRAY(a) => self.log.arrays.push(char_array_str(&a.name[..])),
-            MavMessage::TIMESYNC(t) if t.tc1 != 0 => self.log.timesync_answers += 1,
-            MavMessage::COMMAND_ACK(a) => self.log.acks.push((a.command, a.result)),
-            _ => {}
-        }
-        self.through_the_link(replies)
     }
 
     /// A setpoint: its round trip measured, the stream's start (after a
@@ -449,15 +372,75 @@ impl FakePx4 {
 
 impl crate::pilot::drive::Vehicle for FakePx4 {
     fn poll(&mut self, now: Duration) -> Vec<(MavHeader, MavMessage)> {
-        FakePx4::poll(self, now)
+        let mut out = Vec::new();
+        if now.saturating_sub(self.next_tick) > Duration::from_millis(100) {
+            self.next_tick = now;
+        }
+        while self.next_tick <= now {
+            let t = self.next_tick;
+            self.next_tick += self.period;
+            self.tick(t, now, &mut out);
+        }
+        if self.ctl.link_cut {
+            out.clear();
+        }
+        out
     }
 
     fn on_message(
         &mut self,
         now: Duration,
-        from: &MavHeader,
-        m: &MavMessage,
+        h: &MavHeader,
+        msg: &MavMessage,
     ) -> Vec<(MavHeader, MavMessage)> {
-        FakePx4::on_message(self, now, from, m)
+        if self.ctl.link_cut {
+            return Vec::new();
+        }
+        self.talking = true;
+        let mut replies = Vec::new();
+        match msg {
+            MavMessage::HEARTBEAT(hb) => {
+                self.log
+                    .heartbeats
+                    .push((h.system_id, h.component_id, hb.mavtype))
+            }
+            MavMessage::SET_ATTITUDE_TARGET(sp) => self.on_setpoint(now, sp),
+            MavMessage::COMMAND_LONG(c) => {
+                let result = self.command(now, c.command, c.param1, c.param2, c.param3);
+                self.log.commands.push((now, c.command, c.param2, result));
+                replies.push(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                    command: c.command,
+                    result,
+                    progress: 0,
+                    result_param2: 0,
+                    target_system: h.system_id as u8,
+                    target_component: h.component_id,
+                }));
+            }
+            MavMessage::PARAM_REQUEST_READ(p) => {
+                let name = char_array_str(&p.param_id[..]);
+                self.log.param_requests.push((now, name.clone()));
+                replies.push(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+                    param_value: if name == "MPC_THR_HOVER" {
+                        self.ctl.hover_thrust
+                    } else {
+                        0.0
+                    },
+                    param_count: 1,
+                    param_index: 0,
+                    param_id: p.param_id,
+                    param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+                }));
+            }
+            MavMessage::STATUSTEXT(t) => self.on_statustext(t),
+            MavMessage::NAMED_VALUE_FLOAT(v) => {
+                self.log.named_values.push(char_array_str(&v.name[..]))
+            }
+            MavMessage::DEBUG_FLOAT_ARRAY(a) => self.log.arrays.push(char_array_str(&a.name[..])),
+            MavMessage::TIMESYNC(t) if t.tc1 != 0 => self.log.timesync_answers += 1,
+            MavMessage::COMMAND_ACK(a) => self.log.acks.push((a.command, a.result)),
+            _ => {}
+        }
+        self.through_the_link(replies)
     }
 }

@@ -3,6 +3,7 @@
 //! uses the `mavlink` crate's sans-IO codec on a plain socket, not the
 //! daemon's link code.
 
+use crate::pilot::drive::Vehicle as _;
 use std::net::SocketAddr;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

@@ -134,21 +134,6 @@ impl FakeArdupilot {
         }
     }
 
-    /// Everything due up to `now`: one vehicle millisecond at a time.
-    pub fn poll(&mut self, now: Duration) -> Vec<(MavHeader, MavMessage)> {
-        let mut out = Vec::new();
-        let t_end = Self::time_ms(now);
-        while self.last_ms < t_end {
-            self.last_ms = if self.last_ms == 0 {
-                t_end
-            } else {
-                self.last_ms + 1
-            };
-            self.tick(self.last_ms, &mut out);
-        }
-        out.into_iter().map(|m| (self.header(), m)).collect()
-    }
-
     fn tick(&mut self, t_ms: u32, out: &mut Vec<MavMessage>) {
         // The climb: 1 m/s up to the take-off altitude, then the GUIDED hover.
         if let Some(alt) = self.climb_to {
@@ -227,55 +212,6 @@ impl FakeArdupilot {
         }
     }
 
-    pub fn on_message(
-        &mut self,
-        now: Duration,
-        h: &MavHeader,
-        m: &MavMessage,
-    ) -> Vec<(MavHeader, MavMessage)> {
-        let reply = match m {
-            MavMessage::SET_ATTITUDE_TARGET(sp) => {
-                self.log.setpoints.push((now, self.mode, sp.clone()));
-                None
-            }
-            MavMessage::COMMAND_LONG(c) => {
-                let r = self.command(c);
-                self.log
-                    .commands
-                    .push((now, self.mode, c.command, c.param1, c.param2, c.param7, r));
-                Some(command_ack(c.command, r, h))
-            }
-            MavMessage::PARAM_REQUEST_READ(p) => {
-                let name = String::from_utf8_lossy(&p.param_id[..])
-                    .trim_end_matches('\0')
-                    .to_string();
-                let value = match name.as_str() {
-                    "GUID_OPTIONS" => self.guid_options,
-                    "MOT_THST_HOVER" => MOT_THST_HOVER,
-                    _ => 0.0,
-                };
-                Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-                    param_value: value,
-                    param_count: 1,
-                    param_index: 0,
-                    param_id: p.param_id,
-                    param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
-                }))
-            }
-            MavMessage::STATUSTEXT(t) => {
-                let text = String::from_utf8_lossy(&t.text[..]).to_string();
-                let end = text.find('\0');
-                self.chunks.push_str(&text[..end.unwrap_or(text.len())]);
-                if t.id == 0 || end.is_some() {
-                    self.log.texts.push(std::mem::take(&mut self.chunks));
-                }
-                None
-            }
-            _ => None,
-        };
-        reply.into_iter().map(|m| (self.header(), m)).collect()
-    }
-
     fn command(&mut self, c: &COMMAND_LONG_DATA) -> MavResult {
         use MavResult::*;
         match c.command {
@@ -331,15 +267,65 @@ impl Default for FakeArdupilot {
 
 impl Vehicle for FakeArdupilot {
     fn poll(&mut self, now: Duration) -> Vec<(MavHeader, MavMessage)> {
-        FakeArdupilot::poll(self, now)
+        let mut out = Vec::new();
+        let t_end = Self::time_ms(now);
+        while self.last_ms < t_end {
+            self.last_ms = if self.last_ms == 0 {
+                t_end
+            } else {
+                self.last_ms + 1
+            };
+            self.tick(self.last_ms, &mut out);
+        }
+        out.into_iter().map(|m| (self.header(), m)).collect()
     }
 
     fn on_message(
         &mut self,
         now: Duration,
-        from: &MavHeader,
+        h: &MavHeader,
         m: &MavMessage,
     ) -> Vec<(MavHeader, MavMessage)> {
-        FakeArdupilot::on_message(self, now, from, m)
+        let reply = match m {
+            MavMessage::SET_ATTITUDE_TARGET(sp) => {
+                self.log.setpoints.push((now, self.mode, sp.clone()));
+                None
+            }
+            MavMessage::COMMAND_LONG(c) => {
+                let r = self.command(c);
+                self.log
+                    .commands
+                    .push((now, self.mode, c.command, c.param1, c.param2, c.param7, r));
+                Some(command_ack(c.command, r, h))
+            }
+            MavMessage::PARAM_REQUEST_READ(p) => {
+                let name = String::from_utf8_lossy(&p.param_id[..])
+                    .trim_end_matches('\0')
+                    .to_string();
+                let value = match name.as_str() {
+                    "GUID_OPTIONS" => self.guid_options,
+                    "MOT_THST_HOVER" => MOT_THST_HOVER,
+                    _ => 0.0,
+                };
+                Some(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+                    param_value: value,
+                    param_count: 1,
+                    param_index: 0,
+                    param_id: p.param_id,
+                    param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+                }))
+            }
+            MavMessage::STATUSTEXT(t) => {
+                let text = String::from_utf8_lossy(&t.text[..]).to_string();
+                let end = text.find('\0');
+                self.chunks.push_str(&text[..end.unwrap_or(text.len())]);
+                if t.id == 0 || end.is_some() {
+                    self.log.texts.push(std::mem::take(&mut self.chunks));
+                }
+                None
+            }
+            _ => None,
+        };
+        reply.into_iter().map(|m| (self.header(), m)).collect()
     }
 }
