@@ -236,6 +236,7 @@ fn a_config_mass_40_percent_off_costs_one_window_and_no_relearning() {
         eprintln!("seed {seed}: {text} at {}", settled[0]["t_s"]);
         assert!(text.contains("% from the config"), "{text}");
         let switch = f.first_event_s("switch").expect("switched");
+        eprintln!("seed {seed}: switched {:.2} s after entry", switch - entry);
         assert!(
             switch - entry <= 15.0,
             "seed {seed}: switched {:.1} s after entry",
