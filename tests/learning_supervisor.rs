@@ -43,19 +43,22 @@ fn behaviour_policy_flies_back_from_an_offset() {
     );
 }
 
+/// The learned weights flying (panics if none).
+fn learned_weights(l: &irl_pilot::learner::Learner) -> irl_pilot::irl::Weights {
+    l.controller()
+        .supervisor()
+        .learned()
+        .copied()
+        .expect("a learned policy")
+}
+
 #[test]
 fn relearning_after_a_mass_change_finds_the_new_optimum() {
     let (cfg, sc) = paper();
     let opts = CompareOptions::default();
     let mut run = learn(&cfg, &sc, &opts).unwrap();
     assert_eq!(run.learner.phase(), Phase::Learned);
-    let first = run
-        .learner
-        .controller()
-        .supervisor()
-        .learned()
-        .copied()
-        .unwrap();
+    let first = learned_weights(&run.learner);
     // Payload: 1.121 -> 1.457 kg, the mass in (12) told (compare flies
     // without the estimator: the payload tests fly it).
     run.sim.set_mass_kg(1.457);
@@ -81,13 +84,7 @@ fn relearning_after_a_mass_change_finds_the_new_optimum() {
             "no re-learned switch within 30 s"
         );
     }
-    let w = run
-        .learner
-        .controller()
-        .supervisor()
-        .learned()
-        .copied()
-        .unwrap();
+    let w = learned_weights(&run.learner);
     let k2 = (2.0f64 * 1.457 + 1.0).sqrt() / 10.0;
     for i in 0..3 {
         assert!((w.actor[i][0] / 0.1 - 1.0).abs() < 0.02, "{:?}", w.actor[i]);
