@@ -170,12 +170,16 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
     let bar = opts
         .progress
         .then(|| progress_bar(server.clone(), cfg.mission.duration_s));
+    if let Some((b, _)) = &bar {
+        crate::logging::hold_bar(b);
+    }
     let t0 = Instant::now();
     let result = daemon::run(cfg.clone(), ropts).await;
     let wall_s = t0.elapsed().as_secs_f64();
     if let Some((b, task)) = bar {
         task.abort();
         b.finish_and_clear();
+        crate::logging::release_bar();
     }
     let sim_s = server.sim_time_us() as f64 * 1e-6;
     let true_mass_kg = server.mass_kg();

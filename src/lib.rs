@@ -68,6 +68,9 @@ pub mod daemon;
 pub mod demo;
 pub mod failsafe;
 pub mod link;
+pub mod logging;
+#[cfg(feature = "monitor")]
+pub mod monitor;
 pub mod pilot;
 #[cfg(feature = "sim")]
 pub mod plots;

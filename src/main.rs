@@ -92,6 +92,32 @@ enum Command {
         #[arg(long)]
         duration: Option<f64>,
     },
+    /// Watch the daemons learn: a live dashboard of their ground-station
+    /// telemetry, one panel per system id; keys send re-learn, pause and
+    /// hand back (docs/monitor.md).
+    #[cfg(feature = "monitor")]
+    Monitor {
+        /// The ground-station link the daemons send to (their
+        /// `link.gcs_url`), or a router's (`tcpout:127.0.0.1:5760`).
+        #[arg(default_value = "udpin:0.0.0.0:14550")]
+        url: String,
+        /// Sign the commands with this key file (64 hex digits, the
+        /// daemon's `link.signing.key_file`) and show only signed frames.
+        #[arg(long)]
+        signing_key: Option<PathBuf>,
+        /// Print the panels as plain text after `--for` seconds and exit.
+        #[arg(long)]
+        once: bool,
+        /// How long `--once` listens, s (the optimum `irl_wopt` comes every 5 s).
+        #[arg(long = "for", default_value_t = 6.0)]
+        for_s: f64,
+        /// With `--once`: send this command and wait for its COMMAND_ACK.
+        #[arg(long, value_enum)]
+        command: Option<irl_pilot::monitor::Action>,
+        /// The system id `--command` goes to (default: the first daemon heard).
+        #[arg(long)]
+        sysid: Option<u8>,
+    },
     /// Check a configuration file; prints the refused key and the reason.
     CheckConfig {
         /// Configuration (YAML).
@@ -192,6 +218,32 @@ fn main() -> Result<()> {
             ..Default::default()
         }),
         Command::CheckConfig { file } => check_config(&file),
+        #[cfg(feature = "monitor")]
+        Command::Monitor {
+            url,
+            signing_key,
+            once,
+            for_s,
+            command,
+            sysid,
+        } => {
+            if !(for_s.is_finite() && for_s > 0.0) {
+                anyhow::bail!("--for: must be a positive number of seconds, got {for_s}");
+            }
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()?;
+            rt.block_on(irl_pilot::monitor::run(
+                irl_pilot::monitor::MonitorOptions {
+                    url,
+                    key_file: signing_key,
+                    once,
+                    duration: std::time::Duration::from_secs_f64(for_s),
+                    command,
+                    sysid,
+                },
+            ))
+        }
         Command::Bench {
             seconds,
             rate,
@@ -225,14 +277,19 @@ fn init_logging(command: &Command) {
         let _ = command;
         false
     };
-    let default_filter = if quiet { "warn" } else { "info" };
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default_filter)),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    // The monitor's screen is the terminal: only errors, and after it.
+    #[cfg(feature = "monitor")]
+    let quiet_monitor = matches!(command, Command::Monitor { .. });
+    #[cfg(not(feature = "monitor"))]
+    let quiet_monitor = false;
+    let default_filter = if quiet_monitor {
+        "error"
+    } else if quiet {
+        "warn"
+    } else {
+        "info"
+    };
+    irl_pilot::logging::init(default_filter);
 }
 
 /// `irl-pilot demo`: the mission against the in-process SITL, the report.

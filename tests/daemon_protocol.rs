@@ -1190,3 +1190,104 @@ async fn a_strangers_command_flood_does_not_hold_the_pilots_timers_off() {
         report.failsafes
     );
 }
+
+/// `irl-pilot monitor` on a signed ground-station link: every frame the
+/// daemon sends passes the monitor's check with the shared key, the
+/// monitor's signed command is obeyed and ACKed, and the same command
+/// unsigned (from the same address, as a monitor without the key would
+/// send it) gets no ACK: the daemon refuses it.
+#[cfg(feature = "monitor")]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_monitor_signs_its_commands_and_unsigned_ones_are_refused() {
+    use irl_pilot::monitor::link::{Frame, MonitorLink, MonitorSigning};
+    use irl_pilot::monitor::{command_message, model::Fleet, Action};
+    use mavlink::dialects::common::{MavCmd, MavMessage, MavResult};
+    use std::os::unix::fs::PermissionsExt;
+    let key = "5a".repeat(32);
+    let kdir = tempfile::tempdir().unwrap();
+    let key_file = kdir.path().join("signing.key");
+    std::fs::write(&key_file, &key).unwrap();
+    std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let secret = irl_pilot::link::signing::SecretKey::from_hex(&key).unwrap();
+    let mon = MonitorLink::open("udpin:127.0.0.1:0", Some(MonitorSigning::new(secret)))
+        .await
+        .unwrap();
+    let gcs = format!("udpout:{}", mon.local_addr().unwrap());
+    let watcher = {
+        let mon = mon.clone();
+        tokio::spawn(async move {
+            let start = std::time::Instant::now();
+            let mut fleet = Fleet::default();
+            let mut refused = 0;
+            let mut unsigned_acked = false;
+            let mut sent_unsigned: Option<std::time::Instant> = None;
+            let plain = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+            while start.elapsed() < Duration::from_secs(7) {
+                let Ok(Ok(f)) = tokio::time::timeout(Duration::from_millis(200), mon.recv()).await
+                else {
+                    continue;
+                };
+                match f {
+                    Frame::Message(h, m, b) => {
+                        if let (MavMessage::COMMAND_ACK(a), Some(_)) = (&m, sent_unsigned) {
+                            unsigned_acked |= a.command == MavCmd::MAV_CMD_USER_1;
+                        }
+                        fleet.on_frame(start.elapsed(), &h, &m, b)
+                    }
+                    Frame::Refused(_) => refused += 1,
+                    Frame::Malformed => {}
+                }
+                let Some(v) = fleet.vehicles.get(&1) else {
+                    continue;
+                };
+                if v.phase().is_some() && v.command.is_none() {
+                    mon.send(1, &command_message(1, Action::Pause))
+                        .await
+                        .unwrap();
+                    fleet.sent(start.elapsed(), 1, MavCmd::MAV_CMD_USER_3, 1.0);
+                    continue;
+                }
+                let acked = v.command.as_ref().is_some_and(|c| c.ack.is_some());
+                if acked && sent_unsigned.is_none() {
+                    // The daemon's address: where the monitor answers it.
+                    let daemon = mon.peer(1).unwrap();
+                    let mut b = Vec::new();
+                    let h = mavlink::MavHeader {
+                        system_id: 255,
+                        component_id: 190,
+                        sequence: 0,
+                    };
+                    mavlink::write_v2_msg(&mut b, h, &command_message(1, Action::Relearn)).unwrap();
+                    plain.send_to(&b, daemon).await.unwrap();
+                    sent_unsigned = Some(std::time::Instant::now());
+                }
+            }
+            (fleet, refused, unsigned_acked, sent_unsigned.is_some())
+        })
+    };
+    let Some((_, run)) = fly_pymavlink_px4(6, Some(&key), |c| {
+        c.link.gcs_url = Some(gcs);
+        c.link.signing = Some(irl_pilot::config::SigningConfig {
+            key_file,
+            vehicle_link_id: 1,
+            gcs_link_id: 2,
+            allow_unsigned: false,
+            timestamp_file: "signing-timestamp".into(),
+        });
+    })
+    .await
+    else {
+        watcher.abort();
+        return;
+    };
+    let (fleet, refused, unsigned_acked, sent_unsigned) = watcher.await.unwrap();
+    let v = &fleet.vehicles[&1];
+    assert!(v.link.frames > 50, "{:?}", v.link);
+    assert_eq!(refused, 0, "every daemon frame verifies with the key");
+    let c = v.command.as_ref().expect("the pause was sent");
+    assert_eq!(c.command, MavCmd::MAV_CMD_USER_3);
+    assert_eq!(c.ack.map(|a| a.0), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert!(sent_unsigned, "the unsigned command was sent");
+    assert!(!unsigned_acked, "an unsigned command must not be obeyed");
+    assert_eq!(run.outcome, Outcome::Shutdown);
+}

@@ -59,6 +59,20 @@ pub fn ideal_weights(m: f64, qp: f64, qv: f64, r: f64, kappa: f64) -> Weights {
     }
 }
 
+/// Largest relative error of the linear actor weights (position and
+/// velocity gain of each axis) against `optimal`: the one number that says
+/// how far the policy flying is from the closed-form optimum. The quadratic
+/// actor weights are zero at the optimum and are left out (no scale).
+pub fn actor_gain_error(weights: &Weights, optimal: &Weights) -> f64 {
+    let mut e: f64 = 0.0;
+    for (a, o) in weights.actor.iter().zip(&optimal.actor) {
+        for k in 0..2 {
+            e = e.max((a[k] - o[k]).abs() / o[k].abs().max(1e-12));
+        }
+    }
+    e
+}
+
 /// Solve A^T P + P A + M = 0 for a 2x2 Hurwitz A (Kronecker form).
 pub fn lyapunov_2x2(a: &Matrix2<f64>, m: &Matrix2<f64>) -> Matrix2<f64> {
     // vec(A^T P + P A) = (I (x) A^T + A^T (x) I) vec(P), column-major vec.

@@ -13,6 +13,11 @@ pub const COMPANION_COMPONENT_ID: u8 = 191;
 pub const WEIGHTS_ARRAY_NAME: &str = "irl_w";
 /// array_id of `irl_w`, so a GCS can tell it from other arrays.
 pub const WEIGHTS_ARRAY_ID: u16 = 24;
+/// Name of the DEBUG_FLOAT_ARRAY carrying the closed-form optimum for the
+/// mass in use, in the order of `irl_w`.
+pub const OPTIMUM_ARRAY_NAME: &str = "irl_wopt";
+/// array_id of `irl_wopt`.
+pub const OPTIMUM_ARRAY_ID: u16 = 25;
 
 /// The companion's HEARTBEAT: ONBOARD_CONTROLLER, autopilot INVALID, base_mode 0.
 pub fn heartbeat(status: MavState) -> MavMessage {
@@ -77,18 +82,30 @@ pub fn named_value(time_boot_ms: u32, name: &str, value: f32) -> MavMessage {
 }
 
 /// DEBUG_FLOAT_ARRAY `irl_w`: the 24 weights in the paper's order
-/// (critic 9, actor x 5, y 5, z 5), the remaining 34 slots zero.
+/// (critic 9, actor x 5, y 5, z 5), the remaining 34 slots zero (MAVLink 2
+/// cuts trailing zeros off the wire).
 pub fn weights_array(time_usec: u64, weights: &[f64; 24]) -> MavMessage {
+    float_array(time_usec, WEIGHTS_ARRAY_NAME, WEIGHTS_ARRAY_ID, weights)
+}
+
+/// DEBUG_FLOAT_ARRAY `irl_wopt`: the closed-form optimum for the mass in
+/// use, laid out as `irl_w`.
+pub fn optimum_array(time_usec: u64, weights: &[f64; 24]) -> MavMessage {
+    float_array(time_usec, OPTIMUM_ARRAY_NAME, OPTIMUM_ARRAY_ID, weights)
+}
+
+fn float_array(time_usec: u64, name: &str, array_id: u16, values: &[f64; 24]) -> MavMessage {
     let mut data = [0f32; 58];
-    for (d, w) in data.iter_mut().zip(weights.iter()) {
+    for (d, w) in data.iter_mut().zip(values.iter()) {
         *d = *w as f32;
     }
-    let mut name = [0u8; 10];
-    name[..WEIGHTS_ARRAY_NAME.len()].copy_from_slice(WEIGHTS_ARRAY_NAME.as_bytes());
+    let mut bytes = [0u8; 10];
+    let t = truncate_utf8(name, 10);
+    bytes[..t.len()].copy_from_slice(t.as_bytes());
     MavMessage::DEBUG_FLOAT_ARRAY(DEBUG_FLOAT_ARRAY_DATA {
         time_usec,
-        array_id: WEIGHTS_ARRAY_ID,
-        name: name.into(),
+        array_id,
+        name: bytes.into(),
         data,
     })
 }

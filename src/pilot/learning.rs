@@ -30,6 +30,8 @@ pub(crate) fn learn_status(learner: &Learner) -> LearnStatus {
         cost_rate: t.cost_rate,
         mass_kg: t.mass_estimate_kg,
         weights: t.weights,
+        estimated_mass_kg: learner.mass_update().map(|u| u.mass_kg),
+        position_error_m: t.position_error_m,
     }
 }
 

@@ -184,7 +184,7 @@ impl Pilot {
             vehicle: Vehicle::new(&cfg.link),
             control: Control::new(cfg.clone(), learner, opts.truth_mass_kg),
             mission: Mission::new(opts.resumed && opts.resume_refused.is_none()),
-            telemetry: Telemetry::new(cfg.link.telemetry_rate_hz),
+            telemetry: Telemetry::new(cfg.link.telemetry_rate_hz, cfg.controller.cost.clone()),
             cfg,
             out,
             now: Duration::ZERO,

@@ -23,6 +23,10 @@ pub struct LearnStatus {
     pub mass_kg: f64,
     /// The 24 weights in the paper's order.
     pub weights: [f64; 24],
+    /// The mass estimator's estimate, kg (None: estimator off or not yet).
+    pub estimated_mass_kg: Option<f64>,
+    /// Distance to the reference, m.
+    pub position_error_m: f64,
 }
 
 impl Default for LearnStatus {
@@ -34,6 +38,8 @@ impl Default for LearnStatus {
             cost_rate: 0.0,
             mass_kg: 0.0,
             weights: [0.0; 24],
+            estimated_mass_kg: None,
+            position_error_m: 0.0,
         }
     }
 }
