@@ -83,6 +83,10 @@ pub async fn run(opts: MonitorOptions) -> Result<()> {
     };
     let signed = signing.is_some();
     let link = MonitorLink::open(&opts.url, signing).await?;
+    if let Some(a) = link.local_addr() {
+        // Port 0 picks one: say which, for the daemon's `link.gcs_url`.
+        eprintln!("monitor: listening on {a}");
+    }
     let (tx, rx) = mpsc::channel(1024);
     let reader = tokio::spawn(read_frames(link.clone(), tx));
     let r = if opts.once {
@@ -150,15 +154,13 @@ async fn once(
         let Ok(Some((at, f))) = got else { break };
         take(&mut fleet, start, at, f);
         if let (Some(a), None) = (opts.command, sent_to) {
-            let target = opts
-                .sysid
-                .filter(|s| fleet.vehicles.contains_key(s))
-                .or_else(|| {
-                    opts.sysid
-                        .is_none()
-                        .then(|| fleet.vehicles.keys().next().copied())
-                        .flatten()
-                });
+            // Sent once the daemon flies (its learning telemetry is heard):
+            // before that, every command is only TEMPORARILY_REJECTED.
+            let flying = |s: &u8| fleet.vehicles.get(s).is_some_and(|v| v.phase().is_some());
+            let target = match opts.sysid {
+                Some(s) => Some(s).filter(flying),
+                None => fleet.vehicles.keys().copied().find(flying),
+            };
             if let Some(sys) = target {
                 send(link, &mut fleet, at - start, sys, a).await?;
                 sent_to = Some(sys);
