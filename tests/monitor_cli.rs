@@ -42,7 +42,10 @@ fn once_sends_relearn_to_a_flying_demo_and_prints_the_ack() {
     assert!(text.contains("mass in use 1.121 kg"), "{text}");
     let log = String::from_utf8_lossy(&demo.stderr);
     assert!(log.contains("INFO"), "the demo logs: {log}");
-    assert!(!log.contains('\u{1b}'), "colour codes in a piped log: {log}");
+    assert!(
+        !log.contains('\u{1b}'),
+        "colour codes in a piped log: {log}"
+    );
     // The re-learn reached the daemon's flight log.
     let flight = std::fs::read_to_string(out.path().join("flight.jsonl")).unwrap();
     assert!(flight.contains("re-learning (ground station)"), "{flight}");

@@ -64,9 +64,13 @@ impl Telemetry {
 
     pub(crate) fn poll(&mut self, now: Duration, st: &Status, out: &mut Out) {
         if now >= self.next_heartbeat {
-            out.push(Output::AllLinks(telemetry::heartbeat(
-                MavState::MAV_STATE_ACTIVE,
-            )));
+            let hb = telemetry::heartbeat(MavState::MAV_STATE_ACTIVE);
+            // Until the vehicle is heard our system id is a guess: a ground
+            // station would show a companion of a vehicle that is not there.
+            out.push(match st.vehicle {
+                Some(_) => Output::AllLinks(hb),
+                None => Output::Vehicle(hb),
+            });
             // A late call does not make a burst of heartbeats.
             self.next_heartbeat = (self.next_heartbeat + HEARTBEAT_PERIOD).max(now);
             if self.next_heartbeat == now {
@@ -151,6 +155,18 @@ mod tests {
         // 10 s of vehicle time at 4 Hz, 8 messages each (no estimator:
         // no `irl_mest`), and `irl_wopt` at the start and every 5 s.
         assert_eq!(sent, 40 * 8 + 2);
+    }
+
+    #[test]
+    fn the_ground_station_hears_our_heartbeat_only_once_the_vehicle_is_known() {
+        let mut t = Telemetry::new(4.0, CostConfig::default());
+        let mut out = Out::default();
+        let mut st = Status::default();
+        t.poll(Duration::ZERO, &st, &mut out);
+        assert!(matches!(out.drain()[..], [Output::Vehicle(_)]));
+        st.vehicle = Some((2, 1, crate::link::profile::Autopilot::Px4));
+        t.poll(Duration::from_secs(1), &st, &mut out);
+        assert!(matches!(out.drain()[..], [Output::AllLinks(_)]));
     }
 
     fn named(out: &mut Out, name: &str) -> Vec<f32> {
