@@ -17,7 +17,9 @@ use crate::frames;
 use crate::irl::cost::stage_cost;
 use crate::irl::policy::{ActorWeights, Weights};
 use crate::irl::smoother::{smooth, SmootherParams};
-use crate::irl::{gradient, regression, LearnError, LearnParams, Sample, SampleBuffer, Solution};
+use crate::irl::{
+    gradient, regression, Iterate, LearnError, LearnParams, Sample, SampleBuffer, Solution,
+};
 use crate::outer_loop::{self, OuterLoop};
 use crate::reference::{RefSample, Reference};
 use crate::state::{AttitudeSetpoint, VehicleState};
@@ -84,6 +86,12 @@ pub struct SolveResult {
     pub outcome: Result<Solution, LearnError>,
     /// True for a monitoring evaluation (no learning).
     pub evaluation: bool,
+    /// The policy-iteration iterates from the request's initial actor to
+    /// the weights ([`regression::Iterate`]); the gradient law's start and
+    /// end; empty for an evaluation or a failed solve. For the records
+    /// (the weights per iteration), not for flying.
+    #[serde(default)]
+    pub iterates: Vec<Iterate>,
 }
 
 impl SolveRequest {
@@ -97,6 +105,7 @@ impl SolveRequest {
             _ => 0.0,
         };
         let evaluation = self.evaluate.is_some();
+        let mut iterates = Vec::new();
         let outcome = match (self.evaluate, self.method) {
             (Some(w), _) => {
                 let rows = regression::intervals(&self.samples, self.params.interval_s).len();
@@ -113,11 +122,30 @@ impl SolveRequest {
                     })
                 }
             }
-            (None, LearnerMethod::LeastSquares) => {
-                regression::policy_iteration(&self.samples, &self.initial_actor, &self.params)
-            }
+            (None, LearnerMethod::LeastSquares) => regression::policy_iteration_traced(
+                &self.samples,
+                &self.initial_actor,
+                &self.params,
+            )
+            .map(|(sol, trace)| {
+                iterates = trace;
+                sol
+            }),
             (None, LearnerMethod::Gradient) => {
-                gradient::gradient_law(&self.samples, &self.initial_actor, &self.params)
+                let sol = gradient::gradient_law(&self.samples, &self.initial_actor, &self.params);
+                if let Ok(s) = &sol {
+                    iterates = vec![
+                        Iterate {
+                            actor: self.initial_actor,
+                            critic: None,
+                        },
+                        Iterate {
+                            actor: s.weights.actor,
+                            critic: Some(s.weights.critic),
+                        },
+                    ];
+                }
+                sol
             }
         };
         SolveResult {
@@ -126,6 +154,7 @@ impl SolveRequest {
             data_s,
             outcome,
             evaluation,
+            iterates,
         }
     }
 }
@@ -843,8 +872,10 @@ impl Controller {
         })
     }
 
-    /// Bring a solve result back. Stale results are ignored.
-    pub fn apply_solve(&mut self, result: SolveResult) {
+    /// Bring a solve result back. Stale results are ignored. True when its
+    /// weights were taken as this learning episode's newest solve (a
+    /// learning solve of the current generation, while learning).
+    pub fn apply_solve(&mut self, result: SolveResult) -> bool {
         if result.generation == self.sup.generation() {
             self.solves.in_flight_since_s = None;
         }
@@ -855,18 +886,20 @@ impl Controller {
                     self.monitor.fresh = Some((result.time_us, self.monitor.residual));
                 }
             }
-            return;
+            return false;
         }
         let (now_us, now_s) = self
             .last
             .map(|l| (l.time_us, l.t_s))
             .unwrap_or((result.time_us, 0.0));
-        self.sup.on_solve(
+        let solved = result.outcome.is_ok();
+        let taken = self.sup.on_solve(
             result.generation,
             result.outcome.map_err(|e| e.to_string()),
             now_s,
             now_us,
         );
+        taken && solved
     }
 
     /// The learned phase flies with monitoring excitation.

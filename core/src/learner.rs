@@ -23,6 +23,7 @@ use crate::config::ControllerConfig;
 use crate::controller::{
     Checkpoint, Controller, ControllerError, ControllerEvent, SolveRequest, SolveResult, Telemetry,
 };
+use crate::irl::{Iterate, Weights};
 use crate::mass::MassUpdate;
 use crate::payload::{PayloadEvent, PayloadMonitor, RelearnRecord};
 use crate::reference::RefSample;
@@ -61,6 +62,27 @@ pub enum LearnerEvent {
     /// A policy-iteration job to run off the control path
     /// ([`SolveRequest::solve`]); hand its result to [`Learner::apply_solve`].
     Solve(Box<SolveRequest>),
+    /// A solve's weights were taken: its iterates, with the mass they were
+    /// learned at and the closed-form optimum for that mass, for the
+    /// records (the weights figure per policy iteration).
+    Solved(Box<SolveTrace>),
+}
+
+/// What one taken solve learned, iteration by iteration
+/// ([`LearnerEvent::Solved`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SolveTrace {
+    /// Vehicle time the result was taken, us.
+    pub time_us: u64,
+    /// The learning episode (the supervisor's generation: a new one after
+    /// re-learning or a restarted learning window).
+    pub episode: u64,
+    /// The mass in (12) the data were flown at, kg.
+    pub mass_kg: f64,
+    /// From the solve's initial actor to its weights.
+    pub iterates: Vec<Iterate>,
+    /// The closed-form optimum for `mass_kg` and the configured cost.
+    pub optimal: Weights,
 }
 
 /// See the module docs.
@@ -217,8 +239,23 @@ impl Learner {
     }
 
     /// A solve asked for with [`LearnerEvent::Solve`] finished.
-    pub fn apply_solve(&mut self, r: SolveResult) {
-        self.ctl.apply_solve(r);
+    /// A taken learning solve is told by a [`LearnerEvent::Solved`] at the
+    /// next [`Learner::after`].
+    pub fn apply_solve(&mut self, mut r: SolveResult) {
+        let iterates = std::mem::take(&mut r.iterates);
+        let episode = r.generation;
+        if self.ctl.apply_solve(r) {
+            let m = self.ctl.mass_estimate_kg();
+            let c = &self.ctl.config().cost;
+            let optimal = crate::lqr::ideal_weights(m, c.q_position, c.q_velocity, c.r, c.kappa_n);
+            self.events.push(LearnerEvent::Solved(Box::new(SolveTrace {
+                time_us: self.ctl.telemetry().time_us,
+                episode,
+                mass_kg: m,
+                iterates,
+                optimal,
+            })));
+        }
         self.solving = false;
     }
 

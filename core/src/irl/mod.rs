@@ -18,4 +18,4 @@ pub mod smoother;
 
 pub use buffer::{Sample, SampleBuffer};
 pub use policy::{ActorWeights, Weights};
-pub use regression::{LearnError, LearnParams, Solution};
+pub use regression::{Iterate, LearnError, LearnParams, Solution};

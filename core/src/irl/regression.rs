@@ -364,6 +364,32 @@ pub fn policy_iteration(
     initial_actor: &ActorWeights,
     prm: &LearnParams,
 ) -> Result<Solution, LearnError> {
+    policy_iteration_traced(samples, initial_actor, prm).map(|(sol, _)| sol)
+}
+
+/// One iterate of a batch solve's policy iteration (the paper's Fig. 4 is
+/// drawn from these). Iterate 0 is the actor the solve started from (no
+/// critic: none has been evaluated yet); iterate j >= 1 is what the j-th
+/// least-squares solve returned: the critic of the policy u^(j-1) it
+/// evaluated and the improved actor u^j. The last iterate is the
+/// solution's weights. An axis that met its tolerance earlier holds its
+/// last weights in the later iterates (the axes are solved independently).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Iterate {
+    /// Actor (55)-(57), axis x, y, z.
+    pub actor: ActorWeights,
+    /// Critic (54), or None for iterate 0.
+    pub critic: Option<[f64; 9]>,
+}
+
+/// [`policy_iteration`] and its iterates ([`Iterate`]), from the initial
+/// actor to the solution: a handful per solve (3-5 at the paper's
+/// settings), at most `max_policy_iterations + 1`.
+pub fn policy_iteration_traced(
+    samples: &[Sample],
+    initial_actor: &ActorWeights,
+    prm: &LearnParams,
+) -> Result<(Solution, Vec<Iterate>), LearnError> {
     let ivals = intervals(samples, prm.interval_s);
     let needed = prm.min_rows.max(8);
     if ivals.len() < needed {
@@ -380,6 +406,8 @@ pub fn policy_iteration(
     let mut all_converged = true;
     let mut residual_rel = [0.0; 3];
     let mut condition = [0.0; 3];
+    // Per axis, the weights of each least-squares solve.
+    let mut per_axis: [Vec<[f64; 8]>; 3] = Default::default();
     for axis in 0..3 {
         let mut w_j = initial_actor[axis];
         let mut prev: Option<[f64; 8]> = None;
@@ -399,6 +427,7 @@ pub fn policy_iteration(
             residual_rel[axis] = rel;
             condition[axis] = cond;
             last = w;
+            per_axis[axis].push(w);
             let change = match prev {
                 Some(p) => rel_change(&w, &p),
                 None => rel_change(&w[3..], &w_j),
@@ -414,14 +443,44 @@ pub fn policy_iteration(
         iterations = iterations.max(it);
         weights.set_axis(axis, &last);
     }
-    Ok(Solution {
+    let solution = Solution {
         weights,
         iterations,
         policy_converged: all_converged,
         residual_rel,
         condition,
         rows: ivals.len(),
-    })
+    };
+    Ok((solution, iterates(initial_actor, &per_axis, iterations)))
+}
+
+/// The [`Iterate`]s of one solve from each axis' least-squares weights.
+fn iterates(
+    initial_actor: &ActorWeights,
+    per_axis: &[Vec<[f64; 8]>; 3],
+    iterations: usize,
+) -> Vec<Iterate> {
+    let mut out = vec![Iterate {
+        actor: *initial_actor,
+        critic: None,
+    }];
+    for j in 0..iterations {
+        let mut w = Weights {
+            critic: [0.0; 9],
+            actor: *initial_actor,
+        };
+        for (axis, ws) in per_axis.iter().enumerate() {
+            // An axis done earlier holds its last weights.
+            if let Some(a) = ws.get(j).or(ws.last()) {
+                w.set_axis(axis, a);
+            }
+        }
+        out.push(Iterate {
+            actor: w.actor,
+            critic: Some(w.critic),
+        });
+    }
+    out
 }
 
 /// RMS(Phi W - Y) / RMS(Y) per axis of given weights on the samples, with
@@ -621,6 +680,29 @@ mod tests {
             assert!((w[3] * kappa / (p[(0, 1)] / m) - 1.0).abs() < 1e-4);
             assert!((w[4] * kappa / (p[(1, 1)] / m) - 1.0).abs() < 1e-4);
         }
+    }
+
+    /// The trace runs from the initial actor (no critic) to the solution,
+    /// one iterate per policy iteration, and its last iterate is the
+    /// solution's weights (the weights figure starts and ends there).
+    #[test]
+    fn the_trace_runs_from_the_initial_actor_to_the_solution() {
+        let m = 1.121;
+        let s = fly(m, 1.0, 1.0, 0.3, 0.02, 10.0, [0.0; 6]);
+        let prm = params(10.0, 1.0, 1.0, 1.0);
+        let u0 = actor_from_gains(1.0, 1.0, 10.0);
+        let (sol, trace) = policy_iteration_traced(&s, &u0, &prm).unwrap();
+        assert_eq!(sol, policy_iteration(&s, &u0, &prm).unwrap());
+        assert_eq!(trace.len(), sol.iterations + 1);
+        assert!(sol.iterations >= 2, "{} iterations", sol.iterations);
+        assert_eq!(trace[0].actor, u0);
+        assert!(trace[0].critic.is_none());
+        let last = trace.last().unwrap();
+        assert_eq!(last.actor, sol.weights.actor);
+        assert_eq!(last.critic, Some(sol.weights.critic));
+        // The first iterate already moves K2 most of the way from 1 to 1.8.
+        let k2 = |it: &Iterate| it.actor[0][1] * 10.0;
+        assert!(k2(&trace[1]) > 1.5 && (k2(last) / 1.800555 - 1.0).abs() < 5e-3);
     }
 
     #[test]
