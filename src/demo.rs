@@ -1,6 +1,6 @@
 //! `irl-pilot demo`: the bundled SITL in-process on loopback, the daemon
 //! against it over real UDP MAVLink for the whole mission, then the summary,
-//! the records and the figures.
+//! the records and the report (figures and report.html).
 //!
 //! The daemon is the same code `irl-pilot run` runs; only its link URL,
 //! records directory and mission (arm and take off if on the ground) are set
@@ -352,7 +352,9 @@ fn write_summary_file(cfg: &Config, summary: &serde_json::Value) -> Result<(), D
     .map_err(|e| DemoError::Output(e.to_string()))
 }
 
-/// The cost comparison (into the summary) and the figures; the files written.
+/// The cost comparison (into the summary), then the report (the figures and
+/// report.html: [`crate::report`], as `irl-pilot report` draws them from the
+/// records, with this comparison passed in); the files written.
 fn write_figures(
     cfg: &Config,
     scenario: &irl_sitl::Scenario,
@@ -368,38 +370,21 @@ fn write_figures(
         summary["cost"]["flight_mean_rate"] = flight_mean_rate;
     }
     write_summary_file(cfg, summary)?;
-    let series = crate::plots::Series::from_records(recs);
-    // The optimum for the mass actually flown at each record (the
-    // configured mass without a payload scenario's truth).
-    let c = &cfg.controller;
-    let optimal: crate::plots::OptimumSeries = series
-        .true_mass_kg
-        .iter()
-        .map(|m| {
-            crate::lqr::ideal_weights(
-                m.unwrap_or(c.vehicle.mass_kg),
-                c.cost.q_position,
-                c.cost.q_velocity,
-                c.cost.r,
-                c.cost.kappa_n,
-            )
-            .to_vec24()
-        })
-        .collect();
-    let (bars, unit) = match &costs {
-        Some((e, c)) => (
-            vec![
-                ("behaviour".to_string(), c.behaviour),
-                ("learned".into(), c.learned),
-                ("optimal".into(), c.optimal),
-                ("PX4 default".into(), c.px4_default),
-            ],
-            format!("cost (14), {e} m initial error"),
-        ),
-        None => (Vec::new(), String::new()),
+    let bars = costs.map(|(e, c)| crate::report::CostBars {
+        bars: vec![
+            ("behaviour".to_string(), c.behaviour),
+            ("learned".into(), c.learned),
+            ("optimal".into(), c.optimal),
+            ("PX4 default".into(), c.px4_default),
+        ],
+        unit: format!("cost (14), {e} m initial error"),
+    });
+    let flight = crate::report::Flight {
+        dir: opts.out.clone(),
+        records: recs.to_vec(),
+        summary: Some(summary.clone()),
     };
-    crate::plots::write_all(&opts.out, &series, &optimal, &bars, &unit)
-        .map_err(|e| DemoError::Output(e.to_string()))
+    crate::report::write(&flight, bars.as_ref()).map_err(|e| DemoError::Output(e.to_string()))
 }
 
 /// RMS position error while the learned policy flew, m.

@@ -69,6 +69,8 @@ pub mod demo;
 pub mod failsafe;
 pub mod link;
 pub mod pilot;
-#[cfg(feature = "sim")]
+#[cfg(feature = "report")]
 pub mod plots;
 pub mod record;
+#[cfg(feature = "report")]
+pub mod report;

@@ -92,6 +92,14 @@ enum Command {
         #[arg(long)]
         duration: Option<f64>,
     },
+    /// Write the figures and one self-contained report.html from a records
+    /// directory (a real flight's or the demo's): summary, event timeline,
+    /// tracking error per phase, the weights per policy iteration.
+    #[cfg(feature = "report")]
+    Report {
+        /// Records directory (flight.jsonl, summary.json).
+        dir: PathBuf,
+    },
     /// Check a configuration file; prints the refused key and the reason.
     CheckConfig {
         /// Configuration (YAML).
@@ -191,6 +199,8 @@ fn main() -> Result<()> {
             duration_s: duration,
             ..Default::default()
         }),
+        #[cfg(feature = "report")]
+        Command::Report { dir } => report(&dir),
         Command::CheckConfig { file } => check_config(&file),
         Command::Bench {
             seconds,
@@ -248,6 +258,20 @@ fn run_demo(opts: irl_pilot::demo::DemoOptions) -> Result<()> {
     };
     let r = rt.block_on(irl_pilot::demo::run(&opts))?;
     print!("{}", irl_pilot::demo::format_report(&r, &opts.out));
+    Ok(())
+}
+
+/// `irl-pilot report DIR`: the figures and report.html, from the records alone.
+#[cfg(feature = "report")]
+fn report(dir: &std::path::Path) -> Result<()> {
+    let flight = irl_pilot::report::load(dir)?;
+    let files = irl_pilot::report::write(&flight, None)?;
+    println!(
+        "wrote {} files to {}; open {}",
+        files.len(),
+        dir.display(),
+        dir.join(irl_pilot::report::REPORT_FILE).display()
+    );
     Ok(())
 }
 

@@ -514,6 +514,24 @@ pub enum FlightRecord {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         velocity_offset_ned_mps: Option<[f64; 3]>,
     },
+    /// A batch solve whose weights the learner took, iteration by
+    /// iteration (the weights figure per policy iteration, paper Fig. 4).
+    /// One per taken solve, off the control path; about 3-4 kB each at the
+    /// paper's 3-5 iterations.
+    Solve {
+        /// Vehicle time the result was taken, s since boot.
+        t_s: f64,
+        /// Learning episode (the supervisor's generation: a new one after
+        /// re-learning or a restarted learning window).
+        episode: u64,
+        /// The mass in (12) the data were flown at, kg.
+        mass_kg: f64,
+        /// From the solve's initial actor (iterate 0, no critic) to its
+        /// weights ([`crate::irl::Iterate`]).
+        iterates: Vec<crate::irl::Iterate>,
+        /// The closed-form optimum for `mass_kg` and the configured cost.
+        optimal: crate::irl::Weights,
+    },
     /// A mission, controller or failsafe event.
     Event {
         /// Vehicle time, s since boot.

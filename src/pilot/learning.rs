@@ -1,6 +1,6 @@
 //! What the pilot makes of the learner's work after each control update:
-//! the learner's events told (records, STATUSTEXT) and its solves handed to
-//! the shell, the learner and tracking failsafes, the cost per phase and the
+//! the learner's events told (records, STATUSTEXT), its solves handed to
+//! the shell and the taken ones' iterates logged, the learner and tracking failsafes, the cost per phase and the
 //! flight-log records; checkpoints and the summary.
 
 use std::collections::BTreeMap;
@@ -87,6 +87,13 @@ impl Control {
                     self.payload_event(t_us, &ev, out);
                 }
                 LearnerEvent::Controller(c) => self.tell_core_event(&c, out),
+                LearnerEvent::Solved(t) => out.push(Output::Record(FlightRecord::Solve {
+                    t_s: t.time_us as f64 * 1e-6,
+                    episode: t.episode,
+                    mass_kg: t.mass_kg,
+                    iterates: t.iterates,
+                    optimal: t.optimal,
+                })),
             }
         }
     }

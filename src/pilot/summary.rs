@@ -16,7 +16,8 @@ use super::Outcome;
 /// (`compare` and the demo fill them). `optimal` is the closed-form optimum
 /// for the configured mass, `optimal_for_mass_in_use` for the estimate the
 /// learner flies with at the end: what the learned weights are judged
-/// against, so that no tool re-derives it.
+/// against, so that no tool re-derives it. `parameters` holds what the
+/// optimum for any other mass needs (`irl-pilot report` reads it).
 pub(super) fn summary_json(
     cfg: &Config,
     learner: &Learner,
@@ -55,6 +56,7 @@ pub(super) fn summary_json(
             "iterations": learner.telemetry().iteration,
             "phase": status.phase,
         },
+        "parameters": parameters(cfg),
         "optimal": optimum(c.vehicle.mass_kg),
         "optimal_for_mass_in_use": optimum(status.mass_kg),
         "cost": {
@@ -102,4 +104,24 @@ pub(super) fn relearn_json(recs: &[crate::payload::RelearnRecord]) -> serde_json
             })
         })
         .collect()
+}
+
+/// `summary.json` `parameters`: the cost (14) and the behaviour policy of
+/// this run, and the configured mass, so that the records alone give the
+/// closed-form optimum for any mass and the iteration-0 gains.
+fn parameters(cfg: &Config) -> serde_json::Value {
+    let c = &cfg.controller;
+    serde_json::json!({
+        "cost": {
+            "q_position": c.cost.q_position,
+            "q_velocity": c.cost.q_velocity,
+            "r": c.cost.r,
+            "kappa_n": c.cost.kappa_n,
+        },
+        "behaviour": {
+            "k_position_n_per_m": c.behaviour.k_position_n_per_m,
+            "k_velocity_n_per_mps": c.behaviour.k_velocity_n_per_mps,
+        },
+        "configured_mass_kg": c.vehicle.mass_kg,
+    })
 }

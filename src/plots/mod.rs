@@ -1,5 +1,6 @@
-//! The demo's figures (the paper's Figures 1-5 and the mass estimate), as
-//! PNG and SVG, from the JSONL flight log and `summary.json`.
+//! The report's figures (the paper's Figures 1-5 and the mass estimate),
+//! as PNG and SVG, from the JSONL flight log: a demo's and a real
+//! flight's alike ([`crate::report`] draws them).
 //!
 //! PNG text needs a font: DejaVu Sans (assets/, with its license) is
 //! compiled in and registered with plotters' ab_glyph backend.
@@ -12,8 +13,11 @@ use plotters::prelude::*;
 
 use crate::record::FlightRecord;
 
-static FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-const FAMILY: &str = "sans-serif";
+pub mod iterations;
+pub use iterations::SolveTrace;
+
+static FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+pub(crate) const FAMILY: &str = "sans-serif";
 
 /// Errors drawing a figure.
 #[derive(Debug, thiserror::Error)]
@@ -60,6 +64,8 @@ pub struct Series {
     pub switches_s: Vec<f64>,
     /// Confirmed mass changes (re-learning starts), s.
     pub mass_changes_s: Vec<f64>,
+    /// The taken solves' iterates (the `solve` records).
+    pub solves: Vec<SolveTrace>,
 }
 
 impl Series {
@@ -104,6 +110,19 @@ impl Series {
                 {
                     s.mass_changes_s.push(*t_s)
                 }
+                FlightRecord::Solve {
+                    t_s,
+                    episode,
+                    mass_kg,
+                    iterates,
+                    optimal,
+                } => s.solves.push(SolveTrace {
+                    t_s: *t_s,
+                    episode: *episode,
+                    mass_kg: *mass_kg,
+                    iterates: iterates.clone(),
+                    optimal: *optimal,
+                }),
                 _ => {}
             }
         }
@@ -111,7 +130,7 @@ impl Series {
     }
 }
 
-fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
+pub(crate) fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for v in vals.filter(|v| v.is_finite()) {
         lo = lo.min(v);
@@ -124,9 +143,9 @@ fn range(vals: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-type DrawResult = Result<(), Box<dyn std::error::Error>>;
+pub(crate) type DrawResult = Result<(), Box<dyn std::error::Error>>;
 
-const AXIS_COLORS: [RGBColor; 3] = [
+pub(crate) const AXIS_COLORS: [RGBColor; 3] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
@@ -138,7 +157,7 @@ fn legend_swatch(col: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)
 }
 
 /// The legend box every figure with labelled series uses.
-fn draw_legend<'a, DB: DrawingBackend + 'a>(
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a>(
     c: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
 ) -> DrawResult
 where
@@ -294,10 +313,12 @@ fn event_markers(
         .map(move |(t, col)| PathElement::new(vec![(t, y0), (t, y1)], col))
 }
 
-fn weights_plot<DB: DrawingBackend>(
+/// The weights against time, for records without `solve` records (older
+/// directories); with the optimum when it is known.
+fn weights_over_time<DB: DrawingBackend>(
     a: &DrawingArea<DB, Shift>,
     s: &Series,
-    optimal: &OptimumSeries,
+    optimal: Option<&OptimumSeries>,
 ) -> DrawResult
 where
     DB::ErrorType: 'static,
@@ -308,13 +329,14 @@ where
     // Actor: the linear weights per axis (index 9 + 5 i, 10 + 5 i).
     let actor_idx: Vec<usize> = (0..3).flat_map(|i| [9 + 5 * i, 10 + 5 * i]).collect();
     let critic_idx: Vec<usize> = vec![0, 3, 6];
+    let optimal: &[[f64; 24]] = optimal.map(|o| o.as_slice()).unwrap_or_default();
     for (h, (title, idx)) in halves.iter().zip([
         (
-            "Actor weights (linear terms, x/y/z) and the closed-form optimum (dashed)",
+            "Actor weights (linear terms, x/y/z) over time; optimum dashed where known",
             &actor_idx,
         ),
         (
-            "Critic weights p11, p22, 2 p12 (x axis) and the optimum (dashed)",
+            "Critic weights p11, p22, 2 p12 (x axis) over time; optimum dashed where known",
             &critic_idx,
         ),
     ]) {
@@ -405,8 +427,12 @@ where
     a.fill(&WHITE)?;
     // Lines 1 px wide: wider ones spike out of the chart at the steps in
     // plotters' bitmap backend (plotters-rs/plotters#549).
-    let (top, bottom) = a.split_vertically(a.dim_in_pixel().1 * 3 / 5);
     let t = range(s.learn_t_s.iter().copied());
+    // A real flight has no truth: the masses alone, no error panel.
+    if !truth_known(s) {
+        return mass_panel(a, s, t);
+    }
+    let (top, bottom) = a.split_vertically(a.dim_in_pixel().1 * 3 / 5);
     mass_panel(&top, s, t)?;
     mass_error_panel(&bottom, s, t)
 }
@@ -427,8 +453,13 @@ where
             .chain(s.true_mass_kg.iter().flatten().copied())
             .chain(s.estimated_mass_kg.iter().flatten().copied()),
     );
+    let caption = if truth_known(s) {
+        "Mass estimate and truth"
+    } else {
+        "Mass used in (12) and the estimator's estimate"
+    };
     let mut c = ChartBuilder::on(top)
-        .caption("Mass estimate and truth", (FAMILY, 22))
+        .caption(caption, (FAMILY, 22))
         .margin(12)
         .x_label_area_size(30)
         .y_label_area_size(60)
@@ -447,27 +478,36 @@ where
     };
     let truth = series(&s.true_mass_kg);
     let estimated = series(&s.estimated_mass_kg);
-    c.draw_series(LineSeries::new(
-        truth.iter().copied(),
-        BLACK.stroke_width(1),
-    ))?
-    .label("truth")
-    .legend(legend_swatch(BLACK));
+    if !truth.is_empty() {
+        c.draw_series(LineSeries::new(
+            truth.iter().copied(),
+            BLACK.stroke_width(1),
+        ))?
+        .label("truth")
+        .legend(legend_swatch(BLACK));
+    }
     c.draw_series(LineSeries::new(
         s.learn_t_s.iter().zip(&s.mass_kg).map(|(t, m)| (*t, *m)),
         AXIS_COLORS[1].stroke_width(1),
     ))?
     .label("used in (12)")
     .legend(legend_swatch(AXIS_COLORS[1]));
-    c.draw_series(LineSeries::new(
-        estimated.iter().copied(),
-        AXIS_COLORS[0].stroke_width(1),
-    ))?
-    .label("estimator")
-    .legend(legend_swatch(AXIS_COLORS[0]));
+    if !estimated.is_empty() {
+        c.draw_series(LineSeries::new(
+            estimated.iter().copied(),
+            AXIS_COLORS[0].stroke_width(1),
+        ))?
+        .label("estimator")
+        .legend(legend_swatch(AXIS_COLORS[0]));
+    }
     draw_legend(&mut c)?;
 
     Ok(())
+}
+
+/// The truth is known (the SITL in-process).
+fn truth_known(s: &Series) -> bool {
+    s.true_mass_kg.iter().any(|m| m.is_some())
 }
 
 /// The estimator's error (or the mass used, without one) against the truth, %.
@@ -537,13 +577,16 @@ fn both(
     Ok(vec![png, svg])
 }
 
-/// Writes every figure into `dir`; returns the files written.
-/// `optimal_w24` is the closed-form optimum in the paper's order, `costs`
-/// the bars of the cost comparison.
+/// Writes every figure into `dir`; returns the files written. The weights
+/// figure is per policy iteration from the `solve` records; without them
+/// (older records) over time, with `optimal` (the closed-form optimum at
+/// each learning record, when known). `costs` are the bars of the cost
+/// comparison (the demo's; none on a real flight: no cost figure). The
+/// mass figure needs learning records, its error panel the truth.
 pub fn write_all(
     dir: &Path,
     s: &Series,
-    optimal: &OptimumSeries,
+    optimal: Option<&OptimumSeries>,
     costs: &[(String, f64)],
     cost_unit: &str,
 ) -> Result<Vec<PathBuf>, PlotError> {
@@ -576,12 +619,17 @@ pub fn write_all(
         &s.vel,
         None
     ));
-    fig!("weights", (1000, 800), |a| weights_plot(a, s, optimal));
+    if s.solves.is_empty() {
+        fig!("weights", (1000, 800), |a| weights_over_time(a, s, optimal));
+    } else {
+        fig!("weights", (1000, 1000), |a| iterations::draw(a, &s.solves));
+    }
     if !costs.is_empty() {
         fig!("cost", (800, 600), |a| cost_plot(a, costs, cost_unit));
     }
-    if s.true_mass_kg.iter().any(|m| m.is_some()) {
-        fig!("mass", (1000, 700), |a| mass_plot(a, s));
+    if !s.learn_t_s.is_empty() {
+        let h = if truth_known(s) { 700 } else { 450 };
+        fig!("mass", (1000, h), |a| mass_plot(a, s));
     }
     Ok(out)
 }
@@ -621,7 +669,7 @@ mod tests {
         let files = write_all(
             dir.path(),
             &s,
-            &vec![[0.2; 24]; s.learn_t_s.len()],
+            Some(&vec![[0.2; 24]; s.learn_t_s.len()]),
             &[("behaviour".into(), 1.2), ("learned".into(), 1.0)],
             "test",
         )
