@@ -34,11 +34,11 @@ pub fn flight_rows(s: &serde_json::Value) -> Vec<Row> {
         num(f("/flight/flight_time_s"), 1, " s"),
     ));
     rows.push((
-        "converged at".into(),
+        "converged at (last learning episode)".into(),
         num(f("/learned/converged_at_s"), 2, " s of flight"),
     ));
     rows.push((
-        "switched to the learned policy at".into(),
+        "switched to the learned policy (last episode) at".into(),
         match f("/learned/switched_at_s") {
             Some(x) => format!("{x:.2} s of flight"),
             None => "never (the behaviour policy flew throughout)".into(),

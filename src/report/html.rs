@@ -109,12 +109,8 @@ pub fn word<T: serde::Serialize>(x: &T) -> String {
         .unwrap_or_default()
 }
 
-fn table(h: &mut String, class: &str, head: &[&str], rows: &[Row]) {
-    let _ = write!(h, "<table class=\"{class}\"><tr>");
-    for c in head {
-        let _ = write!(h, "<th>{}</th>", esc(c));
-    }
-    h.push_str("</tr>");
+fn table(h: &mut String, class: &str, rows: &[Row]) {
+    let _ = write!(h, "<table class=\"{class}\">");
     for (k, v) in rows {
         let _ = write!(h, "<tr><th>{}</th><td>{}</td></tr>", esc(k), esc(v));
     }
@@ -124,7 +120,7 @@ fn table(h: &mut String, class: &str, head: &[&str], rows: &[Row]) {
 fn summary(h: &mut String, p: &Page) {
     h.push_str("<h2 id=\"summary\">Summary</h2>\n<div class=\"cols\"><div>");
     match p.summary {
-        Some(s) => table(h, "facts", &["", ""], &facts::flight_rows(s)),
+        Some(s) => table(h, "facts", &facts::flight_rows(s)),
         None => h.push_str("<p>No summary.json in this directory.</p>"),
     }
     h.push_str("</div><div>");
