@@ -51,13 +51,14 @@ max-width:1200px;color:#222;font-size:14px}h1{font-size:24px;margin-bottom:4px}\
 h2{font-size:19px;border-bottom:1px solid #ccc;padding-bottom:3px;margin-top:28px}\
 table{border-collapse:collapse;margin:8px 0}td,th{padding:3px 10px;text-align:left;\
 vertical-align:top;border-bottom:1px solid #eee}th{background:#f3f3f3}\
-td.num{text-align:right;font-variant-numeric:tabular-nums}.src{color:#666}\
+td.num{text-align:right;font-variant-numeric:tabular-nums}.facts td{max-width:400px}.facts th{max-width:250px}.src{color:#666}\
 .notes{background:#fff6e0;border:1px solid #e8c76a;padding:6px 12px;margin:10px 0}\
-.cols{display:flex;gap:32px;flex-wrap:wrap}.echo td{color:#999}\
+.cols{display:flex;gap:32px;flex-wrap:wrap}.wcol{max-width:420px}.echo td{color:#999}\
 .cat{font-weight:bold;white-space:nowrap}.c-failsafe .cat{color:#c62828}\
 .c-switch .cat{color:#2e7d32}.c-mass .cat,.c-re-learning .cat{color:#6a1b9a}\
 .c-take-over .cat,.c-hand-back .cat{color:#1565c0}.c-solve .cat{color:#777}\
-figure{margin:18px 0}figcaption{color:#444;max-width:1000px}svg{max-width:100%;height:auto}";
+.scroll{max-height:560px;overflow-y:auto;border:1px solid #ddd;display:inline-block}\
+@media print{.scroll{max-height:none;overflow:visible}}figure{margin:18px 0}figcaption{color:#444;max-width:1000px}svg{max-width:100%;height:auto}";
 
 /// The page.
 pub fn render(p: &Page) -> String {
@@ -89,9 +90,9 @@ pub fn render(p: &Page) -> String {
     phases(&mut h, &p.phases);
     h += "<h2 id=\"figures\">Figures</h2>\n";
     for (id, caption, svg) in &p.figures {
-        let _ = write!(
+        let _ = writeln!(
             h,
-            "<figure id=\"fig-{}\">{}<figcaption>{}</figcaption></figure>\n",
+            "<figure id=\"fig-{}\">{}<figcaption>{}</figcaption></figure>",
             esc(id),
             svg,
             esc(caption)
@@ -123,7 +124,7 @@ fn summary(h: &mut String, p: &Page) {
         Some(s) => table(h, "facts", &facts::flight_rows(s)),
         None => h.push_str("<p>No summary.json in this directory.</p>"),
     }
-    h.push_str("</div><div>");
+    h.push_str("</div><div class=\"wcol\">");
     let learned = p.summary.and_then(facts::learned_weights);
     match (learned, &p.optimum) {
         (Some(l), o) => {
@@ -165,15 +166,15 @@ fn timeline(h: &mut String, t: &[Entry]) {
         h,
         "<h2 id=\"timeline\">Event timeline</h2>\n<p>Every event of the flight log ({}), \
          in vehicle time since boot; muted rows are the STATUSTEXT that told the row above.</p>\n\
-         <table class=\"timeline\"><tr><th>t (s)</th><th>what</th><th>kind</th><th>text</th></tr>",
+         <div class=\"scroll\"><table class=\"timeline\"><tr><th>t (s)</th><th>what</th><th>kind</th><th>text</th></tr>",
         t.len()
     );
     for e in t {
         let kind = word(&e.kind);
-        let _ = write!(
+        let _ = writeln!(
             h,
             "<tr class=\"ev c-{}{}\" data-t=\"{}\" data-kind=\"{}\"><td class=\"num\">{:.2}</td>\
-             <td class=\"cat\">{}</td><td>{}</td><td class=\"text\">{}</td></tr>\n",
+             <td class=\"cat\">{}</td><td>{}</td><td class=\"text\">{}</td></tr>",
             e.category.name(),
             if e.echo { " echo" } else { "" },
             e.t_s,
@@ -184,23 +185,23 @@ fn timeline(h: &mut String, t: &[Entry]) {
             esc(&e.text)
         );
     }
-    h.push_str("</table>\n");
+    h.push_str("</table></div>\n");
 }
 
 fn phases(h: &mut String, p: &[PhaseError]) {
     h.push_str(
         "<h2 id=\"tracking\">Reference (figure-8) tracking error per phase</h2>\n\
          <p>|position - reference| over the logged states of each supervisor phase.</p>\n\
-         <table class=\"phases\"><tr><th>phase</th><th>from (s)</th><th>to (s)</th>\
+         <table class=\"phases\"><tr><th>phase</th><th>first state (s)</th><th>last state (s)</th>\
          <th>states</th><th>RMS (m)</th><th>max (m)</th></tr>",
     );
     for e in p {
         let name = word(&e.phase);
-        let _ = write!(
+        let _ = writeln!(
             h,
             "<tr class=\"phase\" data-phase=\"{name}\" data-rms-m=\"{}\" data-max-m=\"{}\">\
              <th>{name}</th><td class=\"num\">{:.2}</td><td class=\"num\">{:.2}</td>\
-             <td class=\"num\">{}</td><td class=\"num\">{:.5}</td><td class=\"num\">{:.5}</td></tr>\n",
+             <td class=\"num\">{}</td><td class=\"num\">{:.5}</td><td class=\"num\">{:.5}</td></tr>",
             e.rms_m, e.max_m, e.span_s.0, e.span_s.1, e.samples, e.rms_m, e.max_m
         );
     }

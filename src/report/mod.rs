@@ -116,15 +116,16 @@ pub fn load(dir: &Path) -> Result<Flight, ReportError> {
     })
 }
 
-/// Figures, with the caption the page gives them, in the page's order.
+/// Figures, with the caption the page gives them, in the page's order:
+/// what was learned first, then how it flew.
 const FIGURES: [(&str, &str); 7] = [
-    ("trajectory_top", "Figure 1. Trajectory seen from above: the vehicle (blue) on the reference figure-8 (black)."),
-    ("trajectory_3d", "Figure 2. Trajectory in 3-D (east, up, north)."),
-    ("position", "Figure 3. Position against the reference per axis (NED); grey lines are switches to a learned policy."),
-    ("velocity", "Figure 4. Velocity per axis (NED)."),
-    ("weights", "Figure 5 (paper Fig. 4). The weights per policy iteration: for each learning episode, the solve it ended with, from the actor it started from (iteration 0: the behaviour policy; after a payload change, the policy learned before it) to the learned weights. Black dashed: the closed-form optimum for the mass in use, drawn on top."),
-    ("cost", "Cost (14) of the behaviour, learned, closed-form optimal and PX4-default policies flown from the same fresh error (the demo's comparison)."),
+    ("weights", "The weights per policy iteration (paper Fig. 4): for each learning episode, the solve it ended with, from the actor it started from (iteration 0: the behaviour policy; after a payload change, the policy learned before it) to the learned weights. Black dashed: the closed-form optimum for the mass in use, drawn on top."),
     ("mass", "The mass used in (12) and the estimator's estimate (with the truth and the estimate's error when the SITL knew it); red lines: confirmed mass changes, grey: switches."),
+    ("cost", "Cost (14) of the behaviour, learned, closed-form optimal and PX4-default policies flown from the same fresh error (the demo's comparison)."),
+    ("trajectory_top", "Trajectory seen from above (paper Fig. 1): the vehicle (blue) on the reference figure-8 (black)."),
+    ("trajectory_3d", "Trajectory in 3-D, east, up, north (paper Fig. 2)."),
+    ("position", "Position against the reference per axis, NED (paper Fig. 3); grey lines are switches to a learned policy."),
+    ("velocity", "Velocity per axis, NED."),
 ];
 
 /// Writes the figures and `report.html` into `flight.dir`; returns the
@@ -155,7 +156,7 @@ pub fn write(flight: &Flight, costs: Option<&CostBars>) -> Result<Vec<PathBuf>, 
             source,
         })?;
         let caption = if name == "weights" && series.solves.is_empty() {
-            "Figure 5. The weights over time (these records have no solve records, so not per policy iteration)."
+            "The weights over time (these records have no solve records, so not per policy iteration)."
         } else {
             caption
         };
