@@ -34,8 +34,10 @@
 //! the daemon's `link`, `mission`, `failsafe` and `records` sections (each in
 //! `src/config/`), and depends on nothing else in this crate.
 //!
-//! Around them: [`demo`] (the mission against the in-process SITL over
-//! loopback UDP) and [`plots`], [`compare`] (the same [`pilot`] learning
+//! Around them: [`report`] (`irl-pilot report DIR`: the figures of
+//! [`plots`] and report.html from any records directory), [`demo`] (the
+//! mission against the in-process SITL over loopback UDP, then the
+//! report), [`compare`] (the same [`pilot`] learning
 //! against the SITL's sans-IO PX4 endpoint on the simulated clock, no
 //! sockets; then fixed policies, [`px4_cascade`] among them, flown by the
 //! bare controller on the plant), [`mod@bench`] (`irl-pilot bench` and the

@@ -516,8 +516,8 @@ pub enum FlightRecord {
     },
     /// A batch solve whose weights the learner took, iteration by
     /// iteration (the weights figure per policy iteration, paper Fig. 4).
-    /// One per taken solve, off the control path; about 3-4 kB each at the
-    /// paper's 3-5 iterations.
+    /// One per taken solve, off the control path; about 3 kB each at the
+    /// paper's 4-5 iterations (3 in the paper demo's flight of 1.9 MB).
     Solve {
         /// Vehicle time the result was taken, s since boot.
         t_s: f64,

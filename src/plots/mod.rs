@@ -157,7 +157,7 @@ fn legend_swatch(col: RGBColor) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)
 }
 
 /// The legend box every figure with labelled series uses.
-pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a>(
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
     c: &mut ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
 ) -> DrawResult
 where
