@@ -461,10 +461,16 @@ where
     let mut c = ChartBuilder::on(top)
         .caption(caption, (FAMILY, 22))
         .margin(12)
-        .x_label_area_size(30)
+        .x_label_area_size(if truth_known(s) { 30 } else { 40 })
         .y_label_area_size(60)
         .build_cartesian_2d(t0..t1, y0..y1)?;
+    // Alone (no truth, no error panel below), it carries the time axis.
     c.configure_mesh()
+        .x_desc(if truth_known(s) {
+            ""
+        } else {
+            "time since boot (s)"
+        })
         .y_desc("mass (kg)")
         .label_style((FAMILY, 14))
         .draw()?;
