@@ -138,21 +138,24 @@ fn panel(f: &mut Frame, v: &VehicleView, area: Rect, selected: bool, now: Durati
     chart(
         f,
         err_chart,
-        "actor gain error vs optimum, log10",
+        "actor gain error vs the optimum for the mass in use",
         &[("error", Color::Green, &err)],
         Some((ERROR_FLOOR_LOG10, 1.0)),
+        &|y| format!("1e{y:.0}"),
     );
     let used = points(&v.learning.mass_used_kg);
     let est = points(&v.learning.mass_estimate_kg);
+    // The mass in use drawn last: on top where the two agree.
     chart(
         f,
         mass_chart,
         "mass, kg",
         &[
-            ("in use", Color::Cyan, &used),
             ("estimate", Color::Magenta, &est),
+            ("in use", Color::Cyan, &used),
         ],
         None,
+        &|y| format!("{y:.3}"),
     );
     let t: Vec<Line> = v
         .texts
@@ -174,7 +177,14 @@ fn points(s: &Series) -> Vec<(f64, f64)> {
 
 type Plot<'a> = (&'a str, Color, &'a [(f64, f64)]);
 
-fn chart(f: &mut Frame, area: Rect, title: &str, plots: &[Plot], y: Option<(f64, f64)>) {
+fn chart(
+    f: &mut Frame,
+    area: Rect,
+    title: &str,
+    plots: &[Plot],
+    y: Option<(f64, f64)>,
+    y_label: &dyn Fn(f64) -> String,
+) {
     let all = || plots.iter().flat_map(|p| p.2.iter());
     let (t0, t1) = all().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &(t, _)| {
         (a.min(t), b.max(t))
@@ -211,6 +221,7 @@ fn chart(f: &mut Frame, area: Rect, title: &str, plots: &[Plot], y: Option<(f64,
         .collect();
     let label = |x: f64| Span::raw(format!("{x:.1}"));
     let c = Chart::new(sets)
+        .hidden_legend_constraints((Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)))
         .block(
             Block::default()
                 .borders(Borders::TOP)
@@ -224,7 +235,7 @@ fn chart(f: &mut Frame, area: Rect, title: &str, plots: &[Plot], y: Option<(f64,
         .y_axis(
             Axis::default()
                 .bounds([y0, y1])
-                .labels(vec![label(y0), label(y1)]),
+                .labels(vec![Span::raw(y_label(y0)), Span::raw(y_label(y1))]),
         );
     f.render_widget(c, area);
 }
@@ -299,7 +310,8 @@ mod tests {
         assert!(row.contains("system 2 · learning"), "side by side: {row}");
         assert!(s.contains("selected: system 2"), "{s}");
         assert!(s.contains("(signed)"));
-        assert!(s.contains("actor gain error vs optimum"));
+        assert!(s.contains("actor gain error vs the optimum"));
+        assert!(s.contains("1e-5") && s.contains("1.121"), "{s}");
     }
 
     #[test]
