@@ -56,6 +56,7 @@ failsafe:
 records:
   dir: /var/lib/irl-pilot
   flight_log: true
+  mcap: true                       # flight.mcap for Foxglove / PlotJuggler
   log_rate_hz: 20
   checkpoint_file: checkpoint.json
 controller:

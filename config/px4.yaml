@@ -58,6 +58,7 @@ failsafe:
 records:
   dir: /var/lib/irl-pilot          # systemd StateDirectory
   flight_log: true
+  mcap: true                       # flight.mcap for Foxglove / PlotJuggler
   log_rate_hz: 20
   checkpoint_file: checkpoint.json
 controller:

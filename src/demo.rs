@@ -194,6 +194,9 @@ pub async fn run(opts: &DemoOptions) -> Result<DemoReport, DemoError> {
         cfg.records.flight_log_path(),
         cfg.records.checkpoint_path(),
     ];
+    if cfg.records.mcap {
+        files.push(cfg.records.mcap_path());
+    }
     if opts.plots {
         files.extend(write_figures(
             &cfg,

@@ -8,6 +8,9 @@
 //! is refused, or whose learned policy is not flown, is moved aside to
 //! `<name>.rejected-<UTC time>` before the run can overwrite it. Temp files
 //! of killed runs are removed at start ([`remove_stale_temp_files`]).
+//!
+//! [`mcap_log`]: the same records as `flight.mcap`, for Foxglove and
+//! PlotJuggler.
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufWriter, Write};
@@ -17,6 +20,9 @@ use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 pub use crate::config::RecordsConfig;
+
+pub mod mcap_log;
+pub use mcap_log::McapLog;
 
 /// Errors writing or reading records.
 #[derive(Debug, thiserror::Error)]
@@ -336,13 +342,19 @@ pub fn move_aside(path: &Path) -> Result<PathBuf, RecordError> {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
+    rename_no_clobber(path, |suffix| format!("{name}.rejected-{stamp}{suffix}"))
+}
+
+/// Renames `path` to the first free name of `name(suffix)` in its
+/// directory, suffix `""`, `"-2"`, `"-3"` ...: never over an existing file.
+fn rename_no_clobber(path: &Path, name: impl Fn(&str) -> String) -> Result<PathBuf, RecordError> {
     for n in 1..1000 {
         let suffix = if n == 1 {
             String::new()
         } else {
             format!("-{n}")
         };
-        let to = path.with_file_name(format!("{name}.rejected-{stamp}{suffix}"));
+        let to = path.with_file_name(name(&suffix));
         // hard_link fails if `to` exists: no race can overwrite a file.
         match std::fs::hard_link(path, &to) {
             Ok(()) => {
@@ -361,7 +373,7 @@ pub fn move_aside(path: &Path) -> Result<PathBuf, RecordError> {
         }
     }
     Err(io_err(path)(std::io::Error::other(
-        "no free name to move the checkpoint aside",
+        "no free name to move the file aside",
     )))
 }
 

@@ -1,4 +1,4 @@
-//! The `records:` section: flight log, summary and checkpoint paths.
+//! The `records:` section: flight logs (JSONL, MCAP), summary and checkpoint paths.
 
 use std::path::PathBuf;
 
@@ -15,6 +15,9 @@ pub struct RecordsConfig {
     pub dir: PathBuf,
     /// Write the JSONL flight log.
     pub flight_log: bool,
+    /// Write `flight.mcap` too (the same records on typed channels, for
+    /// Foxglove and PlotJuggler); a run moves the last run's file aside.
+    pub mcap: bool,
     /// State samples per second in the flight log (vehicle clock, Hz).
     pub log_rate_hz: f64,
     /// Checkpoint file name inside `dir`.
@@ -26,6 +29,7 @@ impl Default for RecordsConfig {
         Self {
             dir: PathBuf::from("irl-out"),
             flight_log: true,
+            mcap: true,
             log_rate_hz: 20.0,
             checkpoint_file: "checkpoint.json".into(),
         }
@@ -53,13 +57,13 @@ impl RecordsConfig {
             || name.contains('/')
             || name.contains('\0')
             || name.starts_with('.')
-            || ["flight.jsonl", "summary.json"].contains(&name)
+            || ["flight.jsonl", "flight.mcap", "summary.json"].contains(&name)
         {
             return Err(ConfigError::Invalid {
                 key: format!("{p}.checkpoint_file"),
                 reason: format!(
                     "must be a plain file name of at most 200 bytes, not starting with `.` \
-                     and not flight.jsonl or summary.json, got {name:?}"
+                     and not flight.jsonl, flight.mcap or summary.json, got {name:?}"
                 ),
             });
         }
@@ -73,6 +77,10 @@ impl RecordsConfig {
     /// Path of the flight log.
     pub fn flight_log_path(&self) -> PathBuf {
         self.dir.join("flight.jsonl")
+    }
+    /// Path of the MCAP flight log.
+    pub fn mcap_path(&self) -> PathBuf {
+        self.dir.join("flight.mcap")
     }
     /// Path of the summary.
     pub fn summary_path(&self) -> PathBuf {

@@ -6,8 +6,9 @@
 //!   and the shutdown request goes to the pilot with the wall time, and its
 //!   outputs go out at once (the setpoint first).
 //! - **solver thread** (`solver`): policy-iteration solves at lower priority.
-//! - **writer thread** (`writer`): the JSONL flight log and atomic
-//!   checkpoints, so no file I/O sits on the control path.
+//! - **writer thread** (`writer`): the flight logs (`flight.jsonl`,
+//!   `flight.mcap`) and atomic checkpoints, so no file I/O sits on the
+//!   control path.
 //! - `realtime`: the control thread's scheduling (SCHED_FIFO, PM QoS);
 //!   `floor`: the same thread and link with no pilot, `bench`'s floor.
 //! - **ground-station link** (this runtime): the pilot's telemetry, and a
@@ -69,6 +70,7 @@ pub async fn run(cfg: Config, opts: RunOptions) -> Result<RunReport, DaemonError
         cfg.records
             .flight_log
             .then(|| cfg.records.flight_log_path()),
+        cfg.records.mcap.then(|| cfg.records.mcap_path()),
     )?;
 
     let watchdog = opts.sd_notify.then(notify_ready).flatten();

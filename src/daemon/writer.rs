@@ -1,9 +1,10 @@
-//! The records writer thread: flight log lines and checkpoint files, off the control path.
+//! The records writer thread: flight log lines (`flight.jsonl` and
+//! `flight.mcap`) and checkpoint files, off the control path.
 
 use std::path::PathBuf;
 use std::time::Duration;
 
-use crate::record::{self, FlightLog, FlightRecord, RecordError};
+use crate::record::{self, FlightLog, FlightRecord, McapLog, RecordError};
 
 pub(super) enum WriterMsg {
     Record(FlightRecord),
@@ -16,6 +17,15 @@ pub(super) enum WriterMsg {
 /// a scheduler round trip, twenty times a second, for nothing urgent);
 /// checkpoints, flushes and the close do, at once.
 const DRAIN_PERIOD: Duration = Duration::from_millis(100);
+
+/// The longest a record waits in the MCAP log's open chunk (in memory)
+/// before the chunk is closed, written and fsynced. With the queue's
+/// [`DRAIN_PERIOD`] on top, a SIGKILL loses at most the last ~0.6 s of
+/// `flight.mcap`, inside the second the JSON log is held to; a chunk every
+/// 0.5 s (about 10 states and 2-3 learning records at the default rates)
+/// keeps the per-chunk index overhead small. Checkpoints, flushes and the
+/// close also close the chunk.
+const MCAP_CHUNK_PERIOD: Duration = Duration::from_millis(500);
 
 /// The control thread's end of the writer thread.
 #[derive(Clone)]
@@ -50,42 +60,131 @@ impl Writer {
     }
 }
 
-/// The writer thread: flight log lines and checkpoint files.
+/// The logs the writer writes each record to.
+struct Logs {
+    jsonl: Option<FlightLog>,
+    mcap: Option<McapLog>,
+}
+
+impl Logs {
+    fn write(&mut self, r: &FlightRecord, errors: &mut Vec<String>) {
+        if let Some(l) = self.jsonl.as_mut() {
+            if let Err(e) = l.write(r) {
+                errors.push(e.to_string());
+            }
+        }
+        if let Some(m) = self.mcap.as_mut() {
+            if let Err(e) = m.write(r) {
+                self.mcap_failed(e, errors);
+            }
+        }
+    }
+
+    /// The JSON log flushed and fsynced; the MCAP chunk closed and fsynced
+    /// when `mcap_now` or it has waited [`MCAP_CHUNK_PERIOD`].
+    fn flush(&mut self, mcap_now: bool, errors: &mut Vec<String>) -> Result<(), String> {
+        let mut first = Ok(());
+        if let Some(l) = self.jsonl.as_mut() {
+            if let Err(e) = l.flush() {
+                errors.push(e.to_string());
+                first = Err(e.to_string());
+            }
+        }
+
+        match (first, self.flush_mcap(mcap_now, errors)) {
+            (Err(e), _) | (Ok(()), Err(e)) => Err(e),
+            (Ok(()), Ok(())) => Ok(()),
+        }
+    }
+
+    /// The MCAP chunk closed and fsynced when `now` or it has waited
+    /// [`MCAP_CHUNK_PERIOD`].
+    fn flush_mcap(&mut self, now: bool, errors: &mut Vec<String>) -> Result<(), String> {
+        let Some(m) = self.mcap.as_mut() else {
+            return Ok(());
+        };
+        let due = m.unflushed_for().is_some_and(|t| t >= MCAP_CHUNK_PERIOD);
+        if !(now || due) {
+            return Ok(());
+        }
+        m.flush().map_err(|e| {
+            let text = e.to_string();
+            self.mcap_failed(e, errors);
+            text
+        })
+    }
+
+    /// An MCAP write failed: the mcap writer refuses everything after a
+    /// failure, so the file is given up (once, loudly) and the JSON log
+    /// goes on alone.
+    fn mcap_failed(&mut self, e: RecordError, errors: &mut Vec<String>) {
+        tracing::error!(error = %e, "flight.mcap write failed; the MCAP log stops here");
+        errors.push(e.to_string());
+        self.mcap = None;
+    }
+
+    /// The clean close: the MCAP summary and footer.
+    fn close(&mut self, errors: &mut Vec<String>) {
+        if let Some(m) = self.mcap.take() {
+            if let Err(e) = m.finish() {
+                tracing::error!(error = %e, "flight.mcap: summary not written");
+                errors.push(e.to_string());
+            }
+        }
+    }
+}
+
+/// The writer thread: flight log lines (JSONL, MCAP) and checkpoint files.
 pub(super) fn spawn_writer(
     log_path: Option<PathBuf>,
+    mcap_path: Option<PathBuf>,
 ) -> Result<(Writer, std::thread::JoinHandle<()>), RecordError> {
-    let mut log = match log_path {
+    let jsonl = match log_path {
         Some(p) => Some(FlightLog::open(&p)?),
         None => None,
     };
+    let mcap = match mcap_path {
+        Some(p) => {
+            let (m, aside) = McapLog::create(&p)?;
+            if let Some(a) = aside {
+                tracing::info!(moved_to = %a.display(), "the last run's flight.mcap was moved aside");
+            }
+            Some(m)
+        }
+        None => None,
+    };
+    let mut logs = Logs { jsonl, mcap };
     let (tx, rx) = std::sync::mpsc::channel::<WriterMsg>();
     let h = std::thread::Builder::new()
         .name("irl-writer".into())
         .spawn(move || {
             let mut errors = Vec::new();
             // Whatever has queued up is written, then flushed: a crash (or a
-            // SIGKILL) loses at most the lines of the last DRAIN_PERIOD.
+            // SIGKILL) loses at most the lines of the last DRAIN_PERIOD of
+            // flight.jsonl, and of the last MCAP_CHUNK_PERIOD plus that of
+            // flight.mcap.
             loop {
                 std::thread::park_timeout(DRAIN_PERIOD);
                 let mut wrote = false;
                 let closed = loop {
                     match rx.try_recv() {
                         Ok(m) => {
-                            handle(m, &mut log, &mut errors);
+                            handle(m, &mut logs, &mut errors);
                             wrote = true;
                         }
                         Err(std::sync::mpsc::TryRecvError::Empty) => break false,
                         Err(std::sync::mpsc::TryRecvError::Disconnected) => break true,
                     }
                 };
-                if wrote {
-                    if let Some(l) = log.as_mut() {
-                        if let Err(e) = l.flush() {
-                            errors.push(e.to_string());
-                        }
-                    }
+                // Errors are kept for the next Flush to report.
+                if wrote || closed {
+                    let _ = logs.flush(closed, &mut errors);
+                } else {
+                    // A quiet round still closes an MCAP chunk that is due.
+                    let _ = logs.flush_mcap(false, &mut errors);
                 }
                 if closed {
+                    logs.close(&mut errors);
                     return;
                 }
             }
@@ -101,26 +200,19 @@ pub(super) fn spawn_writer(
     Ok((writer, h))
 }
 
-fn handle(m: WriterMsg, log: &mut Option<FlightLog>, errors: &mut Vec<String>) {
+fn handle(m: WriterMsg, logs: &mut Logs, errors: &mut Vec<String>) {
     match m {
-        WriterMsg::Record(r) => {
-            if let Some(l) = log.as_mut() {
-                if let Err(e) = l.write(&r) {
-                    errors.push(e.to_string());
-                }
-            }
-        }
+        WriterMsg::Record(r) => logs.write(&r, errors),
         WriterMsg::Checkpoint(p, bytes) => {
             if let Err(e) = record::write_atomic(&p, &bytes) {
                 tracing::error!(error = %e, "checkpoint write failed");
                 errors.push(e.to_string());
             }
+            // The flight logs on disk up to the checkpoint, the MCAP too.
+            let _ = logs.flush(true, errors);
         }
         WriterMsg::Flush(done) => {
-            let r = match log.as_mut() {
-                Some(l) => l.flush().map_err(|e| e.to_string()),
-                None => Ok(()),
-            };
+            let r = logs.flush(true, errors);
             let r = match (r, errors.is_empty()) {
                 (Err(e), _) => Err(e),
                 (Ok(()), true) => Ok(()),
@@ -163,7 +255,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let log = dir.path().join("flight.jsonl");
         let ck = dir.path().join("checkpoint.json");
-        let (w, h) = spawn_writer(Some(log.clone())).unwrap();
+        let (w, h) = spawn_writer(Some(log.clone()), None).unwrap();
         for i in 0..50 {
             w.record(event(i));
         }
@@ -183,7 +275,7 @@ mod tests {
     fn close_drains_the_queue() {
         let dir = tempfile::tempdir().unwrap();
         let log = dir.path().join("flight.jsonl");
-        let (w, h) = spawn_writer(Some(log.clone())).unwrap();
+        let (w, h) = spawn_writer(Some(log.clone()), None).unwrap();
         for i in 0..20 {
             w.record(event(i));
         }
@@ -191,5 +283,47 @@ mod tests {
         h.thread().unpark();
         h.join().unwrap();
         assert_eq!(texts(&log).len(), 20);
+    }
+
+    fn mcap_events(path: &std::path::Path) -> (usize, bool) {
+        let bytes = std::fs::read(path).unwrap();
+        let mut n = 0;
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            match m {
+                Ok(m) => {
+                    assert_eq!(m.channel.topic, "/irl/events");
+                    n += 1;
+                }
+                Err(_) => return (n, false),
+            }
+        }
+        (n, true)
+    }
+
+    /// Lines that nothing flushes reach flight.mcap's disk by themselves
+    /// within MCAP_CHUNK_PERIOD and a drain round (the SIGKILL bound), and
+    /// the close writes the footer.
+    #[test]
+    fn mcap_chunks_close_by_themselves_and_the_close_finishes_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("flight.jsonl");
+        let mcap = dir.path().join("flight.mcap");
+        let (w, h) = spawn_writer(Some(log.clone()), Some(mcap.clone())).unwrap();
+        for i in 0..20 {
+            w.record(event(i));
+        }
+        let t0 = std::time::Instant::now();
+        let bound = MCAP_CHUNK_PERIOD + 3 * DRAIN_PERIOD;
+        while mcap_events(&mcap).0 < 20 {
+            assert!(t0.elapsed() < bound, "not on disk after {bound:?}");
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        assert!(!mcap_events(&mcap).1, "no footer before the close");
+        w.record(event(20));
+        drop(w);
+        h.thread().unpark();
+        h.join().unwrap();
+        assert_eq!(mcap_events(&mcap), (21, true));
+        assert_eq!(texts(&log).len(), 21);
     }
 }
