@@ -161,9 +161,7 @@ fn field_names_carry_their_units() {
                 .iter()
                 .find(|(suffix, _)| name.ends_with(suffix))
                 .unwrap_or_else(|| panic!("{topic:?}.{name}: no unit in the name"));
-            let says = desc
-                .split(|c: char| c == ',' || c == '(' || c == ' ')
-                .any(|w| w == *unit);
+            let says = desc.split([',', '(', ' ']).any(|w| w == *unit);
             assert!(
                 says,
                 "{topic:?}.{name}: description {desc:?} lacks `{unit}`"
@@ -285,7 +283,7 @@ fn the_messages_hold_the_json_logs_fields_and_values() {
             assert!(!union.contains_key("ref_ned_m"));
             log.remove("ref_ned_m");
         }
-        union.retain(|k, v| !(v.is_null() && !log.contains_key(k)));
+        union.retain(|k, v| !v.is_null() || log.contains_key(k));
         assert_eq!(Value::Object(union), Value::Object(log.clone()), "{r:?}");
     }
 }
