@@ -301,4 +301,29 @@ fn after_a_sigkill_the_mcap_holds_every_state_older_than_a_second() {
     );
     use std::io::Write;
     let _ = std::io::stderr().write_all(line.as_bytes());
+
+    // The next run in the same directory (as after a restart with
+    // --resume): the torn file is moved aside byte for byte, a new one is
+    // started, and flight.jsonl goes on.
+    let torn = std::fs::read(&mcap_path).unwrap();
+    let st = Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
+        .args(["demo", "--duration", "3", "--out"])
+        .arg(dir.path())
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let aside: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("flight-") && n.ends_with(".mcap"))
+        .collect();
+    assert_eq!(aside.len(), 1, "{aside:?}");
+    assert_eq!(std::fs::read(dir.path().join(&aside[0])).unwrap(), torn);
+    let next = read_mcap(&py, &mcap_path, "indexed");
+    assert_eq!(next["complete"], true);
+    assert_channels(&next);
+    assert!(jsonl(&log_path).len() > logged.len());
 }

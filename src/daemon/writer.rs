@@ -18,13 +18,15 @@ pub(super) enum WriterMsg {
 /// checkpoints, flushes and the close do, at once.
 const DRAIN_PERIOD: Duration = Duration::from_millis(100);
 
-/// The longest a record waits in the MCAP log's open chunk (in memory)
-/// before the chunk is closed, written and fsynced. With the queue's
-/// [`DRAIN_PERIOD`] on top, a SIGKILL loses at most the last ~0.6 s of
-/// `flight.mcap`, inside the second the JSON log is held to; a chunk every
-/// 0.5 s (about 10 states and 2-3 learning records at the default rates)
-/// keeps the per-chunk index overhead small. Checkpoints, flushes and the
-/// close also close the chunk.
+/// How long the oldest record of the MCAP log's open chunk (in memory)
+/// waits before the chunk is closed, written and fsynced; checked every
+/// drain round, so it waits at most this plus a [`DRAIN_PERIOD`], and was
+/// queued up to another [`DRAIN_PERIOD`] before: a record is on disk at
+/// most ~0.7 s of wall time after the control thread logged it, and a
+/// SIGKILL loses at most that much of `flight.mcap`, inside the second the
+/// JSON log is held to. A chunk every 0.5 s (about 10 states and 2-3
+/// learning records at the default rates) keeps the per-chunk index
+/// overhead small. Checkpoints, flushes and the close also close the chunk.
 const MCAP_CHUNK_PERIOD: Duration = Duration::from_millis(500);
 
 /// The control thread's end of the writer thread.

@@ -8,10 +8,11 @@
 //! and publish times are the record's vehicle time (`t_s`, in ns); `t_s`
 //! itself is in the message, to the bit.
 //!
-//! Written by the records writer thread, never the control thread. Robust
-//! as the JSON log: the chunks are buffered in memory and written whole
-//! when [`McapLog::flush`] closes one (the writer does so at least twice a
-//! second), then fsynced, so a SIGKILL or a power cut leaves a file whose
+//! Written by the records writer thread, never the control thread. Within
+//! the JSON log's one-second bound of loss: the chunks are buffered in
+//! memory and written whole when [`McapLog::flush`] closes one (the writer
+//! does so once the oldest record in it has waited 0.5 s, see
+//! `daemon/writer.rs`), then fsynced, so a SIGKILL or a power cut leaves a file whose
 //! chunks up to the last flush read back with a streaming reader; only a
 //! clean [`McapLog::finish`] writes the summary and footer (the index).
 //! MCAP cannot be appended to, so [`McapLog::create`] moves an existing file
