@@ -159,11 +159,10 @@ fn every_record_of_the_json_log_is_in_the_mcap_with_equal_values() {
         }
         let mut want = line.as_object().unwrap().clone();
         want.remove("type");
-        if want.get("ref_ned_m") == Some(&Value::Null) {
-            want.remove("ref_ned_m");
-        }
-        // A field the JSON log leaves out (velocity_offset_ned_mps) is null.
-        fields.retain(|k, v| !v.is_null() || want.contains_key(k));
+        // What the JSON log has null for None (ref_ned_m, true_mass_kg ...)
+        // the MCAP leaves out; a non-finite number (the Bellman residual
+        // before the first solve) is null in both.
+        want.retain(|k, v| !v.is_null() || fields.contains_key(k));
         assert_eq!(Value::Object(fields), Value::Object(want), "{line}");
     }
     for (t, q) in &topics {

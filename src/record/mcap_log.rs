@@ -107,8 +107,11 @@ impl Topic {
         }
     }
 
-    /// The JSON Schema of the channel's messages: every field with its type,
-    /// all required, nothing else allowed.
+    /// The JSON Schema of the channel's messages: every field with its
+    /// type, required but for [`OPTIONAL`], nothing else allowed. Only the
+    /// subset Foxglove's JSON Schema reader takes: one `type` per field
+    /// (it refuses `["number", "null"]`, and with it the whole channel),
+    /// arrays of one item type, `oneOf` of numeric constants.
     pub fn schema(self) -> Value {
         let t = (
             "t_s",
@@ -119,12 +122,13 @@ impl Topic {
             json!({"type": "string", "enum": PHASES.map(phase_name),
                    "description": "supervisor phase"}),
         );
+        // `oneOf` of numeric constants: Foxglove shows the phase's name
+        // beside the number.
         let phase_code = (
             "phase_code",
-            json!({"type": "integer", "minimum": 0, "maximum": PHASES.len() - 1,
-                   "description": format!("the phase as a number to plot: {}",
-                       PHASES.iter().map(|p| format!("{} {}", phase_code(*p), phase_name(*p)))
-                           .collect::<Vec<_>>().join(", "))}),
+            json!({"type": "integer",
+                   "oneOf": PHASES.map(|p| json!({"const": phase_code(p), "title": phase_name(p)})),
+                   "description": "the phase as a number, to plot"}),
         );
         let props: Vec<(&str, Value)> = match self {
             Topic::State => vec![
@@ -148,15 +152,15 @@ impl Topic {
                 ),
                 (
                     "bellman_residual",
-                    number("Bellman residual of the last solve"),
+                    number("Bellman residual of the last solve (null before the first: NaN)"),
                 ),
                 ("cost_rate", number("cost rate, the integrand of (14)")),
                 (
                     "velocity_offset_ned_mps",
-                    nullable(vec3(
+                    vec3(
                         "offset of the velocity estimate against the rate of the position \
-                         estimate, NED, m/s (null: not estimated)",
-                    )),
+                         estimate, NED, m/s (absent: not estimated)",
+                    ),
                 ),
             ],
             Topic::Weights => vec![
@@ -174,15 +178,11 @@ impl Topic {
                 ("mass_kg", number("mass used in (12), kg")),
                 (
                     "estimated_mass_kg",
-                    nullable(number(
-                        "the mass estimator's estimate, kg (null: estimator off)",
-                    )),
+                    number("the mass estimator's estimate, kg (absent: estimator off)"),
                 ),
                 (
                     "true_mass_kg",
-                    nullable(number(
-                        "true mass, kg (in-process SITL only; null otherwise)",
-                    )),
+                    number("true mass, kg (in-process SITL only; absent otherwise)"),
                 ),
             ],
             Topic::Events => vec![
@@ -197,7 +197,11 @@ impl Topic {
                 ),
             ],
         };
-        let required: Vec<&str> = props.iter().map(|(k, _)| *k).collect();
+        let required: Vec<&str> = props
+            .iter()
+            .map(|(k, _)| *k)
+            .filter(|k| !OPTIONAL.contains(k))
+            .collect();
         let properties: serde_json::Map<String, Value> =
             props.into_iter().map(|(k, v)| (k.to_string(), v)).collect();
         json!({
@@ -220,11 +224,14 @@ fn vec3(description: &str) -> Value {
            "description": description})
 }
 
-fn nullable(mut v: Value) -> Value {
-    let t = v["type"].clone();
-    v["type"] = json!([t, "null"]);
-    v
-}
+/// Fields left out of a message when the JSON log has them null or
+/// absent (an `Option` that is `None`): never a JSON null, which
+/// Foxglove's schema types cannot say.
+pub const OPTIONAL: [&str; 3] = [
+    "velocity_offset_ned_mps",
+    "estimated_mass_kg",
+    "true_mass_kg",
+];
 
 /// Every phase, in [`phase_code`] order.
 pub const PHASES: [Phase; 5] = [
@@ -287,6 +294,7 @@ struct LearningMsg<'a> {
     iteration: u64,
     bellman_residual: f64,
     cost_rate: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
     velocity_offset_ned_mps: &'a Option<[f64; 3]>,
 }
 
@@ -300,7 +308,9 @@ struct WeightsMsg<'a> {
 struct MassMsg {
     t_s: f64,
     mass_kg: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
     estimated_mass_kg: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     true_mass_kg: Option<f64>,
 }
 

@@ -121,7 +121,11 @@ fn the_channels_have_these_fields() {
             .map(|v| v.as_str().unwrap())
             .collect();
         required.sort_unstable();
-        assert_eq!(required, fields, "{topic:?}: every field is required");
+        fields.retain(|f| !OPTIONAL.contains(f));
+        assert_eq!(
+            required, fields,
+            "{topic:?}: every field but OPTIONAL is required"
+        );
         assert_eq!(s["title"], topic.schema_name());
         assert_eq!(s["additionalProperties"], false);
     }
@@ -191,6 +195,11 @@ fn check(schema: &Value, v: &Value, at: &str) -> Result<(), String> {
     if !types.iter().any(|t| is(t)) {
         return Err(format!("{at}: {v} is not {types:?}"));
     }
+    if let Some(alts) = schema["oneOf"].as_array() {
+        if !alts.iter().any(|a| a["const"] == *v) {
+            return Err(format!("{at}: {v} none of {alts:?}"));
+        }
+    }
     if let Some(e) = schema["enum"].as_array() {
         if !e.contains(v) {
             return Err(format!("{at}: {v} not in {e:?}"));
@@ -252,8 +261,8 @@ fn every_message_matches_its_channels_schema() {
 
 /// Each record's messages together hold exactly the record's fields of
 /// flight.jsonl, under the same names, with the same values (`phase_code`
-/// is derived; a field the JSON log leaves out is null or, for the
-/// reference, no message).
+/// is derived; a field the JSON log has null or leaves out is left out, and
+/// the reference's message too).
 #[test]
 fn the_messages_hold_the_json_logs_fields_and_values() {
     for r in samples() {
@@ -279,11 +288,7 @@ fn the_messages_hold_the_json_logs_fields_and_values() {
                 }
             }
         }
-        if log.get("ref_ned_m") == Some(&Value::Null) {
-            assert!(!union.contains_key("ref_ned_m"));
-            log.remove("ref_ned_m");
-        }
-        union.retain(|k, v| !v.is_null() || log.contains_key(k));
+        log.retain(|_, v| !v.is_null());
         assert_eq!(Value::Object(union), Value::Object(log.clone()), "{r:?}");
     }
 }
@@ -402,4 +407,42 @@ fn an_existing_file_is_moved_aside_not_overwritten() {
     assert_ne!(aside2, aside);
     assert!(aside2.to_string_lossy().ends_with(".mcap"));
     assert_eq!(read_messages(&std::fs::read(&aside).unwrap()).0.len(), 1);
+}
+
+/// Only what Foxglove's JSON Schema reader (`parseJsonSchema` of its
+/// mcap-support package) takes, or it refuses the channel: an object of
+/// fields each with one `type` of boolean, string, number, integer, object
+/// or an array of one of those, or a `oneOf` of numeric constants; and no
+/// null in a message of finite numbers (serde_json writes a NaN as null,
+/// as in flight.jsonl: the Bellman residual before the first solve).
+#[test]
+fn foxglove_reads_every_schema() {
+    let scalar = ["boolean", "string", "number", "integer"];
+    for topic in Topic::ALL {
+        let s = topic.schema();
+        assert_eq!(s["type"], "object");
+        for (name, f) in s["properties"].as_object().unwrap() {
+            if let Some(alts) = f["oneOf"].as_array() {
+                assert!(alts.iter().all(|a| a["const"].is_number()), "{name}");
+                continue;
+            }
+            let t = f["type"]
+                .as_str()
+                .unwrap_or_else(|| panic!("{topic:?}.{name}: {f}"));
+            match t {
+                "array" => {
+                    let it = f["items"]["type"].as_str().unwrap();
+                    assert!(scalar.contains(&it) || it == "object", "{name}: {it}");
+                }
+                t => assert!(scalar.contains(&t), "{topic:?}.{name}: {t}"),
+            }
+        }
+    }
+    for r in samples() {
+        for (topic, m) in decoded(&r) {
+            for (k, v) in m.as_object().unwrap() {
+                assert!(!v.is_null(), "{topic:?}.{k} is null");
+            }
+        }
+    }
 }
