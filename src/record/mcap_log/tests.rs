@@ -2,6 +2,9 @@
 //! log's records, and the file through the mcap crate's reader, whole and torn.
 
 use super::*;
+use crate::record::EventKind;
+use crate::supervisor::Phase;
+use serde_json::{json, Value};
 
 fn samples() -> Vec<FlightRecord> {
     vec![
