@@ -303,8 +303,9 @@ mod tests {
     }
 
     /// Lines that nothing flushes reach flight.mcap's disk by themselves
-    /// within MCAP_CHUNK_PERIOD and a drain round (the SIGKILL bound), and
-    /// the close writes the footer.
+    /// (nominally within MCAP_CHUNK_PERIOD and two drain rounds; the bound
+    /// here leaves room for a loaded test machine, tests/mcap_log.rs holds
+    /// the real binary to the second), and the close writes the footer.
     #[test]
     fn mcap_chunks_close_by_themselves_and_the_close_finishes_the_file() {
         let dir = tempfile::tempdir().unwrap();
@@ -315,7 +316,7 @@ mod tests {
             w.record(event(i));
         }
         let t0 = std::time::Instant::now();
-        let bound = MCAP_CHUNK_PERIOD + 3 * DRAIN_PERIOD;
+        let bound = MCAP_CHUNK_PERIOD + 10 * DRAIN_PERIOD;
         while mcap_events(&mcap).0 < 20 {
             assert!(t0.elapsed() < bound, "not on disk after {bound:?}");
             std::thread::sleep(Duration::from_millis(10));
