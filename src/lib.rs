@@ -56,7 +56,7 @@
 // `irl_core::controller` are the same thing.
 pub use irl_core::{
     change_detect, controller, disturbance, frames, irl, learner, lqr, mass, observer, outer_loop,
-    payload, px4_cascade, reference, state, supervisor, thrust,
+    payload, px4_cascade, reference, shaper, state, supervisor, thrust,
 };
 
 #[cfg(feature = "sim")]

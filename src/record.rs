@@ -479,6 +479,9 @@ pub enum EventKind {
     MassChange,
     /// A re-learned policy was switched in.
     Relearned,
+    /// The reference changed hands: the user's setpoints followed, held
+    /// (the stream stopped), resumed.
+    Reference,
 }
 
 /// One line of the flight log.

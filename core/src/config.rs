@@ -140,6 +140,27 @@ impl ControllerConfig {
             ));
         }
         self.reference.validate(&format!("{path}.reference"))?;
+        if let ReferenceConfig::External { limits, .. } = &self.reference {
+            limits.validate(
+                &format!("{path}.reference.limits"),
+                self.vehicle.mass_kg,
+                self.cost.kappa_n,
+            )?;
+        }
+        if let ReferenceConfig::External {
+            learning: Some(m), ..
+        } = &self.reference
+        {
+            let k = format!("{path}.reference.learning");
+            if matches!(**m, ReferenceConfig::External { .. }) {
+                return Err(invalid(
+                    &k,
+                    "must be a manoeuvre of its own (figure8, circle, hover, waypoints), not external"
+                        .to_string(),
+                ));
+            }
+            m.validate(&k)?;
+        }
         self.outer_loop.validate(&format!("{path}.outer_loop"))?;
         self.velocity_offset
             .validate(&format!("{path}.velocity_offset"))?;
@@ -344,6 +365,23 @@ pub enum ReferenceConfig {
         /// Absolute or relative to the start position (p_d(0) = c + [r, 0, 0]).
         anchor: Anchor,
     },
+    /// The user's reference: live setpoints (or a plan's waypoints) given
+    /// by the shell, through the shaper (`shaper.rs`). The learning
+    /// manoeuvre is flown first (`learning_manoeuvre`).
+    External {
+        /// A setpoint stream that stops this long makes the daemon hold
+        /// the point where the reference can stop, s.
+        #[serde(default = "default_setpoint_timeout_s")]
+        timeout_s: f64,
+        /// The shaper's limits; unset ones from the saturation kappa.
+        #[serde(default)]
+        limits: ShaperLimitsConfig,
+        /// The learning manoeuvre flown (with probing) until the learned
+        /// policy is switched in; default the paper's figure-8 around the
+        /// take-over point.
+        #[serde(default)]
+        learning: Option<Box<ReferenceConfig>>,
+    },
     /// Straight segments between waypoints with a minimum-jerk (quintic)
     /// profile on each segment: rest to rest, continuous p, v, a.
     Waypoints {
@@ -358,6 +396,80 @@ pub enum ReferenceConfig {
         /// Absolute or relative to the start position.
         anchor: Anchor,
     },
+}
+
+fn default_setpoint_timeout_s() -> f64 {
+    1.0
+}
+
+/// The shaper's limits (`shaper.rs`). Unset: the acceleration the
+/// saturation leaves for feedback (half of kappa / m per axis), a jerk of
+/// twice that per second, 2 m/s horizontal and 1 m/s vertical.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShaperLimitsConfig {
+    /// Speed per horizontal axis, m/s.
+    pub max_speed_xy_mps: Option<f64>,
+    /// Vertical speed, m/s.
+    pub max_speed_z_mps: Option<f64>,
+    /// Acceleration per axis, m/s^2.
+    pub max_accel_mps2: Option<f64>,
+    /// Jerk per axis, m/s^3.
+    pub max_jerk_mps3: Option<f64>,
+}
+
+impl ShaperLimitsConfig {
+    /// The limits for a vehicle of `mass_kg` with saturation `kappa_n`.
+    pub fn resolve(&self, mass_kg: f64, kappa_n: f64) -> crate::shaper::ShaperLimits {
+        let a = self.max_accel_mps2.unwrap_or(0.5 * kappa_n / mass_kg);
+        crate::shaper::ShaperLimits {
+            max_speed_xy_mps: self.max_speed_xy_mps.unwrap_or(2.0),
+            max_speed_z_mps: self.max_speed_z_mps.unwrap_or(1.0),
+            max_accel_mps2: a,
+            max_jerk_mps3: self.max_jerk_mps3.unwrap_or(2.0 * a),
+        }
+    }
+
+    fn validate(&self, p: &str, mass_kg: f64, kappa_n: f64) -> Result<(), ConfigError> {
+        for (k, v, max, unit) in [
+            (
+                "max_speed_xy_mps",
+                self.max_speed_xy_mps,
+                limits::MAX_SPEED_MPS,
+                "m/s",
+            ),
+            (
+                "max_speed_z_mps",
+                self.max_speed_z_mps,
+                limits::MAX_SPEED_MPS,
+                "m/s",
+            ),
+            (
+                "max_accel_mps2",
+                self.max_accel_mps2,
+                limits::MAX_ACCEL_MPS2,
+                "m/s^2",
+            ),
+            ("max_jerk_mps3", self.max_jerk_mps3, 1000.0, "m/s^3"),
+        ] {
+            if let Some(v) = v {
+                positive_max(&format!("{p}.{k}"), v, max, unit)?;
+            }
+        }
+        if let Some(a) = self.max_accel_mps2 {
+            let top = kappa_n / mass_kg;
+            if a > top {
+                return Err(invalid(
+                    &format!("{p}.max_accel_mps2"),
+                    format!(
+                        "must be at most cost.kappa_n / vehicle.mass_kg = {top:.2} m/s^2 (the \
+                         saturation: more feed-forward than the policy can give), got {a}"
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for ReferenceConfig {
@@ -403,6 +515,13 @@ impl ReferenceConfig {
                 )
             }
             ReferenceConfig::Hover { position_enu_m, .. } => vec3("position_enu_m", position_enu_m),
+            // The limits against the vehicle: ControllerConfig::validate.
+            ReferenceConfig::External { timeout_s, .. } => positive_max(
+                &format!("{p}.timeout_s"),
+                *timeout_s,
+                limits::MAX_DURATION_S,
+                "s",
+            ),
             ReferenceConfig::Circle {
                 center_enu_m,
                 radius_m,

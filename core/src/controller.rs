@@ -22,6 +22,7 @@ use crate::irl::{
 };
 use crate::outer_loop::{self, OuterLoop};
 use crate::reference::{RefSample, Reference};
+use crate::shaper::Target;
 use crate::state::{AttitudeSetpoint, VehicleState};
 use crate::supervisor::{probing_noise, BehaviourPolicy, Supervisor};
 use crate::velocity_offset::VelocityOffset;
@@ -591,7 +592,7 @@ impl Controller {
         let capacity = (cfg.learner.max_window_s * 250.0).ceil() as usize + 16;
         let m = cfg.vehicle.mass_kg;
         Ok(Self {
-            reference: Reference::new(&cfg.reference),
+            reference: Reference::for_controller(cfg),
             outer: OuterLoop::new(
                 cfg.outer_loop.observer.delta_s,
                 cfg.outer_loop.observer.lambda1,
@@ -1046,6 +1047,24 @@ impl Controller {
         self.solves.in_flight_since_s = None;
     }
 
+    /// A user's target (`reference.kind: external`) at vehicle time
+    /// `time_us`: followed through the shaper once the learned policy flies,
+    /// kept until then.
+    pub fn set_reference_target(&mut self, target: Target, time_us: u64) {
+        let t = self.time_s(time_us);
+        self.reference.set_target(target, t);
+    }
+
+    /// The user's stream stopped: brake the reference to a stop and hold.
+    pub fn hold_reference(&mut self) {
+        self.reference.hold();
+    }
+
+    /// The reference itself (what it follows, its limits, whose it is).
+    pub fn reference(&self) -> &Reference {
+        &self.reference
+    }
+
     /// The reference at a vehicle time (after the first update fixed its
     /// origin), ENU.
     pub fn reference_at(&self, time_us: u64) -> RefSample {
@@ -1075,6 +1094,11 @@ impl Controller {
         self.anchor_clock(&pos, &q, s.time_us);
         let t = self.time_s(s.time_us);
         let dt = self.last.map(|l| t - l.t_s).unwrap_or(0.0);
+        // `kind: external`: the user's targets once the learned policy flies.
+        if self.sup.phase() == Phase::Learned {
+            self.reference.hand_over(t);
+        }
+        self.reference.advance(t);
         let r = self.reference.sample(t);
         let xi = outer_loop::error_state(&pos, &vel, &r);
         let b3 = frames::body_z_in_world(&q);

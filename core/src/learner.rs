@@ -371,6 +371,22 @@ impl Learner {
         self.ctl.reference_at(time_us)
     }
 
+    /// A user's target (`reference.kind: external`), see
+    /// [`Controller::set_reference_target`].
+    pub fn set_reference_target(&mut self, target: crate::shaper::Target, time_us: u64) {
+        self.ctl.set_reference_target(target, time_us);
+    }
+
+    /// The user's stream stopped: the reference brakes and holds.
+    pub fn hold_reference(&mut self) {
+        self.ctl.hold_reference();
+    }
+
+    /// The reference (whose it is, what it follows).
+    pub fn reference(&self) -> &crate::reference::Reference {
+        self.ctl.reference()
+    }
+
     /// The estimator's last output (None: disabled, or no state yet).
     pub fn mass_update(&self) -> Option<&MassUpdate> {
         self.payload.as_ref().and_then(|p| p.last_update())

@@ -50,6 +50,7 @@ pub mod outer_loop;
 pub mod payload;
 pub mod px4_cascade;
 pub mod reference;
+pub mod shaper;
 pub mod state;
 pub mod supervisor;
 pub mod thrust;

@@ -5,7 +5,8 @@ use std::f64::consts::PI;
 
 use nalgebra::Vector3;
 
-use crate::config::{Anchor, ReferenceConfig};
+use crate::config::{Anchor, ControllerConfig, ReferenceConfig};
+use crate::shaper::{Shaper, ShaperLimits, Target};
 
 /// Reference position, velocity and acceleration at one instant (ENU).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -41,12 +42,36 @@ enum Shape {
 }
 
 /// A trajectory built from the configuration, optionally translated so that
-/// p_d(0) is the start position.
+/// p_d(0) is the start position. With `kind: external` it is the learning
+/// manoeuvre until [`Reference::hand_over`], then the user's targets
+/// through the shaper.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Reference {
     shape: Shape,
     anchor: Anchor,
     offset_enu_m: Vector3<f64>,
+    user: Option<UserReference>,
+}
+
+/// The user's side of an external reference.
+#[derive(Debug, Clone, PartialEq)]
+struct UserReference {
+    limits: ShaperLimits,
+    /// Set at the hand-over: from then on the reference is the shaper's.
+    shaper: Option<Shaper>,
+    /// A target given before the hand-over, and when.
+    pending: Option<(Target, f64)>,
+}
+
+/// The learning manoeuvre of an external reference when none is configured:
+/// the paper's figure-8 (52) around the take-over point.
+pub fn default_learning_manoeuvre() -> ReferenceConfig {
+    ReferenceConfig::Figure8 {
+        center_enu_m: [0.0, 0.0, 0.0],
+        amplitude_m: [1.0, 1.0],
+        period_s: 120.0,
+        anchor: Anchor::Start,
+    }
 }
 
 /// Minimum-jerk profile s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5 and its
@@ -63,6 +88,91 @@ fn min_jerk(tau: f64) -> (f64, f64, f64) {
 }
 
 impl Reference {
+    /// The controller's reference: `cfg.reference`, or for `kind: external`
+    /// the learning manoeuvre and then the user's targets, shaped within the
+    /// limits for the configured mass.
+    pub fn for_controller(cfg: &ControllerConfig) -> Self {
+        match &cfg.reference {
+            ReferenceConfig::External {
+                limits, learning, ..
+            } => {
+                let manoeuvre = learning
+                    .as_deref()
+                    .cloned()
+                    .unwrap_or_else(default_learning_manoeuvre);
+                let mut r = Reference::new(&manoeuvre);
+                r.user = Some(UserReference {
+                    limits: limits.resolve(cfg.vehicle.mass_kg, cfg.cost.kappa_n),
+                    shaper: None,
+                    pending: None,
+                });
+                r
+            }
+            other => Reference::new(other),
+        }
+    }
+
+    /// Whether the user's targets are flown now (after the hand-over).
+    pub fn is_user(&self) -> bool {
+        self.user.as_ref().is_some_and(|u| u.shaper.is_some())
+    }
+
+    /// Whether this reference takes the user's targets (`kind: external`).
+    pub fn takes_targets(&self) -> bool {
+        self.user.is_some()
+    }
+
+    /// The shaper's limits (`kind: external`).
+    pub fn limits(&self) -> Option<&ShaperLimits> {
+        self.user.as_ref().map(|u| &u.limits)
+    }
+
+    /// The user's target now followed (after the hand-over).
+    pub fn target(&self) -> Option<&Target> {
+        self.user.as_ref()?.shaper.as_ref().map(|s| s.target())
+    }
+
+    /// From the learning manoeuvre to the user's targets at time `t_s`:
+    /// the shaper starts where the manoeuvre is, moving as it moves, and
+    /// brakes to a stop there unless a target was already given. Once.
+    pub fn hand_over(&mut self, t_s: f64) {
+        let here = self.manoeuvre_sample(t_s);
+        let Some(u) = self.user.as_mut().filter(|u| u.shaper.is_none()) else {
+            return;
+        };
+        let mut sh = Shaper::new(u.limits, &here, t_s);
+        match u.pending.take() {
+            Some((target, at)) => sh.set_target(target, at),
+            None => sh.hold_here(),
+        }
+        u.shaper = Some(sh);
+    }
+
+    /// A user's target given at `t_s` (kept for the hand-over if it has
+    /// not happened yet).
+    pub fn set_target(&mut self, target: Target, t_s: f64) {
+        if let Some(u) = self.user.as_mut() {
+            match u.shaper.as_mut() {
+                Some(sh) => sh.set_target(target, t_s),
+                None => u.pending = Some((target, t_s)),
+            }
+        }
+    }
+
+    /// Brake to a stop and hold there (the user's stream stopped).
+    pub fn hold(&mut self) {
+        if let Some(sh) = self.user.as_mut().and_then(|u| u.shaper.as_mut()) {
+            sh.hold_here();
+        }
+    }
+
+    /// Advance the shaper to `t_s` (call before sampling at `t_s`).
+    pub fn advance(&mut self, t_s: f64) {
+        if let Some(sh) = self.user.as_mut().and_then(|u| u.shaper.as_mut()) {
+            sh.advance(t_s);
+        }
+    }
+
     /// Build from the configuration (validated).
     pub fn new(cfg: &ReferenceConfig) -> Self {
         let v = |a: &[f64; 3]| Vector3::new(a[0], a[1], a[2]);
@@ -102,6 +212,9 @@ impl Reference {
                 },
                 *anchor,
             ),
+            ReferenceConfig::External { .. } => {
+                return Reference::new(&default_learning_manoeuvre());
+            }
             ReferenceConfig::Waypoints {
                 points_enu_m,
                 max_speed_mps,
@@ -138,6 +251,7 @@ impl Reference {
             shape,
             anchor,
             offset_enu_m: Vector3::zeros(),
+            user: None,
         }
     }
 
@@ -146,7 +260,7 @@ impl Reference {
     pub fn anchor_at(&mut self, start_enu_m: &Vector3<f64>) {
         if self.anchor == Anchor::Start {
             self.offset_enu_m = Vector3::zeros();
-            let p0 = self.sample(0.0).pos_enu_m;
+            let p0 = self.manoeuvre_sample(0.0).pos_enu_m;
             self.offset_enu_m = start_enu_m - p0;
         }
     }
@@ -156,12 +270,31 @@ impl Reference {
     /// back after a gap) starts where the vehicle is.
     pub fn anchor_at_time(&mut self, here_enu_m: &Vector3<f64>, t_s: f64) {
         self.offset_enu_m = Vector3::zeros();
-        let p = self.sample(t_s).pos_enu_m;
+        let p = self.manoeuvre_sample(t_s).pos_enu_m;
         self.offset_enu_m = here_enu_m - p;
+        // The user's reference starts again at rest where the vehicle is.
+        if let Some(sh) = self.user.as_mut().and_then(|u| u.shaper.as_mut()) {
+            let limits = *sh.limits();
+            let here = RefSample {
+                pos_enu_m: *here_enu_m,
+                vel_enu_mps: Vector3::zeros(),
+                acc_enu_mps2: Vector3::zeros(),
+            };
+            *sh = Shaper::new(limits, &here, t_s);
+        }
     }
 
-    /// p_d, p_d', p_d'' at time `t_s` seconds since the reference started.
+    /// p_d, p_d', p_d'' at time `t_s` seconds since the reference started:
+    /// the shaped user's reference after the hand-over (advanced to `t_s`
+    /// with [`Reference::advance`]), else the configured shape.
     pub fn sample(&self, t_s: f64) -> RefSample {
+        match self.user.as_ref().and_then(|u| u.shaper.as_ref()) {
+            Some(sh) => sh.sample(t_s),
+            None => self.manoeuvre_sample(t_s),
+        }
+    }
+
+    fn manoeuvre_sample(&self, t_s: f64) -> RefSample {
         let z = Vector3::zeros();
         let (p, v, a) = match &self.shape {
             Shape::Figure8 { c, a: amp, w } => {

@@ -110,6 +110,37 @@ impl PilotFlight {
         }
     }
 
+    /// A message from a ground station (`sysid`, `compid`) on the
+    /// ground-station link, at the current instant.
+    pub fn gcs(&mut self, sysid: u8, compid: u8, m: &MavMessage) {
+        let h = MavHeader {
+            system_id: u32::from(sysid),
+            component_id: compid,
+            sequence: 0,
+        };
+        self.drive.input(crate::pilot::Input::Gcs(&h, m));
+    }
+
+    /// A message from a stranger on the vehicle link (a router between).
+    pub fn inject(&mut self, sysid: u8, compid: u8, m: &MavMessage) {
+        self.drive.inject(sysid, compid, m);
+    }
+
+    /// What became of the user's setpoints.
+    pub fn setpoint_counts(&self) -> crate::pilot::SetpointCounts {
+        self.drive.pilot().setpoint_counts()
+    }
+
+    /// The flight log so far.
+    pub fn records(&self) -> &[FlightRecord] {
+        &self.drive.records
+    }
+
+    /// The learner (its reference, telemetry).
+    pub fn learner(&self) -> &Learner {
+        self.drive.pilot().learner()
+    }
+
     /// What the pilot knows.
     pub fn status(&self) -> &Status {
         self.drive.pilot().status()

@@ -40,6 +40,12 @@ pub struct MissionConfig {
     /// daemon handed back to. Off by default: a failsafe stays final unless
     /// the operator asked otherwise.
     pub reengage: bool,
+    /// With `controller.reference.kind: external`: every user target is
+    /// clamped to this fence (and announced).
+    pub geofence: super::setpoints::GeofenceConfig,
+    /// With `controller.reference.kind: external`: whose setpoints are
+    /// flown; any other is dropped and counted.
+    pub setpoint_sources: Vec<super::setpoints::SetpointSource>,
 }
 
 /// Who engages the learning controller; see [`MissionConfig::engage`].
@@ -76,6 +82,8 @@ impl Default for MissionConfig {
             hover_thrust: HoverThrustSource::Vehicle,
             engage: Engage::Daemon,
             reengage: false,
+            geofence: super::setpoints::GeofenceConfig::default(),
+            setpoint_sources: super::setpoints::default_sources(),
         }
     }
 }
@@ -99,6 +107,7 @@ impl MissionConfig {
         within("offboard_timeout_s", self.offboard_timeout_s, 600.0, "s")?;
         within("takeoff_timeout_s", self.takeoff_timeout_s, 3600.0, "s")?;
         within("duration_s", self.duration_s, MAX_DURATION_S, "s")?;
+        self.geofence.validate(&format!("{p}.geofence"))?;
         if self.engage == Engage::Pilot && self.arm_and_takeoff {
             return Err(ConfigError::Invalid {
                 key: format!("{p}.arm_and_takeoff"),

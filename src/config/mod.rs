@@ -14,6 +14,7 @@ mod failsafe;
 mod link;
 mod mission;
 mod records;
+mod setpoints;
 mod signing;
 mod text;
 
@@ -21,6 +22,7 @@ pub use failsafe::FailsafeConfig;
 pub use link::{check_url, BodyRatesConfig, LinkConfig, StateSourceConfig};
 pub use mission::{Engage, HandBack, HoverThrustSource, MissionConfig};
 pub use records::RecordsConfig;
+pub use setpoints::{GeofenceConfig, SetpointLink, SetpointSource};
 pub use signing::SigningConfig;
 pub use text::{MAX_CONFIG_BYTES, MAX_FLOW_COLLECTIONS, MAX_FLOW_DEPTH};
 

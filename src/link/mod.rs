@@ -5,6 +5,7 @@
 pub mod pin;
 pub mod profile;
 pub mod setpoint;
+pub mod setpoint_in;
 pub mod signing;
 pub mod state;
 pub mod telemetry;

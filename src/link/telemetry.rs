@@ -110,6 +110,33 @@ fn float_array(time_usec: u64, name: &str, array_id: u16, values: &[f64; 24]) ->
     })
 }
 
+/// POSITION_TARGET_LOCAL_NED as PX4 publishes its own: the reference the
+/// controller tracks (position, velocity, acceleration, NED; yaw and yaw
+/// rate not given).
+pub fn position_target(time_boot_ms: u32, pva_ned: &[[f64; 3]; 3]) -> MavMessage {
+    use mavlink::dialects::common::{
+        MavFrame, PositionTargetTypemask, POSITION_TARGET_LOCAL_NED_DATA,
+    };
+    let [p, v, a] = pva_ned.map(|x| x.map(|c| c as f32));
+    MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        x: p[0],
+        y: p[1],
+        z: p[2],
+        vx: v[0],
+        vy: v[1],
+        vz: v[2],
+        afx: a[0],
+        afy: a[1],
+        afz: a[2],
+        yaw: 0.0,
+        yaw_rate: 0.0,
+    })
+}
+
 /// Text of a fixed-size MAVLink char array, up to the first NUL.
 pub fn char_array_str(bytes: &[u8]) -> String {
     let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());

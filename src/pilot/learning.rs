@@ -32,6 +32,11 @@ pub(crate) fn learn_status(learner: &Learner) -> LearnStatus {
         weights: t.weights,
         estimated_mass_kg: learner.mass_update().map(|u| u.mass_kg),
         position_error_m: t.position_error_m,
+        reference_ned: learner.reference().takes_targets().then(|| {
+            let r = learner.reference_at(t.time_us);
+            let ned = |v: &nalgebra::Vector3<f64>| crate::frames::ned_from_enu(v).into();
+            [ned(&r.pos_enu_m), ned(&r.vel_enu_mps), ned(&r.acc_enu_mps2)]
+        }),
     }
 }
 

@@ -38,6 +38,7 @@ mod mission;
 mod out;
 mod rate;
 mod request;
+pub mod setpoints;
 mod status;
 mod summary;
 mod telemetry;
@@ -51,12 +52,14 @@ use mavlink::MavHeader;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
+use crate::config::ReferenceConfig;
 use crate::controller::SolveResult;
 use crate::failsafe::TriggerName;
 use crate::learner::Learner;
 use crate::record::FlightRecord;
 
 pub use out::Output;
+pub use setpoints::SetpointCounts;
 pub use status::{LearnStatus, Status};
 
 use control::Control;
@@ -143,6 +146,8 @@ pub struct Pilot {
     control: Control,
     mission: Mission,
     telemetry: Telemetry,
+    /// The user's setpoints (`controller.reference.kind: external`).
+    setpoints: setpoints::Setpoints,
     out: Out,
     /// Wall time of the input being handled.
     now: Duration,
@@ -185,6 +190,7 @@ impl Pilot {
             control: Control::new(cfg.clone(), learner, opts.truth_mass_kg),
             mission: Mission::new(opts.resumed && opts.resume_refused.is_none()),
             telemetry: Telemetry::new(cfg.link.telemetry_rate_hz, cfg.controller.cost.clone()),
+            setpoints: setpoints::Setpoints::new(&cfg),
             cfg,
             out,
             now: Duration::ZERO,
@@ -201,6 +207,25 @@ impl Pilot {
         }
         self.now = now;
         match input {
+            Input::Vehicle(h, m) | Input::Gcs(h, m)
+                if setpoints::Setpoints::is_setpoint(m, self.sysid()) =>
+            {
+                let link = match input {
+                    Input::Gcs(..) => crate::config::SetpointLink::Gcs,
+                    _ => crate::config::SetpointLink::Vehicle,
+                };
+                let sysid = self.sysid();
+                self.setpoints.on_message(
+                    now,
+                    link,
+                    h,
+                    m,
+                    &self.cfg,
+                    sysid,
+                    &mut self.control,
+                    &mut self.out,
+                );
+            }
             Input::Vehicle(h, m) if self.is_command(m) => {
                 let ack = self.command(h, m);
                 self.out.vehicle(ack);
@@ -265,6 +290,7 @@ impl Pilot {
         self.control.check_stale(now, &mut self.out);
         self.mission
             .advance(now, &self.cfg, &mut self.control, &mut self.out);
+        self.setpoints.poll(now, &mut self.control, &mut self.out);
         self.telemetry
             .poll(now, self.control.status(), &mut self.out);
     }
@@ -305,6 +331,16 @@ impl Pilot {
         self.control.status()
     }
 
+    /// The learner flying (its reference, telemetry), for tests.
+    pub fn learner(&self) -> &Learner {
+        &self.control.learner
+    }
+
+    /// What became of the user's setpoints (`reference.kind: external`).
+    pub fn setpoint_counts(&self) -> setpoints::SetpointCounts {
+        self.setpoints.counts
+    }
+
     /// Ends the run: the final checkpoint and the end record are queued
     /// (drain them with [`Pilot::poll_output`] before dropping the queue),
     /// and the report is returned.
@@ -312,7 +348,11 @@ impl Pilot {
         self.control.run_deferred(&mut self.out);
         let outcome = self.mission.outcome().cloned().unwrap_or(Outcome::Shutdown);
         self.control.save_checkpoint("shutdown", &mut self.out);
-        let summary = self.control.summary(&outcome);
+        let mut summary = self.control.summary(&outcome);
+        if let ReferenceConfig::External { .. } = &self.cfg.controller.reference {
+            summary["setpoints_in"] =
+                serde_json::to_value(self.setpoints.counts).unwrap_or_default();
+        }
         let t_s = self.control.status().vehicle_time_s();
         self.out
             .record(t_s, crate::record::EventKind::End, format!("{outcome:?}"));

@@ -27,6 +27,10 @@ pub struct LearnStatus {
     pub estimated_mass_kg: Option<f64>,
     /// Distance to the reference, m.
     pub position_error_m: f64,
+    /// With `reference.kind: external`: the shaped reference now, NED
+    /// (position m, velocity m/s, acceleration m/s^2), for
+    /// POSITION_TARGET_LOCAL_NED.
+    pub reference_ned: Option<[[f64; 3]; 3]>,
 }
 
 impl Default for LearnStatus {
@@ -40,6 +44,7 @@ impl Default for LearnStatus {
             weights: [0.0; 24],
             estimated_mass_kg: None,
             position_error_m: 0.0,
+            reference_ned: None,
         }
     }
 }

@@ -100,6 +100,9 @@ impl Telemetry {
         ] {
             out.push(Output::AllLinks(m));
         }
+        if let Some(pva) = &l.reference_ned {
+            out.push(Output::Gcs(telemetry::position_target(t_ms, pva)));
+        }
         if let Some(m) = l.estimated_mass_kg {
             out.push(Output::AllLinks(telemetry::named_value(
                 t_ms, "irl_mest", m as f32,

@@ -26,6 +26,9 @@ pub enum Category {
     Failsafe,
     /// Control handed back to the flight controller.
     HandBack,
+    /// The user's reference: followed, held (the stream stopped), resumed;
+    /// a target clamped to the geofence.
+    Reference,
     /// Any other STATUSTEXT.
     Message,
 }
@@ -36,6 +39,7 @@ impl Category {
         match self {
             Self::Run => "run",
             Self::TakeOver => "take-over",
+            Self::Reference => "reference",
             Self::Learning => "learning",
             Self::Solve => "solve",
             Self::Switch => "switch",
@@ -81,6 +85,7 @@ pub fn categorize(kind: EventKind, text: &str) -> Category {
         K::MassStep | K::MassSettled | K::MassChange => Category::Mass,
         K::Relearn | K::Relearned => Category::Relearn,
         K::Fallback | K::InvalidState => Category::Failsafe,
+        K::Reference => Category::Reference,
         K::Statustext => {
             let t = text.to_ascii_lowercase();
             if t.contains("failsafe") {
@@ -89,6 +94,8 @@ pub fn categorize(kind: EventKind, text: &str) -> Category {
                 Category::HandBack
             } else if t.contains("accepted, learning") || t.contains("take-off") {
                 Category::TakeOver
+            } else if t.contains("setpoint") || t.contains("geofence") {
+                Category::Reference
             } else {
                 Category::Message
             }

@@ -1,0 +1,292 @@
+//! The user's setpoints room (`controller.reference.kind: external`):
+//! who may send them, the geofence every target is clamped to, the stream
+//! that stops (hold where the reference can stop), and the words for each.
+//! The learner's reference shapes what is left (core/src/shaper.rs).
+
+use std::time::Duration;
+
+use mavlink::dialects::common::{MavMessage, MavSeverity};
+use mavlink::MavHeader;
+use nalgebra::Vector3;
+use serde::Serialize;
+
+use crate::config::{Config, GeofenceConfig, ReferenceConfig, SetpointLink};
+use crate::frames;
+use crate::link::setpoint_in::{self, Refused, UserSetpoint};
+use crate::record::EventKind;
+use crate::shaper::Target;
+
+use super::control::Control;
+use super::out::Out;
+
+/// Fence announcements repeat at most this often.
+const FENCE_WORDS_PERIOD: Duration = Duration::from_secs(5);
+
+/// What became of the setpoints addressed to the daemon.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SetpointCounts {
+    /// Flown (after the fence).
+    pub accepted: u64,
+    /// From a sender that is not a configured source: dropped.
+    pub foreign: u64,
+    /// In a frame other than LOCAL_NED, or empty: dropped.
+    pub refused: u64,
+    /// Clamped to the geofence.
+    pub clamped: u64,
+    /// Times the stream stopped and the reference held.
+    pub timeouts: u64,
+}
+
+/// See the module docs.
+pub(crate) struct Setpoints {
+    timeout: Option<Duration>,
+    fence: GeofenceConfig,
+    /// The take-over point, NED: the fence's centre.
+    centre_ned_m: Option<Vector3<f64>>,
+    last_rx: Option<Duration>,
+    holding: bool,
+    following_said: bool,
+    fence_said: Option<Duration>,
+    pub(crate) counts: SetpointCounts,
+}
+
+impl Setpoints {
+    pub(crate) fn new(cfg: &Config) -> Self {
+        let timeout = match &cfg.controller.reference {
+            ReferenceConfig::External { timeout_s, .. } => {
+                Some(Duration::from_secs_f64(*timeout_s))
+            }
+            _ => None,
+        };
+        Self {
+            timeout,
+            fence: cfg.mission.geofence,
+            centre_ned_m: None,
+            last_rx: None,
+            holding: false,
+            following_said: false,
+            fence_said: None,
+            counts: SetpointCounts::default(),
+        }
+    }
+
+    /// Whether `m` is a position setpoint addressed to us (`sysid`, 191).
+    pub(crate) fn is_setpoint(m: &MavMessage, sysid: u8) -> bool {
+        setpoint_in::parse(m, sysid).is_some()
+    }
+
+    /// A setpoint addressed to us, from `h` on `link`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn on_message(
+        &mut self,
+        now: Duration,
+        link: SetpointLink,
+        h: &MavHeader,
+        m: &MavMessage,
+        cfg: &Config,
+        sysid: u8,
+        control: &mut Control,
+        out: &mut Out,
+    ) {
+        let Some(parsed) = setpoint_in::parse(m, sysid) else {
+            return;
+        };
+        let from = u8::try_from(h.system_id).unwrap_or(0);
+        if self.timeout.is_none()
+            || !cfg
+                .mission
+                .setpoint_sources
+                .iter()
+                .any(|s| s.admits(link, from))
+        {
+            self.counts.foreign += 1;
+            return;
+        }
+        let sp = match parsed {
+            Ok(sp) => sp,
+            Err(why) => {
+                self.counts.refused += 1;
+                if self.counts.refused == 1 {
+                    let text = match why {
+                        Refused::Frame(f) => {
+                            format!("IRL: setpoint in {f:?} refused, LOCAL_NED only")
+                        }
+                        Refused::Empty => "IRL: setpoint with nothing to fly refused".into(),
+                    };
+                    out.announce(
+                        control.st.vehicle_time_s(),
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        text,
+                    );
+                }
+                return;
+            }
+        };
+        let Some(state) = control.st.last_state else {
+            return;
+        };
+        self.last_rx = Some(now);
+        if std::mem::take(&mut self.holding) {
+            out.record(
+                control.st.vehicle_time_s(),
+                EventKind::Reference,
+                format!("setpoints again from system {from}"),
+            );
+        }
+        let (target, clamped) = self.target_of(&sp, control, state.time_us);
+        if clamped {
+            self.counts.clamped += 1;
+            if self
+                .fence_said
+                .is_none_or(|t| now.saturating_sub(t) >= FENCE_WORDS_PERIOD)
+            {
+                self.fence_said = Some(now);
+                out.announce(
+                    control.st.vehicle_time_s(),
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    format!(
+                        "IRL: target outside the geofence (cylinder {} m, {}-{} m up), clamped",
+                        self.fence.radius_m, self.fence.min_altitude_m, self.fence.max_altitude_m
+                    ),
+                );
+            }
+        }
+        self.counts.accepted += 1;
+        control.learner.set_reference_target(target, state.time_us);
+    }
+
+    /// The target of `sp` in ENU, and whether the fence clamped it. Values
+    /// left out come from the target followed now (or the reference).
+    fn target_of(&mut self, sp: &UserSetpoint, control: &Control, time_us: u64) -> (Target, bool) {
+        let r = control.learner.reference();
+        let now_ref = control.learner.reference_at(time_us);
+        let current_ned =
+            frames::ned_from_enu(&r.target().map(|t| t.pos_enu_m).unwrap_or(now_ref.pos_enu_m));
+        let here_ned = frames::ned_from_enu(&now_ref.pos_enu_m);
+        // A velocity without a position moves on from where the reference is.
+        let base = if sp.pos_ned_m.iter().all(Option::is_none) {
+            here_ned
+        } else {
+            current_ned
+        };
+        let mut pos = setpoint_in::filled(&sp.pos_ned_m, &base);
+        let mut vel = setpoint_in::filled(&sp.vel_ned_mps, &Vector3::zeros());
+        let mut acc = setpoint_in::filled(&sp.acc_ned_mps2, &Vector3::zeros());
+        let clamped = self.clamp(&mut pos);
+        if clamped {
+            // At the fence the target stops: no feed-forward through it.
+            vel = Vector3::zeros();
+            acc = Vector3::zeros();
+        }
+        (
+            Target {
+                pos_enu_m: frames::enu_from_ned(&pos),
+                vel_enu_mps: frames::enu_from_ned(&vel),
+                acc_enu_mps2: frames::enu_from_ned(&acc),
+            },
+            clamped,
+        )
+    }
+
+    /// Clamps a NED position to the fence; true if it moved.
+    fn clamp(&self, pos: &mut Vector3<f64>) -> bool {
+        let Some(c) = self.centre_ned_m else {
+            return false;
+        };
+        let mut moved = false;
+        let d = Vector3::new(pos.x - c.x, pos.y - c.y, 0.0);
+        let r = d.norm();
+        if r > self.fence.radius_m {
+            let k = self.fence.radius_m / r;
+            pos.x = c.x + d.x * k;
+            pos.y = c.y + d.y * k;
+            moved = true;
+        }
+        let up = -pos.z;
+        let up_c = up.clamp(self.fence.min_altitude_m, self.fence.max_altitude_m);
+        if up_c != up {
+            pos.z = -up_c;
+            moved = true;
+        }
+        moved
+    }
+
+    /// After every input: the fence's centre at the take-over, the words
+    /// when the user's reference starts, and the stream's timeout.
+    pub(crate) fn poll(&mut self, now: Duration, control: &mut Control, out: &mut Out) {
+        let Some(timeout) = self.timeout else {
+            return;
+        };
+        if !control.flying() {
+            return;
+        }
+        if self.centre_ned_m.is_none() {
+            self.centre_ned_m = control.st.last_state.map(|s| s.pos_ned_m);
+        }
+        let user = control.learner.reference().is_user();
+        if user && !self.following_said {
+            self.following_said = true;
+            let text = match self.last_rx {
+                Some(_) => "IRL: learned, following setpoints",
+                None => "IRL: learned, holding for setpoints",
+            };
+            out.announce(
+                control.st.vehicle_time_s(),
+                MavSeverity::MAV_SEVERITY_NOTICE,
+                text.into(),
+            );
+        }
+        let stale = self
+            .last_rx
+            .is_some_and(|t| now.saturating_sub(t) > timeout);
+        if user && stale && !self.holding {
+            self.holding = true;
+            self.counts.timeouts += 1;
+            control.learner.hold_reference();
+            out.announce(
+                control.st.vehicle_time_s(),
+                MavSeverity::MAV_SEVERITY_WARNING,
+                format!(
+                    "IRL: no setpoint for {:.1} s, holding",
+                    timeout.as_secs_f64()
+                ),
+            );
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fenced() -> Setpoints {
+        let mut s = Setpoints::new(&Config::default());
+        s.centre_ned_m = Some(Vector3::new(10.0, -5.0, -2.0));
+        s
+    }
+
+    #[test]
+    fn a_target_100_m_out_is_clamped_to_the_cylinder_on_its_bearing() {
+        let s = fenced();
+        // 100 m north-east of the centre, at 3 m up.
+        let mut p = Vector3::new(10.0 + 70.710_678, -5.0 + 70.710_678, -3.0);
+        assert!(s.clamp(&mut p));
+        let d = ((p.x - 10.0).powi(2) + (p.y + 5.0).powi(2)).sqrt();
+        assert!((d - 50.0).abs() < 1e-6, "{d}");
+        assert!((p.x - 10.0 - (p.y + 5.0)).abs() < 1e-9, "on its bearing");
+        assert_eq!(p.z, -3.0, "the altitude was inside the band");
+    }
+
+    #[test]
+    fn the_altitude_band_is_above_the_local_origin() {
+        let s = fenced();
+        let mut low = Vector3::new(10.0, -5.0, 1.0); // 1 m below the origin
+        assert!(s.clamp(&mut low));
+        assert_eq!(low.z, -0.5);
+        let mut high = Vector3::new(10.0, -5.0, -45.0);
+        assert!(s.clamp(&mut high));
+        assert_eq!(high.z, -30.0);
+        let mut inside = Vector3::new(30.0, 20.0, -10.0);
+        assert!(!s.clamp(&mut inside));
+    }
+}

@@ -1,0 +1,347 @@
+//! The user's setpoints (`controller.reference.kind: external`) flown by
+//! the learned policy against the bundled SITL, on the simulation's clock
+//! (`compare::PilotFlight`: the daemon's pilot, messages as values): learn
+//! on the figure-8, then a square streamed as a ground station streams it,
+//! the stream stopped, a target far outside the geofence, a stranger's
+//! setpoint. Every number is the plant's truth against the user's path.
+
+use irl_pilot::compare::PilotFlight;
+use irl_pilot::config::{Config, ReferenceConfig, ShaperLimitsConfig};
+use irl_pilot::record::{EventKind, FlightRecord};
+use irl_sitl::Scenario;
+use mavlink::dialects::common::{
+    MavFrame, MavMessage, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+};
+use nalgebra::Vector3;
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+/// The ground station streams at 20 Hz.
+const SETPOINT_PERIOD_US: u64 = 50_000;
+
+fn flight(scenario: &str) -> PilotFlight {
+    flight_in(Scenario::from_file(format!("{ROOT}/sitl/scenarios/{scenario}.yaml")).unwrap())
+}
+
+fn flight_in(sc: Scenario) -> PilotFlight {
+    let mut cfg = Config::from_file(format!("{ROOT}/config/paper.yaml")).unwrap();
+    cfg.controller.reference = ReferenceConfig::External {
+        timeout_s: 1.0,
+        limits: ShaperLimitsConfig::default(),
+        learning: None,
+    };
+    cfg.mission.duration_s = 600.0;
+    cfg.validate().unwrap();
+    PilotFlight::new(cfg, &sc, 1).unwrap()
+}
+
+fn setpoint(pos_ned: Vector3<f64>, vel_ned: Option<Vector3<f64>>) -> MavMessage {
+    use PositionTargetTypemask as M;
+    let mut mask = M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+    if vel_ned.is_none() {
+        mask |= M::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | M::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+    }
+    let v = vel_ned.unwrap_or_default();
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        time_boot_ms: 0,
+        target_system: 1,
+        target_component: 191,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        type_mask: mask,
+        x: pos_ned.x as f32,
+        y: pos_ned.y as f32,
+        z: pos_ned.z as f32,
+        vx: v.x as f32,
+        vy: v.y as f32,
+        vz: v.z as f32,
+        ..Default::default()
+    })
+}
+
+/// The square of the issue: 2 m sides at 1 m/s, 1 s at each corner, from
+/// `start` (NED) north, east, south, west. Position and velocity at `t_s`
+/// since it began; `None` once done.
+fn square(start: Vector3<f64>, t_s: f64) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let legs = [
+        Vector3::new(2.0, 0.0, 0.0),
+        Vector3::new(0.0, 2.0, 0.0),
+        Vector3::new(-2.0, 0.0, 0.0),
+        Vector3::new(0.0, -2.0, 0.0),
+    ];
+    let mut p = start;
+    let mut t = t_s;
+    for leg in legs {
+        // 2 s along the side, then 1 s at the corner.
+        if t < 2.0 {
+            return Some((p + leg * (t / 2.0), leg / 2.0));
+        }
+        p += leg;
+        if t < 3.0 {
+            return Some((p, Vector3::zeros()));
+        }
+        t -= 3.0;
+    }
+    None
+}
+
+fn pos_ned(f: &PilotFlight) -> (u64, Vector3<f64>) {
+    let s = f.status().last_state.expect("a state");
+    (s.time_us, s.pos_ned_m)
+}
+
+fn ref_ned(f: &PilotFlight, time_us: u64) -> Vector3<f64> {
+    irl_pilot::frames::ned_from_enu(&f.learner().reference_at(time_us).pos_enu_m)
+}
+
+fn run_until_user_reference(f: &mut PilotFlight) {
+    for _ in 0..120_000_000 / 1000 {
+        f.step();
+        if f.learner().reference().is_user() {
+            return;
+        }
+    }
+    panic!("never learned and handed over in 120 s");
+}
+
+fn texts(f: &PilotFlight) -> Vec<String> {
+    f.records()
+        .iter()
+        .filter_map(|r| match r {
+            FlightRecord::Event { text, .. } => Some(text.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_streamed_square_is_flown_by_the_learned_policy_then_held_when_the_stream_stops() {
+    let mut f = flight("paper");
+    run_until_user_reference(&mut f);
+    assert!(
+        texts(&f)
+            .iter()
+            .any(|t| t.contains("learned, holding for setpoints")),
+        "{:?}",
+        texts(&f)
+    );
+    // Let the hand-over brake settle, then the square.
+    for _ in 0..3000 {
+        f.step();
+    }
+    let (t1, _) = pos_ned(&f);
+    let start = ref_ned(&f, t1);
+    let mut next_sp = t1;
+    let (mut se_shaped, mut se_user, mut n) = (0.0, 0.0, 0u32);
+    let mut corner_best = [f64::INFINITY; 4];
+    let corners = [
+        start + Vector3::new(2.0, 0.0, 0.0),
+        start + Vector3::new(2.0, 2.0, 0.0),
+        start + Vector3::new(0.0, 2.0, 0.0),
+        start,
+    ];
+    let mut last_sent = start;
+    let mut last_t = 0;
+    loop {
+        f.step();
+        let (t, p) = pos_ned(&f);
+        let ts = (t - t1) as f64 * 1e-6;
+        let Some((user_p, user_v)) = square(start, ts) else {
+            break;
+        };
+        if t >= next_sp {
+            next_sp += SETPOINT_PERIOD_US;
+            f.gcs(255, 190, &setpoint(user_p, Some(user_v)));
+            last_sent = user_p;
+        }
+        if t != last_t {
+            last_t = t;
+            se_shaped += (p - ref_ned(&f, t)).norm_squared();
+            se_user += (p - user_p).norm_squared();
+            n += 1;
+        }
+        for (k, c) in corners.iter().enumerate() {
+            corner_best[k] = corner_best[k].min((p - c).norm());
+        }
+    }
+    let rms_shaped = (se_shaped / n as f64).sqrt();
+    let rms_user = (se_user / n as f64).sqrt();
+    println!(
+        "square: RMS {rms_shaped:.4} m to the shaped reference, {rms_user:.4} m to the user's path; \
+         closest to each corner {corner_best:?} m"
+    );
+    assert!(rms_shaped < 0.05, "{rms_shaped}");
+    // The square's corners stop and start at once; the shaped reference
+    // takes them within the acceleration and jerk limits.
+    assert!(rms_user < 0.35, "{rms_user}");
+    for (k, d) in corner_best.iter().enumerate() {
+        assert!(*d < 0.3, "corner {k}: {d} m");
+    }
+    assert!(
+        f.setpoint_counts().accepted > 200,
+        "{:?}",
+        f.setpoint_counts()
+    );
+
+    // The stream stops: after the timeout the reference brakes and holds;
+    // the vehicle stays within 0.3 m of the held point for 10 s.
+    for _ in 0..1500 {
+        f.step();
+    }
+    assert!(
+        texts(&f)
+            .iter()
+            .any(|t| t.contains("no setpoint for 1.0 s, holding")),
+        "{:?}",
+        texts(&f)
+    );
+    // The point held: where the reference can stop from where it was.
+    let held =
+        irl_pilot::frames::ned_from_enu(&f.learner().reference().target().unwrap().pos_enu_m);
+    assert!(
+        (held - last_sent).norm() < 0.3,
+        "held {held:?} vs last {last_sent:?}"
+    );
+    let mut worst: f64 = 0.0;
+    let mut ref_moved: f64 = 0.0;
+    for _ in 0..10_000 {
+        f.step();
+        let (t, p) = pos_ned(&f);
+        worst = worst.max((p - held).norm());
+        ref_moved = ref_moved.max((ref_ned(&f, t) - held).norm());
+    }
+    assert!(
+        ref_moved < 0.05,
+        "the reference holds still: {ref_moved} m off the point"
+    );
+    println!("hold: within {worst:.4} m of the held point for 10 s");
+    assert!(worst < 0.3, "{worst}");
+}
+
+#[test]
+fn a_target_far_outside_the_geofence_is_clamped_and_a_strangers_setpoint_dropped() {
+    let mut f = flight("paper");
+    run_until_user_reference(&mut f);
+    let centre = {
+        // The fence is centred on the take-over point: the first state the
+        // learning controller flew.
+        f.records()
+            .iter()
+            .find_map(|r| match r {
+                FlightRecord::State { pos_ned_m, .. } => Some(Vector3::from(*pos_ned_m)),
+                _ => None,
+            })
+            .unwrap()
+    };
+    // A stranger on the vehicle link: dropped, counted.
+    f.inject(42, 1, &setpoint(centre + Vector3::new(5.0, 0.0, 0.0), None));
+    assert_eq!(f.setpoint_counts().foreign, 1);
+    // 100 m north of the fence's edge, streamed.
+    let far = centre + Vector3::new(150.0, 0.0, 0.0);
+    let mut max_r: f64 = 0.0;
+    for k in 0..60_000u64 {
+        if k % 50 == 0 {
+            f.gcs(255, 190, &setpoint(far, None));
+        }
+        f.step();
+        let (_, p) = pos_ned(&f);
+        max_r = max_r.max(((p.x - centre.x).powi(2) + (p.y - centre.y).powi(2)).sqrt());
+    }
+    let c = f.setpoint_counts();
+    println!("fence: farthest {max_r:.3} m from the take-over point; {c:?}");
+    assert!(c.clamped > 100 && c.accepted == c.clamped, "{c:?}");
+    assert!(max_r <= 50.3, "flew past the fence: {max_r} m");
+    assert!(max_r > 45.0, "went toward it: {max_r} m");
+    assert!(
+        texts(&f)
+            .iter()
+            .any(|t| t.contains("outside the geofence (cylinder 50 m")),
+        "{:?}",
+        texts(&f)
+    );
+    let evs: Vec<_> = f
+        .records()
+        .iter()
+        .filter(|r| matches!(r, FlightRecord::Event { kind: EventKind::Statustext, text, .. } if text.contains("geofence")))
+        .collect();
+    assert!(evs.len() < 20, "announced, not flooded: {}", evs.len());
+}
+
+/// Remark 4 during the user's flight: the payload grows by 30 % in the
+/// middle of a square; the mass change is detected, the policy re-learned
+/// on the user's reference (probing on), and the square finished: its
+/// second lap's corners within 0.3 m.
+#[test]
+fn a_payload_step_during_the_square_is_relearned_and_the_square_finished() {
+    let text = std::fs::read_to_string(format!("{ROOT}/sitl/scenarios/paper.yaml")).unwrap();
+    let sc = Scenario::from_yaml_str(&format!(
+        "{text}\nevents:\n  - at_s: 15\n    mass_scale: 1.3\n"
+    ))
+    .unwrap();
+    let mut f = flight_in(sc);
+    run_until_user_reference(&mut f);
+    for _ in 0..3000 {
+        f.step();
+    }
+    let (t1, _) = pos_ned(&f);
+    let start = ref_ned(&f, t1);
+    let laps = 3;
+    let mut next_sp = t1;
+    let mut second_lap_best = [f64::INFINITY; 4];
+    let corners = [
+        start + Vector3::new(2.0, 0.0, 0.0),
+        start + Vector3::new(2.0, 2.0, 0.0),
+        start + Vector3::new(0.0, 2.0, 0.0),
+        start,
+    ];
+    loop {
+        f.step();
+        let (t, p) = pos_ned(&f);
+        let ts = (t - t1) as f64 * 1e-6;
+        let lap = (ts / 12.0) as usize;
+        if lap >= laps {
+            break;
+        }
+        let (user_p, user_v) = square(start, ts - 12.0 * lap as f64).unwrap();
+        if t >= next_sp {
+            next_sp += SETPOINT_PERIOD_US;
+            f.gcs(255, 190, &setpoint(user_p, Some(user_v)));
+        }
+        if lap == laps - 1 {
+            for (k, c) in corners.iter().enumerate() {
+                second_lap_best[k] = second_lap_best[k].min((p - c).norm());
+            }
+        }
+    }
+    let kinds: Vec<EventKind> = f
+        .records()
+        .iter()
+        .filter_map(|r| match r {
+            FlightRecord::Event { kind, .. } => Some(*kind),
+            _ => None,
+        })
+        .collect();
+    println!("payload: last lap's corners within {second_lap_best:?} m");
+    let change = kinds.iter().position(|k| *k == EventKind::MassChange);
+    let relearned = kinds.iter().rposition(|k| *k == EventKind::Relearned);
+    assert!(
+        matches!((change, relearned), (Some(c), Some(r)) if r > c),
+        "{kinds:?}"
+    );
+    assert!(
+        f.status().failsafes.is_empty(),
+        "{:?}",
+        f.status().failsafes
+    );
+    assert!(
+        f.learner().reference().is_user(),
+        "still the user's reference"
+    );
+    for (k, d) in second_lap_best.iter().enumerate() {
+        assert!(*d < 0.3, "corner {k}: {d} m");
+    }
+}
