@@ -345,3 +345,34 @@ fn a_payload_step_during_the_square_is_relearned_and_the_square_finished() {
         assert!(*d < 0.3, "corner {k}: {d} m");
     }
 }
+
+/// A setpoint's yaw (NED: 0 north, clockwise) is flown: the vehicle turns
+/// to face east; a sign flip in the NED/ENU conversion would face west, and
+/// a step in psi_d (not turned at USER_YAW_RATE_RADPS) leaves it 27 degrees
+/// short, held there by the observer's body-rate feed-forward.
+#[test]
+fn the_setpoints_yaw_is_flown() {
+    let mut f = flight("paper");
+    run_until_user_reference(&mut f);
+    let (t, _) = pos_ned(&f);
+    let here = ref_ned(&f, t);
+    let mut m = setpoint(here, None);
+    if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = &mut m {
+        d.type_mask
+            .remove(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE);
+        d.yaw = std::f32::consts::FRAC_PI_2;
+    }
+    // psi_d turns at 0.5 rad/s: 90 degrees in 3.1 s.
+    for k in 0..8000u64 {
+        if k % 50 == 0 {
+            f.gcs(255, 190, &m);
+        }
+        f.step();
+    }
+    let q = f.status().last_state.unwrap().q_ned_frd;
+    let yaw = q.euler_angles().2;
+    println!("yaw after 8 s: {:.3} rad", yaw);
+    assert!((yaw - std::f64::consts::FRAC_PI_2).abs() < 0.05, "{yaw}");
+    let (_, p) = pos_ned(&f);
+    assert!((p - here).norm() < 0.1, "turned in place: {:?}", p - here);
+}

@@ -52,6 +52,10 @@ pub enum ControllerError {
 /// (xi, reference, dt_s) -> u_c (ENU, N).
 pub type ExternalPolicy<'a> = dyn FnMut(&[f64; 6], &RefSample, f64) -> Vector3<f64> + 'a;
 
+/// How fast psi_d turns to the user's yaw, rad/s (PX4's MPC_YAWRAUTO_MAX
+/// is 45 deg/s; slower here, so that the attitude observer follows).
+pub const USER_YAW_RATE_RADPS: f64 = 0.5;
+
 /// A policy-iteration job: owns its data, runs anywhere (`Send`).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct SolveRequest {
@@ -552,6 +556,10 @@ pub struct Controller {
     newtons_per_norm: f64,
     t0_us: Option<u64>,
     psi_d: f64,
+    /// The user's yaw, which psi_d turns toward at [`USER_YAW_RATE_RADPS`]:
+    /// a step in psi_d would be a step into the observer (42)-(45), whose
+    /// body-rate feed-forward then holds the vehicle short of it.
+    psi_target: Option<f64>,
     last: Option<LastStep>,
     /// The next update follows a gap in control ([`Controller::resume_after_gap`]).
     gap_pending: bool,
@@ -604,6 +612,7 @@ impl Controller {
             newtons_per_norm: m * cfg.vehicle.gravity_mps2 / cfg.vehicle.hover_thrust_norm,
             t0_us: None,
             psi_d: 0.0,
+            psi_target: None,
             last: None,
             gap_pending: false,
             anchor_here: false,
@@ -1055,6 +1064,15 @@ impl Controller {
         self.reference.set_target(target, t);
     }
 
+    /// The user's yaw (`reference.kind: external`), psi of (13) in ENU
+    /// (0 east, counter-clockwise), rad. Taken once the user's reference
+    /// flies; before, the configured yaw.
+    pub fn set_yaw_target(&mut self, psi_enu_rad: f64) {
+        if self.reference.is_user() && psi_enu_rad.is_finite() {
+            self.psi_target = Some(psi_enu_rad);
+        }
+    }
+
     /// The user's stream stopped: brake the reference to a stop and hold.
     pub fn hold_reference(&mut self) {
         self.reference.hold();
@@ -1094,6 +1112,13 @@ impl Controller {
         self.anchor_clock(&pos, &q, s.time_us);
         let t = self.time_s(s.time_us);
         let dt = self.last.map(|l| t - l.t_s).unwrap_or(0.0);
+        if let Some(target) = self.psi_target {
+            let err = (target - self.psi_d + std::f64::consts::PI)
+                .rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
+            let step = USER_YAW_RATE_RADPS * dt.max(0.0);
+            self.psi_d += err.clamp(-step, step);
+        }
         // `kind: external`: the user's targets once the learned policy flies.
         if self.sup.phase() == Phase::Learned {
             self.reference.hand_over(t);

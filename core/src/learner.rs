@@ -377,6 +377,11 @@ impl Learner {
         self.ctl.set_reference_target(target, time_us);
     }
 
+    /// The user's yaw, ENU rad ([`Controller::set_yaw_target`]).
+    pub fn set_yaw_target(&mut self, psi_enu_rad: f64) {
+        self.ctl.set_yaw_target(psi_enu_rad);
+    }
+
     /// The user's stream stopped: the reference brakes and holds.
     pub fn hold_reference(&mut self) {
         self.ctl.hold_reference();

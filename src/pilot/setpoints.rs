@@ -153,6 +153,12 @@ impl Setpoints {
         }
         self.counts.accepted += 1;
         control.learner.set_reference_target(target, state.time_us);
+        if let Some(yaw_ned) = sp.yaw_ned_rad {
+            // NED yaw (0 north, clockwise) as (13)'s psi (0 east, counter-clockwise).
+            control
+                .learner
+                .set_yaw_target(std::f64::consts::FRAC_PI_2 - yaw_ned);
+        }
     }
 
     /// The target of `sp` in ENU, and whether the fence clamped it. Values
