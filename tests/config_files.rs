@@ -269,3 +269,40 @@ fn run_refuses_a_bad_config_with_exit_3() {
         assert!(err.contains("refused to start"), "{err}");
     }
 }
+
+/// `check-config` refuses a `.plan` with an item the daemon does not fly,
+/// naming the item's index and command id; the shipped example passes.
+#[test]
+fn check_config_refuses_a_plan_item_it_cannot_fly() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/plans/five_waypoints.plan"
+    );
+    let mut plan: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(good).unwrap()).unwrap();
+    // DO_CHANGE_SPEED (178) as item 2.
+    plan["mission"]["items"][2]["command"] = 178.into();
+    let bad = dir.path().join("bad.plan");
+    std::fs::write(&bad, plan.to_string()).unwrap();
+    let yaml =
+        |file: &str| format!("controller:\n  reference:\n    kind: plan\n    file: {file}\n");
+    let e = refused(&yaml(bad.to_str().unwrap()));
+    assert!(
+        e.contains("controller.reference.file")
+            && e.contains("mission item 2")
+            && e.contains("command 178"),
+        "{e}"
+    );
+    assert!(Config::from_yaml_str(&yaml(good)).is_ok());
+    let cfg = dir.path().join("c.yaml");
+    std::fs::write(&cfg, yaml(bad.to_str().unwrap())).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
+        .arg("check-config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(text.contains("mission item 2: command 178"), "{text}");
+}

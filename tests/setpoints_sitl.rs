@@ -376,3 +376,57 @@ fn the_setpoints_yaw_is_flown() {
     let (_, p) = pos_ned(&f);
     assert!((p - here).norm() < 0.1, "turned in place: {:?}", p - here);
 }
+
+/// A QGroundControl `.plan` (tests/plans/five_waypoints.plan: take-off,
+/// five waypoints with hold times, land) flown end to end after learning:
+/// each waypoint reached within 0.3 m in order, then the hand-back to LAND.
+#[test]
+fn a_qgroundcontrol_plan_is_flown_end_to_end() {
+    let sc = Scenario::from_file(format!("{ROOT}/sitl/scenarios/paper.yaml")).unwrap();
+    let mut cfg = Config::from_file(format!("{ROOT}/config/paper.yaml")).unwrap();
+    cfg.controller.reference = ReferenceConfig::Plan {
+        file: format!("{ROOT}/tests/plans/five_waypoints.plan").into(),
+        limits: ShaperLimitsConfig::default(),
+        learning: None,
+    };
+    cfg.mission.duration_s = 600.0;
+    cfg.validate().unwrap();
+    let plan = irl_pilot::config::plan::load(std::path::Path::new(&format!(
+        "{ROOT}/tests/plans/five_waypoints.plan"
+    )))
+    .unwrap();
+    let mut f = PilotFlight::new(cfg, &sc, 1).unwrap();
+    let mut best = vec![f64::INFINITY; plan.waypoints.len()];
+    for _ in 0..200_000 {
+        f.step();
+        if f.outcome().is_some() {
+            break;
+        }
+        if f.learner().reference().is_user() {
+            let (_, p) = pos_ned(&f);
+            for (k, w) in plan.waypoints.iter().enumerate() {
+                best[k] = best[k].min((p - Vector3::from(w.pos_ned_m)).norm());
+            }
+        }
+    }
+    let t = texts(&f);
+    println!(
+        "plan: closest to each waypoint {best:?} m; {:?}",
+        f.outcome()
+    );
+    for k in 1..=5 {
+        assert!(
+            t.iter()
+                .any(|x| x.contains(&format!("plan waypoint {k} reached"))),
+            "waypoint {k}: {t:?}"
+        );
+    }
+    for (k, d) in best.iter().enumerate() {
+        assert!(*d < 0.3, "waypoint {}: {d} m", k + 1);
+    }
+    assert!(
+        t.iter().any(|x| x.contains("plan complete, landing")),
+        "{t:?}"
+    );
+    assert!(f.outcome().is_some(), "the run ended with the hand-back");
+}

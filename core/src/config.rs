@@ -140,7 +140,9 @@ impl ControllerConfig {
             ));
         }
         self.reference.validate(&format!("{path}.reference"))?;
-        if let ReferenceConfig::External { limits, .. } = &self.reference {
+        if let ReferenceConfig::External { limits, .. } | ReferenceConfig::Plan { limits, .. } =
+            &self.reference
+        {
             limits.validate(
                 &format!("{path}.reference.limits"),
                 self.vehicle.mass_kg,
@@ -149,10 +151,16 @@ impl ControllerConfig {
         }
         if let ReferenceConfig::External {
             learning: Some(m), ..
+        }
+        | ReferenceConfig::Plan {
+            learning: Some(m), ..
         } = &self.reference
         {
             let k = format!("{path}.reference.learning");
-            if matches!(**m, ReferenceConfig::External { .. }) {
+            if matches!(
+                **m,
+                ReferenceConfig::External { .. } | ReferenceConfig::Plan { .. }
+            ) {
                 return Err(invalid(
                     &k,
                     "must be a manoeuvre of its own (figure8, circle, hover, waypoints), not external"
@@ -382,6 +390,19 @@ pub enum ReferenceConfig {
         #[serde(default)]
         learning: Option<Box<ReferenceConfig>>,
     },
+    /// A QGroundControl `.plan` flown through the shaper after the learning
+    /// manoeuvre (the shell reads the file and gives its waypoints as targets).
+    Plan {
+        /// The `.plan` file (relative: to the working directory).
+        file: std::path::PathBuf,
+        /// The shaper's limits; unset ones from the saturation kappa.
+        #[serde(default)]
+        limits: ShaperLimitsConfig,
+        /// The learning manoeuvre flown first (default the paper's figure-8
+        /// around the take-over point).
+        #[serde(default)]
+        learning: Option<Box<ReferenceConfig>>,
+    },
     /// Straight segments between waypoints with a minimum-jerk (quintic)
     /// profile on each segment: rest to rest, continuous p, v, a.
     Waypoints {
@@ -516,6 +537,11 @@ impl ReferenceConfig {
             }
             ReferenceConfig::Hover { position_enu_m, .. } => vec3("position_enu_m", position_enu_m),
             // The limits against the vehicle: ControllerConfig::validate.
+            ReferenceConfig::Plan { file, .. } if file.as_os_str().is_empty() => Err(invalid(
+                &format!("{p}.file"),
+                "must name a QGroundControl .plan file".to_string(),
+            )),
+            ReferenceConfig::Plan { .. } => Ok(()),
             ReferenceConfig::External { timeout_s, .. } => positive_max(
                 &format!("{p}.timeout_s"),
                 *timeout_s,

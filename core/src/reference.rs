@@ -95,6 +95,9 @@ impl Reference {
         match &cfg.reference {
             ReferenceConfig::External {
                 limits, learning, ..
+            }
+            | ReferenceConfig::Plan {
+                limits, learning, ..
             } => {
                 let manoeuvre = learning
                     .as_deref()
@@ -212,7 +215,7 @@ impl Reference {
                 },
                 *anchor,
             ),
-            ReferenceConfig::External { .. } => {
+            ReferenceConfig::External { .. } | ReferenceConfig::Plan { .. } => {
                 return Reference::new(&default_learning_manoeuvre());
             }
             ReferenceConfig::Waypoints {

@@ -13,6 +13,7 @@ pub use irl_core::config::*;
 mod failsafe;
 mod link;
 mod mission;
+pub mod plan;
 mod records;
 mod setpoints;
 mod signing;
@@ -91,6 +92,12 @@ impl Config {
     /// Check every section; the first refused value is reported.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.controller.validate("controller")?;
+        if let ReferenceConfig::Plan { file, .. } = &self.controller.reference {
+            plan::load(file).map_err(|reason| ConfigError::Invalid {
+                key: "controller.reference.file".into(),
+                reason,
+            })?;
+        }
         self.link.validate("link")?;
         self.mission.validate("mission")?;
         self.failsafe.validate("failsafe")?;

@@ -290,7 +290,10 @@ impl Pilot {
         self.control.check_stale(now, &mut self.out);
         self.mission
             .advance(now, &self.cfg, &mut self.control, &mut self.out);
-        self.setpoints.poll(now, &mut self.control, &mut self.out);
+        if let Some(p1) = self.setpoints.poll(now, &mut self.control, &mut self.out) {
+            self.mission
+                .request_hand_back(p1, &self.cfg, &self.control, &mut self.out);
+        }
         self.telemetry
             .poll(now, self.control.status(), &mut self.out);
     }

@@ -10,6 +10,7 @@ use mavlink::MavHeader;
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use crate::config::plan::{self, Plan};
 use crate::config::{Config, GeofenceConfig, ReferenceConfig, SetpointLink};
 use crate::frames;
 use crate::link::setpoint_in::{self, Refused, UserSetpoint};
@@ -48,6 +49,17 @@ pub(crate) struct Setpoints {
     following_said: bool,
     fence_said: Option<Duration>,
     pub(crate) counts: SetpointCounts,
+    /// `kind: plan`: the plan and where in it the vehicle is.
+    plan: Option<PlanRunner>,
+}
+
+/// A plan being flown: the waypoint now targeted and when it was reached.
+struct PlanRunner {
+    plan: Plan,
+    next: usize,
+    targeted: bool,
+    reached_us: Option<u64>,
+    done: bool,
 }
 
 impl Setpoints {
@@ -56,6 +68,23 @@ impl Setpoints {
             ReferenceConfig::External { timeout_s, .. } => {
                 Some(Duration::from_secs_f64(*timeout_s))
             }
+            _ => None,
+        };
+        let runner = match &cfg.controller.reference {
+            // Validated with the configuration; read again here.
+            ReferenceConfig::Plan { file, .. } => match plan::load(file) {
+                Ok(plan) => Some(PlanRunner {
+                    plan,
+                    next: 0,
+                    targeted: false,
+                    reached_us: None,
+                    done: false,
+                }),
+                Err(e) => {
+                    tracing::error!(error = %e, "controller.reference.file");
+                    None
+                }
+            },
             _ => None,
         };
         Self {
@@ -67,6 +96,7 @@ impl Setpoints {
             following_said: false,
             fence_said: None,
             counts: SetpointCounts::default(),
+            plan: runner,
         }
     }
 
@@ -208,6 +238,14 @@ impl Setpoints {
             pos.y = c.y + d.y * k;
             moved = true;
         }
+        if let Some(poly) = self.plan.as_ref().map(|p| &p.plan.fence_ne_m) {
+            if poly.len() >= 3 && !inside(poly, [pos.x, pos.y]) {
+                let [n, e] = nearest_on_boundary(poly, [pos.x, pos.y]);
+                pos.x = n;
+                pos.y = e;
+                moved = true;
+            }
+        }
         let up = -pos.z;
         let up_c = up.clamp(self.fence.min_altitude_m, self.fence.max_altitude_m);
         if up_c != up {
@@ -218,17 +256,25 @@ impl Setpoints {
     }
 
     /// After every input: the fence's centre at the take-over, the words
-    /// when the user's reference starts, and the stream's timeout.
-    pub(crate) fn poll(&mut self, now: Duration, control: &mut Control, out: &mut Out) {
-        let Some(timeout) = self.timeout else {
-            return;
-        };
+    /// when the user's reference starts, the stream's timeout, the plan's
+    /// next waypoint. `Some(param1)`: the plan ended with a land item,
+    /// hand back (param1 of MAV_CMD_USER_2: 2 = land).
+    pub(crate) fn poll(
+        &mut self,
+        now: Duration,
+        control: &mut Control,
+        out: &mut Out,
+    ) -> Option<f32> {
         if !control.flying() {
-            return;
+            return None;
         }
         if self.centre_ned_m.is_none() {
             self.centre_ned_m = control.st.last_state.map(|s| s.pos_ned_m);
         }
+        if self.plan.is_some() {
+            return self.fly_plan(control, out);
+        }
+        let timeout = self.timeout?;
         let user = control.learner.reference().is_user();
         if user && !self.following_said {
             self.following_said = true;
@@ -258,7 +304,121 @@ impl Setpoints {
                 ),
             );
         }
+        None
     }
+
+    /// The plan: each waypoint a target (through the fence), the next once
+    /// the vehicle is within the item's acceptance radius and has held
+    /// there for its hold time.
+    fn fly_plan(&mut self, control: &mut Control, out: &mut Out) -> Option<f32> {
+        if !control.learner.reference().is_user() {
+            return None;
+        }
+        let state = control.st.last_state?;
+        let t_s = control.st.vehicle_time_s();
+        let run = self.plan.as_mut()?;
+        if run.done {
+            return None;
+        }
+        let Some(wp) = run.plan.waypoints.get(run.next).copied() else {
+            run.done = true;
+            let (text, land) = if run.plan.land_at_end {
+                ("IRL: plan complete, landing", Some(2.0))
+            } else {
+                ("IRL: plan complete, holding the last waypoint", None)
+            };
+            out.announce(t_s, MavSeverity::MAV_SEVERITY_NOTICE, text.into());
+            return land;
+        };
+        let mut goal = Vector3::from(wp.pos_ned_m);
+        if !run.targeted {
+            run.targeted = true;
+            run.reached_us = None;
+            out.record(
+                t_s,
+                EventKind::Reference,
+                format!(
+                    "plan waypoint {} (item {}): N {:.2} E {:.2} up {:.2} m",
+                    run.next + 1,
+                    wp.index,
+                    goal.x,
+                    goal.y,
+                    -goal.z
+                ),
+            );
+            let clamped = self.clamp(&mut goal);
+            if clamped {
+                self.counts.clamped += 1;
+                out.announce(
+                    t_s,
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    format!("IRL: plan item {} outside the geofence, clamped", wp.index),
+                );
+            }
+            control
+                .learner
+                .set_reference_target(Target::hold(frames::enu_from_ned(&goal)), state.time_us);
+            return None;
+        }
+        let run = self.plan.as_mut()?;
+        let target_ned = frames::ned_from_enu(&control.learner.reference().target()?.pos_enu_m);
+        if (state.pos_ned_m - target_ned).norm() <= wp.acceptance_m {
+            let since = *run.reached_us.get_or_insert(state.time_us);
+            if state.time_us.saturating_sub(since) as f64 * 1e-6 >= wp.hold_s {
+                out.announce(
+                    t_s,
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    format!(
+                        "IRL: plan waypoint {} reached ({:.2} m)",
+                        run.next + 1,
+                        (state.pos_ned_m - target_ned).norm()
+                    ),
+                );
+                run.next += 1;
+                run.targeted = false;
+            }
+        } else {
+            run.reached_us = None;
+        }
+        None
+    }
+}
+
+/// Whether `p` (N, E) is inside the polygon (even-odd rule).
+fn inside(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
+    let mut inside = false;
+    let mut j = poly.len() - 1;
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[j]);
+        if (a[1] > p[1]) != (b[1] > p[1])
+            && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0]
+        {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
+/// The point of the polygon's boundary nearest to `p`.
+fn nearest_on_boundary(poly: &[[f64; 2]], p: [f64; 2]) -> [f64; 2] {
+    let mut best = (f64::INFINITY, poly[0]);
+    for i in 0..poly.len() {
+        let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+        let ab = [b[0] - a[0], b[1] - a[1]];
+        let len2 = ab[0] * ab[0] + ab[1] * ab[1];
+        let t = if len2 > 0.0 {
+            (((p[0] - a[0]) * ab[0] + (p[1] - a[1]) * ab[1]) / len2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = [a[0] + t * ab[0], a[1] + t * ab[1]];
+        let d = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+        if d < best.0 {
+            best = (d, q);
+        }
+    }
+    best.1
 }
 
 #[cfg(test)]
@@ -281,6 +441,15 @@ mod tests {
         assert!((d - 50.0).abs() < 1e-6, "{d}");
         assert!((p.x - 10.0 - (p.y + 5.0)).abs() < 1e-9, "on its bearing");
         assert_eq!(p.z, -3.0, "the altitude was inside the band");
+    }
+
+    #[test]
+    fn a_point_outside_the_plans_polygon_goes_to_its_nearest_edge() {
+        let sq = [[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]];
+        assert!(inside(&sq, [5.0, 5.0]));
+        assert!(!inside(&sq, [15.0, 5.0]));
+        assert_eq!(nearest_on_boundary(&sq, [15.0, 5.0]), [10.0, 5.0]);
+        assert_eq!(nearest_on_boundary(&sq, [-3.0, -4.0]), [0.0, 0.0]);
     }
 
     #[test]
