@@ -150,6 +150,10 @@ enum Command {
         /// config/ardupilot.yaml hold.
         #[arg(long, default_value = "0", value_parser = parse_cpu_dma_latency)]
         cpu_dma_latency_us: CpuDmaLatency,
+        /// Stream the user's SET_POSITION_TARGET_LOCAL_NED to the daemon's
+        /// ground-station link at this rate (`reference.kind: external`), Hz.
+        #[arg(long, default_value_t = 0.0)]
+        setpoints_hz: f64,
         /// Write the results as JSON here.
         #[arg(long)]
         out: Option<PathBuf>,
@@ -259,14 +263,19 @@ fn main() -> Result<()> {
             rate,
             load,
             cpu_dma_latency_us,
+            setpoints_hz,
             out,
         } => {
+            if !(setpoints_hz.is_finite() && (0.0..=1000.0).contains(&setpoints_hz)) {
+                anyhow::bail!("--setpoints-hz: 0 to 1000, got {setpoints_hz}");
+            }
             let rt = tokio::runtime::Runtime::new()?;
             let r = rt.block_on(irl_pilot::bench::run_bench(
                 seconds,
                 rate,
                 load,
                 cpu_dma_latency_us.0,
+                setpoints_hz,
             ))?;
             println!("{}", r.table());
             if let Some(p) = out {

@@ -51,3 +51,26 @@ fn bench_refuses_a_bad_pm_qos_value_by_name() {
         "{err}"
     );
 }
+
+/// `bench --setpoints-hz 50`: a ground station streams the user's
+/// SET_POSITION_TARGET_LOCAL_NED to the daemon's ground-station link while
+/// it flies (`reference.kind: external`): the shell hands them to the pilot
+/// (before, it forwarded only commands) and the states are still answered.
+#[test]
+fn user_setpoints_on_the_ground_station_link_reach_the_pilot() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("bench.json");
+    let status = Command::new(env!("CARGO_BIN_EXE_irl-pilot"))
+        .args(["bench", "--seconds", "2", "--setpoints-hz", "50", "--out"])
+        .arg(&out)
+        .env("RUST_LOG", "warn")
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(r["setpoints_hz"], 50.0, "{r}");
+    // 2 s measured plus the second before: about 150 at 50 Hz.
+    let taken = r["setpoints_accepted"].as_u64().unwrap();
+    assert!(taken >= 80, "{r}");
+    assert!(r["answered_fraction"].as_f64().unwrap() >= 0.95, "{r}");
+}

@@ -89,13 +89,20 @@ pub struct BenchReport {
     pub cpu_percent: f64,
     /// Daemon peak resident set (VmHWM), MB.
     pub peak_rss_mb: f64,
+    /// SET_POSITION_TARGET_LOCAL_NED streamed to the daemon's ground-station
+    /// link during the run (`reference.kind: external`), Hz; 0: none.
+    #[serde(default)]
+    pub setpoints_hz: f64,
+    /// Setpoints the daemon counted as accepted (`setpoints_in`).
+    #[serde(default)]
+    pub setpoints_accepted: u64,
 }
 
 impl BenchReport {
     /// A human-readable table.
     pub fn table(&self) -> String {
         format!(
-            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered), {} busy threads, PM QoS {}\n\
+            "irl-pilot bench: {:.0} Hz state, {:.0} s, {} round trips ({:.1}% answered), {} busy threads, PM QoS {}, user setpoints {:.0} Hz ({} taken)\n\
              state -> setpoint round trip (upper bound of daemon latency): p50 {:.0} us, p99 {:.0} us, max {:.0} us\n\
              inside the daemon (frame decoded -> setpoint sent): p50 {:.1} us, p99 {:.1} us, max {:.1} us   (target p99 <= 100 us quiet, <= 200 us and max <= 2 ms loaded)\n\
              machine floor, same window with no pilot: p50 {:.1} us, p99 {:.1} us, max {:.1} us\n\
@@ -108,6 +115,8 @@ impl BenchReport {
             self.load_threads,
             self.cpu_dma_latency_us
                 .map_or("none".to_string(), |us| format!("{us} us")),
+            self.setpoints_hz,
+            self.setpoints_accepted,
             self.rtt_p50_us,
             self.rtt_p99_us,
             self.rtt_max_us,
@@ -162,12 +171,20 @@ pub async fn run_bench(
     rate_hz: f64,
     load_threads: usize,
     cpu_dma_latency_us: Option<u32>,
+    setpoints_hz: f64,
 ) -> Result<BenchReport, BenchError> {
     // The load runs for the daemon's whole life, so every latency sample in
     // its summary was taken under it.
     let load = spawn_load(load_threads);
     let r = async {
-        let mut r = measure(seconds, rate_hz, load_threads, cpu_dma_latency_us).await?;
+        let mut r = measure(
+            seconds,
+            rate_hz,
+            load_threads,
+            cpu_dma_latency_us,
+            setpoints_hz,
+        )
+        .await?;
         let f = measure_floor(seconds, rate_hz, cpu_dma_latency_us).await?;
         r.floor_p50_us = f.p50_us;
         r.floor_p99_us = f.p99_us;
@@ -223,16 +240,25 @@ async fn measure(
     rate_hz: f64,
     load_threads: usize,
     cpu_dma_latency_us: Option<u32>,
+    setpoints_hz: f64,
 ) -> Result<BenchReport, BenchError> {
     let fake = FakeVehicle::start(rate_hz).await?;
+    // The ground station that streams the user's setpoints (none at 0 Hz).
+    let gcs = tokio::net::UdpSocket::bind("127.0.0.1:0").await?;
+    let gcs_url = format!("udpout:{}", gcs.local_addr()?);
+    let reference = if setpoints_hz > 0.0 {
+        "{kind: external, learning: {kind: hover, position_enu_m: [0, 0, 0], anchor: start}}"
+    } else {
+        "{kind: hover, position_enu_m: [0, 0, 0], anchor: start}"
+    };
     let dir = std::env::temp_dir().join(format!("irl-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let cfg_path = dir.join("bench.yaml");
     std::fs::write(
         &cfg_path,
         format!(
-            "controller:\n  reference: {{kind: hover, position_enu_m: [0, 0, 0], anchor: start}}\n\
-             link: {{url: \"{}\", stream_rate_hz: {rate_hz}, cpu_dma_latency_us: {}}}\n\
+            "controller:\n  reference: {reference}\n\
+             link: {{url: \"{}\", gcs_url: \"{gcs_url}\", stream_rate_hz: {rate_hz}, cpu_dma_latency_us: {}}}\n\
              mission: {{duration_s: 86400, hover_thrust: config}}\n\
              records: {{dir: \"{}\", flight_log: true}}\n",
             fake.url(),
@@ -250,6 +276,7 @@ async fn measure(
     let pid = child.id();
     wait_for_offboard(&fake, &mut child).await?;
     tokio::time::sleep(Duration::from_secs(1)).await;
+    let streamer = (setpoints_hz > 0.0).then(|| tokio::spawn(stream_setpoints(gcs, setpoints_hz)));
     let before = fake.log();
     let (cpu0, _) = proc_usage(pid).unwrap_or((0.0, 0));
     let w0 = Instant::now();
@@ -261,11 +288,15 @@ async fn measure(
         .args(["-TERM", &pid.to_string()])
         .status();
     let _ = child.wait();
-    let inner = std::fs::read(dir.join("summary.json"))
+    if let Some(s) = streamer {
+        s.abort();
+    }
+    let summary = std::fs::read(dir.join("summary.json"))
         .ok()
         .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
-        .map(|v| v["flight"]["control_latency_us"].clone())
         .unwrap_or_default();
+    let inner = summary["flight"]["control_latency_us"].clone();
+    let setpoints_accepted = summary["setpoints_in"]["accepted"].as_u64().unwrap_or(0);
     let _ = std::fs::remove_dir_all(&dir);
     let rtt: Vec<f64> = after.rtt_us[before.rtt_us.len()..].to_vec();
     let sent = (after.odometry_sent - before.odometry_sent).max(1);
@@ -287,5 +318,54 @@ async fn measure(
         cpu_dma_latency_us,
         cpu_percent: (cpu1 - cpu0) / wall * 100.0,
         peak_rss_mb: hwm_kb as f64 / 1024.0,
+        setpoints_hz,
+        setpoints_accepted,
     })
+}
+
+/// Streams a user's setpoints (a slow circle, position + velocity) at
+/// `hz` to the daemon, at the address its telemetry comes from.
+async fn stream_setpoints(gcs: tokio::net::UdpSocket, hz: f64) {
+    use mavlink::dialects::common::{
+        MavFrame, MavMessage, PositionTargetTypemask, SET_POSITION_TARGET_LOCAL_NED_DATA,
+    };
+    let mut buf = [0u8; 512];
+    let Ok((_, daemon)) = gcs.recv_from(&mut buf).await else {
+        return;
+    };
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / hz));
+    let t0 = Instant::now();
+    let mut seq = 0u8;
+    loop {
+        tick.tick().await;
+        let t = t0.elapsed().as_secs_f64();
+        let (s, c) = (0.2 * t).sin_cos();
+        let m = MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+            time_boot_ms: (t * 1e3) as u32,
+            target_system: 1,
+            target_component: crate::link::telemetry::COMPANION_COMPONENT_ID,
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+            x: c as f32,
+            y: s as f32,
+            z: -2.0,
+            vx: (-0.2 * s) as f32,
+            vy: (0.2 * c) as f32,
+            ..Default::default()
+        });
+        let h = mavlink::MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: seq,
+        };
+        seq = seq.wrapping_add(1);
+        let mut out = Vec::with_capacity(64);
+        if mavlink::write_v2_msg(&mut out, h, &m).is_ok() {
+            let _ = gcs.send_to(&out, daemon).await;
+        }
+    }
 }

@@ -156,8 +156,9 @@ fn close_writer(
 }
 
 /// The ground-station link's task: the pilot's telemetry and ACKs out;
-/// commands in go to the control thread (the pilot answers them), the rest
-/// is drained (a udpin GCS link learns its peer by reading).
+/// commands and position setpoints in go to the control thread (the pilot
+/// answers them), the rest is drained (a udpin GCS link learns its peer by
+/// reading).
 fn gcs_link(
     g: Link,
     commands: mpsc::UnboundedSender<(mavlink::MavHeader, mavlink::dialects::common::MavMessage)>,
@@ -171,9 +172,15 @@ fn gcs_link(
         use mavlink::dialects::common::MavMessage;
         while let Ok(r) = rd.recv().await {
             if let Received::Message(h, m) = r {
-                if matches!(m, MavMessage::COMMAND_LONG(_) | MavMessage::COMMAND_INT(_))
-                    && commands.send((h, m)).is_err()
-                {
+                // Commands and the user's setpoints (`reference.kind:
+                // external`) go to the pilot.
+                let for_pilot = matches!(
+                    m,
+                    MavMessage::COMMAND_LONG(_)
+                        | MavMessage::COMMAND_INT(_)
+                        | MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+                );
+                if for_pilot && commands.send((h, m)).is_err() {
                     return;
                 }
             }
