@@ -46,13 +46,20 @@ DEFAULT_BINARY = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(RE
                               "release", "irl-pilot")
 
 
-def daemon_config(instance, records, duration):
-    """The shipped config, as text, with url, records dir and duration changed."""
+def daemon_config(instance, records, duration, overrides=None):
+    """The shipped config, as text, with url, records dir and duration changed
+    (and `overrides`, {dotted.key: value}, for callers such as setpoint_eval.py)."""
     with open(os.path.join(REPO, "config", "ardupilot.yaml")) as f:
         cfg = yaml.safe_load(f)
     cfg["link"]["url"] = "tcpout:127.0.0.1:%d" % (5762 + 10 * instance)
     cfg["records"]["dir"] = records
     cfg["mission"]["duration_s"] = float(duration)
+    for dotted, value in (overrides or {}).items():
+        d = cfg
+        keys = dotted.split(".")
+        for k in keys[:-1]:
+            d = d.setdefault(k, {})
+        d[keys[-1]] = value
     return cfg
 
 
@@ -121,13 +128,13 @@ def analyse(out_dir, watch_rows, cfg):
 
 
 def run(instance=1, speedup=1, duration=150, sigterm_at=None, watch=12.0, out="/tmp/ap-eval",
-        binary=DEFAULT_BINARY, workdir=None, before_daemon=None):
+        binary=DEFAULT_BINARY, workdir=None, before_daemon=None, overrides=None):
     """The flight main() runs, as a function (the arguments are main()'s
     options; workdir: the stack's, default a fresh temp dir). before_daemon(st,
     gcs), if given, is called with the stack and its SERIAL0 Link after
     GUID_OPTIONS is set, before the wait for the EKF (wind_grid.py sets the
     wind there). Returns the JSON main() prints; the records are in
-    out/records."""
+    out/records. overrides: {dotted.key: value} changed in the config too."""
     a = argparse.Namespace(instance=instance, speedup=speedup, duration=duration,
                            sigterm_at=sigterm_at, watch=watch, out=out, binary=binary)
     os.makedirs(a.out, exist_ok=True)
@@ -154,7 +161,7 @@ def run(instance=1, speedup=1, duration=150, sigterm_at=None, watch=12.0, out="/
         log("waiting for the EKF (GPS)")
         if not peer.ap_wait_ready(gcs, 240):
             raise RuntimeError("EKF never ready")
-        cfg = daemon_config(a.instance, records, a.duration)
+        cfg = daemon_config(a.instance, records, a.duration, overrides)
         cfg_path = os.path.join(a.out, "ardupilot-sitl.yaml")
         with open(cfg_path, "w") as f:
             yaml.safe_dump(cfg, f, sort_keys=False)

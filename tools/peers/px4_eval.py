@@ -150,8 +150,8 @@ def fly(a, out_dir):
             time.sleep(0.1)
         time.sleep(0.5)
         poll.start()
-        exe = os.path.join(os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")),
-                           "release", "irl-pilot")
+        exe = getattr(a, "binary", None) or os.path.join(
+            os.environ.get("CARGO_TARGET_DIR", os.path.join(REPO, "target")), "release", "irl-pilot")
         dlog = open(os.path.join(out_dir, "daemon.log"), "wb")
         if a.daemon_first:
             # Started on the ground, before the take-off (docs step 3): it
@@ -390,6 +390,7 @@ def main():
                     help="start the daemon before the take-off (it waits for it to end)")
     ap.add_argument("--set", action="append", help="KEY.PATH=YAML override (tuning only)")
     ap.add_argument("--out")
+    ap.add_argument("--binary", help="irl-pilot binary (default $CARGO_TARGET_DIR/release/irl-pilot)")
     ap.add_argument("--analyse", metavar="DIR")
     a = ap.parse_args()
     if a.analyse:
