@@ -94,13 +94,19 @@ def err_stats(pairs):
             "rms_horizontal_m": round(peer.rms(h), 4)}
 
 
-def per_segment(samples, key):
-    """samples: dicts with seg, pos and key (target) -> {segment: stats}."""
+def per_segment(samples, key, settle_s=2.0):
+    """samples: dicts with t, seg, pos and key (target) -> {segment: stats};
+    each segment's stats also over its time from settle_s s after its first
+    sample (`after_settle`: the lag carried over from the segment before
+    left out)."""
     out = {}
     for seg in ("square", "random", "fence", "hold", "stopped"):
-        sel = [(s["pos"], s[key]) for s in samples if s["seg"] == seg and s.get(key) is not None]
+        sel = [s for s in samples if s["seg"] == seg and s.get(key) is not None]
         if sel:
-            out[seg] = err_stats(sel)
+            out[seg] = err_stats([(s["pos"], s[key]) for s in sel])
+            late = [(s["pos"], s[key]) for s in sel if s["t"] >= sel[0]["t"] + settle_s]
+            if late:
+                out[seg]["after_settle"] = dict(err_stats(late), settle_s=settle_s)
     return out
 
 
@@ -199,7 +205,7 @@ def fly_own(a, out_dir):
                     send(m, pos, v, acc, mask)
                     state["last_sent"] = pos
                 state["samples"].append({"t": t, "seg": "stopped" if stopped else seg,
-                                         "pos": (m.x, m.y, m.z), "raw": pos})
+                                         "pos": (m.x, m.y, m.z), "raw": None if stopped else pos})
                 end = path.duration if a.stop_stream_at is None else a.stop_stream_at + STOP_WATCH_S
                 if t >= end:
                     state["mode"] = "done"
@@ -225,6 +231,8 @@ def fly_own(a, out_dir):
             if time.monotonic() - t_wall0 > 3 * path.duration + 60:
                 raise RuntimeError("the stream took too long (wall)")
         res["mode_at_end"] = peer.mode_name(a.stack, link.heartbeat_mode or 0)
+        if a.stop_stream_at is not None:
+            res["stop_stream_mode_after"] = res["mode_at_end"]
         link.unsubscribe("LOCAL_POSITION_NED", on_lpn)
         res["setpoints_sent"] = state["n_sp"]
         res["anchor_ned_m"] = [round(x, 3) for x in state["anchor"]]
@@ -238,7 +246,7 @@ def fly_own(a, out_dir):
             f.write("t,segment,n,e,d,raw_n,raw_e,raw_d\n")
             for s in samples:
                 f.write("%.3f,%s,%s,%s\n" % (s["t"], s["seg"], ",".join("%.4f" % x for x in s["pos"]),
-                                             ",".join("%.4f" % x for x in s["raw"])))
+                                             ",".join("%.4f" % x for x in s["raw"] or [float("nan")] * 3)))
         if air is not None:
             res["air"].update(air.report())
         if a.stack == "px4":
