@@ -230,6 +230,7 @@ class Daemon:
         self.perr = None
         self.ref = None          # latest POSITION_TARGET_LOCAL_NED from the daemon
         self.ref_wall = None
+        self.refs = []           # every POSITION_TARGET_LOCAL_NED: (wall, time_boot_ms, (n, e, d))
         self.statustext = []     # (wall, severity, text)
         self.heard_daemon = False
         self._last_hb = 0.0
@@ -267,6 +268,7 @@ class Daemon:
         elif t == "POSITION_TARGET_LOCAL_NED":
             self.ref = msg
             self.ref_wall = time.monotonic()
+            self.refs.append((self.ref_wall, msg.time_boot_ms, (msg.x, msg.y, msg.z)))
         elif t == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
             self.statustext.append((time.monotonic(), msg.severity, text.rstrip("\x00")))

@@ -364,14 +364,20 @@ def fly_daemon(a, out_dir):
     # the example's wall clock -> the stream's t
     t0 = ex.rows[0][0] - ex.rows[0][1]
     anchor = ex.summary["anchor_ned_m"]
-    # the daemon's published reference (POSITION_TARGET_LOCAL_NED), wall clock
-    pt_t = [r[0] for r in ex.rows if r[4] is not None]
-    pt_v = [r[4] for r in ex.rows if r[4] is not None]
+    # the daemon's published reference (POSITION_TARGET_LOCAL_NED), each as
+    # received (wall clock)
+    pt_t = [r[0] for r in ex.daemon_view.refs]
+    pt_v = [r[2] for r in ex.daemon_view.refs]
+    # the vehicle clock -> wall: the smallest (receipt - vehicle time) is the
+    # offset with the least delay (px4-listener's rows are stamped after three
+    # listener calls; LOCAL_POSITION_NED on receipt)
+    off = min(w - tv for w, tv, _ in vehicle)
     samples, last_sent = [], None
     sent_rows = [r for r in ex.rows if r[6]]
     if sent_rows:
         last_sent = sent_rows[-1][3]
-    for wall, tv, pos in vehicle:
+    for _wall, tv, pos in vehicle:
+        wall = tv + off
         t = wall - t0
         if t < 0 or t > ex.rows[-1][1]:
             continue
@@ -385,6 +391,8 @@ def fly_daemon(a, out_dir):
     res["raw"] = per_segment(samples, "raw")
     res["shaped"] = per_segment(samples, "shaped")
     res["shaped_published"] = per_segment(samples, "published")
+    res["vehicle_clock_to_wall_offset_s"] = round(off, 4)
+    res["vehicle_samples_in_stream"] = len(samples)
     if a.stop_stream_at is not None:
         res["stop_stream"] = stop_report(samples, a.stop_stream_at, last_sent)
     if a.fence_test:
