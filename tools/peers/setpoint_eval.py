@@ -470,7 +470,7 @@ def main():
     ap.add_argument("--fence-test", action="store_true")
     ap.add_argument("--fence-radius", type=float, default=50.0)
     ap.add_argument("--fence-hold-s", type=float, default=15.0)
-    ap.add_argument("--learn-budget", type=float, default=90.0,
+    ap.add_argument("--learn-budget", type=float, default=60.0,
                     help="daemon: mission s before the stream (take-over, learning)")
     ap.add_argument("--learn-timeout", type=float, default=400.0, help="example's wait, wall s")
     ap.add_argument("--duration", type=float, help="daemon mission.duration_s (default budget + path)")
