@@ -370,7 +370,16 @@ def run(a, daemon=None, path=None, stop_at=None, on_row=None):
     rows = stream(daemon, path, anchor, a.rate, stop_at=stop_at, on_row=on_row)
     if a.csv:
         write_csv(a.csv, rows)
+    # Did the daemon take our setpoints? Its reference should have moved along
+    # the square (2 m); if it stayed where it was, the setpoints did not reach
+    # it (link.gcs_url, mission.setpoint_sources, the system id).
+    moved = max((math.dist(r[4], anchor) for r in rows if r[4] is not None), default=0.0)
+    followed = moved > 0.5 * min(path.side, path.bound_m)
+    if not followed:
+        print("WARNING: the daemon's reference stayed within %.2f m of the start: it did not "
+              "follow the setpoints" % moved, file=sys.stderr, flush=True)
     summary = {"sysid": daemon.sysid, "anchor_ned_m": [round(x, 4) for x in anchor],
+               "daemon_followed": followed, "daemon_ref_max_move_m": round(moved, 3),
                "rate_hz": a.rate, "path": path.describe(), "setpoints_sent": sum(r[6] for r in rows),
                "wall_s": round(time.monotonic() - t0_wall, 2), "csv": a.csv,
                "segments": summarise(rows), "phase_at_end": daemon.phase,

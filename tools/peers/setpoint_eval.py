@@ -343,6 +343,7 @@ def fly_daemon(a, out_dir):
                 res["air"] = {"wind_mps": a.wind[0], "turb_mps": a.wind[1], "dir_deg": a.wind_dir}
             gcs.subscribe("LOCAL_POSITION_NED", lambda m, now: vehicle.append(
                 (now, m.time_boot_ms * 1e-3, (m.x, m.y, m.z))))
+        os.makedirs(os.path.join(out_dir, "stack"), exist_ok=True)
         res["ap_eval"] = ap_eval.run(instance=a.instance, speedup=1, duration=duration,
                                      out=out_dir, binary=a.binary, workdir=os.path.join(out_dir, "stack"),
                                      before_daemon=hook, overrides=over)
