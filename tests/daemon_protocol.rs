@@ -605,12 +605,8 @@ async fn pymavlink_decodes_the_daemon() {
 /// flight) are refused and counted.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn signed_link_verified_by_pymavlink_refuses_forgeries() {
-    use std::os::unix::fs::PermissionsExt;
     let key = "3c".repeat(32);
-    let kdir = tempfile::tempdir().unwrap();
-    let key_file = kdir.path().join("signing.key");
-    std::fs::write(&key_file, &key).unwrap();
-    std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let (kdir, key_file) = key_file(&key);
     let Some((r, run)) = fly_pymavlink_px4(4, Some(&key), |c| {
         c.link.signing = Some(irl_pilot::config::SigningConfig {
             key_file,
@@ -663,6 +659,17 @@ async fn signed_link_verified_by_pymavlink_refuses_forgeries() {
             trigger: TriggerName::OffboardLost
         }
     );
+}
+
+/// A signing key file holding `key` (hex), readable by its owner only, as
+/// the daemon requires; the directory lives as long as the returned guard.
+fn key_file(key: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("signing.key");
+    std::fs::write(&path, key).unwrap();
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).unwrap();
+    (dir, path)
 }
 
 /// A daemon checkpoint file for `cfg`, as JSON to edit: the controller's
@@ -1202,12 +1209,8 @@ async fn the_monitor_signs_its_commands_and_unsigned_ones_are_refused() {
     use irl_pilot::monitor::link::{Frame, MonitorLink, MonitorSigning};
     use irl_pilot::monitor::{command_message, model::Fleet, Action};
     use mavlink::dialects::common::{MavCmd, MavMessage, MavResult};
-    use std::os::unix::fs::PermissionsExt;
     let key = "5a".repeat(32);
-    let kdir = tempfile::tempdir().unwrap();
-    let key_file = kdir.path().join("signing.key");
-    std::fs::write(&key_file, &key).unwrap();
-    std::fs::set_permissions(&key_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    let (_kdir, key_file) = key_file(&key);
     let secret = irl_pilot::link::signing::SecretKey::from_hex(&key).unwrap();
     let mon = MonitorLink::open("udpin:127.0.0.1:0", Some(MonitorSigning::new(secret)))
         .await

@@ -362,23 +362,22 @@ impl Setpoints {
         }
         let run = self.plan.as_mut()?;
         let target_ned = frames::ned_from_enu(&control.learner.reference().target()?.pos_enu_m);
-        if (state.pos_ned_m - target_ned).norm() <= wp.acceptance_m {
-            let since = *run.reached_us.get_or_insert(state.time_us);
+        let d = (state.pos_ned_m - target_ned).norm();
+        // Reached once within the acceptance radius; the hold time runs from
+        // then, as PX4 and ArduPilot count a mission item's loiter time.
+        if d <= wp.acceptance_m && run.reached_us.is_none() {
+            run.reached_us = Some(state.time_us);
+            out.announce(
+                t_s,
+                MavSeverity::MAV_SEVERITY_INFO,
+                format!("IRL: plan waypoint {} reached ({d:.2} m)", run.next + 1),
+            );
+        }
+        if let Some(since) = run.reached_us {
             if state.time_us.saturating_sub(since) as f64 * 1e-6 >= wp.hold_s {
-                out.announce(
-                    t_s,
-                    MavSeverity::MAV_SEVERITY_INFO,
-                    format!(
-                        "IRL: plan waypoint {} reached ({:.2} m)",
-                        run.next + 1,
-                        (state.pos_ned_m - target_ned).norm()
-                    ),
-                );
                 run.next += 1;
                 run.targeted = false;
             }
-        } else {
-            run.reached_us = None;
         }
         None
     }
