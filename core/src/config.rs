@@ -440,17 +440,6 @@ pub struct ShaperLimitsConfig {
 }
 
 impl ShaperLimitsConfig {
-    /// The limits for a vehicle of `mass_kg` with saturation `kappa_n`.
-    pub fn resolve(&self, mass_kg: f64, kappa_n: f64) -> crate::shaper::ShaperLimits {
-        let a = self.max_accel_mps2.unwrap_or(0.5 * kappa_n / mass_kg);
-        crate::shaper::ShaperLimits {
-            max_speed_xy_mps: self.max_speed_xy_mps.unwrap_or(2.0),
-            max_speed_z_mps: self.max_speed_z_mps.unwrap_or(1.0),
-            max_accel_mps2: a,
-            max_jerk_mps3: self.max_jerk_mps3.unwrap_or(2.0 * a),
-        }
-    }
-
     fn validate(&self, p: &str, mass_kg: f64, kappa_n: f64) -> Result<(), ConfigError> {
         for (k, v, max, unit) in [
             (

@@ -49,6 +49,7 @@ pub mod observer;
 pub mod outer_loop;
 pub mod payload;
 pub mod px4_cascade;
+pub mod ref_sample;
 pub mod reference;
 pub mod shaper;
 pub mod state;

@@ -8,16 +8,7 @@ use nalgebra::Vector3;
 use crate::config::{Anchor, ControllerConfig, ReferenceConfig};
 use crate::shaper::{Shaper, ShaperLimits, Target};
 
-/// Reference position, velocity and acceleration at one instant (ENU).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RefSample {
-    /// p_d, m.
-    pub pos_enu_m: Vector3<f64>,
-    /// p_d', m/s.
-    pub vel_enu_mps: Vector3<f64>,
-    /// p_d'', m/s^2.
-    pub acc_enu_mps2: Vector3<f64>,
-}
+pub use crate::ref_sample::RefSample;
 
 #[derive(Debug, Clone, PartialEq)]
 enum Shape {
@@ -105,7 +96,7 @@ impl Reference {
                     .unwrap_or_else(default_learning_manoeuvre);
                 let mut r = Reference::new(&manoeuvre);
                 r.user = Some(UserReference {
-                    limits: limits.resolve(cfg.vehicle.mass_kg, cfg.cost.kappa_n),
+                    limits: ShaperLimits::resolve(limits, cfg.vehicle.mass_kg, cfg.cost.kappa_n),
                     shaper: None,
                     pending: None,
                 });

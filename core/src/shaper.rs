@@ -13,7 +13,8 @@
 
 use nalgebra::Vector3;
 
-use crate::reference::RefSample;
+use crate::config::ShaperLimitsConfig;
+use crate::ref_sample::RefSample;
 
 /// Integration step of the shaper, s (sub-steps of the control period).
 const STEP_S: f64 = 0.002;
@@ -36,6 +37,21 @@ pub struct ShaperLimits {
     pub max_accel_mps2: f64,
     /// Jerk limit per axis, m/s^3.
     pub max_jerk_mps3: f64,
+}
+
+impl ShaperLimits {
+    /// The configured limits for a vehicle of `mass_kg` with saturation
+    /// `kappa_n`; unset ones: half of kappa / m per axis, a jerk of twice
+    /// that, 2 m/s horizontal, 1 m/s vertical.
+    pub fn resolve(cfg: &ShaperLimitsConfig, mass_kg: f64, kappa_n: f64) -> Self {
+        let a = cfg.max_accel_mps2.unwrap_or(0.5 * kappa_n / mass_kg);
+        Self {
+            max_speed_xy_mps: cfg.max_speed_xy_mps.unwrap_or(2.0),
+            max_speed_z_mps: cfg.max_speed_z_mps.unwrap_or(1.0),
+            max_accel_mps2: a,
+            max_jerk_mps3: cfg.max_jerk_mps3.unwrap_or(2.0 * a),
+        }
+    }
 }
 
 /// What the shaper is asked to follow (ENU): a position, with the
