@@ -6,7 +6,7 @@
 //! setpoint. Every number is the plant's truth against the user's path.
 
 use irl_pilot::compare::PilotFlight;
-use irl_pilot::config::{Config, ReferenceConfig, ShaperLimitsConfig};
+use irl_pilot::config::{Config, ReferenceConfig, RelearnOn, ShaperLimitsConfig};
 use irl_pilot::record::{EventKind, FlightRecord};
 use irl_sitl::Scenario;
 use mavlink::dialects::common::{
@@ -28,6 +28,7 @@ fn flight_in(sc: Scenario) -> PilotFlight {
         timeout_s: 1.0,
         limits: ShaperLimitsConfig::default(),
         learning: None,
+        relearn_on: RelearnOn::UserReference,
     };
     cfg.mission.duration_s = 600.0;
     cfg.validate().unwrap();
@@ -388,6 +389,7 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
         file: format!("{ROOT}/tests/plans/five_waypoints.plan").into(),
         limits: ShaperLimitsConfig::default(),
         learning: None,
+        relearn_on: RelearnOn::UserReference,
     };
     cfg.mission.duration_s = 600.0;
     cfg.validate().unwrap();
@@ -429,4 +431,84 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
         "{t:?}"
     );
     assert!(f.outcome().is_some(), "the run ended with the hand-back");
+}
+
+/// `relearn_on: manoeuvre`: a re-learning (here asked for by the ground
+/// station) flies the learning manoeuvre again where the reference is, says
+/// so, and the user's target is taken again after the re-learned switch.
+#[test]
+fn relearning_on_the_manoeuvre_comes_back_to_the_users_target() {
+    let sc = Scenario::from_file(format!("{ROOT}/sitl/scenarios/paper.yaml")).unwrap();
+    let mut cfg = Config::from_file(format!("{ROOT}/config/paper.yaml")).unwrap();
+    cfg.controller.reference = ReferenceConfig::External {
+        timeout_s: 60.0,
+        limits: ShaperLimitsConfig::default(),
+        learning: None,
+        relearn_on: RelearnOn::Manoeuvre,
+    };
+    cfg.mission.duration_s = 600.0;
+    cfg.validate().unwrap();
+    let mut f = PilotFlight::new(cfg, &sc, 1).unwrap();
+    run_until_user_reference(&mut f);
+    let (t, _) = pos_ned(&f);
+    let goal = ref_ned(&f, t) + Vector3::new(1.0, 0.5, 0.0);
+    f.gcs(255, 190, &setpoint(goal, None));
+    for _ in 0..8000 {
+        f.step();
+    }
+    let relearn = MavMessage::COMMAND_LONG(mavlink::dialects::common::COMMAND_LONG_DATA {
+        target_system: 1,
+        target_component: 191,
+        command: mavlink::dialects::common::MavCmd::MAV_CMD_USER_1,
+        ..Default::default()
+    });
+    f.gcs(255, 190, &relearn);
+    assert!(!f.learner().reference().is_user(), "the manoeuvre flies");
+    // The events are told after the next state.
+    for _ in 0..100 {
+        f.step();
+    }
+    assert!(
+        texts(&f)
+            .iter()
+            .any(|t| t == "re-learning on the learning manoeuvre"),
+        "{:?}",
+        texts(&f)
+    );
+    run_until_user_reference(&mut f);
+    for _ in 0..8000 {
+        f.step();
+    }
+    let (_, p) = pos_ned(&f);
+    println!(
+        "after the re-learned switch: {:.3} m from the user's target",
+        (p - goal).norm()
+    );
+    assert!((p - goal).norm() < 0.1, "{:?}", p - goal);
+}
+
+/// A yaw rate without a yaw turns the vehicle at that rate (NED:
+/// clockwise positive) while the setpoints stream.
+#[test]
+fn the_setpoints_yaw_rate_is_flown() {
+    let mut f = flight("paper");
+    run_until_user_reference(&mut f);
+    let (t, _) = pos_ned(&f);
+    let here = ref_ned(&f, t);
+    let yaw0 = f.status().last_state.unwrap().q_ned_frd.euler_angles().2;
+    let mut m = setpoint(here, None);
+    if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = &mut m {
+        d.type_mask
+            .remove(PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE);
+        d.yaw_rate = 0.3;
+    }
+    for k in 0..5000u64 {
+        if k % 50 == 0 {
+            f.gcs(255, 190, &m);
+        }
+        f.step();
+    }
+    let yaw = f.status().last_state.unwrap().q_ned_frd.euler_angles().2;
+    println!("yaw rate 0.3 rad/s for 5 s: turned {:.3} rad", yaw - yaw0);
+    assert!(((yaw - yaw0) - 1.5).abs() < 0.2, "{}", yaw - yaw0);
 }

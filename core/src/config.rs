@@ -389,6 +389,10 @@ pub enum ReferenceConfig {
         /// take-over point.
         #[serde(default)]
         learning: Option<Box<ReferenceConfig>>,
+        /// Where a re-learning (Remark 4) flies: on the user's reference
+        /// (probing on) or on the learning manoeuvre where the vehicle is.
+        #[serde(default)]
+        relearn_on: RelearnOn,
     },
     /// A QGroundControl `.plan` flown through the shaper after the learning
     /// manoeuvre (the shell reads the file and gives its waypoints as targets).
@@ -402,6 +406,10 @@ pub enum ReferenceConfig {
         /// around the take-over point).
         #[serde(default)]
         learning: Option<Box<ReferenceConfig>>,
+        /// Where a re-learning (Remark 4) flies: on the user's reference
+        /// (probing on) or on the learning manoeuvre where the vehicle is.
+        #[serde(default)]
+        relearn_on: RelearnOn,
     },
     /// Straight segments between waypoints with a minimum-jerk (quintic)
     /// profile on each segment: rest to rest, continuous p, v, a.
@@ -417,6 +425,18 @@ pub enum ReferenceConfig {
         /// Absolute or relative to the start position.
         anchor: Anchor,
     },
+}
+
+/// Where a re-learning flies with a user's reference.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RelearnOn {
+    /// On the user's reference, with probing noise: the work goes on.
+    #[default]
+    UserReference,
+    /// On the learning manoeuvre, placed at the reference's position; the
+    /// user's reference again once the re-learned policy is switched in.
+    Manoeuvre,
 }
 
 fn default_setpoint_timeout_s() -> f64 {

@@ -560,6 +560,8 @@ pub struct Controller {
     /// a step in psi_d would be a step into the observer (42)-(45), whose
     /// body-rate feed-forward then holds the vehicle short of it.
     psi_target: Option<f64>,
+    /// The user's yaw rate, rad/s (ENU): moves `psi_target` on.
+    psi_rate: Option<f64>,
     last: Option<LastStep>,
     /// The next update follows a gap in control ([`Controller::resume_after_gap`]).
     gap_pending: bool,
@@ -613,6 +615,7 @@ impl Controller {
             t0_us: None,
             psi_d: 0.0,
             psi_target: None,
+            psi_rate: None,
             last: None,
             gap_pending: false,
             anchor_here: false,
@@ -786,7 +789,21 @@ impl Controller {
     /// Algorithm 1 runs again (gate and switch included).
     pub fn request_relearn(&mut self, reason: &str, now_us: u64) {
         self.learn_pending();
+        let t = self.time_s(now_us);
+        let on = self.reference.relearn(t);
         self.sup.request_relearn(reason, now_us);
+        // With a user's reference, say which one the re-learning flies.
+        let text = match on {
+            Some(crate::config::RelearnOn::Manoeuvre) => "re-learning on the learning manoeuvre",
+            Some(crate::config::RelearnOn::UserReference) => "re-learning on the user's reference",
+            None => "",
+        };
+        if !text.is_empty() {
+            self.sup.push_event(ControllerEvent::ReferenceChanged {
+                time_us: now_us,
+                text: text.into(),
+            });
+        }
         self.buffer.clear();
         self.solves = SolveSchedule::default();
         self.monitor = Monitor::default();
@@ -1070,11 +1087,23 @@ impl Controller {
     pub fn set_yaw_target(&mut self, psi_enu_rad: f64) {
         if self.reference.is_user() && psi_enu_rad.is_finite() {
             self.psi_target = Some(psi_enu_rad);
+            self.psi_rate = None;
+        }
+    }
+
+    /// The user's yaw rate (a setpoint without a yaw), ENU rad/s
+    /// (counter-clockwise): the yaw target turns at it (at most
+    /// [`USER_YAW_RATE_RADPS`]) until a yaw, another rate or a hold.
+    pub fn set_yaw_rate_target(&mut self, rate_enu_radps: f64) {
+        if self.reference.is_user() && rate_enu_radps.is_finite() {
+            let r = rate_enu_radps.clamp(-USER_YAW_RATE_RADPS, USER_YAW_RATE_RADPS);
+            self.psi_rate = Some(r);
         }
     }
 
     /// The user's stream stopped: brake the reference to a stop and hold.
     pub fn hold_reference(&mut self) {
+        self.psi_rate = None;
         self.reference.hold();
     }
 
@@ -1112,6 +1141,9 @@ impl Controller {
         self.anchor_clock(&pos, &q, s.time_us);
         let t = self.time_s(s.time_us);
         let dt = self.last.map(|l| t - l.t_s).unwrap_or(0.0);
+        if let Some(rate) = self.psi_rate {
+            self.psi_target = Some(self.psi_target.unwrap_or(self.psi_d) + rate * dt.max(0.0));
+        }
         if let Some(target) = self.psi_target {
             let err = (target - self.psi_d + std::f64::consts::PI)
                 .rem_euclid(2.0 * std::f64::consts::PI)

@@ -382,6 +382,11 @@ impl Learner {
         self.ctl.set_yaw_target(psi_enu_rad);
     }
 
+    /// The user's yaw rate, ENU rad/s ([`Controller::set_yaw_rate_target`]).
+    pub fn set_yaw_rate_target(&mut self, rate_enu_radps: f64) {
+        self.ctl.set_yaw_rate_target(rate_enu_radps);
+    }
+
     /// The user's stream stopped: the reference brakes and holds.
     pub fn hold_reference(&mut self) {
         self.ctl.hold_reference();

@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 
 use nalgebra::Vector3;
 
-use crate::config::{Anchor, ControllerConfig, ReferenceConfig};
+use crate::config::{Anchor, ControllerConfig, ReferenceConfig, RelearnOn};
 use crate::shaper::{Shaper, ShaperLimits, Target};
 
 pub use crate::ref_sample::RefSample;
@@ -52,6 +52,7 @@ struct UserReference {
     shaper: Option<Shaper>,
     /// A target given before the hand-over, and when.
     pending: Option<(Target, f64)>,
+    relearn_on: RelearnOn,
 }
 
 /// The learning manoeuvre of an external reference when none is configured:
@@ -85,10 +86,16 @@ impl Reference {
     pub fn for_controller(cfg: &ControllerConfig) -> Self {
         match &cfg.reference {
             ReferenceConfig::External {
-                limits, learning, ..
+                limits,
+                learning,
+                relearn_on,
+                ..
             }
             | ReferenceConfig::Plan {
-                limits, learning, ..
+                limits,
+                learning,
+                relearn_on,
+                ..
             } => {
                 let manoeuvre = learning
                     .as_deref()
@@ -99,6 +106,7 @@ impl Reference {
                     limits: ShaperLimits::resolve(limits, cfg.vehicle.mass_kg, cfg.cost.kappa_n),
                     shaper: None,
                     pending: None,
+                    relearn_on: *relearn_on,
                 });
                 r
             }
@@ -140,6 +148,24 @@ impl Reference {
             None => sh.hold_here(),
         }
         u.shaper = Some(sh);
+    }
+
+    /// A re-learning starts at `t_s`: with `relearn_on: manoeuvre`, the
+    /// learning manoeuvre again, placed where the reference is now, the
+    /// user's target kept for the next hand-over. Where it flies, if the
+    /// user's reference was flying (`None`: it was not).
+    pub fn relearn(&mut self, t_s: f64) -> Option<RelearnOn> {
+        let here = self.sample(t_s).pos_enu_m;
+        let u = self.user.as_mut().filter(|u| u.shaper.is_some())?;
+        if u.relearn_on == RelearnOn::UserReference {
+            return Some(RelearnOn::UserReference);
+        }
+        let sh = u.shaper.take()?;
+        u.pending = Some((*sh.target(), t_s));
+        self.offset_enu_m = Vector3::zeros();
+        let p = self.manoeuvre_sample(t_s).pos_enu_m;
+        self.offset_enu_m = here - p;
+        Some(RelearnOn::Manoeuvre)
     }
 
     /// A user's target given at `t_s` (kept for the hand-over if it has

@@ -275,6 +275,14 @@ pub fn blend(u_b: &Vector3<f64>, u_l: &Vector3<f64>, alpha: f64) -> Vector3<f64>
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
 pub enum ControllerEvent {
+    /// The reference changed hands (a re-learning on the learning
+    /// manoeuvre, `reference.relearn_on: manoeuvre`).
+    ReferenceChanged {
+        /// Vehicle time, us.
+        time_us: u64,
+        /// What it is now.
+        text: String,
+    },
     /// The supervisor changed phase.
     PhaseChanged {
         /// Vehicle time, us.

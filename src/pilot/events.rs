@@ -63,6 +63,9 @@ pub(crate) fn tell(e: &ControllerEvent) -> Told {
             format!("fallback to behaviour, err {error_m:.2} m"),
             true,
         ),
+        ControllerEvent::ReferenceChanged { time_us, text } => {
+            (*time_us, EventKind::Reference, text.clone(), true)
+        }
         ControllerEvent::Relearn { time_us, reason } => (
             *time_us,
             EventKind::Relearn,

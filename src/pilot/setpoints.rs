@@ -188,6 +188,8 @@ impl Setpoints {
             control
                 .learner
                 .set_yaw_target(std::f64::consts::FRAC_PI_2 - yaw_ned);
+        } else if let Some(rate_ned) = sp.yaw_rate_radps {
+            control.learner.set_yaw_rate_target(-rate_ned);
         }
     }
 
