@@ -512,3 +512,49 @@ fn the_setpoints_yaw_rate_is_flown() {
     println!("yaw rate 0.3 rad/s for 5 s: turned {:.3} rad", yaw - yaw0);
     assert!(((yaw - yaw0) - 1.5).abs() < 0.2, "{}", yaw - yaw0);
 }
+
+/// The stream stops while the target moves at 0.9 m/s: the target is
+/// carried on for at most 0.25 s, the reference brakes and holds, and the
+/// vehicle stays within 0.3 m of the held point for 10 s; the held point is
+/// within the braking distance of the last setpoint.
+#[test]
+fn a_stream_that_stops_mid_path_at_speed_holds_near_the_last_setpoint() {
+    let mut f = flight("paper");
+    run_until_user_reference(&mut f);
+    for _ in 0..3000 {
+        f.step();
+    }
+    let (t1, _) = pos_ned(&f);
+    let start = ref_ned(&f, t1);
+    let v = Vector3::new(0.9, 0.0, 0.0);
+    let mut next_sp = t1;
+    let mut last = start;
+    loop {
+        f.step();
+        let (t, _) = pos_ned(&f);
+        let ts = (t - t1) as f64 * 1e-6;
+        if ts > 4.0 {
+            break;
+        }
+        if t >= next_sp {
+            next_sp += SETPOINT_PERIOD_US;
+            last = start + v * ts;
+            f.gcs(255, 190, &setpoint(last, Some(v)));
+        }
+    }
+    for _ in 0..3000 {
+        f.step();
+    }
+    let held =
+        irl_pilot::frames::ned_from_enu(&f.learner().reference().target().unwrap().pos_enu_m);
+    let mut worst: f64 = 0.0;
+    for _ in 0..10_000 {
+        f.step();
+        let (_, p) = pos_ned(&f);
+        worst = worst.max((p - held).norm());
+    }
+    let ahead = (held - last).norm();
+    println!("stopped at 0.9 m/s: held point {ahead:.3} m past the last setpoint; within {worst:.3} m of it for 10 s");
+    assert!(worst < 0.3, "{worst}");
+    assert!(ahead < 0.8, "{ahead}");
+}

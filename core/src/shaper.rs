@@ -26,6 +26,10 @@ const GAIN_POSITION: f64 = 1.0;
 const GAIN_VELOCITY: f64 = 3.0;
 const GAIN_ACCEL: f64 = 10.0;
 
+/// How long a target is carried on with its own velocity after it was
+/// given, s: five setpoints of a 20 Hz stream.
+pub const EXTRAPOLATE_S: f64 = 0.25;
+
 /// Limits of the shaped reference.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ShaperLimits {
@@ -156,8 +160,12 @@ impl Shaper {
 
     fn step(&mut self, dt: f64) {
         let l = self.limits;
+        // A moving target is carried on with its velocity between two
+        // setpoints, not beyond EXTRAPOLATE_S: a stream that stops leaves a
+        // target that stops, a little ahead of the last one.
         let tt = self.t_s - self.target_t_s;
-        let target_p = self.target.pos_enu_m + self.target.vel_enu_mps * tt;
+        let fresh = tt < EXTRAPOLATE_S;
+        let target_p = self.target.pos_enu_m + self.target.vel_enu_mps * tt.min(EXTRAPOLATE_S);
         for i in 0..3 {
             let vmax = if i == 2 {
                 l.max_speed_z_mps
@@ -171,9 +179,17 @@ impl Shaper {
             // zone near the target where sqrt would be too steep.
             let brake = (2.0 * 0.5 * amax * e.abs()).sqrt();
             let v_corr = e.signum() * brake.min(k_p * e.abs()).min(vmax);
-            let v_ff = self.target.vel_enu_mps[i].clamp(-vmax, vmax);
+            let v_ff = if fresh {
+                self.target.vel_enu_mps[i].clamp(-vmax, vmax)
+            } else {
+                0.0
+            };
             let v_des = (v_ff + v_corr).clamp(-vmax, vmax);
-            let a_ff = self.target.acc_enu_mps2[i];
+            let a_ff = if fresh {
+                self.target.acc_enu_mps2[i]
+            } else {
+                0.0
+            };
             let a_des = (a_ff + k_v * (v_des - self.v[i])).clamp(-amax, amax);
             let j = (k_a * (a_des - self.a[i])).clamp(-jmax, jmax);
             self.a[i] = (self.a[i] + j * dt).clamp(-amax, amax);
@@ -272,6 +288,34 @@ mod tests {
         }
         assert!(worst_late < 0.01, "{worst_late} m behind");
         assert!((s.sample(t).vel_enu_mps.x - 1.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn a_moving_target_that_is_not_renewed_stops_just_ahead_of_where_it_was() {
+        // A stream at 1 m/s that stops at t = 10 s (the last target at 10 m).
+        let mut s = Shaper::new(limits(), &at_rest([0.0; 3]), 0.0);
+        let mut t = 0.0;
+        while t < 10.0 {
+            t += 0.05;
+            s.set_target(
+                Target {
+                    pos_enu_m: Vector3::new(t, 0.0, 0.0),
+                    vel_enu_mps: Vector3::new(1.0, 0.0, 0.0),
+                    acc_enu_mps2: Vector3::zeros(),
+                },
+                t,
+            );
+            s.advance(t);
+        }
+        s.advance(30.0);
+        let end = s.sample(30.0);
+        // Carried on for 0.25 s (0.25 m), then a stop: not 20 m on.
+        assert!(
+            (end.pos_enu_m.x - 10.25).abs() < 0.05,
+            "{}",
+            end.pos_enu_m.x
+        );
+        assert!(end.vel_enu_mps.norm() < 1e-3);
     }
 
     #[test]
