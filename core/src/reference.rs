@@ -138,8 +138,13 @@ impl Reference {
     /// the shaper starts where the manoeuvre is, moving as it moves, and
     /// brakes to a stop there unless a target was already given. Once.
     pub fn hand_over(&mut self, t_s: f64) {
+        // Called at every update of the learned policy: nothing to compute
+        // unless a hand-over is due.
+        if self.user.as_ref().is_none_or(|u| u.shaper.is_some()) {
+            return;
+        }
         let here = self.manoeuvre_sample(t_s);
-        let Some(u) = self.user.as_mut().filter(|u| u.shaper.is_none()) else {
+        let Some(u) = self.user.as_mut() else {
             return;
         };
         let mut sh = Shaper::new(u.limits, &here, t_s);

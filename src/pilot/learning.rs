@@ -193,7 +193,7 @@ impl Control {
                 bellman_residual: l.bellman_residual,
                 cost_rate: l.cost_rate,
                 mass_kg: l.mass_kg,
-                estimated_mass_kg: self.learner.mass_update().map(|u| u.mass_kg),
+                estimated_mass_kg: l.estimated_mass_kg,
                 true_mass_kg: self.learning.truth_mass_kg.as_ref().map(|f| f()),
                 weights: l.weights.to_vec(),
                 velocity_offset_ned_mps: self

@@ -206,22 +206,28 @@ impl Pilot {
             self.after_input();
         }
         self.now = now;
+        // A user's setpoint addressed to us, parsed once, from either link.
+        let setpoint = match input {
+            Input::Vehicle(h, m) | Input::Gcs(h, m) => {
+                crate::link::setpoint_in::parse(m, self.sysid()).map(|p| (h, p))
+            }
+            _ => None,
+        };
         match input {
-            Input::Vehicle(h, m) | Input::Gcs(h, m)
-                if setpoints::Setpoints::is_setpoint(m, self.sysid()) =>
-            {
+            _ if setpoint.is_some() => {
+                let Some((h, parsed)) = setpoint else {
+                    unreachable!("checked by the guard")
+                };
                 let link = match input {
                     Input::Gcs(..) => crate::config::SetpointLink::Gcs,
                     _ => crate::config::SetpointLink::Vehicle,
                 };
-                let sysid = self.sysid();
+                let from = u8::try_from(h.system_id).unwrap_or(0);
                 self.setpoints.on_message(
                     now,
-                    link,
-                    h,
-                    m,
+                    (link, from),
+                    parsed,
                     &self.cfg,
-                    sysid,
                     &mut self.control,
                     &mut self.out,
                 );

@@ -5,8 +5,7 @@
 
 use std::time::Duration;
 
-use mavlink::dialects::common::{MavMessage, MavSeverity};
-use mavlink::MavHeader;
+use mavlink::dialects::common::MavSeverity;
 use nalgebra::Vector3;
 use serde::Serialize;
 
@@ -100,28 +99,17 @@ impl Setpoints {
         }
     }
 
-    /// Whether `m` is a position setpoint addressed to us (`sysid`, 191).
-    pub(crate) fn is_setpoint(m: &MavMessage, sysid: u8) -> bool {
-        setpoint_in::parse(m, sysid).is_some()
-    }
-
-    /// A setpoint addressed to us, from `h` on `link`.
-    #[allow(clippy::too_many_arguments)]
+    /// A setpoint addressed to us (`setpoint_in::parse`), from system
+    /// `from` on `link`.
     pub(crate) fn on_message(
         &mut self,
         now: Duration,
-        link: SetpointLink,
-        h: &MavHeader,
-        m: &MavMessage,
+        (link, from): (SetpointLink, u8),
+        parsed: Result<UserSetpoint, Refused>,
         cfg: &Config,
-        sysid: u8,
         control: &mut Control,
         out: &mut Out,
     ) {
-        let Some(parsed) = setpoint_in::parse(m, sysid) else {
-            return;
-        };
-        let from = u8::try_from(h.system_id).unwrap_or(0);
         if self.timeout.is_none()
             || !cfg
                 .mission

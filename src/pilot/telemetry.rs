@@ -123,6 +123,19 @@ mod tests {
     use super::*;
     use crate::state::VehicleState;
 
+    /// A state at rest at the origin, airborne, at `time_us`.
+    fn hovering(time_us: u64) -> VehicleState {
+        VehicleState {
+            time_us,
+            pos_ned_m: nalgebra::Vector3::zeros(),
+            vel_ned_mps: nalgebra::Vector3::zeros(),
+            q_ned_frd: nalgebra::UnitQuaternion::identity(),
+            omega_frd_radps: nalgebra::Vector3::zeros(),
+            specific_force_frd_mps2: None,
+            airborne: true,
+        }
+    }
+
     fn count(out: &mut Out) -> usize {
         out.drain().len()
     }
@@ -143,15 +156,7 @@ mod tests {
         st.fly_since_us = Some(0);
         let mut sent = 0;
         for k in 0..1000u64 {
-            st.last_state = Some(VehicleState {
-                time_us: k * 10_000,
-                pos_ned_m: nalgebra::Vector3::zeros(),
-                vel_ned_mps: nalgebra::Vector3::zeros(),
-                q_ned_frd: nalgebra::UnitQuaternion::identity(),
-                omega_frd_radps: nalgebra::Vector3::zeros(),
-                specific_force_frd_mps2: None,
-                airborne: true,
-            });
+            st.last_state = Some(hovering(k * 10_000));
             t.poll(Duration::from_secs(11), &st, &mut out);
             sent += count(&mut out);
         }
@@ -199,15 +204,7 @@ mod tests {
         // Flying the optimum for 1.2 kg while 1.2 kg is in use: no error.
         st.learn.mass_kg = 1.2;
         st.learn.weights = opt(1.2).to_vec24();
-        st.last_state = Some(VehicleState {
-            time_us: 1_000_000,
-            pos_ned_m: nalgebra::Vector3::zeros(),
-            vel_ned_mps: nalgebra::Vector3::zeros(),
-            q_ned_frd: nalgebra::UnitQuaternion::identity(),
-            omega_frd_radps: nalgebra::Vector3::zeros(),
-            specific_force_frd_mps2: None,
-            airborne: true,
-        });
+        st.last_state = Some(hovering(1_000_000));
         t.poll(Duration::ZERO, &st, &mut out);
         let e = named(&mut out, "irl_aerr");
         assert!(e.len() == 1 && e[0].abs() < 1e-6, "{e:?}");
