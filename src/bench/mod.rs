@@ -284,9 +284,14 @@ async fn measure(
     let (cpu1, hwm_kb) = proc_usage(pid).unwrap_or((0.0, 0));
     let wall = w0.elapsed().as_secs_f64();
     let after = fake.log();
-    let _ = std::process::Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .status();
+    // SIGTERM, as systemd stops the daemon (it writes its summary then);
+    // through libc, not a `kill` program that a minimal PATH may lack.
+    if let Ok(pid) = libc::pid_t::try_from(pid) {
+        // SAFETY: kill(2) on the child we spawned; no memory is shared.
+        unsafe {
+            libc::kill(pid, libc::SIGTERM);
+        }
+    }
     let _ = child.wait();
     if let Some(s) = streamer {
         s.abort();
