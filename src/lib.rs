@@ -55,8 +55,8 @@
 // re-exported under their old paths so `irl_pilot::controller` and
 // `irl_core::controller` are the same thing.
 pub use irl_core::{
-    change_detect, controller, disturbance, frames, irl, learner, lqr, mass, observer, outer_loop,
-    payload, px4_cascade, reference, shaper, state, supervisor, thrust,
+    change_detect, controller, disturbance, frames, geo, irl, learner, lqr, mass, observer,
+    outer_loop, payload, px4_cascade, reference, shaper, state, supervisor, thrust,
 };
 
 #[cfg(feature = "sim")]

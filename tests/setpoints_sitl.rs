@@ -119,23 +119,30 @@ fn texts(f: &PilotFlight) -> Vec<String> {
         .collect()
 }
 
-#[test]
-fn a_streamed_square_is_flown_by_the_learned_policy_then_held_when_the_stream_stops() {
-    let mut f = flight("paper");
-    run_until_user_reference(&mut f);
-    assert!(
-        texts(&f)
-            .iter()
-            .any(|t| t.contains("learned, holding for setpoints")),
-        "{:?}",
-        texts(&f)
-    );
-    // Let the hand-over brake settle, then the square.
+/// What a flown square measured.
+struct SquareFlown {
+    /// RMS distance to the shaped reference, m.
+    rms_shaped: f64,
+    /// RMS distance to the user's path, m.
+    rms_user: f64,
+    /// Closest approach to each corner, m.
+    corner_best: [f64; 4],
+    /// The last position sent, NED.
+    last_sent: Vector3<f64>,
+}
+
+/// After the hand-over brake has settled, the square from where the
+/// reference is, each setpoint made by `msg(position, velocity)` (NED) and
+/// sent at 20 Hz on the ground-station link.
+fn fly_square(
+    f: &mut PilotFlight,
+    msg: impl Fn(Vector3<f64>, Vector3<f64>) -> MavMessage,
+) -> SquareFlown {
     for _ in 0..3000 {
         f.step();
     }
-    let (t1, _) = pos_ned(&f);
-    let start = ref_ned(&f, t1);
+    let (t1, _) = pos_ned(f);
+    let start = ref_ned(f, t1);
     let mut next_sp = t1;
     let (mut se_shaped, mut se_user, mut n) = (0.0, 0.0, 0u32);
     let mut corner_best = [f64::INFINITY; 4];
@@ -149,19 +156,19 @@ fn a_streamed_square_is_flown_by_the_learned_policy_then_held_when_the_stream_st
     let mut last_t = 0;
     loop {
         f.step();
-        let (t, p) = pos_ned(&f);
+        let (t, p) = pos_ned(f);
         let ts = (t - t1) as f64 * 1e-6;
         let Some((user_p, user_v)) = square(start, ts) else {
             break;
         };
         if t >= next_sp {
             next_sp += SETPOINT_PERIOD_US;
-            f.gcs(255, 190, &setpoint(user_p, Some(user_v)));
+            f.gcs(255, 190, &msg(user_p, user_v));
             last_sent = user_p;
         }
         if t != last_t {
             last_t = t;
-            se_shaped += (p - ref_ned(&f, t)).norm_squared();
+            se_shaped += (p - ref_ned(f, t)).norm_squared();
             se_user += (p - user_p).norm_squared();
             n += 1;
         }
@@ -169,12 +176,28 @@ fn a_streamed_square_is_flown_by_the_learned_policy_then_held_when_the_stream_st
             corner_best[k] = corner_best[k].min((p - c).norm());
         }
     }
-    let rms_shaped = (se_shaped / n as f64).sqrt();
-    let rms_user = (se_user / n as f64).sqrt();
-    println!(
-        "square: RMS {rms_shaped:.4} m to the shaped reference, {rms_user:.4} m to the user's path; \
-         closest to each corner {corner_best:?} m"
+    SquareFlown {
+        rms_shaped: (se_shaped / n as f64).sqrt(),
+        rms_user: (se_user / n as f64).sqrt(),
+        corner_best,
+        last_sent,
+    }
+}
+
+#[test]
+fn a_streamed_square_is_flown_by_the_learned_policy_then_held_when_the_stream_stops() {
+    let mut f = flight("paper");
+    run_until_user_reference(&mut f);
+    assert!(
+        texts(&f)
+            .iter()
+            .any(|t| t.contains("learned, holding for setpoints")),
+        "{:?}",
+        texts(&f)
     );
+    let sq = fly_square(&mut f, |p, v| setpoint(p, Some(v)));
+    let (rms_shaped, rms_user, corner_best, last_sent) =
+        (sq.rms_shaped, sq.rms_user, sq.corner_best, sq.last_sent);
     assert!(rms_shaped < 0.05, "{rms_shaped}");
     // The square's corners stop and start at once; the shaped reference
     // takes them within the acceleration and jerk limits.
@@ -221,6 +244,94 @@ fn a_streamed_square_is_flown_by_the_learned_policy_then_held_when_the_stream_st
     );
     println!("hold: within {worst:.4} m of the held point for 10 s");
     assert!(worst < 0.3, "{worst}");
+}
+
+/// The same square streamed in latitude and longitude
+/// (SET_POSITION_TARGET_GLOBAL_INT, altitude above home), as a planner
+/// working on a map sends it. The pilot asked the SITL for its
+/// GPS_GLOBAL_ORIGIN; the test places the square with the SITL's own
+/// flat-earth offsets from its home, not the daemon's projection. The
+/// vehicle flies it where it flies the local square, and publishes the
+/// reference in latitude and longitude too (POSITION_TARGET_GLOBAL_INT).
+#[test]
+fn a_square_streamed_in_latitude_and_longitude_is_flown_where_the_local_one_is() {
+    let sc = Scenario::from_file(format!("{ROOT}/sitl/scenarios/paper.yaml")).unwrap();
+    let home = sc.home.clone();
+    let mut f = flight_in(sc);
+    run_until_user_reference(&mut f);
+    let geo = f.status().geo;
+    let origin = geo.origin.expect("the vehicle's origin, asked for");
+    assert!(geo.origin_reported, "from GPS_GLOBAL_ORIGIN: {geo:?}");
+    assert!((origin.lat_deg - home.lat_deg).abs() < 1e-7, "{origin:?}");
+    assert!((origin.lon_deg - home.lon_deg).abs() < 1e-7, "{origin:?}");
+    assert!((origin.alt_amsl_m - home.alt_m).abs() < 1e-3, "{origin:?}");
+    assert_eq!(geo.home_amsl_m, Some(home.alt_m));
+
+    const R: f64 = 6_371_000.0;
+    let lat0 = home.lat_deg.to_radians();
+    let global = |p: Vector3<f64>, v: Vector3<f64>| {
+        use mavlink::dialects::common::SET_POSITION_TARGET_GLOBAL_INT_DATA as D;
+        use PositionTargetTypemask as M;
+        let lat = home.lat_deg + (p.x / R).to_degrees();
+        let lon = home.lon_deg + (p.y / (R * lat0.cos())).to_degrees();
+        MavMessage::SET_POSITION_TARGET_GLOBAL_INT(D {
+            target_system: 1,
+            target_component: 191,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            type_mask: M::POSITION_TARGET_TYPEMASK_AX_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_AY_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                | M::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+            lat_int: (lat * 1e7).round() as i32,
+            lon_int: (lon * 1e7).round() as i32,
+            alt: -p.z as f32,
+            vx: v.x as f32,
+            vy: v.y as f32,
+            vz: v.z as f32,
+            ..Default::default()
+        })
+    };
+    let sq = fly_square(&mut f, global);
+    println!(
+        "global square: RMS {:.4} m to the shaped reference, {:.4} m to the user's path; corners {:?} m",
+        sq.rms_shaped, sq.rms_user, sq.corner_best
+    );
+    assert!(sq.rms_shaped < 0.05, "{}", sq.rms_shaped);
+    assert!(sq.rms_user < 0.35, "{}", sq.rms_user);
+    for (k, d) in sq.corner_best.iter().enumerate() {
+        assert!(*d < 0.3, "corner {k}: {d} m");
+    }
+    let counts = f.setpoint_counts();
+    assert!(counts.accepted > 200 && counts.refused == 0, "{counts:?}");
+
+    // The published reference in latitude and longitude is the local one.
+    let (mut pairs, mut worst) = (0, 0.0f64);
+    let mut local = std::collections::HashMap::new();
+    for m in f.gcs_sent() {
+        match m {
+            MavMessage::POSITION_TARGET_LOCAL_NED(l) => {
+                local.insert(l.time_boot_ms, Vector3::new(l.x, l.y, l.z).cast::<f64>());
+            }
+            MavMessage::POSITION_TARGET_GLOBAL_INT(g) => {
+                let Some(l) = local.get(&g.time_boot_ms) else {
+                    continue;
+                };
+                let n = (f64::from(g.lat_int) * 1e-7 - home.lat_deg).to_radians() * R;
+                let e = (f64::from(g.lon_int) * 1e-7 - home.lon_deg).to_radians() * R * lat0.cos();
+                let d = home.alt_m - f64::from(g.alt);
+                worst = worst.max((Vector3::new(n, e, d) - l).norm());
+                pairs += 1;
+            }
+            _ => {}
+        }
+    }
+    println!(
+        "POSITION_TARGET_GLOBAL_INT: {pairs} beside the local target, worst {worst:.4} m apart"
+    );
+    assert!(pairs > 50, "{pairs}");
+    // degE7 is 1.1 cm of latitude.
+    assert!(worst < 0.02, "{worst}");
 }
 
 #[test]
@@ -397,6 +508,27 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
         "{ROOT}/tests/plans/five_waypoints.plan"
     )))
     .unwrap();
+    // Where each waypoint is in the SITL's frame, by the SITL's own
+    // flat-earth offsets from its home (the origin it reports).
+    let home = sc.home.clone();
+    let lat0 = home.lat_deg.to_radians();
+    let wps: Vec<Vector3<f64>> = plan
+        .waypoints
+        .iter()
+        .map(|w| {
+            let r = 6_371_000.0;
+            let up = if w.at.above_home {
+                w.at.alt_m
+            } else {
+                w.at.alt_m - home.alt_m
+            };
+            Vector3::new(
+                (w.at.lat_deg - home.lat_deg).to_radians() * r,
+                (w.at.lon_deg - home.lon_deg).to_radians() * r * lat0.cos(),
+                -up,
+            )
+        })
+        .collect();
     let mut f = PilotFlight::new(cfg, &sc, 1).unwrap();
     let mut best = vec![f64::INFINITY; plan.waypoints.len()];
     for _ in 0..200_000 {
@@ -406,8 +538,8 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
         }
         if f.learner().reference().is_user() {
             let (_, p) = pos_ned(&f);
-            for (k, w) in plan.waypoints.iter().enumerate() {
-                best[k] = best[k].min((p - Vector3::from(w.pos_ned_m)).norm());
+            for (k, w) in wps.iter().enumerate() {
+                best[k] = best[k].min((p - w).norm());
             }
         }
     }
@@ -415,6 +547,11 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
     println!(
         "plan: closest to each waypoint {best:?} m; {:?}",
         f.outcome()
+    );
+    assert!(
+        t.iter()
+            .any(|x| x.contains("plan placed by the vehicle's origin")),
+        "{t:?}"
     );
     for k in 1..=5 {
         assert!(

@@ -12,6 +12,7 @@
 //!   `ConfigError` every section of the application's file reports with;
 //!   [`limits`]: the upper bound of every configured quantity.
 //! - [`frames`]: ENU/FLU <-> NED/FRD, quaternion helpers (the only place).
+//! - [`geo`]: latitude, longitude and altitude <-> local NED (the autopilot's projection).
 //! - [`mod@reference`]: p_d, p_d', p_d'' (figure-8 (52), hover, circle, waypoints).
 //! - [`velocity_offset`]: the velocity estimate made consistent with the
 //!   position estimate (PX4's EKF2 disagrees by up to 0.4 m/s).
@@ -40,6 +41,7 @@ pub mod config;
 pub mod controller;
 pub mod disturbance;
 pub mod frames;
+pub mod geo;
 pub mod irl;
 pub mod learner;
 pub mod limits;

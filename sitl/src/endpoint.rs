@@ -601,6 +601,14 @@ impl Endpoint {
                     hdg: (yaw * 100.0).round() as u16 % 36000,
                 })
             }
+            // The local origin is `home` (PX4 sets it at the first fix);
+            // sent on request only, as PX4 does on its onboard link.
+            49 => MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
+                latitude: (self.home.lat_deg * 1e7).round() as i32,
+                longitude: (self.home.lon_deg * 1e7).round() as i32,
+                altitude: (self.home.alt_m * 1000.0).round() as i32,
+                time_usec: now,
+            }),
             242 => MavMessage::HOME_POSITION(HOME_POSITION_DATA {
                 latitude: (self.home.lat_deg * 1e7).round() as i32,
                 longitude: (self.home.lon_deg * 1e7).round() as i32,

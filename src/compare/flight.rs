@@ -131,6 +131,12 @@ impl PilotFlight {
         self.drive.pilot().setpoint_counts()
     }
 
+    /// What the pilot sent on the ground-station link only (its
+    /// POSITION_TARGET_* telemetry, command ACKs), in order.
+    pub fn gcs_sent(&self) -> &[MavMessage] {
+        &self.drive.gcs
+    }
+
     /// The flight log so far.
     pub fn records(&self) -> &[FlightRecord] {
         &self.drive.records

@@ -1,14 +1,18 @@
 //! QGroundControl `.plan` files (<https://docs.qgroundcontrol.com/master/en/qgc-dev-guide/file_formats/plan.html>)
 //! for `controller.reference.kind: plan`: the mission's waypoint items with
 //! their altitudes and hold times, a take-off item (the daemon's own
-//! take-off flies it) and a land item (the daemon's hand-back, to LAND),
-//! converted to the local NED frame whose origin is the plan's planned home
-//! position (where PX4 and ArduPilot put the local origin: the arming
-//! point). Anything else is refused with its index and command id.
+//! take-off flies it) and a land item (the daemon's hand-back, to LAND).
+//! Read as latitude, longitude and altitude; placed in the local NED frame
+//! at the take-over ([`Plan::placed`]) with the vehicle's GPS_GLOBAL_ORIGIN
+//! and home, or, when the vehicle has not said them, with the plan's
+//! planned home at the local origin (where PX4 and ArduPilot put it: the
+//! arming point). Anything else is refused with its index and command id.
 
 use std::path::Path;
 
 use serde::Deserialize;
+
+use crate::geo::GeoPoint;
 
 /// MAV_CMD_NAV_WAYPOINT.
 const NAV_WAYPOINT: u16 = 16;
@@ -24,14 +28,26 @@ const FRAME_GLOBAL: u8 = 0;
 const FRAME_GLOBAL_RELATIVE_ALT: u8 = 3;
 /// Acceptance radius when the item gives none, m.
 pub const DEFAULT_ACCEPTANCE_M: f64 = 0.3;
-/// Mean Earth radius, m (the flat-Earth conversion over a plan's few km).
-const EARTH_RADIUS_M: f64 = 6_371_000.0;
 
-/// One place to fly to, local NED from the planned home.
+/// Where a plan item is: latitude and longitude, and an altitude above
+/// mean sea level or above home.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlanSpot {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Altitude, m: above home if `above_home`, else above mean sea level.
+    pub alt_m: f64,
+    /// The item's frame is MAV_FRAME_GLOBAL_RELATIVE_ALT.
+    pub above_home: bool,
+}
+
+/// One place to fly to, as the plan gives it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlanWaypoint {
-    /// Position, NED m.
-    pub pos_ned_m: [f64; 3],
+    /// Where.
+    pub at: PlanSpot,
     /// Time to hold there once reached, s.
     pub hold_s: f64,
     /// Reached when the vehicle is this close, m.
@@ -43,12 +59,95 @@ pub struct PlanWaypoint {
 /// A plan as the daemon flies it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plan {
+    /// The plan's planned home (QGC's `plannedHomePosition`), AMSL.
+    pub planned_home: GeoPoint,
     /// The waypoints, in order.
     pub waypoints: Vec<PlanWaypoint>,
     /// The plan ends with a land item: hand back to LAND after the last.
     pub land_at_end: bool,
-    /// An inclusion geofence polygon, local NE m (empty: none).
+    /// An inclusion geofence polygon, latitude and longitude in degrees
+    /// (empty: none).
+    pub fence_lat_lon_deg: Vec<[f64; 2]>,
+}
+
+/// How a plan was placed in the local frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placement {
+    /// With the vehicle's origin (and home, for altitudes above home).
+    VehicleOrigin,
+    /// The vehicle said nothing: the planned home at the local origin.
+    PlannedHome,
+}
+
+/// A waypoint in the local frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalWaypoint {
+    /// Position, NED m.
+    pub pos_ned_m: [f64; 3],
+    /// Time to hold there once reached, s.
+    pub hold_s: f64,
+    /// Reached when the vehicle is this close, m.
+    pub acceptance_m: f64,
+    /// The item's index in the plan.
+    pub index: usize,
+}
+
+/// A plan placed in the local frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlacedPlan {
+    /// The waypoints, NED.
+    pub waypoints: Vec<LocalWaypoint>,
+    /// The inclusion fence, local NE m (empty: none).
     pub fence_ne_m: Vec<[f64; 2]>,
+    /// How it was placed.
+    pub placement: Placement,
+}
+
+impl Plan {
+    /// The plan in the local NED frame whose origin is `origin` (the
+    /// vehicle's GPS_GLOBAL_ORIGIN) with home at `home_amsl_m`; without an
+    /// origin, the planned home is the local origin.
+    pub fn placed(&self, origin: Option<GeoPoint>, home_amsl_m: Option<f64>) -> PlacedPlan {
+        let (o, home, placement) = match origin {
+            Some(o) => (
+                o,
+                home_amsl_m.unwrap_or(o.alt_amsl_m),
+                Placement::VehicleOrigin,
+            ),
+            None => (
+                self.planned_home,
+                self.planned_home.alt_amsl_m,
+                Placement::PlannedHome,
+            ),
+        };
+        let ned = |s: &PlanSpot| -> [f64; 3] {
+            let [n, e] = o.ne_of(s.lat_deg, s.lon_deg);
+            let amsl = if s.above_home {
+                s.alt_m + home
+            } else {
+                s.alt_m
+            };
+            [n, e, o.alt_amsl_m - amsl]
+        };
+        PlacedPlan {
+            waypoints: self
+                .waypoints
+                .iter()
+                .map(|w| LocalWaypoint {
+                    pos_ned_m: ned(&w.at),
+                    hold_s: w.hold_s,
+                    acceptance_m: w.acceptance_m,
+                    index: w.index,
+                })
+                .collect(),
+            fence_ne_m: self
+                .fence_lat_lon_deg
+                .iter()
+                .map(|v| o.ne_of(v[0], v[1]))
+                .collect(),
+            placement,
+        }
+    }
 }
 
 #[derive(Deserialize)]
@@ -104,18 +203,16 @@ pub fn parse(text: &str) -> Result<Plan, String> {
     if f.file_type != "Plan" {
         return Err(format!("fileType is {:?}, not \"Plan\"", f.file_type));
     }
-    let home = f.mission.planned_home;
-    let ne = |lat: f64, lon: f64| -> [f64; 2] {
-        let (lat0, lon0) = (home[0].to_radians(), home[1].to_radians());
-        [
-            (lat.to_radians() - lat0) * EARTH_RADIUS_M,
-            (lon.to_radians() - lon0) * EARTH_RADIUS_M * lat0.cos(),
-        ]
-    };
+    let [lat, lon, alt] = f.mission.planned_home;
     let mut plan = Plan {
+        planned_home: GeoPoint {
+            lat_deg: lat,
+            lon_deg: lon,
+            alt_amsl_m: alt,
+        },
         waypoints: Vec::new(),
         land_at_end: false,
-        fence_ne_m: Vec::new(),
+        fence_lat_lon_deg: Vec::new(),
     };
     for (i, raw) in f.mission.items.iter().enumerate() {
         let kind = raw.get("type").and_then(|t| t.as_str()).unwrap_or("");
@@ -133,7 +230,7 @@ pub fn parse(text: &str) -> Result<Plan, String> {
             ));
         }
         let p = |k: usize| it.params.get(k).copied().flatten();
-        let position = || -> Result<[f64; 3], String> {
+        let position = || -> Result<PlanSpot, String> {
             let (lat, lon, alt) = match (p(4), p(5), p(6)) {
                 (Some(a), Some(b), Some(c)) => (a, b, c),
                 _ => {
@@ -143,9 +240,9 @@ pub fn parse(text: &str) -> Result<Plan, String> {
                     ))
                 }
             };
-            let up = match it.frame {
-                FRAME_GLOBAL_RELATIVE_ALT => alt,
-                FRAME_GLOBAL => alt - home[2],
+            let above_home = match it.frame {
+                FRAME_GLOBAL_RELATIVE_ALT => true,
+                FRAME_GLOBAL => false,
                 other => {
                     return Err(format!(
                         "mission item {i}: command {} in frame {other} (only 0 global and 3 relative altitude)",
@@ -153,8 +250,12 @@ pub fn parse(text: &str) -> Result<Plan, String> {
                     ))
                 }
             };
-            let [n, e] = ne(lat, lon);
-            Ok([n, e, -up])
+            Ok(PlanSpot {
+                lat_deg: lat,
+                lon_deg: lon,
+                alt_m: alt,
+                above_home,
+            })
         };
         match it.command {
             NAV_WAYPOINT | NAV_LOITER_TIME => {
@@ -164,7 +265,7 @@ pub fn parse(text: &str) -> Result<Plan, String> {
                     DEFAULT_ACCEPTANCE_M
                 };
                 plan.waypoints.push(PlanWaypoint {
-                    pos_ned_m: position()?,
+                    at: position()?,
                     hold_s: p(0).unwrap_or(0.0).max(0.0),
                     acceptance_m: acceptance,
                     index: i,
@@ -192,7 +293,7 @@ pub fn parse(text: &str) -> Result<Plan, String> {
             if poly.polygon.len() < 3 {
                 return Err("geoFence: a polygon needs at least 3 points".into());
             }
-            plan.fence_ne_m = poly.polygon.iter().map(|v| ne(v[0], v[1])).collect();
+            plan.fence_lat_lon_deg = poly.polygon.clone();
         }
     }
     Ok(plan)
@@ -220,7 +321,7 @@ mod tests {
     }
 
     #[test]
-    fn waypoints_convert_to_local_ned_from_the_planned_home() {
+    fn without_the_vehicles_origin_waypoints_are_placed_from_the_planned_home() {
         let t = plan_text(
             &[
                 item(22, 3, "0, 0, 0, null, 47.3977419, 8.5455938, 3"),
@@ -232,7 +333,9 @@ mod tests {
             ]
             .join(","),
         );
-        let p = parse(&t).unwrap();
+        let plan = parse(&t).unwrap();
+        let p = plan.placed(None, None);
+        assert_eq!(p.placement, Placement::PlannedHome);
         assert_eq!(p.waypoints.len(), 2);
         let a = p.waypoints[0];
         assert!((a.pos_ned_m[0] - 10.0).abs() < 0.01, "{a:?}");
@@ -242,7 +345,24 @@ mod tests {
         assert!((b.pos_ned_m[1] - 10.0).abs() < 0.02, "{b:?}");
         assert!((b.pos_ned_m[2] + 12.0).abs() < 1e-9);
         assert_eq!(b.acceptance_m, DEFAULT_ACCEPTANCE_M);
-        assert!(p.land_at_end);
+        assert!(plan.land_at_end);
+        // The vehicle's origin 10 m south of the planned home and 2 m
+        // below it, home 1 m above the origin: every waypoint 10 m further
+        // north; "3 m above home" is 4 m above the origin; 500 m AMSL is
+        // 14 m above it.
+        let origin = GeoPoint {
+            lat_deg: 47.3977419 - 10.0 / 111_194.93,
+            lon_deg: 8.5455938,
+            alt_amsl_m: 486.0,
+        };
+        let v = plan.placed(Some(origin), Some(487.0));
+        assert_eq!(v.placement, Placement::VehicleOrigin);
+        let (a, b) = (v.waypoints[0], v.waypoints[1]);
+        assert!((a.pos_ned_m[0] - 20.0).abs() < 0.01, "{a:?}");
+        assert!((a.pos_ned_m[2] + 4.0).abs() < 1e-9, "{a:?}");
+        assert!((b.pos_ned_m[0] - 10.0).abs() < 0.01, "{b:?}");
+        assert!((b.pos_ned_m[1] - 10.0).abs() < 0.02, "{b:?}");
+        assert!((b.pos_ned_m[2] + 14.0).abs() < 1e-9, "{b:?}");
     }
 
     #[test]

@@ -169,18 +169,9 @@ fn gcs_link(
     let (tx, mut rx) = mpsc::unbounded_channel::<(u8, mavlink::dialects::common::MavMessage)>();
     let rd = g.clone();
     let drain = tokio::spawn(async move {
-        use mavlink::dialects::common::MavMessage;
         while let Ok(r) = rd.recv().await {
             if let Received::Message(h, m) = r {
-                // Commands and the user's setpoints (`reference.kind:
-                // external`) go to the pilot.
-                let for_pilot = matches!(
-                    m,
-                    MavMessage::COMMAND_LONG(_)
-                        | MavMessage::COMMAND_INT(_)
-                        | MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
-                );
-                if for_pilot && commands.send((h, m)).is_err() {
+                if for_pilot(&m) && commands.send((h, m)).is_err() {
                     return;
                 }
             }
@@ -193,6 +184,21 @@ fn gcs_link(
         drain.abort();
     });
     (tx, task)
+}
+
+/// What the ground-station link passes to the pilot: commands and the
+/// user's setpoints (`reference.kind: external`), local or global. The
+/// rest of a ground station's traffic (heartbeats, parameter requests) is
+/// not the daemon's.
+fn for_pilot(m: &mavlink::dialects::common::MavMessage) -> bool {
+    use mavlink::dialects::common::MavMessage;
+    matches!(
+        m,
+        MavMessage::COMMAND_LONG(_)
+            | MavMessage::COMMAND_INT(_)
+            | MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+            | MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_)
+    )
 }
 
 /// `summary.json` with the shell's latency figures, and the run's report.
@@ -342,4 +348,28 @@ pub async fn run_until_signal(cfg: Config, mut opts: RunOptions) -> Result<RunRe
         let _ = tx.send(true);
     });
     run(cfg, opts).await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::for_pilot;
+    use mavlink::dialects::common::*;
+
+    #[test]
+    fn the_ground_station_link_passes_commands_and_both_setpoint_messages() {
+        for m in [
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA::default()),
+            MavMessage::COMMAND_INT(COMMAND_INT_DATA::default()),
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(Default::default()),
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(Default::default()),
+        ] {
+            assert!(for_pilot(&m), "{m:?}");
+        }
+        assert!(!for_pilot(
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())
+        ));
+        assert!(!for_pilot(&MavMessage::PARAM_REQUEST_LIST(
+            PARAM_REQUEST_LIST_DATA::default()
+        )));
+    }
 }

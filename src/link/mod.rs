@@ -2,6 +2,7 @@
 //! those are the shell's, `crate::daemon::connection`): autopilot profiles,
 //! state assembly, setpoints, outgoing telemetry, sequence gaps, TIMESYNC.
 
+pub mod origin;
 pub mod pin;
 pub mod profile;
 pub mod setpoint;

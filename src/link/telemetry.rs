@@ -137,6 +137,38 @@ pub fn position_target(time_boot_ms: u32, pva_ned: &[[f64; 3]; 3]) -> MavMessage
     })
 }
 
+/// POSITION_TARGET_GLOBAL_INT as PX4 publishes its own: the same reference
+/// in latitude, longitude and altitude AMSL (MAV_FRAME_GLOBAL), placed
+/// with the vehicle's local origin, for a ground station's map.
+pub fn position_target_global(
+    time_boot_ms: u32,
+    origin: &crate::geo::GeoPoint,
+    pva_ned: &[[f64; 3]; 3],
+) -> MavMessage {
+    use mavlink::dialects::common::{
+        MavFrame, PositionTargetTypemask, POSITION_TARGET_GLOBAL_INT_DATA,
+    };
+    let at = origin.at_ned(&nalgebra::Vector3::from(pva_ned[0]));
+    let [v, a] = [pva_ned[1], pva_ned[2]].map(|x| x.map(|c| c as f32));
+    MavMessage::POSITION_TARGET_GLOBAL_INT(POSITION_TARGET_GLOBAL_INT_DATA {
+        time_boot_ms,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL,
+        type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+            | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+        lat_int: (at.lat_deg * 1e7).round() as i32,
+        lon_int: (at.lon_deg * 1e7).round() as i32,
+        alt: at.alt_amsl_m as f32,
+        vx: v[0],
+        vy: v[1],
+        vz: v[2],
+        afx: a[0],
+        afy: a[1],
+        afz: a[2],
+        yaw: 0.0,
+        yaw_rate: 0.0,
+    })
+}
+
 /// Text of a fixed-size MAVLink char array, up to the first NUL.
 pub fn char_array_str(bytes: &[u8]) -> String {
     let end = bytes.iter().position(|&b| b == 0).unwrap_or(bytes.len());

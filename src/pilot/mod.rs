@@ -35,6 +35,7 @@ pub mod drive;
 mod events;
 mod learning;
 mod mission;
+mod origin;
 mod out;
 mod rate;
 mod request;
@@ -148,6 +149,7 @@ pub struct Pilot {
     telemetry: Telemetry,
     /// The user's setpoints (`controller.reference.kind: external`).
     setpoints: setpoints::Setpoints,
+    origin: origin::Origin,
     out: Out,
     /// Wall time of the input being handled.
     now: Duration,
@@ -191,6 +193,7 @@ impl Pilot {
             mission: Mission::new(opts.resumed && opts.resume_refused.is_none()),
             telemetry: Telemetry::new(cfg.link.telemetry_rate_hz, cfg.controller.cost.clone()),
             setpoints: setpoints::Setpoints::new(&cfg),
+            origin: origin::Origin::new(&cfg),
             cfg,
             out,
             now: Duration::ZERO,
@@ -209,7 +212,8 @@ impl Pilot {
         // A user's setpoint addressed to us, parsed once, from either link.
         let setpoint = match input {
             Input::Vehicle(h, m) | Input::Gcs(h, m) => {
-                crate::link::setpoint_in::parse(m, self.sysid()).map(|p| (h, p))
+                crate::link::setpoint_in::parse(m, self.sysid(), &self.control.st.geo)
+                    .map(|p| (h, p))
             }
             _ => None,
         };
@@ -248,6 +252,8 @@ impl Pilot {
                         self.out.send_text(sev, &text);
                     }
                     self.control.on_message(now, m, from, &mut self.out);
+                    self.origin
+                        .on_message(m, &mut self.control.st, &mut self.out);
                     self.mission.on_message(now, m, from.0);
                 }
             }
@@ -296,6 +302,7 @@ impl Pilot {
         self.control.check_stale(now, &mut self.out);
         self.mission
             .advance(now, &self.cfg, &mut self.control, &mut self.out);
+        self.origin.poll(now, self.control.status(), &mut self.out);
         if let Some(p1) = self.setpoints.poll(now, &mut self.control, &mut self.out) {
             self.mission
                 .request_hand_back(p1, &self.cfg, &self.control, &mut self.out);

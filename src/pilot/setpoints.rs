@@ -9,7 +9,7 @@ use mavlink::dialects::common::MavSeverity;
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::config::plan::{self, Plan};
+use crate::config::plan::{self, PlacedPlan, Placement, Plan};
 use crate::config::{Config, GeofenceConfig, ReferenceConfig, SetpointLink};
 use crate::frames;
 use crate::link::setpoint_in::{self, Refused, UserSetpoint};
@@ -29,7 +29,8 @@ pub struct SetpointCounts {
     pub accepted: u64,
     /// From a sender that is not a configured source: dropped.
     pub foreign: u64,
-    /// In a frame other than LOCAL_NED, or empty: dropped.
+    /// In a frame the daemon cannot fly, empty, or global before the
+    /// vehicle said where its origin is: dropped.
     pub refused: u64,
     /// Clamped to the geofence.
     pub clamped: u64,
@@ -47,6 +48,8 @@ pub(crate) struct Setpoints {
     holding: bool,
     following_said: bool,
     fence_said: Option<Duration>,
+    /// The last refusal announced (each new reason is announced once).
+    refusal_said: Option<Refused>,
     pub(crate) counts: SetpointCounts,
     /// `kind: plan`: the plan and where in it the vehicle is.
     plan: Option<PlanRunner>,
@@ -55,6 +58,8 @@ pub(crate) struct Setpoints {
 /// A plan being flown: the waypoint now targeted and when it was reached.
 struct PlanRunner {
     plan: Plan,
+    /// Placed in the local frame when the user's reference starts.
+    placed: Option<PlacedPlan>,
     next: usize,
     targeted: bool,
     reached_us: Option<u64>,
@@ -74,6 +79,7 @@ impl Setpoints {
             ReferenceConfig::Plan { file, .. } => match plan::load(file) {
                 Ok(plan) => Some(PlanRunner {
                     plan,
+                    placed: None,
                     next: 0,
                     targeted: false,
                     reached_us: None,
@@ -94,6 +100,7 @@ impl Setpoints {
             holding: false,
             following_said: false,
             fence_said: None,
+            refusal_said: None,
             counts: SetpointCounts::default(),
             plan: runner,
         }
@@ -124,12 +131,22 @@ impl Setpoints {
             Ok(sp) => sp,
             Err(why) => {
                 self.counts.refused += 1;
-                if self.counts.refused == 1 {
+                if self.refusal_said != Some(why) {
+                    self.refusal_said = Some(why);
                     let text = match why {
-                        Refused::Frame(f) => {
-                            format!("IRL: setpoint in {f:?} refused, LOCAL_NED only")
-                        }
+                        Refused::Frame(f) => format!(
+                            "IRL: setpoint in {} refused: LOCAL_NED, GLOBAL or GLOBAL_RELATIVE_ALT",
+                            format!("{f:?}").trim_start_matches("MAV_FRAME_")
+                        ),
                         Refused::Empty => "IRL: setpoint with nothing to fly refused".into(),
+                        Refused::NoOrigin => {
+                            "IRL: global setpoint refused: no GPS_GLOBAL_ORIGIN from the vehicle yet"
+                                .into()
+                        }
+                        Refused::NoHome => {
+                            "IRL: setpoint above home refused: no HOME_POSITION from the vehicle yet"
+                                .into()
+                        }
                     };
                     out.announce(
                         control.st.vehicle_time_s(),
@@ -228,7 +245,12 @@ impl Setpoints {
             pos.y = c.y + d.y * k;
             moved = true;
         }
-        if let Some(poly) = self.plan.as_ref().map(|p| &p.plan.fence_ne_m) {
+        if let Some(poly) = self
+            .plan
+            .as_ref()
+            .and_then(|p| p.placed.as_ref())
+            .map(|p| &p.fence_ne_m)
+        {
             if poly.len() >= 3 && !inside(poly, [pos.x, pos.y]) {
                 let [n, e] = nearest_on_boundary(poly, [pos.x, pos.y]);
                 pos.x = n;
@@ -310,7 +332,30 @@ impl Setpoints {
         if run.done {
             return None;
         }
-        let Some(wp) = run.plan.waypoints.get(run.next).copied() else {
+        if run.placed.is_none() {
+            let geo = control.st.geo;
+            let placed = run.plan.placed(geo.origin, geo.home_amsl_m);
+            let text = match placed.placement {
+                Placement::VehicleOrigin => format!(
+                    "IRL: plan placed by the vehicle's origin, first waypoint {:.1} m away",
+                    placed.waypoints.first().map_or(0.0, |w| {
+                        (Vector3::from(w.pos_ned_m) - state.pos_ned_m).norm()
+                    })
+                ),
+                Placement::PlannedHome => {
+                    "IRL: no origin from the vehicle: plan placed with its home at the local origin"
+                        .into()
+                }
+            };
+            out.announce(t_s, MavSeverity::MAV_SEVERITY_NOTICE, text);
+            run.placed = Some(placed);
+        }
+        let Some(wp) = run
+            .placed
+            .as_ref()
+            .and_then(|p| p.waypoints.get(run.next))
+            .copied()
+        else {
             run.done = true;
             let (text, land) = if run.plan.land_at_end {
                 ("IRL: plan complete, landing", Some(2.0))

@@ -85,6 +85,8 @@ pub struct Status {
     pub switched_at_s: Option<f64>,
     /// Failsafes that fired, in order.
     pub failsafes: Vec<crate::failsafe::TriggerName>,
+    /// Where the vehicle's local frame is on the earth, as far as it said.
+    pub geo: crate::link::origin::GeoFrame,
 }
 
 impl Status {

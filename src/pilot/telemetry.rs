@@ -102,6 +102,11 @@ impl Telemetry {
         }
         if let Some(pva) = &l.reference_ned {
             out.push(Output::Gcs(telemetry::position_target(t_ms, pva)));
+            if let Some(origin) = &st.geo.origin {
+                out.push(Output::Gcs(telemetry::position_target_global(
+                    t_ms, origin, pva,
+                )));
+            }
         }
         if let Some(m) = l.estimated_mass_kg {
             out.push(Output::AllLinks(telemetry::named_value(

@@ -3,7 +3,7 @@
 
     python3 tools/examples/fly_square.py --url udpin:127.0.0.1:14561 \
         [--sysid N] [--side 2] [--speed 1] [--random-s 60] [--seed 1] [--rate 20] \
-        [--csv fly_square.csv] > summary.json
+        [--csv fly_square.csv] [--global] > summary.json
 
 What the daemon needs (its config file):
 
@@ -32,6 +32,10 @@ daemon on the same link. Step by step:
        +-2 m of the start point and below ~1 m/s; position + velocity +
        acceleration;
    (c) the start point, held for --hold-s s;
+   With --global the same points go as SET_POSITION_TARGET_GLOBAL_INT
+   (MAV_FRAME_GLOBAL: latitude, longitude, altitude AMSL), offset from the
+   daemon's reference in latitude and longitude (POSITION_TARGET_GLOBAL_INT)
+   by pymavlink's own `mavextra.gps_offset`;
 5. write a CSV (t, the position sent, the daemon's shaped reference it
    published) and print a JSON summary on stdout.
 
@@ -70,6 +74,7 @@ MASK_POS = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW | IGNORE_YAW_RATE  # 3576
 
 DAEMON_COMPONENT = 191     # MAV_COMP_ID_ONBOARD_COMPUTER: irl-pilot
 MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_GLOBAL = 0       # latitude, longitude, altitude AMSL (SET_POSITION_TARGET_GLOBAL_INT)
 PHASES = {0: "learning", 1: "switching", 2: "learned", 3: "fallback", 4: "behaviour"}
 
 
@@ -231,6 +236,9 @@ class Daemon:
         self.ref = None          # latest POSITION_TARGET_LOCAL_NED from the daemon
         self.ref_wall = None
         self.refs = []           # every POSITION_TARGET_LOCAL_NED: (wall, time_boot_ms, (n, e, d))
+        self.ref_global = None   # latest POSITION_TARGET_GLOBAL_INT from the daemon
+        # --global: (lat deg, lon deg, alt AMSL m, local NED of that point)
+        self.global_anchor = None
         self.statustext = []     # (wall, severity, text)
         self.heard_daemon = False
         self._last_hb = 0.0
@@ -269,6 +277,8 @@ class Daemon:
             self.ref = msg
             self.ref_wall = time.monotonic()
             self.refs.append((self.ref_wall, msg.time_boot_ms, (msg.x, msg.y, msg.z)))
+        elif t == "POSITION_TARGET_GLOBAL_INT":
+            self.ref_global = msg
         elif t == "STATUSTEXT":
             text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else msg.text
             self.statustext.append((time.monotonic(), msg.severity, text.rstrip("\x00")))
@@ -282,6 +292,18 @@ class Daemon:
             self.poll(0.2)
 
     def send_setpoint(self, time_boot_ms, pos, vel, acc, type_mask):
+        if self.global_anchor is not None:
+            # The same point in latitude and longitude, by pymavlink's own
+            # flat-earth offsets from the anchor (not the daemon's projection).
+            from pymavlink import mavextra
+            lat0, lon0, alt0, local0 = self.global_anchor
+            north, east, down = (pos[i] - local0[i] for i in range(3))
+            lat, lon = mavextra.gps_offset(lat0, lon0, east, north)
+            self.m.mav.set_position_target_global_int_send(
+                int(time_boot_ms) & 0xFFFFFFFF, self.sysid, DAEMON_COMPONENT, MAV_FRAME_GLOBAL,
+                type_mask, int(round(lat * 1e7)), int(round(lon * 1e7)), alt0 - down,
+                vel[0], vel[1], vel[2], acc[0], acc[1], acc[2], 0.0, 0.0)
+            return
         self.m.mav.set_position_target_local_ned_send(
             int(time_boot_ms) & 0xFFFFFFFF, self.sysid, DAEMON_COMPONENT, MAV_FRAME_LOCAL_NED,
             type_mask, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2], acc[0], acc[1], acc[2],
@@ -364,6 +386,17 @@ def run(a, daemon=None, path=None, stop_at=None, on_row=None):
     # the start point: the daemon's reference now (or the first one we hear)
     daemon.wait("POSITION_TARGET_LOCAL_NED from the daemon", lambda: daemon.ref is not None, 10)
     anchor = [daemon.ref.x, daemon.ref.y, daemon.ref.z]
+    if a.use_global:
+        # The anchor in latitude and longitude: the daemon publishes its
+        # reference both ways (it knows the vehicle's GPS_GLOBAL_ORIGIN).
+        daemon.ref_global = None
+        daemon.wait("POSITION_TARGET_GLOBAL_INT from the daemon",
+                    lambda: daemon.ref_global is not None, 10)
+        g, r = daemon.ref_global, daemon.ref
+        anchor = [r.x, r.y, r.z]
+        daemon.global_anchor = (g.lat_int * 1e-7, g.lon_int * 1e-7, g.alt, list(anchor))
+        print("anchor (global) %.7f %.7f %.2f m AMSL" % daemon.global_anchor[:3],
+              file=sys.stderr, flush=True)
     print("anchor (NED) %.2f %.2f %.2f; streaming %.0f s at %g Hz"
           % (anchor[0], anchor[1], anchor[2], path.duration, a.rate), file=sys.stderr, flush=True)
     t0_wall = time.monotonic()
@@ -380,6 +413,7 @@ def run(a, daemon=None, path=None, stop_at=None, on_row=None):
               "follow the setpoints" % moved, file=sys.stderr, flush=True)
     summary = {"sysid": daemon.sysid, "anchor_ned_m": [round(x, 4) for x in anchor],
                "daemon_followed": followed, "daemon_ref_max_move_m": round(moved, 3),
+               "frame": "global" if a.use_global else "local_ned",
                "rate_hz": a.rate, "path": path.describe(), "setpoints_sent": sum(r[6] for r in rows),
                "wall_s": round(time.monotonic() - t0_wall, 2), "csv": a.csv,
                "segments": summarise(rows), "phase_at_end": daemon.phase,
@@ -400,6 +434,8 @@ def arg_parser():
     ap.add_argument("--rate", type=float, default=20.0, help="setpoints per second")
     ap.add_argument("--hold-s", type=float, default=10.0, help="hold at the start point at the end, s")
     ap.add_argument("--timeout", type=float, default=600.0, help="wait for the daemon / learning, s")
+    ap.add_argument("--global", dest="use_global", action="store_true",
+                    help="send SET_POSITION_TARGET_GLOBAL_INT (latitude, longitude, AMSL) instead")
     ap.add_argument("--csv", default="fly_square.csv", help="log of what was sent (default %(default)s)")
     return ap
 

@@ -9,6 +9,7 @@ setpoint stream of tools/examples/fly_square.py.
     python3 tools/peers/setpoint_eval.py --stack px4 --instance 8 --stop-stream-at 40
     python3 tools/peers/setpoint_eval.py --stack px4 --instance 8 --fence-test \
         --set controller.reference.fence_radius_m=50
+    python3 tools/peers/setpoint_eval.py --stack px4 --instance 8 --only daemon --global
     python3 tools/peers/setpoint_eval.py --merge px4.json ap.json > table.md
 
 Per stack, two fresh stacks one after the other:
@@ -273,6 +274,7 @@ class Example(threading.Thread):
         self.ns.rate = a.rate
         self.ns.timeout = a.learn_timeout
         self.ns.csv = os.path.join(a.out_dir, "fly_square.csv")
+        self.ns.use_global = a.use_global
         self.path, self.stop_at = path, a.stop_stream_at
         self.daemon_view = fly_square.Daemon(self.ns.url)
         self.summary = self.rows = self.error = None
@@ -469,6 +471,8 @@ def main():
     ap.add_argument("--wind-dir", type=float, default=45.0)
     ap.add_argument("--stop-stream-at", type=float, help="stop the stream S s after its start")
     ap.add_argument("--fence-test", action="store_true")
+    ap.add_argument("--global", dest="use_global", action="store_true",
+                    help="daemon run: the example streams SET_POSITION_TARGET_GLOBAL_INT (fly_square.py --global)")
     ap.add_argument("--fence-radius", type=float, default=50.0)
     ap.add_argument("--fence-hold-s", type=float, default=15.0)
     ap.add_argument("--learn-budget", type=float, default=60.0,
