@@ -2,6 +2,7 @@
 //!
 //! # Layout
 //! - [`scenario`]: YAML scenario files (vehicle, motors, air, noise, events), validated.
+//! - [`dryden`]: Dryden turbulence (MIL-F-8785C low altitude), exactly discretised.
 //! - [`plant`]: the rigid body (1)-(4) with quaternion kinematics (8) in NED/FRD, RK4.
 //! - [`attitude`]: the paper's attitude controller (46)-(51), the vehicle's inner loop.
 //! - [`sim`]: [`Sim`], the steppable vehicle (plant + motors + inner loop + wind +
@@ -21,6 +22,7 @@
 //! no frame or dynamics code with the daemon.
 
 pub mod attitude;
+pub mod dryden;
 pub mod endpoint;
 pub mod link;
 pub mod params;

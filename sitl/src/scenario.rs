@@ -200,6 +200,75 @@ pub struct WindConfig {
     /// ArduCopter's SITL has it (`SIM_WIND_T`, `SIM_WIND_T_ALT`,
     /// `SIM_WIND_T_COEF`); gusts and turbulence are not scaled.
     pub profile: WindProfile,
+    /// Dryden turbulence (MIL-F-8785C low altitude, [`crate::dryden`]);
+    /// absent = off. Independent of `turbulence_mps`: both may be set.
+    pub dryden: Option<DrydenConfig>,
+}
+
+/// The Dryden model's parameters: the wind at 20 ft (6.096 m) sets the
+/// intensities, the height above ground the scale lengths.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DrydenConfig {
+    /// W20, the wind speed at 20 ft (6.096 m), m/s: `sigma_w = 0.1 W20`.
+    /// Give this or `intensity`. 0 = no turbulence.
+    pub wind_at_6m_mps: Option<f64>,
+    /// MIL-F-8785C's low-altitude W20 for light (15 kt), moderate (30 kt)
+    /// or severe (45 kt) turbulence. Give this or `wind_at_6m_mps`.
+    pub intensity: Option<DrydenIntensity>,
+    /// Heights below this are taken as this, m (the standard's form starts
+    /// at 10 ft; the scale lengths would go to zero at the ground).
+    pub floor_height_m: f64,
+    /// The airspeed V of the frozen field is never below this, m/s: a
+    /// vehicle at rest in calm air would otherwise see a field that never
+    /// changes (time scales L/V going to infinity).
+    pub min_airspeed_mps: f64,
+}
+
+impl Default for DrydenConfig {
+    fn default() -> Self {
+        DrydenConfig {
+            wind_at_6m_mps: None,
+            intensity: None,
+            floor_height_m: crate::dryden::LOW_ALTITUDE_MIN_M,
+            min_airspeed_mps: 1.0,
+        }
+    }
+}
+
+impl DrydenConfig {
+    /// W20, m/s: the explicit value or the intensity's.
+    pub fn wind_at_6m_mps(&self) -> f64 {
+        match (self.wind_at_6m_mps, self.intensity) {
+            (Some(w), _) => w,
+            (None, Some(i)) => i.wind_at_6m_mps(),
+            (None, None) => 0.0,
+        }
+    }
+}
+
+/// MIL-F-8785C's low-altitude turbulence levels.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum DrydenIntensity {
+    /// W20 15 kt (7.7 m/s).
+    Light,
+    /// W20 30 kt (15.4 m/s).
+    Moderate,
+    /// W20 45 kt (23.2 m/s).
+    Severe,
+}
+
+impl DrydenIntensity {
+    /// W20, m/s.
+    pub fn wind_at_6m_mps(self) -> f64 {
+        let kt = match self {
+            DrydenIntensity::Light => 15.0,
+            DrydenIntensity::Moderate => 30.0,
+            DrydenIntensity::Severe => 45.0,
+        };
+        kt * crate::dryden::KNOT_MPS
+    }
 }
 
 /// The constant wind against height (ArduPilot's `SIM_WIND_T`).
@@ -458,6 +527,8 @@ pub struct Event {
     pub gusts: Option<GustConfig>,
     /// New turbulence (`wind.turbulence_mps`), m/s.
     pub turbulence_mps: Option<f64>,
+    /// New Dryden turbulence (`wind.dryden`; `wind_at_6m_mps: 0` stops it).
+    pub dryden: Option<DrydenConfig>,
     /// New link faults.
     pub link_faults: Option<LinkFaults>,
     /// Which link (0-based, in `--link` order) `link_faults` applies to; all when absent.
@@ -546,6 +617,9 @@ impl Scenario {
         )?;
         finite3("wind.constant_ned_mps", self.wind.constant_ned_mps)?;
         check_gusts("wind.gusts", &self.wind.gusts)?;
+        if let Some(d) = &self.wind.dryden {
+            check_dryden("wind.dryden", d)?;
+        }
         let n = &self.noise;
         non_negative("noise.position_m", n.position_m)?;
         non_negative("noise.velocity_mps", n.velocity_mps)?;
@@ -643,6 +717,9 @@ impl Scenario {
             if let Some(t) = e.turbulence_mps {
                 non_negative(&format!("{k}.turbulence_mps"), t)?;
             }
+            if let Some(d) = &e.dryden {
+                check_dryden(&format!("{k}.dryden"), d)?;
+            }
             if let Some(f) = &e.link_faults {
                 check_faults(&format!("{k}.link_faults"), f)?;
             }
@@ -657,6 +734,7 @@ impl Scenario {
                 && e.wind_ned_mps.is_none()
                 && e.gusts.is_none()
                 && e.turbulence_mps.is_none()
+                && e.dryden.is_none()
                 && e.link_faults.is_none()
             {
                 return Err(invalid(k, "an event must change something"));
@@ -693,6 +771,27 @@ fn check_gusts(key: &str, g: &GustConfig) -> Result<(), ScenarioError> {
         non_negative(&format!("{key}.sigma_ned_mps[{i}]"), *s)?;
     }
     positive(&format!("{key}.time_constant_s"), g.time_constant_s)
+}
+
+fn check_dryden(key: &str, d: &DrydenConfig) -> Result<(), ScenarioError> {
+    match (d.wind_at_6m_mps, d.intensity) {
+        (Some(_), Some(_)) => {
+            return Err(invalid(key, "give wind_at_6m_mps or intensity, not both"))
+        }
+        (None, None) => return Err(invalid(key, "give wind_at_6m_mps or intensity")),
+        (Some(w), None) => {
+            Range::non_negative().check(&format!("{key}.wind_at_6m_mps"), w, "m/s")?
+        }
+        (None, Some(_)) => {}
+    }
+    Range::positive()
+        .at_most(crate::dryden::LOW_ALTITUDE_MAX_M)
+        .check(&format!("{key}.floor_height_m"), d.floor_height_m, "m")?;
+    Ok(Range::positive().check(
+        &format!("{key}.min_airspeed_mps"),
+        d.min_airspeed_mps,
+        "m/s",
+    )?)
 }
 
 fn check_faults(key: &str, f: &LinkFaults) -> Result<(), ScenarioError> {

@@ -4,8 +4,11 @@
 //! commands) and reproducible bit for bit.
 
 use crate::attitude::AttitudeController;
+use crate::dryden::{self, DrydenState};
 use crate::plant::{self, BodyParams, BodyState, StepInput};
-use crate::scenario::{GustConfig, LinkFaults, MotorModel, Scenario, TURBULENCE_TIME_S};
+use crate::scenario::{
+    DrydenConfig, GustConfig, LinkFaults, MotorModel, Scenario, TURBULENCE_TIME_S,
+};
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -114,6 +117,9 @@ pub struct Sim {
     /// ArduPilot's turbulence state: (horizontal, vertical down) m/s.
     turb_hv_mps: (f64, f64),
     turb_ned_mps: Vector3<f64>,
+    dryden: Option<DrydenConfig>,
+    dryden_state: DrydenState,
+    dryden_ned_mps: Vector3<f64>,
     process_rng: ChaCha8Rng,
     noise_rng: ChaCha8Rng,
     events: Vec<TimedEvent>,
@@ -185,6 +191,9 @@ impl Sim {
             turbulence_mps: scenario.wind.turbulence_mps,
             turb_hv_mps: (0.0, 0.0),
             turb_ned_mps: Vector3::zeros(),
+            dryden: scenario.wind.dryden,
+            dryden_state: DrydenState::default(),
+            dryden_ned_mps: Vector3::zeros(),
             process_rng,
             noise_rng,
             events,
@@ -253,6 +262,7 @@ impl Sim {
             }
         }
         self.step_turbulence(dt_s);
+        self.step_dryden(dt_s);
         let (thrust_cmd_n, torque_cmd) = if self.armed {
             let q = self.state.attitude();
             let mut tau = self.ctl.torque_frd_nm(
@@ -406,8 +416,14 @@ impl Sim {
     }
 
     /// Current air velocity (constant at this height + gust +
-    /// turbulence), NED, m/s.
+    /// turbulence + Dryden turbulence), NED, m/s.
     pub fn wind_ned_mps(&self) -> Vector3<f64> {
+        self.mean_wind_ned_mps() + self.gust_ned_mps + self.turb_ned_mps + self.dryden_ned_mps
+    }
+
+    /// The constant wind at the current height (`wind.profile` applied),
+    /// NED, m/s: the mean wind the Dryden field is carried by.
+    pub fn mean_wind_ned_mps(&self) -> Vector3<f64> {
         let w = self.wind_const_ned_mps;
         let horizontal = w.x.hypot(w.y);
         let scale = if horizontal > 0.0 {
@@ -416,7 +432,45 @@ impl Sim {
         } else {
             1.0
         };
-        Vector3::new(w.x * scale, w.y * scale, w.z) + self.gust_ned_mps + self.turb_ned_mps
+        Vector3::new(w.x * scale, w.y * scale, w.z)
+    }
+
+    /// The Dryden part of the air velocity (`wind.dryden`), NED, m/s.
+    pub fn dryden_ned_mps(&self) -> Vector3<f64> {
+        self.dryden_ned_mps
+    }
+
+    /// Dryden turbulence ([`crate::dryden`]) for the step: intensities and
+    /// scale lengths at the current height, the field carried past the
+    /// vehicle at its speed through the mean air (floored), u along the
+    /// mean wind (north in calm air), v to its right, w down.
+    fn step_dryden(&mut self, dt_s: f64) {
+        let w20 = self.dryden.map_or(0.0, |d| d.wind_at_6m_mps());
+        let Some(cfg) = self.dryden.filter(|_| w20 > 0.0) else {
+            self.dryden_state.reset();
+            self.dryden_ned_mps = Vector3::zeros();
+            return;
+        };
+        let height_m = -self.state.pos_ned_m.z;
+        let p = dryden::low_altitude(w20, height_m, cfg.floor_height_m);
+        let mean = self.mean_wind_ned_mps();
+        // A frozen field carried by the mean wind: what the vehicle meets
+        // changes at its speed through that air. Hovering in a steady wind
+        // that is the wind speed; floored, as nothing is carried past a
+        // vehicle at rest in calm air (L / V would be infinite).
+        let airspeed_mps = (mean - self.state.vel_ned_mps)
+            .norm()
+            .max(cfg.min_airspeed_mps);
+        let [u, v, w] = self
+            .dryden_state
+            .step(&p, airspeed_mps, dt_s, &mut self.process_rng);
+        let horizontal = mean.x.hypot(mean.y);
+        let (dn, de) = if horizontal > 1e-9 {
+            (mean.x / horizontal, mean.y / horizontal)
+        } else {
+            (1.0, 0.0)
+        };
+        self.dryden_ned_mps = Vector3::new(u * dn - v * de, u * de + v * dn, w);
     }
 
     /// ArduPilot's turbulence (`SIM_WIND_TURB`), rate-independent: both
@@ -476,6 +530,9 @@ impl Sim {
             }
             if let Some(t) = e.turbulence_mps {
                 self.turbulence_mps = t;
+            }
+            if let Some(d) = e.dryden {
+                self.dryden = Some(d);
             }
             if let Some(f) = e.link_faults {
                 self.link_changes.push(LinkFaultChange {
