@@ -564,7 +564,9 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
         assert!(*d < 0.3, "waypoint {}: {d} m", k + 1);
     }
     assert!(
-        t.iter().any(|x| x.contains("plan complete, landing")),
+        t.iter().any(|x| x.contains("plan complete, landing"))
+            && t.iter()
+                .any(|x| x.contains("hand back to Land (plan complete)")),
         "{t:?}"
     );
     assert!(f.outcome().is_some(), "the run ended with the hand-back");

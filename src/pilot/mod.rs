@@ -281,10 +281,12 @@ impl Pilot {
         };
         let result = match cmd {
             MavCmd::MAV_CMD_USER_1 => self.control.relearn_now(&mut self.out),
-            MavCmd::MAV_CMD_USER_2 => {
-                self.mission
-                    .request_hand_back(p1, &self.cfg, &self.control, &mut self.out)
-            }
+            MavCmd::MAV_CMD_USER_2 => self.mission.request_hand_back(
+                (p1, "ground station"),
+                &self.cfg,
+                &self.control,
+                &mut self.out,
+            ),
             MavCmd::MAV_CMD_USER_3 if p1 == 1.0 || p1 == 0.0 => {
                 self.control.pause_learning(p1 == 1.0, &mut self.out)
             }
@@ -304,8 +306,12 @@ impl Pilot {
             .advance(now, &self.cfg, &mut self.control, &mut self.out);
         self.origin.poll(now, self.control.status(), &mut self.out);
         if let Some(p1) = self.setpoints.poll(now, &mut self.control, &mut self.out) {
-            self.mission
-                .request_hand_back(p1, &self.cfg, &self.control, &mut self.out);
+            self.mission.request_hand_back(
+                (p1, "plan complete"),
+                &self.cfg,
+                &self.control,
+                &mut self.out,
+            );
         }
         self.telemetry
             .poll(now, self.control.status(), &mut self.out);

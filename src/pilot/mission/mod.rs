@@ -212,11 +212,12 @@ impl Mission {
         self.link_closed = Some(reason);
     }
 
-    /// MAV_CMD_USER_2 (param1 0 = `mission.hand_back`, 1 = hold, 2 = land):
-    /// hand back now and end the run, while the daemon has the vehicle.
+    /// MAV_CMD_USER_2 (param1 0 = `mission.hand_back`, 1 = hold, 2 = land),
+    /// or a plan's end: hand back now and end the run, while the daemon has
+    /// the vehicle. `by` says who asked, in the STATUSTEXT.
     pub(crate) fn request_hand_back(
         &mut self,
-        p1: f32,
+        (p1, by): (f32, &str),
         cfg: &Config,
         control: &Control,
         out: &mut Out,
@@ -246,7 +247,7 @@ impl Mission {
             control,
             out,
             MavSeverity::MAV_SEVERITY_NOTICE,
-            format!("IRL: hand back to {to:?} (ground station)"),
+            format!("IRL: hand back to {to:?} ({by})"),
         );
         MavResult::MAV_RESULT_ACCEPTED
     }
