@@ -673,6 +673,10 @@ pub struct DisturbanceObserverConfig {
     pub enabled: bool,
     /// Observer bandwidth (double pole), rad/s.
     pub bandwidth_radps: f64,
+    /// The vertical axis's bandwidth, rad/s (default `bandwidth_radps`): a
+    /// downdraft through the rotors costs thrust within a tenth of a second,
+    /// faster than wind and drag change the horizontal force.
+    pub vertical_bandwidth_radps: Option<f64>,
     /// Largest force estimate applied, N.
     pub max_force_n: f64,
 }
@@ -682,6 +686,7 @@ impl Default for DisturbanceObserverConfig {
         Self {
             enabled: false,
             bandwidth_radps: 5.0,
+            vertical_bandwidth_radps: None,
             max_force_n: 3.0,
         }
     }
@@ -729,6 +734,14 @@ impl OuterLoopConfig {
             1000.0,
             "rad/s",
         )?;
+        if let Some(w) = self.disturbance_observer.vertical_bandwidth_radps {
+            positive_max(
+                &format!("{p}.disturbance_observer.vertical_bandwidth_radps"),
+                w,
+                1000.0,
+                "rad/s",
+            )?;
+        }
         non_negative_max(
             &format!("{p}.disturbance_observer.max_force_n"),
             self.disturbance_observer.max_force_n,

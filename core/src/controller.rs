@@ -623,10 +623,14 @@ impl Controller {
             cost_rate: 0.0,
             position_error_m: 0.0,
             monitor: Monitor::default(),
-            dob: DisturbanceObserver::new(
-                cfg.outer_loop.disturbance_observer.bandwidth_radps,
-                cfg.outer_loop.disturbance_observer.max_force_n,
-            ),
+            dob: {
+                let d = &cfg.outer_loop.disturbance_observer;
+                let w = d.bandwidth_radps;
+                DisturbanceObserver::per_axis(
+                    nalgebra::Vector3::new(w, w, d.vertical_bandwidth_radps.unwrap_or(w)),
+                    d.max_force_n,
+                )
+            },
             vel_offset: VelocityOffset::new(&cfg.velocity_offset),
             pending: None,
             cfg: cfg.clone(),

@@ -15,7 +15,8 @@ use serde::{Deserialize, Serialize};
 /// Observer state.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct DisturbanceObserver {
-    bandwidth_radps: f64,
+    /// Per ENU axis (east, north, up), rad/s.
+    bandwidth_radps: Vector3<f64>,
     max_force_n: f64,
     v_hat_mps: Vector3<f64>,
     d_hat_n: Vector3<f64>,
@@ -25,6 +26,11 @@ pub struct DisturbanceObserver {
 impl DisturbanceObserver {
     /// An observer with bandwidth `bandwidth_radps` and |d^| clamped at `max_force_n`.
     pub fn new(bandwidth_radps: f64, max_force_n: f64) -> Self {
+        Self::per_axis(Vector3::repeat(bandwidth_radps), max_force_n)
+    }
+
+    /// An observer with a bandwidth per ENU axis.
+    pub fn per_axis(bandwidth_radps: Vector3<f64>, max_force_n: f64) -> Self {
         Self {
             bandwidth_radps,
             max_force_n,
@@ -54,13 +60,12 @@ impl DisturbanceObserver {
             self.initialised = true;
             return;
         }
-        let w = self.bandwidth_radps;
         // Keep the discrete loop stable at low sample rates.
-        let wd = w.min(0.5 / dt_s);
+        let wd = self.bandwidth_radps.map(|w| w.min(0.5 / dt_s));
         let pred = self.v_hat_mps + (f_known_n + self.d_hat_n) * (dt_s / mass_kg);
         let e = v_meas_mps - pred;
-        self.v_hat_mps = pred + e * (2.0 * wd * dt_s);
-        self.d_hat_n += e * (mass_kg * wd * wd * dt_s);
+        self.v_hat_mps = pred + e.component_mul(&(2.0 * dt_s * wd));
+        self.d_hat_n += e.component_mul(&wd.map(|w| mass_kg * w * w * dt_s));
         let n = self.d_hat_n.norm();
         if n > self.max_force_n {
             self.d_hat_n *= self.max_force_n / n;
@@ -86,6 +91,25 @@ mod tests {
             o.step(&v, &f_known, m, dt);
         }
         assert!((o.estimate_n() - d).norm() < 1e-6, "{}", o.estimate_n());
+    }
+
+    #[test]
+    fn a_faster_vertical_axis_takes_a_downdraft_in_a_tenth_of_the_time() {
+        // A step of 1 N on every axis; bandwidth 2 rad/s horizontally and
+        // 16 rad/s vertically. A double pole at -w reaches 1 - (1 + w t)
+        // e^(-w t) of a step: after 0.3 s 95 % at 16 rad/s, 12 % at 2.
+        let (m, dt) = (1.121, 0.01);
+        let d = Vector3::new(1.0, 1.0, 1.0);
+        let mut v = Vector3::zeros();
+        let mut o = DisturbanceObserver::per_axis(Vector3::new(2.0, 2.0, 16.0), 8.0);
+        o.step(&v, &Vector3::zeros(), m, dt);
+        for _ in 0..30 {
+            v += d * (dt / m);
+            o.step(&v, &Vector3::zeros(), m, dt);
+        }
+        let e = o.estimate_n();
+        assert!((0.08..0.18).contains(&e.x) && (e.x - e.y).abs() < 1e-12, "{e}");
+        assert!((0.9..1.0).contains(&e.z), "{e}");
     }
 
     #[test]

@@ -243,7 +243,7 @@ def fly_daemon(cell_dir, air, a):
     try:
         res = ap_eval.run(instance=a.instance, speedup=a.speedup, duration=a.duration,
                           out=d, binary=a.binary, workdir=os.path.join(d, "stack"),
-                          before_daemon=air.daemon_hook)
+                          before_daemon=air.daemon_hook, overrides=a.overrides or None)
         statustext = list(air.gcs.statustext) if air.gcs is not None else []
     finally:
         air.close()
@@ -363,9 +363,14 @@ def main():
     ap.add_argument("--out", help="keep each flight's records here (default: a temp dir)")
     ap.add_argument("--json", help="write the grid's JSON here")
     ap.add_argument("--binary", default=ap_eval.DEFAULT_BINARY)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY.PATH=YAML",
+                    help="daemon config override (repeatable), e.g. "
+                         "controller.outer_loop.disturbance_observer.vertical_bandwidth_radps=16")
     ap.add_argument("--analyse", metavar="GRID_JSON",
                     help="re-read a finished grid (its --json and --out files), print the table")
     a = ap.parse_args()
+    import yaml
+    a.overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     if a.analyse:
         with open(a.analyse) as f:
             grid = reanalyse(json.load(f))
