@@ -50,6 +50,11 @@
 //!   it, so re-convergence uses all post-step data and no pre-step sample;
 //! * a step undone within `transient_max_s` was a gust: the estimate before
 //!   it is restored.
+//! * a step to a heavier vehicle may be made to wait longer and stand
+//!   further out (`step_confirm_increase_s`, `step_significance_increase_sigma`,
+//!   a second re-fit at `step_reconfirm_increase_s`) than one to a lighter
+//!   vehicle: the rotors' inflow loss is one-sided, so turbulence can mimic
+//!   a payload picked up for a second or two, never one dropped.
 //!
 //! Nothing is estimated on the ground; on take-off the covariance is
 //! re-opened (payloads are usually changed on the ground).
@@ -145,6 +150,25 @@ pub struct MassEstimatorConfig {
     /// disturbance) from the estimate: a second of turbulent flight has a
     /// spread of its own. 0 = the size test (`step_min_rel` / 2) alone.
     pub step_significance_sigma: f64,
+    /// Persistence before a step to a *heavier* vehicle is believed (s);
+    /// 0 = `step_confirm_s`. The rotors' inflow loss is one-sided (a
+    /// downdraft or a climb through the air costs thrust, an updraft gives
+    /// none back), so the air can make a vehicle look heavier for seconds,
+    /// never lighter: a lighter vehicle is believed after `step_confirm_s`,
+    /// a heavier one only once it has outlasted such a loss. At most
+    /// `step_lookback_s`.
+    pub step_confirm_increase_s: f64,
+    /// Significance of a step to a heavier vehicle (sigma, as
+    /// `step_significance_sigma`, over its `step_confirm_increase_s`);
+    /// 0 = `step_significance_sigma`. The tail of the one-sided loss is
+    /// heavier than the Gaussian the fitted density stands for.
+    pub step_significance_increase_sigma: f64,
+    /// A heavier step not believed at `step_confirm_increase_s` is re-fitted
+    /// once more this long (s) after its change, on all the flight since,
+    /// before it is dropped: a small payload stands out of the air's
+    /// loss only over a longer window. 0 = no second re-fit. At most
+    /// `step_lookback_s`.
+    pub step_reconfirm_increase_s: f64,
     /// A step that is undone (back to within `step_min_rel / 2` of the
     /// estimate before it) within this time (s) was a transient force (a
     /// gust): the estimate before it is restored. 0 disables.
@@ -197,6 +221,9 @@ impl Default for MassEstimatorConfig {
             step_lookback_s: 3.0,
             step_confirm_s: 0.0,
             step_significance_sigma: 0.0,
+            step_confirm_increase_s: 0.0,
+            step_significance_increase_sigma: 0.0,
+            step_reconfirm_increase_s: 0.0,
             transient_max_s: 3.0,
             drag_per_s: 0.0,
             thrust_min_norm: 0.05,
@@ -352,6 +379,24 @@ impl MassEstimatorConfig {
             "step_confirm_s",
             self.step_confirm_s,
             "s",
+        )?;
+        check(
+            Range::closed(0.0, self.step_lookback_s),
+            "step_confirm_increase_s",
+            self.step_confirm_increase_s,
+            "s",
+        )?;
+        check(
+            Range::closed(0.0, self.step_lookback_s),
+            "step_reconfirm_increase_s",
+            self.step_reconfirm_increase_s,
+            "s",
+        )?;
+        check(
+            Range::closed(0.0, 100.0),
+            "step_significance_increase_sigma",
+            self.step_significance_increase_sigma,
+            "",
         )?;
         check(
             Range::closed(0.0, 100.0),
@@ -609,6 +654,14 @@ pub struct MassEstimator {
     /// time (that time, us).
     #[serde(default)]
     alarm_since_us: Option<u64>,
+    /// That alarm is for a heavier vehicle (its persistence is
+    /// `step_confirm_increase_s`).
+    #[serde(default)]
+    alarm_increase: bool,
+    /// That alarm was re-fitted once and not believed; it waits for
+    /// `step_reconfirm_increase_s`.
+    #[serde(default)]
+    alarm_retest: bool,
     stats: MassEstimatorStats,
     last: MassUpdate,
 }
@@ -673,6 +726,8 @@ impl MassEstimator {
             psd_block: (0.0, 0.0),
             psd_blocks: 0,
             alarm_since_us: None,
+            alarm_increase: false,
+            alarm_retest: false,
             stats: MassEstimatorStats::default(),
             last: MassUpdate {
                 time_us: 0,
@@ -1155,22 +1210,37 @@ impl MassEstimator {
         let mut step_detected = false;
         let fitted =
             self.cfg.disturbance_fit_time_s <= 0.0 || self.psd_blocks >= FIT_BLOCKS_BEFORE_STEPS;
-        if let Some(since_us) = self.alarm(jump_since_us) {
+        if let Some((since_us, increase)) = self.alarm(jump_since_us) {
             if fitted {
-                self.alarm_since_us.get_or_insert(since_us);
+                if self.alarm_since_us.is_none() {
+                    self.alarm_since_us = Some(since_us);
+                    self.alarm_increase = increase;
+                    self.alarm_retest = false;
+                }
             } else {
                 // The air is not known yet (the first seconds after the
                 // take-over): the filter converges on its own, no step.
                 self.reset_detector(time_us);
             }
         }
-        let confirm_us = (self.cfg.step_confirm_s * 1e6) as u64;
+        let confirm_increase_s =
+            self.increase_or(self.cfg.step_confirm_increase_s, self.cfg.step_confirm_s);
+        let confirm_s = match (self.alarm_increase, self.alarm_retest) {
+            (true, true) => self.cfg.step_reconfirm_increase_s,
+            (true, false) => confirm_increase_s,
+            (false, _) => self.cfg.step_confirm_s,
+        };
+        let confirm_us = (confirm_s * 1e6) as u64;
         if let Some(since_us) = self
             .alarm_since_us
             .filter(|&since| time_us >= since.saturating_add(confirm_us))
         {
+            // A heavier step gets its second, longer re-fit if it has one.
+            let retest = self.alarm_increase
+                && !self.alarm_retest
+                && self.cfg.step_reconfirm_increase_s > confirm_increase_s;
             self.alarm_since_us = None;
-            step_detected = self.refit_after_alarm(time_us, since_us);
+            step_detected = self.refit_after_alarm(time_us, since_us, retest);
             if step_detected {
                 self.ever_used = true;
                 self.last = self.report(time_us, Some(source), nu, z, true, SampleStatus::Used);
@@ -1229,7 +1299,7 @@ impl MassEstimator {
 
     /// The IMU jump test: the mean innovation of the last `jump_samples`
     /// beyond `jump_sigma`; the time of the window's start if it fires.
-    fn jump_test(&mut self, time_us: u64, h: f64, nu: f64, var_mean: f64) -> Option<u64> {
+    fn jump_test(&mut self, time_us: u64, h: f64, nu: f64, var_mean: f64) -> Option<(u64, bool)> {
         let n = self.cfg.jump_samples;
         self.recent_imu_nu.push_back((time_us, nu));
         while self.recent_imu_nu.len() > n {
@@ -1251,22 +1321,35 @@ impl MassEstimator {
             .take(n.div_ceil(2))
             .all(|x| x.1 * mean.signum() > big);
         if consistent && mean.abs() > big && mean.abs() > self.cfg.jump_sigma * sd_mean {
-            self.recent_imu_nu.front().map(|x| x.0)
+            // Less acceleration than the thrust makes: heavier.
+            self.recent_imu_nu.front().map(|x| (x.0, mean < 0.0))
         } else {
             None
         }
     }
 
-    /// A step alarm (the jump test, else either CUSUM): since when.
-    fn alarm(&self, jump_since_us: Option<u64>) -> Option<u64> {
-        if let Some(t) = jump_since_us {
-            Some(t)
+    /// A step alarm (the jump test, else either CUSUM): since when, and
+    /// whether it is for a heavier vehicle (the jump test's innovations
+    /// negative, or the increase CUSUM).
+    fn alarm(&self, jump_since_us: Option<(u64, bool)>) -> Option<(u64, bool)> {
+        if let Some(a) = jump_since_us {
+            Some(a)
         } else if self.cusum_inc > self.cfg.step_threshold {
-            Some(self.cusum_inc_zero_us)
+            Some((self.cusum_inc_zero_us, true))
         } else if self.cusum_dec > self.cfg.step_threshold {
-            Some(self.cusum_dec_zero_us)
+            Some((self.cusum_dec_zero_us, false))
         } else {
             None
+        }
+    }
+
+    /// The heavier-vehicle setting `increase` where set (non-zero), else
+    /// the symmetric one.
+    fn increase_or(&self, increase: f64, symmetric: f64) -> f64 {
+        if increase > 0.0 {
+            increase
+        } else {
+            symmetric
         }
     }
 
@@ -1274,7 +1357,9 @@ impl MassEstimator {
     /// return to the value before the last step is a transient (a gust), a
     /// change of more than half `step_min_rel` is a step. True on a step.
     /// The detector restarts either way.
-    fn refit_after_alarm(&mut self, time_us: u64, since_us: u64) -> bool {
+    /// With `retest`, a step not believed now is kept pending (the history
+    /// kept) for its re-fit at `step_reconfirm_increase_s`.
+    fn refit_after_alarm(&mut self, time_us: u64, since_us: u64, retest: bool) -> bool {
         let d = self.cfg.step_min_rel;
         let mut step_detected = false;
         let (shy, shh, tau_us) = self.post_change_sums(since_us);
@@ -1292,7 +1377,7 @@ impl MassEstimator {
                 self.pre_step = None;
                 self.stats.transients += 1;
             } else if ((x_ls - self.x) / self.x).abs() > 0.5 * d
-                && (x_ls - self.x).abs() > self.cfg.step_significance_sigma * shh.recip().sqrt()
+                && (x_ls - self.x).abs() > self.significance(x_ls) * shh.recip().sqrt()
             {
                 self.pre_step = Some((self.x, self.p, time_us));
                 self.x = x_ls;
@@ -1306,12 +1391,29 @@ impl MassEstimator {
                     hover_thrust = 1.0 / self.x,
                     "mass estimator: step detected"
                 );
+            } else if retest {
+                self.alarm_since_us = Some(since_us);
+                self.alarm_retest = true;
+                return false;
             } else {
                 self.stats.steps_rejected += 1;
             }
         }
         self.reset_detector(time_us);
         step_detected
+    }
+
+    /// The significance a re-fit `x_ls` must have: heavier (a smaller
+    /// inverse hover thrust) is what the air can mimic.
+    fn significance(&self, x_ls: f64) -> f64 {
+        if x_ls < self.x {
+            self.increase_or(
+                self.cfg.step_significance_increase_sigma,
+                self.cfg.step_significance_sigma,
+            )
+        } else {
+            self.cfg.step_significance_sigma
+        }
     }
 
     /// One IMU innovation into the disturbance fit: block means of
@@ -1771,5 +1873,121 @@ mod tests {
             "{unfitted_steps}"
         );
         assert!(slowest_s <= 7.0, "{slowest_s}");
+    }
+
+    #[test]
+    fn heavier_step_keys_are_checked() {
+        // The default step_lookback_s is 3 s.
+        let bad = [
+            (
+                MassEstimatorConfig {
+                    step_confirm_increase_s: 4.0,
+                    ..Default::default()
+                },
+                "step_confirm_increase_s",
+            ),
+            (
+                MassEstimatorConfig {
+                    step_reconfirm_increase_s: 3.5,
+                    ..Default::default()
+                },
+                "step_reconfirm_increase_s",
+            ),
+            (
+                MassEstimatorConfig {
+                    step_significance_increase_sigma: -1.0,
+                    ..Default::default()
+                },
+                "step_significance_increase_sigma",
+            ),
+        ];
+        for (cfg, key) in bad {
+            assert_eq!(cfg.validate().unwrap_err().key, key);
+        }
+    }
+
+    /// The rotors' one-sided inflow loss (`sitl/src/plant.rs`,
+    /// `inflow_thrust_factor`): a downdraft w > 0 through discs of induced
+    /// velocity v_h costs the fraction w / (2 v_h) of the thrust, an
+    /// updraft gives none back, so ArduPilot's turbulence (2 m/s, 41 ms)
+    /// makes the vehicle look 8 % heavier on average, and more for a second
+    /// or two now and then, never lighter. Accelerometer only, 100 Hz, the
+    /// outdoor settings of `config/px4.yaml`. The heavier-step persistence
+    /// (2 s at 7 sigma, again at 4 s) raises no step in 16 x 120 s of that
+    /// air at constant mass, where the symmetric test (1 s at 4 sigma both
+    /// ways) raises several; and a 30 % payload is still found within 3 s,
+    /// a 20 % one within 5 s, and a lighter vehicle (-23 %) within 1.5 s.
+    #[test]
+    fn one_sided_inflow_loss_raises_no_heavier_step_and_payloads_are_found() {
+        use rand::SeedableRng;
+        let outdoor = MassEstimatorConfig {
+            fuse_velocity: false,
+            disturbance_fit_time_s: 20.0,
+            step_confirm_s: 1.0,
+            step_min_rel: 0.2,
+            step_threshold: 12.0,
+            jump_sigma: 0.0,
+            step_significance_sigma: 4.0,
+            step_confirm_increase_s: 2.0,
+            step_significance_increase_sigma: 7.0,
+            step_reconfirm_increase_s: 4.0,
+            step_lookback_s: 5.0,
+            ..Default::default()
+        };
+        let symmetric = MassEstimatorConfig {
+            step_confirm_increase_s: 0.0,
+            step_significance_increase_sigma: 0.0,
+            step_reconfirm_increase_s: 0.0,
+            ..outdoor.clone()
+        };
+        // Steps (time s, mass kg) of 120 s in the air, the mass x `scale`
+        // from 60 s on.
+        let fly = |cfg: &MassEstimatorConfig, scale: f64, seed: u64| {
+            let (m0, th0, g) = (1.0, 0.5, 9.81);
+            // Induced velocity in the hover (1.3 kg on 0.2 m^2 of disc).
+            let v_h = 5.0;
+            let mut est = MassEstimator::new(cfg, &INSTANT, m0, th0, g).unwrap();
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+            let rho = (-0.01f64 / 0.041_25).exp();
+            let mut w = 0.0;
+            let mut steps = Vec::new();
+            for k in 0..12_000u64 {
+                w = rho * w + 2.0 * (1.0 - rho * rho).sqrt() * gauss(&mut rng);
+                let m = if k >= 6_000 { scale * m0 } else { m0 };
+                let loss = (w.max(0.0) / (2.0 * v_h)).min(1.0);
+                let f_up = m0 * g / m * (1.0 - loss) + 0.5 * gauss(&mut rng);
+                if hover_at_100hz(&mut est, k, th0, f_up).step_detected {
+                    steps.push((k as f64 * 0.01, est.last().mass_kg));
+                }
+            }
+            steps
+        };
+        let (mut outdoor_steps, mut symmetric_steps) = (0, 0);
+        for seed in 1..=16 {
+            outdoor_steps += fly(&outdoor, 1.0, seed).len();
+            symmetric_steps += fly(&symmetric, 1.0, seed).len();
+        }
+        let mut found = [0.0f64; 3];
+        for seed in 1..=4 {
+            for (slowest, scale) in found.iter_mut().zip([1.3, 1.2, 0.77]) {
+                let steps = fly(&outdoor, scale, seed);
+                let first = steps
+                    .iter()
+                    .find(|s| s.0 >= 60.0)
+                    .unwrap_or_else(|| panic!("seed {seed}: x{scale} not found: {steps:?}"));
+                assert!(steps.iter().all(|s| s.0 >= 60.0), "{steps:?}");
+                *slowest = slowest.max(first.0 - 60.0);
+            }
+        }
+        eprintln!(
+            "16 x 120 s at constant mass: {outdoor_steps} steps, {symmetric_steps} with the symmetric test; \
+             +30 % found within {:.2} s, +20 % within {:.2} s, -23 % within {:.2} s",
+            found[0], found[1], found[2]
+        );
+        assert_eq!(outdoor_steps, 0);
+        assert!(symmetric_steps >= 3, "{symmetric_steps}");
+        assert!(found[0] <= 3.0, "{found:?}");
+        assert!(found[1] <= 5.0, "{found:?}");
+        assert!(found[2] <= 1.5, "{found:?}");
     }
 }
