@@ -210,6 +210,15 @@ controller:
     step_threshold: 12.0
     jump_sigma: 0.0
     step_significance_sigma: 4.0
+    # The rotors' inflow loss is one-sided: the air makes a vehicle look
+    # heavier (up to +15 % over 2 s, 9 % over 4 s: 100 seeds of
+    # turbulence.yaml), never lighter. A heavier step is re-fitted 2 s after
+    # it at 7 sigma (a 30 % payload), then once more at 4 s (a 20 % one);
+    # a lighter one after step_confirm_s (docs/payload.md, "Outdoor air").
+    step_confirm_increase_s: 2.0
+    step_significance_increase_sigma: 7.0
+    step_reconfirm_increase_s: 4.0
+    step_lookback_s: 5.0
   # Mass-change detection, which starts re-learning (core/src/change_detect.rs).
   # An SIH_MASS step in flight is found, confirmed and re-learned: the
   # times are in docs/autopilots.md, "Numbers behind the settings".
@@ -222,4 +231,8 @@ controller:
     # 15 %: a payload is 20 % and more; the estimate in turbulence wanders
     # by up to 12 % (tests/outdoor_air.rs).
     rel_threshold: 0.15
-    confirm_s: 2.0
+    # The estimator's own persistence (1-4 s) has confirmed a step already.
+    confirm_s: 0.5
+    # 0.15, not 0.1: in turbulence.yaml the calibrated residual of an
+    # unchanged vehicle reached 0.109 (1 flight in 100).
+    bellman_threshold: 0.15

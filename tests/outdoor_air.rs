@@ -79,15 +79,14 @@ fn fly(scenario: &str, seed: u64, duration_s: Option<f64>) -> Flight {
 }
 
 /// Constant mass in turbulence, 8 seeds (the solver runs on its own thread,
-/// so a seed's flight varies a little from run to run; the bounds are on
-/// the 8 together). Before the outdoor-air work every one of these flights
-/// raised dozens of mass steps and none switched. Now: every flight
-/// switches (within 30 s of the take-over, 15 s in the median) and tracks
-/// better learned than under probing noise; over the 8, at most 6 mass
-/// steps and 1 re-learning in all, at least 4 flights without either, and
-/// the median flight at least 85 % under the learned policy. What is left
-/// (a false step in one or two of the eight flights) is in docs/payload.md,
-/// "Outdoor air".
+/// so a seed's flight varies a little from run to run). Before the
+/// outdoor-air work every one of these flights raised dozens of mass steps
+/// and none switched; before the heavier-step persistence one or two of the
+/// eight raised a false step. Now: every flight switches (within 30 s of the
+/// take-over, 15 s in the median) and tracks better learned than under
+/// probing noise, no mass step and no re-learning in any, and the median
+/// flight at least 85 % under the learned policy. 100 seeds:
+/// `tests/outdoor_air_seeds.rs`.
 #[test]
 fn constant_mass_in_turbulence_learns_once_and_raises_little() {
     let (mut steps_all, mut relearns_all, mut clean) = (0, 0, 0);
@@ -158,24 +157,28 @@ fn constant_mass_in_turbulence_learns_once_and_raises_little() {
         "8 flights: {steps_all} mass steps, {relearns_all} re-learns, {clean} clean; median switch {sw:.2} s after entry, median {:.1} % learned",
         sh * 100.0
     );
-    assert!(steps_all <= 6, "{steps_all} mass steps in 8 flights");
-    assert!(
-        relearns_all <= 2,
-        "{relearns_all} re-learnings in 8 flights"
-    );
-    assert!(clean >= 4, "{clean} of 8 flights clean");
+    assert_eq!(steps_all, 0, "mass steps in 8 flights");
+    assert_eq!(relearns_all, 0, "re-learnings in 8 flights");
+    assert_eq!(clean, 8, "{clean} of 8 flights clean");
     assert!(sw <= 15.0, "median switch {sw:.2} s after entry");
     assert!(sh >= 0.85, "median {:.1} % learned", sh * 100.0);
 }
 
-/// A 20 % payload in the same air, picked up at 60 s and dropped at 120 s,
-/// three seeds: each change is in (12) within 3 s, re-learned for, and
-/// the re-learning named by its trigger with the mass's sign and size;
-/// nothing before it.
-#[test]
-fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
-    for seed in 1..=3 {
-        let f = fly("sitl/scenarios/turbulence-payload.yaml", seed, Some(170.0));
+/// A payload in the same air, picked up at 60 s and dropped at 120 s
+/// (`scenario`), seeds 1 to `seeds`: each change in (12) within `found_s`,
+/// re-learned for (the re-learned policy switched in within `switched_s` of
+/// the change), the re-learning named by its trigger with the mass's sign
+/// and a size in `rel`; nothing before it. The delays found, s.
+fn payload_is_found_and_named(
+    scenario: &str,
+    seeds: u64,
+    found_s: f64,
+    switched_s: f64,
+    rel: std::ops::Range<f64>,
+) -> Vec<f64> {
+    let mut delays = Vec::new();
+    for seed in 1..=seeds {
+        let f = fly(scenario, seed, Some(170.0));
         let steps: Vec<f64> = f
             .events("mass_step")
             .into_iter()
@@ -188,15 +191,18 @@ fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
                 .iter()
                 .find(|&&t| t >= t_change)
                 .unwrap_or_else(|| panic!("seed {seed}: nothing after {t_change} s"));
+            let r = &f.summary["relearn"][k];
+            let switched = r["switched_at_s"].as_f64().unwrap_or(f64::NAN) - t_change;
             eprintln!(
-                "seed {seed}: the {t_change} s change in (12) {:.2} s after it",
+                "{scenario} seed {seed}: the {t_change} s change in (12) {:.2} s after it, switched {switched:.2} s after it",
                 found - t_change
             );
             assert!(
-                found - t_change <= 3.0,
+                found - t_change <= found_s,
                 "seed {seed}: {:.2} s",
                 found - t_change
             );
+            delays.push(found - t_change);
             let c = changes
                 .iter()
                 .find(|e| e["t_s"].as_f64().unwrap() >= t_change)
@@ -209,14 +215,46 @@ fn a_payload_in_turbulence_is_found_within_3_s_and_named() {
             let named = text.starts_with(&format!("mass {sign}"))
                 || (text.starts_with("policy residual ") && text.contains(&format!("({sign}")));
             assert!(named, "seed {seed}: {text}");
-            let r = &f.summary["relearn"][k];
-            let rel = r["rel_change"].as_f64().unwrap().abs();
-            assert!((0.1..0.3).contains(&rel), "seed {seed}: {rel}");
-            assert!(
-                r["switched_at_s"].as_f64().unwrap() <= t_change + 20.0,
-                "seed {seed}: {r}"
-            );
+            let size = r["rel_change"].as_f64().unwrap().abs();
+            assert!(rel.contains(&size), "seed {seed}: {size}");
+            assert!(switched <= switched_s, "seed {seed}: {r}");
         }
+    }
+    delays
+}
+
+/// A 30 % payload (`turbulence-payload-30.yaml`: picked up at 60 s, +30 %,
+/// dropped at 120 s, -23 %), three seeds: each change in (12) within 3 s
+/// and the re-learned policy flown within 15 s of it.
+#[test]
+fn a_30_percent_payload_in_turbulence_is_found_within_3_s_and_relearned_within_15_s() {
+    let d = payload_is_found_and_named(
+        "sitl/scenarios/turbulence-payload-30.yaml",
+        3,
+        3.0,
+        15.0,
+        0.18..0.4,
+    );
+    eprintln!("30 % payload: found {d:.2?} s after the changes");
+}
+
+/// A 20 % payload (`turbulence-payload.yaml`, +20 % at 60 s, -17 % at
+/// 120 s), three seeds: in 2 s a 20 % payload is no more than the air's
+/// longest thrust losses (docs/payload.md, "Outdoor air"), so the heavier
+/// step is believed on its second re-fit, 4 s after it: found within 5 s,
+/// the lighter one within 3 s, each re-learned for within 20 s.
+#[test]
+fn a_20_percent_payload_in_turbulence_is_found_within_5_s_and_named() {
+    let d = payload_is_found_and_named(
+        "sitl/scenarios/turbulence-payload.yaml",
+        3,
+        5.0,
+        20.0,
+        0.1..0.3,
+    );
+    eprintln!("20 % payload: found {d:.2?} s after the changes");
+    for (k, delay) in d.iter().enumerate().filter(|(k, _)| k % 2 == 1) {
+        assert!(*delay <= 3.0, "drop {k}: {delay:.2} s");
     }
 }
 
