@@ -14,7 +14,8 @@
 //! policy is within a few per cent of that optimum on every flight), so the
 //! comparison that says which policy is cheaper is the expectation.
 //!
-//! `IRL_SEEDS=N` flies N seeds instead of 100; `IRL_SEEDS_CONFIG=FILE` and
+//! `IRL_SEEDS=N` flies N seeds instead of 100 (from `IRL_SEEDS_FIRST`, 1);
+//! `IRL_SEEDS_CONFIG=FILE` and
 //! `IRL_SEEDS_SCENARIO=FILE` fly another configuration or scenario (for
 //! measuring a change); `IRL_SEEDS_KEEP=DIR` keeps the flight log of every
 //! flight with a mass step or a re-learning in DIR/seed-N.
@@ -125,14 +126,18 @@ fn a_hundred_gusty_flights_raise_no_mass_step() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(100);
-    let next = AtomicU64::new(1);
+    let first: u64 = std::env::var("IRL_SEEDS_FIRST")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1);
+    let next = AtomicU64::new(first);
     let tallies = Mutex::new(Vec::new());
     let t0 = Instant::now();
     std::thread::scope(|s| {
         for _ in 0..2 {
             s.spawn(|| loop {
                 let seed = next.fetch_add(1, Ordering::Relaxed);
-                if seed > seeds {
+                if seed >= first + seeds {
                     break;
                 }
                 let t = fly(seed, 90.0);
