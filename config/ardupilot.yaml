@@ -111,6 +111,11 @@ controller:
     disturbance_observer:
       enabled: true
       bandwidth_radps: 2.0
+      # Vertical: a downdraft through the rotors costs thrust at once; in
+      # ArduCopter-like turbulence the down-axis RMS fell from 0.086 to
+      # 0.034 m at 16 rad/s (lockstep, 6 seeds), switch times unchanged
+      # (docs/payload.md, "Outdoor air").
+      vertical_bandwidth_radps: 16.0
       # 8 N: a 9 m/s wind on ArduCopter SITL's frame takes ~4.8 N (a 24 deg
       # lean); at 3 N the rest showed as a 0.27 m steady offset
       # (docs/autopilots.md, "Wind and turbulence beside ArduCopter").

@@ -108,7 +108,10 @@ mod tests {
             o.step(&v, &Vector3::zeros(), m, dt);
         }
         let e = o.estimate_n();
-        assert!((0.08..0.18).contains(&e.x) && (e.x - e.y).abs() < 1e-12, "{e}");
+        assert!(
+            (0.08..0.18).contains(&e.x) && (e.x - e.y).abs() < 1e-12,
+            "{e}"
+        );
         assert!((0.9..1.0).contains(&e.z), "{e}");
     }
 
