@@ -20,8 +20,8 @@
 //! every policy flown through the controller, the learned one most.
 //!
 //! `IRL_SEEDS=N` flies N seeds instead of 100 (from `IRL_SEEDS_FIRST`, 1);
-//! `IRL_SEEDS_CONFIG=FILE` flies another configuration (for measuring a
-//! change); `IRL_SEEDS_KEEP=DIR` keeps the flight log of every flight with
+//! `IRL_SEEDS_CONFIG=FILE` and `IRL_SEEDS_SCENARIO=FILE` fly another
+//! configuration or scenario (for measuring a change); `IRL_SEEDS_KEEP=DIR` keeps the flight log of every flight with
 //! a mass step or a re-learning in DIR/seed-N.
 
 use std::path::{Path, PathBuf};
@@ -57,7 +57,7 @@ struct Tally {
 fn fly(scenario: &str, seed: u64, duration_s: f64) -> Tally {
     let dir = tempfile::tempdir().unwrap();
     let opts = DemoOptions {
-        scenario: Some(root().join(scenario)),
+        scenario: Some(path_or("IRL_SEEDS_SCENARIO", scenario)),
         config: Some(path_or("IRL_SEEDS_CONFIG", "config/px4.yaml")),
         out: dir.path().to_path_buf(),
         clock: DemoClock::Lockstep,

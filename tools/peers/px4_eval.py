@@ -18,7 +18,8 @@ config/px4.yaml changed only in `link.url` (udpin:127.0.0.1:14540+N),
 take-off and must wait for PX4's take-off to end; the report's `takeoff`
 gives its take-over against PX4's AUTO.TAKEOFF/AUTO.LOITER). Optional
 events, each timed from the daemon's switch to the learned policy (wall
-clock): `--mass-step-after S` sets SIH_MASS 1.3 with `px4-param`,
+clock): `--mass-step-after S` sets SIH_MASS 1.3 (`--mass-step-to M`) with
+`px4-param`; `--sih-mass M` boots SIH with another mass;
 `--sigterm-after S` sends SIGTERM to the daemon (its hand-back on shutdown).
 PX4's own view (vehicle_local_position, vehicle_status) is polled with
 `px4-listener` at ~10 Hz for the whole run, through the hand-back and 12 s
@@ -135,10 +136,12 @@ def fly(a, out_dir):
         yaml.safe_dump(cfg, f, sort_keys=False)
     meta = {"instance": n, "config": os.path.relpath(a.config, REPO), "duration_s": a.duration,
             "overrides": a.set or [], "mass_step_after_s": a.mass_step_after,
-            "sigterm_after_s": a.sigterm_after, "daemon_first": a.daemon_first}
+            "sigterm_after_s": a.sigterm_after, "daemon_first": a.daemon_first,
+            "sih_mass_kg": a.sih_mass, "mass_step_to_kg": a.mass_step_to}
 
     os.makedirs(os.path.join(out_dir, "px4"), exist_ok=True)
-    st = Stack("px4", n, workdir=os.path.join(out_dir, "px4"))
+    env = {"PX4_PARAM_SIH_MASS": str(a.sih_mass)} if a.sih_mass is not None else None
+    st = Stack("px4", n, workdir=os.path.join(out_dir, "px4"), env=env)
     st.start()
     poll = Poller(st)
     daemon = None
@@ -203,11 +206,11 @@ def fly(a, out_dir):
             since = time.monotonic() - switched_wall
             if a.mass_step_after is not None and not done_step and since >= a.mass_step_after:
                 t0 = poll.last()[0]
-                st.shell("param", "set", "SIH_MASS", "1.3")
+                st.shell("param", "set", "SIH_MASS", str(a.mass_step_to))
                 meta["mass_step_vehicle_s"] = t0
                 meta["mass_step_after_switch_wall_s"] = round(since, 2)
                 done_step = True
-                log("SIH_MASS 1.3 at vehicle %.2f s" % t0)
+                log("SIH_MASS %s at vehicle %.2f s" % (a.mass_step_to, t0))
             if a.sigterm_after is not None and not done_term and since >= a.sigterm_after:
                 meta["sigterm_vehicle_s"] = poll.last()[0]
                 daemon.send_signal(signal.SIGTERM)
@@ -385,6 +388,8 @@ def main():
     ap.add_argument("--config", default=os.path.join(REPO, "config", "px4.yaml"))
     ap.add_argument("--duration", type=float, default=200.0)
     ap.add_argument("--mass-step-after", type=float)
+    ap.add_argument("--mass-step-to", type=float, default=1.3, help="SIH_MASS after the step, kg")
+    ap.add_argument("--sih-mass", type=float, help="SIH_MASS at boot, kg (default PX4's, 1.0)")
     ap.add_argument("--sigterm-after", type=float)
     ap.add_argument("--daemon-first", action="store_true",
                     help="start the daemon before the take-off (it waits for it to end)")
