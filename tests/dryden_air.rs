@@ -6,67 +6,19 @@
 //! flight in about a second. What physics says must hold: the learner
 //! switches to its policy, tracks better under it than under the probing
 //! behaviour policy, and no failsafe fires. Mass steps are printed, not
-//! asserted (the estimator is other work; docs/payload.md, "Outdoor air").
+//! asserted: a downdraft of seconds in this air still looks like a payload
+//! now and then (8 flights in 100; docs/payload.md, "Outdoor air").
 
-use std::path::Path;
 use std::time::Instant;
 
-use irl_pilot::demo::{self, DemoClock, DemoOptions};
+#[path = "common/lockstep.rs"]
+mod lockstep;
 
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-struct Flight {
-    summary: serde_json::Value,
-    log: Vec<serde_json::Value>,
-}
-
-impl Flight {
-    fn events(&self, kind: &str) -> Vec<&serde_json::Value> {
-        self.log
-            .iter()
-            .filter(|r| r["type"] == "event" && r["kind"] == kind)
-            .collect()
-    }
-
-    /// The OFFBOARD entry (the take-over), s.
-    fn entry_s(&self) -> f64 {
-        self.log
-            .iter()
-            .find(|r| r["type"] == "event" && r["text"] == "IRL: OFFBOARD accepted, learning")
-            .and_then(|r| r["t_s"].as_f64())
-            .expect("OFFBOARD entry")
-    }
-}
+use lockstep::Flight;
 
 /// `scenario` flown by `config/px4.yaml` in lockstep for `duration_s`.
 fn fly(scenario: &str, seed: u64, duration_s: f64) -> Flight {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = DemoOptions {
-        scenario: Some(root().join(scenario)),
-        config: Some(root().join("config/px4.yaml")),
-        out: dir.path().to_path_buf(),
-        clock: DemoClock::Lockstep,
-        progress: false,
-        duration_s: Some(duration_s),
-        seed,
-        ..Default::default()
-    };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    rt.block_on(demo::run(&opts)).unwrap();
-    let log = std::fs::read_to_string(dir.path().join("flight.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    let summary =
-        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
-    Flight { summary, log }
+    lockstep::fly(scenario, "config/px4.yaml", seed, Some(duration_s), 2)
 }
 
 /// Constant mass in Dryden air, 4 seeds, 120 s each: every flight switches

@@ -7,75 +7,15 @@
 //! same flight raised 56 "mass steps" and 53 gate refusals at constant
 //! mass and never switched (docs/payload.md, "Outdoor air").
 
-use std::path::Path;
+#[path = "common/lockstep.rs"]
+mod lockstep;
 
-use irl_pilot::demo::{self, DemoClock, DemoOptions};
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-struct Flight {
-    summary: serde_json::Value,
-    log: Vec<serde_json::Value>,
-}
-
-impl Flight {
-    fn events(&self, kind: &str) -> Vec<&serde_json::Value> {
-        self.log
-            .iter()
-            .filter(|r| r["type"] == "event" && r["kind"] == kind)
-            .collect()
-    }
-
-    /// The OFFBOARD entry (the take-over), s.
-    fn entry_s(&self) -> f64 {
-        self.log
-            .iter()
-            .find(|r| r["type"] == "event" && r["text"] == "IRL: OFFBOARD accepted, learning")
-            .and_then(|r| r["t_s"].as_f64())
-            .expect("OFFBOARD entry")
-    }
-
-    fn first_event_s(&self, kind: &str) -> Option<f64> {
-        self.events(kind).first().and_then(|e| e["t_s"].as_f64())
-    }
-
-    /// Fraction of the state records (take-over to hand-back) in `phase`.
-    fn share(&self, phase: &str) -> f64 {
-        let states: Vec<_> = self.log.iter().filter(|r| r["type"] == "state").collect();
-        states.iter().filter(|r| r["phase"] == phase).count() as f64 / states.len() as f64
-    }
-}
+use lockstep::Flight;
 
 /// `scenario` flown by `config/px4.yaml` in lockstep (`duration_s`: the
-/// mission's, or the demo's default), its summary.json and flight log.
+/// mission's, or the demo's default).
 fn fly(scenario: &str, seed: u64, duration_s: Option<f64>) -> Flight {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = DemoOptions {
-        scenario: Some(root().join(scenario)),
-        config: Some(root().join("config/px4.yaml")),
-        out: dir.path().to_path_buf(),
-        clock: DemoClock::Lockstep,
-        progress: false,
-        duration_s,
-        seed,
-        ..Default::default()
-    };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
-    rt.block_on(demo::run(&opts)).unwrap();
-    let log = std::fs::read_to_string(dir.path().join("flight.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    let summary =
-        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
-    Flight { summary, log }
+    lockstep::fly(scenario, "config/px4.yaml", seed, duration_s, 2)
 }
 
 /// Constant mass in turbulence, 8 seeds (the solver runs on its own thread,

@@ -29,15 +29,12 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-use irl_pilot::demo::{self, DemoClock, DemoOptions};
-
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
+#[path = "common/lockstep.rs"]
+mod lockstep;
 
 /// `var` as a path, else `default` under the repository root.
 fn path_or(var: &str, default: &str) -> PathBuf {
-    std::env::var(var).map_or_else(|_| root().join(default), PathBuf::from)
+    std::env::var(var).map_or_else(|_| lockstep::root().join(default), PathBuf::from)
 }
 
 /// What one flight came to.
@@ -55,31 +52,15 @@ struct Tally {
 }
 
 fn fly(scenario: &str, seed: u64, duration_s: f64) -> Tally {
-    let dir = tempfile::tempdir().unwrap();
-    let opts = DemoOptions {
-        scenario: Some(path_or("IRL_SEEDS_SCENARIO", scenario)),
-        config: Some(path_or("IRL_SEEDS_CONFIG", "config/px4.yaml")),
-        out: dir.path().to_path_buf(),
-        clock: DemoClock::Lockstep,
-        progress: false,
-        duration_s: Some(duration_s),
-        seed,
-        ..Default::default()
-    };
     // One worker: two flights run at a time on a 2-core machine.
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(1)
-        .enable_all()
-        .build()
-        .unwrap();
-    rt.block_on(demo::run(&opts)).unwrap();
-    let text = std::fs::read_to_string(dir.path().join("flight.jsonl")).unwrap();
-    let log: Vec<serde_json::Value> = text
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(dir.path().join("summary.json")).unwrap()).unwrap();
+    let f = lockstep::fly(
+        path_or("IRL_SEEDS_SCENARIO", scenario),
+        path_or("IRL_SEEDS_CONFIG", "config/px4.yaml"),
+        seed,
+        Some(duration_s),
+        1,
+    );
+    let (log, summary, text) = (&f.log, &f.summary, &f.jsonl);
     let event = |kind: &str| {
         log.iter()
             .filter(|r| r["type"] == "event" && r["kind"] == kind)
@@ -95,7 +76,7 @@ fn fly(scenario: &str, seed: u64, duration_s: f64) -> Tally {
     ) {
         let to = Path::new(&keep).join(format!("seed-{seed}"));
         std::fs::create_dir_all(&to).unwrap();
-        std::fs::write(to.join("flight.jsonl"), &text).unwrap();
+        std::fs::write(to.join("flight.jsonl"), text).unwrap();
     }
     let c = &summary["cost"];
     let cost = ["learned", "behaviour", "px4_default", "optimal"].map(|k| c[k].as_f64());
