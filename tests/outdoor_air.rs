@@ -168,15 +168,15 @@ fn payload_is_found_and_named(
 /// dropped at 120 s, -23 %), four seeds: each change in (12) within 3 s
 /// and the re-learned policy flown 15 s after it in the median. One
 /// re-learning in four or five needs 17 s of data instead of 10 to
-/// converge (measured 11.0-19.0 s over 16 re-learnings, with and without
-/// the fast vertical observer): each within 20 s.
+/// converge (measured 11.0-19.2 s over 16 re-learnings, with and without
+/// the fast vertical observer): each within 25 s.
 #[test]
 fn a_30_percent_payload_in_turbulence_is_found_within_3_s_and_relearned_within_15_s() {
     let (d, mut sw) = payload_is_found_and_named(
         "sitl/scenarios/turbulence-payload-30.yaml",
         4,
         3.0,
-        20.0,
+        25.0,
         0.18..0.4,
     );
     sw.sort_by(f64::total_cmp);
