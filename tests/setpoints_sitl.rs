@@ -23,16 +23,24 @@ fn flight(scenario: &str) -> PilotFlight {
 }
 
 fn flight_in(sc: Scenario) -> PilotFlight {
+    flight_with(
+        &sc,
+        ReferenceConfig::External {
+            timeout_s: 1.0,
+            limits: ShaperLimitsConfig::default(),
+            learning: None,
+            relearn_on: RelearnOn::UserReference,
+        },
+    )
+}
+
+/// `config/paper.yaml` with `reference` and a 600 s mission, against `sc`.
+fn flight_with(sc: &Scenario, reference: ReferenceConfig) -> PilotFlight {
     let mut cfg = Config::from_file(format!("{ROOT}/config/paper.yaml")).unwrap();
-    cfg.controller.reference = ReferenceConfig::External {
-        timeout_s: 1.0,
-        limits: ShaperLimitsConfig::default(),
-        learning: None,
-        relearn_on: RelearnOn::UserReference,
-    };
+    cfg.controller.reference = reference;
     cfg.mission.duration_s = 600.0;
     cfg.validate().unwrap();
-    PilotFlight::new(cfg, &sc, 1).unwrap()
+    PilotFlight::new(cfg, sc, 1).unwrap()
 }
 
 fn setpoint(pos_ned: Vector3<f64>, vel_ned: Option<Vector3<f64>>) -> MavMessage {
@@ -495,15 +503,6 @@ fn the_setpoints_yaw_is_flown() {
 #[test]
 fn a_qgroundcontrol_plan_is_flown_end_to_end() {
     let sc = Scenario::from_file(format!("{ROOT}/sitl/scenarios/paper.yaml")).unwrap();
-    let mut cfg = Config::from_file(format!("{ROOT}/config/paper.yaml")).unwrap();
-    cfg.controller.reference = ReferenceConfig::Plan {
-        file: format!("{ROOT}/tests/plans/five_waypoints.plan").into(),
-        limits: ShaperLimitsConfig::default(),
-        learning: None,
-        relearn_on: RelearnOn::UserReference,
-    };
-    cfg.mission.duration_s = 600.0;
-    cfg.validate().unwrap();
     let plan = irl_pilot::config::plan::load(std::path::Path::new(&format!(
         "{ROOT}/tests/plans/five_waypoints.plan"
     )))
@@ -529,7 +528,15 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
             )
         })
         .collect();
-    let mut f = PilotFlight::new(cfg, &sc, 1).unwrap();
+    let mut f = flight_with(
+        &sc,
+        ReferenceConfig::Plan {
+            file: format!("{ROOT}/tests/plans/five_waypoints.plan").into(),
+            limits: ShaperLimitsConfig::default(),
+            learning: None,
+            relearn_on: RelearnOn::UserReference,
+        },
+    );
     let mut best = vec![f64::INFINITY; plan.waypoints.len()];
     for _ in 0..200_000 {
         f.step();
@@ -578,16 +585,15 @@ fn a_qgroundcontrol_plan_is_flown_end_to_end() {
 #[test]
 fn relearning_on_the_manoeuvre_comes_back_to_the_users_target() {
     let sc = Scenario::from_file(format!("{ROOT}/sitl/scenarios/paper.yaml")).unwrap();
-    let mut cfg = Config::from_file(format!("{ROOT}/config/paper.yaml")).unwrap();
-    cfg.controller.reference = ReferenceConfig::External {
-        timeout_s: 60.0,
-        limits: ShaperLimitsConfig::default(),
-        learning: None,
-        relearn_on: RelearnOn::Manoeuvre,
-    };
-    cfg.mission.duration_s = 600.0;
-    cfg.validate().unwrap();
-    let mut f = PilotFlight::new(cfg, &sc, 1).unwrap();
+    let mut f = flight_with(
+        &sc,
+        ReferenceConfig::External {
+            timeout_s: 60.0,
+            limits: ShaperLimitsConfig::default(),
+            learning: None,
+            relearn_on: RelearnOn::Manoeuvre,
+        },
+    );
     run_until_user_reference(&mut f);
     let (t, _) = pos_ned(&f);
     let goal = ref_ned(&f, t) + Vector3::new(1.0, 0.5, 0.0);

@@ -31,7 +31,11 @@ pub struct GeoFrame {
 impl GeoFrame {
     /// Takes GPS_GLOBAL_ORIGIN or HOME_POSITION; true if the frame moved.
     pub fn update(&mut self, m: &MavMessage) -> bool {
-        let before = *self;
+        // Every vehicle message passes here: the others return at once.
+        let before = match m {
+            MavMessage::GPS_GLOBAL_ORIGIN(_) | MavMessage::HOME_POSITION(_) => *self,
+            _ => return false,
+        };
         match m {
             MavMessage::GPS_GLOBAL_ORIGIN(o) => {
                 self.origin = Some(GeoPoint::from_mavlink(o.latitude, o.longitude, o.altitude));
@@ -47,7 +51,7 @@ impl GeoFrame {
                     self.origin = Some(home.at_ned(&-local));
                 }
             }
-            _ => return false,
+            _ => unreachable!("matched above"),
         }
         *self != before
     }
