@@ -452,11 +452,7 @@ async fn sd_notify_ready_watchdog_stopping() {
             ));
         }
     }
-    let st = std::process::Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    irl_testkit::peers::kill(child.id() as i32, "-TERM").unwrap();
     let t_term = std::time::Instant::now();
     while t_term.elapsed() < Duration::from_secs(10) {
         if let Ok(n) = sock.recv(&mut buf) {

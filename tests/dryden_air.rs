@@ -11,8 +11,9 @@
 
 use std::time::Instant;
 
-#[path = "common/lockstep.rs"]
-mod lockstep;
+mod common;
+
+use common::lockstep;
 
 use lockstep::Flight;
 

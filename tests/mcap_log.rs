@@ -281,11 +281,7 @@ fn after_a_sigkill_the_mcap_holds_every_state_older_than_a_second() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let killed_at = Instant::now();
-    let st = Command::new("kill")
-        .args(["-KILL", &child.0.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    irl_testkit::peers::kill(child.0.id() as i32, "-KILL").unwrap();
     let _ = child.0.wait();
 
     let mcap_path = dir.path().join("flight.mcap");

@@ -7,8 +7,9 @@
 //! same flight raised 56 "mass steps" and 53 gate refusals at constant
 //! mass and never switched (docs/payload.md, "Outdoor air").
 
-#[path = "common/lockstep.rs"]
-mod lockstep;
+mod common;
+
+use common::lockstep;
 
 use lockstep::Flight;
 

@@ -29,12 +29,13 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
-#[path = "common/lockstep.rs"]
-mod lockstep;
+mod common;
+
+use common::lockstep;
 
 /// `var` as a path, else `default` under the repository root.
 fn path_or(var: &str, default: &str) -> PathBuf {
-    std::env::var(var).map_or_else(|_| lockstep::root().join(default), PathBuf::from)
+    std::env::var(var).map_or_else(|_| common::root().join(default), PathBuf::from)
 }
 
 /// What one flight came to.

@@ -4,7 +4,7 @@
 
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Child, Command};
 use std::time::Duration;
 
 use crate::prereq;
@@ -17,6 +17,25 @@ pub fn run_sh(peer: &str) -> Option<PathBuf> {
 }
 
 /// A child in its own process group; the whole group gets SIGTERM, then
+/// kill(2) with the signal named as the `kill` program takes it ("-TERM",
+/// "-KILL", "-INT", "-HUP"); a negative `pid` is a process group. No `kill`
+/// program is needed on PATH (a machine with only Rust may have none).
+pub fn kill(pid: i32, sig: &str) -> std::io::Result<()> {
+    let n = match sig.trim_start_matches('-') {
+        "TERM" => libc::SIGTERM,
+        "KILL" => libc::SIGKILL,
+        "INT" => libc::SIGINT,
+        "HUP" => libc::SIGHUP,
+        other => panic!("signal {other}: not one the tests send"),
+    };
+    // SAFETY: kill(2) takes no pointers.
+    if unsafe { libc::kill(pid, n) } == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
 /// SIGKILL after 5 s, on drop.
 pub struct Group(pub Child, pub &'static str);
 
@@ -32,11 +51,7 @@ impl Group {
 
     /// `kill SIG -- -pgid`.
     pub fn signal(&self, sig: &str) {
-        let pgid = format!("-{}", self.0.id());
-        let _ = Command::new("kill")
-            .args([sig, "--", &pgid])
-            .stderr(Stdio::null())
-            .status();
+        let _ = kill(-(self.0.id() as i32), sig);
     }
 }
 

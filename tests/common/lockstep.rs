@@ -1,17 +1,13 @@
 //! The demo mission flown in lockstep against the bundled SITL, for the
 //! outdoor-air tests (`tests/outdoor_air.rs`, `outdoor_air_seeds.rs`,
 //! `dryden_air.rs`): its flight log and summary, and what those tests read
-//! of them. Included with `#[path]`; each file uses part of it.
-#![allow(dead_code)]
+//! of them.
 
 use std::path::{Path, PathBuf};
 
 use irl_pilot::demo::{self, DemoClock, DemoOptions};
 
-/// The repository root.
-pub fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
+use super::root;
 
 /// A flown mission.
 pub struct Flight {

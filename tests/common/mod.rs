@@ -12,6 +12,8 @@ use irl_sitl::server::{self, ClockMode, ServerOptions};
 
 pub use irl_testkit::prereq;
 
+pub mod lockstep;
+
 /// The repository root.
 pub fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -76,11 +78,7 @@ pub async fn wait_for(what: &str, timeout_s: f64, mut f: impl FnMut() -> bool) {
 
 /// `kill SIG pid`.
 pub fn signal(child: &Child, sig: &str) {
-    let st = Command::new("kill")
-        .args([sig, &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
+    irl_testkit::peers::kill(child.id() as i32, sig).unwrap();
 }
 
 /// `dir/checkpoint.json`, if it is there and parses.
