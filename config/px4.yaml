@@ -238,6 +238,9 @@ controller:
     rel_threshold: 0.15
     # The estimator's own persistence (1-4 s) has confirmed a step already.
     confirm_s: 0.5
-    # 0.15, not 0.1: in turbulence.yaml the calibrated residual of an
-    # unchanged vehicle reached 0.109 (1 flight in 100).
-    bellman_threshold: 0.15
+    # 0.25: in 400 turbulence.yaml flights at constant mass the residual
+    # held over 3 windows reached 0.146 (it climbs as the estimate settles
+    # a few % from the switch's mass; 0.15 re-learned 1 flight in 100 in
+    # some runs); a +30 % payload that the estimate's test is not allowed to
+    # see gives 0.41-1.1 and is still found by this test alone.
+    bellman_threshold: 0.25
