@@ -28,6 +28,25 @@ pub enum DemoClock {
     Speed(f64),
 }
 
+/// The runtime a demo flies on. Lockstep: one thread (the SITL and the
+/// daemon's loop answer each other; a second core would only add wake-ups)
+/// on tokio's paused clock, so the daemon's timers and the SITL's clock
+/// before the setpoint stream run on simulated time, auto-advanced
+/// whenever both wait: a seed flies the same flight bit for bit, from boot
+/// (on the wall clock the take-over instant moved by a millisecond from run
+/// to run, and the turbulent flight after it with it), and the ground
+/// phase costs no wall time. Free-running: tokio's multi-threaded runtime
+/// on the wall clock.
+pub fn runtime(clock: DemoClock) -> std::io::Result<tokio::runtime::Runtime> {
+    match clock {
+        DemoClock::Lockstep => tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .start_paused(true)
+            .build(),
+        DemoClock::Speed(_) => tokio::runtime::Runtime::new(),
+    }
+}
+
 /// The paper's scenario and configuration, built into the binary so that
 /// `irl-pilot demo` runs from any directory and after `cargo install`.
 const PAPER_SCENARIO: &str = include_str!("../sitl/scenarios/paper.yaml");

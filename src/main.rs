@@ -91,6 +91,10 @@ enum Command {
         /// mission.duration_s, extended to 40 s past the scenario's last event).
         #[arg(long)]
         duration: Option<f64>,
+        /// SITL noise / turbulence seed: in lockstep the same seed flies the
+        /// same flight, bit for bit (a CI seed's failure reproduces).
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
     },
     /// Watch the daemons learn: a live dashboard of their ground-station
     /// telemetry, one panel per system id; keys send re-learn, pause and
@@ -216,6 +220,7 @@ fn main() -> Result<()> {
             speed,
             gcs,
             duration,
+            seed,
         } => run_demo(irl_pilot::demo::DemoOptions {
             scenario,
             config,
@@ -227,6 +232,7 @@ fn main() -> Result<()> {
             gcs,
             progress: true,
             duration_s: duration,
+            seed,
             ..Default::default()
         }),
         #[cfg(feature = "report")]
@@ -314,14 +320,7 @@ fn init_logging(command: &Command) {
 /// `irl-pilot demo`: the mission against the in-process SITL, the report.
 #[cfg(feature = "sim")]
 fn run_demo(opts: irl_pilot::demo::DemoOptions) -> Result<()> {
-    // Lockstep: the SITL and the daemon's loop share one thread, so
-    // no round trip pays for waking another core.
-    let rt = match opts.clock {
-        irl_pilot::demo::DemoClock::Lockstep => tokio::runtime::Builder::new_current_thread()
-            .enable_all()
-            .build()?,
-        irl_pilot::demo::DemoClock::Speed(_) => tokio::runtime::Runtime::new()?,
-    };
+    let rt = irl_pilot::demo::runtime(opts.clock)?;
     let r = rt.block_on(irl_pilot::demo::run(&opts))?;
     print!("{}", irl_pilot::demo::format_report(&r, &opts.out));
     Ok(())

@@ -19,7 +19,7 @@ use lockstep::Flight;
 
 /// `scenario` flown by `config/px4.yaml` in lockstep for `duration_s`.
 fn fly(scenario: &str, seed: u64, duration_s: f64) -> Flight {
-    lockstep::fly(scenario, "config/px4.yaml", seed, Some(duration_s), 2)
+    lockstep::fly(scenario, "config/px4.yaml", seed, Some(duration_s))
 }
 
 /// Constant mass in Dryden air, 4 seeds, 120 s each: every flight switches

@@ -153,10 +153,7 @@ fn every_record_of_the_json_log_is_in_the_mcap_with_equal_values() {
         duration_s: Some(40.0),
         ..Default::default()
     };
-    let rt = tokio::runtime::Builder::new_current_thread()
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = demo::runtime(DemoClock::Lockstep).unwrap();
     let r = rt.block_on(demo::run(&opts)).unwrap();
     assert!(r.files.contains(&dir.path().join("flight.mcap")));
     let mcap = read_mcap(&py, &dir.path().join("flight.mcap"), "indexed");

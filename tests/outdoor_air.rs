@@ -16,11 +16,10 @@ use lockstep::Flight;
 /// `scenario` flown by `config/px4.yaml` in lockstep (`duration_s`: the
 /// mission's, or the demo's default).
 fn fly(scenario: &str, seed: u64, duration_s: Option<f64>) -> Flight {
-    lockstep::fly(scenario, "config/px4.yaml", seed, duration_s, 2)
+    lockstep::fly(scenario, "config/px4.yaml", seed, duration_s)
 }
 
-/// Constant mass in turbulence, 8 seeds (the solver runs on its own thread,
-/// so a seed's flight varies a little from run to run). Before the
+/// Constant mass in turbulence, 8 seeds. Before the
 /// outdoor-air work every one of these flights raised dozens of mass steps
 /// and none switched; before the heavier-step persistence one or two of the
 /// eight raised a false step. Now: every flight switches (within 30 s of the
@@ -263,4 +262,75 @@ fn in_gusts_the_learned_policy_costs_least_on_the_vehicle_cost() {
     assert!(learned <= behaviour && learned <= px4, "{c}");
     let failsafes = &f.summary["flight"]["failsafes"];
     assert_eq!(failsafes.as_array().map(Vec::len), Some(0), "{failsafes}");
+}
+
+/// Remark 4's monitor alone in the same air: with the estimate's test out
+/// of reach (`rel_threshold` 0.9) and the shipped, air-calibrated Bellman
+/// test, the 30 % payload picked up at 60 s (`turbulence-payload-30.yaml`)
+/// is still found by the policy residual, four seeds, each within 10 s of
+/// the pick-up and named by it ("policy residual 0.68 over 0.25; ... (+29%
+/// since the switch)"). A threshold raised far enough to hide the air
+/// would hide this too. Measured over 10 seeds: 4.2-6.8 s, residuals
+/// 0.46-0.81 against thresholds 0.25-0.63.
+#[test]
+fn in_turbulence_the_residual_alone_finds_a_30_percent_payload() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = irl_pilot::config::Config::from_file(common::root().join("config/px4.yaml"))
+        .expect("config/px4.yaml");
+    cfg.controller.mass_change.rel_threshold = 0.9;
+    let path = dir.path().join("residual-only.yaml");
+    std::fs::write(&path, serde_yaml::to_string(&cfg).unwrap()).unwrap();
+    for seed in 1..=4 {
+        let f = lockstep::fly(
+            "sitl/scenarios/turbulence-payload-30.yaml",
+            &path,
+            seed,
+            Some(80.0),
+        );
+        let rl = f.summary["relearn"].as_array().expect("relearn[]");
+        assert_eq!(rl.len(), 1, "seed {seed}: {rl:?}");
+        assert_eq!(rl[0]["trigger"], "bellman_residual", "seed {seed}: {rl:?}");
+        let found = rl[0]["detected_at_s"].as_f64().unwrap() - 60.0;
+        let text = f.events("mass_change")[0]["text"].as_str().unwrap();
+        eprintln!("seed {seed}: found {found:.2} s after the pick-up: {text}");
+        assert!(found > 0.0 && found <= 10.0, "seed {seed}: {found:.2} s");
+        assert!(
+            text.starts_with("policy residual ") && text.contains("(+"),
+            "seed {seed}: {text}"
+        );
+    }
+}
+
+/// A seed is a flight: flown twice in lockstep, the same seed writes the
+/// same flight log, bit for bit, from boot (the demo's runtime runs on
+/// simulated time: `demo::runtime`), and another seed another flight. What
+/// lets `irl-pilot demo --seed N` replay a CI seed's failure.
+#[test]
+fn a_seed_flies_the_same_flight_twice() {
+    // The start line names the loopback port the SITL was given.
+    let body = |f: &Flight| -> Vec<String> {
+        f.jsonl
+            .lines()
+            .filter(|l| !l.contains(r#""kind":"start""#))
+            .map(str::to_string)
+            .collect()
+    };
+    let turbulence = "sitl/scenarios/turbulence.yaml";
+    let a = body(&fly(turbulence, 7, Some(40.0)));
+    let b = body(&fly(turbulence, 7, Some(40.0)));
+    let c = body(&fly(turbulence, 8, Some(40.0)));
+    assert!(a.len() > 1000, "{} records", a.len());
+    let same = a.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    assert_eq!(
+        (same, a.len()),
+        (b.len(), b.len()),
+        "seed 7 twice: the first {same} records equal; then {:?} / {:?}",
+        a.get(same),
+        b.get(same)
+    );
+    let same_c = a.iter().zip(&c).filter(|(x, y)| x == y).count();
+    assert!(
+        same_c < a.len() / 2,
+        "seeds 7 and 8: {same_c} equal records"
+    );
 }

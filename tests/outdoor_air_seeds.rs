@@ -53,13 +53,11 @@ struct Tally {
 }
 
 fn fly(scenario: &str, seed: u64, duration_s: f64) -> Tally {
-    // One worker: two flights run at a time on a 2-core machine.
     let f = lockstep::fly(
         path_or("IRL_SEEDS_SCENARIO", scenario),
         path_or("IRL_SEEDS_CONFIG", "config/px4.yaml"),
         seed,
         Some(duration_s),
-        1,
     );
     let (log, summary, text) = (&f.log, &f.summary, &f.jsonl);
     let event = |kind: &str| {
@@ -103,8 +101,8 @@ struct Many {
 }
 
 /// One batch at a time: the tests of this file would otherwise fly four
-/// flights at once on two cores, and the solver threads' timing moves with
-/// the load.
+/// flights at once on two cores (each flight is one thread on simulated
+/// time, so the load changes how long they take, not what they fly).
 static ONE_BATCH: Mutex<()> = Mutex::new(());
 
 fn fly_many(scenario: &str, duration_s: f64) -> Many {
@@ -200,9 +198,12 @@ impl Many {
 /// 100 seeds of 90 s in turbulence at constant mass: no mass step, no
 /// re-learning, no failsafe, every flight switched, the learned policy
 /// within 5 % of the closed-form optimum. Measured: 0 steps and 0
-/// re-learnings in 100 (three runs), in 28-34 s on two cores; before the
-/// heavier-step persistence 21-22 steps in 19-21 flights and 6-9
-/// re-learnings.
+/// re-learnings in seeds 1-400, 16 s per 100 on two cores; the largest
+/// residual held over the Bellman test's 3 windows 0.143 (seed 62), under
+/// the 0.25 floor (with 0.15, when the take-over instant still followed
+/// the wall clock, that seed re-learned in one run of three, and on CI).
+/// Before the heavier-step persistence 21-22 steps in 19-21 flights and
+/// 6-9 re-learnings.
 #[test]
 fn a_hundred_gusty_flights_raise_no_mass_step() {
     fly_many("sitl/scenarios/turbulence.yaml", 90.0).check("turbulent");
@@ -210,8 +211,9 @@ fn a_hundred_gusty_flights_raise_no_mass_step() {
 
 /// 100 seeds of the gusts scenario (squall at 60-90 s, 130 s flown): the
 /// same, and on every flight the learned policy costs no more on (14) than
-/// the behaviour policy or PX4's default gains. Measured over 20 seeds:
-/// learned 5009, behaviour 6927, PX4 8061, never over either.
+/// the behaviour policy or PX4's default gains. Measured over the 100:
+/// learned 25246, behaviour 35147, PX4 40256 summed, never over either on
+/// a flight; the learned policy within 0.7 % of the optimum.
 #[test]
 fn in_a_hundred_gusty_flights_the_learned_policy_costs_least() {
     let costs = fly_many("sitl/scenarios/gusts.yaml", 130.0).check("gusts");

@@ -30,11 +30,7 @@ fn fly(
         duration_s: Some(duration_s),
         ..Default::default()
     };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = demo::runtime(DemoClock::Lockstep).unwrap();
     let r = rt.block_on(demo::run(&opts)).unwrap();
     let log: Vec<serde_json::Value> = std::fs::read_to_string(dir.path().join("flight.jsonl"))
         .unwrap()

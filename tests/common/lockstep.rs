@@ -49,13 +49,13 @@ impl Flight {
 
 /// `scenario` flown by `config` (paths under the root, or absolute) in
 /// lockstep with noise seed `seed`, for `duration_s` (None: the mission's,
-/// or the demo's default), the daemon's runtime on `workers` threads.
+/// or the demo's default), on the demo's runtime (simulated time: the
+/// same arguments fly the same flight).
 pub fn fly(
     scenario: impl AsRef<Path>,
     config: impl AsRef<Path>,
     seed: u64,
     duration_s: Option<f64>,
-    workers: usize,
 ) -> Flight {
     let dir = tempfile::tempdir().unwrap();
     let under_root = |p: &Path| -> PathBuf { root().join(p) };
@@ -69,11 +69,7 @@ pub fn fly(
         seed,
         ..Default::default()
     };
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(workers)
-        .enable_all()
-        .build()
-        .unwrap();
+    let rt = demo::runtime(DemoClock::Lockstep).unwrap();
     rt.block_on(demo::run(&opts)).unwrap();
     let jsonl = std::fs::read_to_string(dir.path().join("flight.jsonl")).unwrap();
     let log = jsonl
