@@ -166,33 +166,29 @@ fn payload_is_found_and_named(
 
 /// A 30 % payload (`turbulence-payload-30.yaml`: picked up at 60 s, +30 %,
 /// dropped at 120 s, -23 %), four seeds: each change in (12) within 3 s
-/// and the re-learned policy flown 15 s after it in the median. One
-/// re-learning in four or five needs 17 s of data instead of 10 to
-/// converge (measured 11.0-19.2 s over 16 re-learnings, with and without
-/// the fast vertical observer): each within 25 s.
+/// and the re-learned policy flown within 15 s of it (measured 10.0-12.0 s;
+/// 10.0-15.0 s over seeds 1-8). Before `relearn_behaviour: configured` and
+/// two converged solves instead of three, one re-learning in four or five
+/// needed 17-21 s, the drops with the policy learned for the heavier
+/// vehicle flying them (actor up to 12 % from the optimum).
 #[test]
 fn a_30_percent_payload_in_turbulence_is_found_within_3_s_and_relearned_within_15_s() {
-    let (d, mut sw) = payload_is_found_and_named(
+    let (d, sw) = payload_is_found_and_named(
         "sitl/scenarios/turbulence-payload-30.yaml",
         4,
         3.0,
-        25.0,
+        15.0,
         0.18..0.4,
     );
-    sw.sort_by(f64::total_cmp);
-    let median = (sw[3] + sw[4]) / 2.0;
     eprintln!("30 % payload: found {d:.2?} s after the changes; switched {sw:.1?} s after them");
-    assert!(
-        median <= 15.0,
-        "median switch {median:.1} s after the change"
-    );
 }
 
 /// A 20 % payload (`turbulence-payload.yaml`, +20 % at 60 s, -17 % at
 /// 120 s), three seeds: in 2 s a 20 % payload is no more than the air's
 /// longest thrust losses (docs/payload.md, "Outdoor air"), so the heavier
 /// step is believed on its second re-fit, 4 s after it: found within 5 s,
-/// the lighter one within 3 s, each re-learned for within 20 s.
+/// the lighter one within 3 s, each re-learned for within 20 s (measured
+/// 10.0-13.5 s; 10.0-16.4 s over seeds 1-8).
 #[test]
 fn a_20_percent_payload_in_turbulence_is_found_within_5_s_and_named() {
     let (d, _) = payload_is_found_and_named(

@@ -14,7 +14,8 @@
 //!
 //! A change confirmed by the detector sets the mass to the settled estimate
 //! and starts re-learning (`Controller::request_relearn`: the learned policy
-//! becomes the behaviour policy, data cleared, probing on). The data of the
+//! becomes the behaviour policy unless `supervisor.relearn_behaviour` is
+//! `configured`, data cleared, probing on). The data of the
 //! re-learning start after the confirmation (`confirm_s` after the step),
 //! when the estimate has settled, so no pre-change or transient sample
 //! reaches the regression. At the next switch the record of that
