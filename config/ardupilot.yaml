@@ -162,12 +162,6 @@ controller:
     # A window that ran out (max_window_s of probing without an accepted
     # policy) is tried again this long after, with a fresh window.
     retry_after_s: 30.0
-    # Re-learning after a payload change flies these behaviour gains, not
-    # the policy learned before: after a drop that policy is stiff for the
-    # lighter vehicle and in turbulence moved it too little for the
-    # vertical regression (actor up to 12 % from the optimum and 21 s to
-    # the switch, against 4 % and 17 s; docs/payload.md, "Outdoor air").
-    relearn_behaviour: configured
   # Online mass estimation (core/src/mass.rs, docs/payload.md); it models
   # the thrust with vehicle.thrust (set time_constant_s to your motors' lag
   # and delay_s to the link + autopilot delay, a few ms over a UART); raise

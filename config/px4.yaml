@@ -168,10 +168,10 @@ controller:
     policy_tolerance: 1.0e-6
     # Two solves in a row within 0.5% (the paper's, and ardupilot.yaml's).
     # Three bought no accuracy beside SIH (same session, SIH_MASS 0.8 and
-    # 1.6: actor 4.3 / 7.9 % with three, 4.6 / 5.9 % with two) and cost a
-    # second at every switch: 15.2 s at 1.6 kg, and re-learnings in
-    # turbulence that took up to 17.4 s (docs/autopilots.md, "Numbers
-    # behind the settings"). A tighter tolerance switched too late.
+    # 1.6, before the regression took the newest mass: actor 4.3 / 7.9 %
+    # with three, 4.6 / 5.9 % with two) and cost a second at every switch
+    # (docs/autopilots.md, "The issue's masses"). A tighter tolerance
+    # switched too late.
     convergence_tolerance: 0.005
     convergence_consecutive: 2
     # Offline smoothing of the stored state before the regression: without
@@ -195,12 +195,6 @@ controller:
     # A window that ran out (max_window_s of probing without an accepted
     # policy) is tried again this long after, with a fresh window.
     retry_after_s: 30.0
-    # Re-learning after a payload change flies these behaviour gains, not
-    # the policy learned before: after a drop that policy is stiff for the
-    # lighter vehicle and in turbulence moved it too little for the
-    # vertical regression (actor up to 12 % from the optimum and 21 s to
-    # the switch, against 4 % and 17 s; docs/payload.md, "Outdoor air").
-    relearn_behaviour: configured
   # Online mass estimation (core/src/mass.rs, docs/payload.md); it models
   # the thrust with vehicle.thrust (set time_constant_s to your motors' lag
   # and delay_s to the link + autopilot delay, a few ms over a UART); raise

@@ -166,11 +166,11 @@ fn payload_is_found_and_named(
 
 /// A 30 % payload (`turbulence-payload-30.yaml`: picked up at 60 s, +30 %,
 /// dropped at 120 s, -23 %), four seeds: each change in (12) within 3 s
-/// and the re-learned policy flown within 15 s of it (measured 10.0-12.0 s;
-/// 10.0-15.0 s over seeds 1-8). Before `relearn_behaviour: configured` and
-/// two converged solves instead of three, one re-learning in four or five
-/// needed 17-21 s, the drops with the policy learned for the heavier
-/// vehicle flying them (actor up to 12 % from the optimum).
+/// and the re-learned policy flown within 15 s of it (measured 10.0-13.0 s;
+/// 10.0-13.4 s over seeds 1-8, the actor within 0.5 %). While the
+/// regression took each sample's own mass in use (lagging the truth after
+/// a step) and three converged solves, one re-learning in four or five
+/// needed 16-21 s (actor up to 12 % from the optimum).
 #[test]
 fn a_30_percent_payload_in_turbulence_is_found_within_3_s_and_relearned_within_15_s() {
     let (d, sw) = payload_is_found_and_named(
@@ -329,4 +329,60 @@ fn a_seed_flies_the_same_flight_twice() {
         same_c < a.len() / 2,
         "seeds 7 and 8: {same_c} equal records"
     );
+}
+
+/// A guessed mass in still air, set up as PX4 users leave it: the vehicle
+/// of `px4-sih.yaml` (PX4 SIH's: 20 N of thrust) at 0.8 or 1.6 kg,
+/// `vehicle.mass_kg` 1.0 kg, `kappa_n` 9, the thrust anchored at PX4's
+/// default hover thrust for that mass (0.4903 of full thrust). Learning
+/// starts on the first certain estimate, which is still settling (0.842 kg
+/// for 0.8): the total-force regression takes the newest estimate for every
+/// sample, so every axis of the learned actor is within 1 % of the optimum
+/// for the mass in use and its quadratic terms within 0.01. With each
+/// sample's own mass the vertical axis learned 4.8 % / 0.038 off at 0.8 kg
+/// (beside PX4 SIH: 4.2 % / 0.060). Measured: 0.31 % / 0.006 at 0.8 kg,
+/// 0.35 % / 0.005 at 1.6 kg.
+#[test]
+fn a_guessed_mass_is_learned_for_on_every_axis() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = irl_pilot::config::Config::from_file(common::root().join("config/px4.yaml"))
+        .expect("config/px4.yaml");
+    cfg.controller.vehicle.mass_kg = 1.0;
+    cfg.controller.cost.kappa_n = 9.0;
+    cfg.mission.hover_thrust = irl_pilot::config::HoverThrustSource::Config;
+    cfg.controller.vehicle.hover_thrust_norm = 1.0 * 9.80665 / 20.0;
+    let config = dir.path().join("guessed.yaml");
+    std::fs::write(&config, serde_yaml::to_string(&cfg).unwrap()).unwrap();
+    let text = std::fs::read_to_string(common::root().join("sitl/scenarios/px4-sih.yaml")).unwrap();
+    for mass_kg in [0.8, 1.6] {
+        let mut sc: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();
+        sc["vehicle"]["mass_kg"] = mass_kg.into();
+        let scenario = dir.path().join(format!("sih-{mass_kg}.yaml"));
+        std::fs::write(&scenario, serde_yaml::to_string(&sc).unwrap()).unwrap();
+        let f = lockstep::fly(&scenario, &config, 1, Some(60.0));
+        let s = &f.summary;
+        let in_use = s["optimal_for_mass_in_use"]["mass_kg"].as_f64().unwrap();
+        assert!(
+            (in_use / mass_kg - 1.0).abs() < 0.01,
+            "{mass_kg} kg: {in_use} in use"
+        );
+        for axis in 0..3 {
+            let w = &s["learned"]["actor"][axis];
+            let o = &s["optimal_for_mass_in_use"]["actor"][axis];
+            let rel = |c: usize| (w[c].as_f64().unwrap() / o[c].as_f64().unwrap() - 1.0).abs();
+            let quad = (2..5)
+                .map(|c| w[c].as_f64().unwrap().abs())
+                .fold(0.0, f64::max);
+            eprintln!(
+                "{mass_kg} kg, axis {axis}: actor {:.2} % / {:.2} % off, quadratic {quad:.4}",
+                rel(0) * 100.0,
+                rel(1) * 100.0
+            );
+            assert!(
+                rel(0) < 0.01 && rel(1) < 0.01,
+                "{mass_kg} kg, axis {axis}: {w} vs {o}"
+            );
+            assert!(quad <= 0.01, "{mass_kg} kg, axis {axis}: {w}");
+        }
+    }
 }

@@ -1107,25 +1107,6 @@ pub struct SupervisorConfig {
     /// probing, and after this long learning is tried again with a fresh
     /// window, s. 0 = never again this flight.
     pub retry_after_s: f64,
-    /// Which policy flies, with the probing, while re-learning after a
-    /// change (Remark 4).
-    pub relearn_behaviour: RelearnBehaviour,
-}
-
-/// The behaviour policy of a re-learning.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RelearnBehaviour {
-    /// The policy learned before the change: it stabilised the vehicle
-    /// and still does.
-    #[default]
-    Learned,
-    /// `controller.behaviour`, the gains chosen to let the probing move
-    /// the vehicle. After a payload is dropped the policy learned for the
-    /// heavier vehicle is stiffer for the lighter one; in turbulence it
-    /// moved the vehicle too little for the vertical regression (actor up
-    /// to 12 % from the optimum, against 4 % with these gains).
-    Configured,
 }
 
 impl Default for SupervisorConfig {
@@ -1139,7 +1120,6 @@ impl Default for SupervisorConfig {
             fallback_error_m: 2.0,
             monitor_window_s: 5.0,
             retry_after_s: 0.0,
-            relearn_behaviour: RelearnBehaviour::Learned,
         }
     }
 }

@@ -887,13 +887,27 @@ impl Controller {
         self.solves.due = false;
         self.solves.in_flight_since_s = Some(last.t_s);
         self.solves.data_at_last_request_s = self.buffer.span_s();
+        let mut samples = self.buffer.samples().to_vec();
+        if self.cfg.learner.applied_control == AppliedControl::TotalForce {
+            // The total force is the vehicle's mass times v~': its best
+            // estimate is the newest, not the one each sample was flown
+            // with. After the take-over with a guessed mass the estimate
+            // settles over seconds (0.842 -> 0.803 kg for a 0.8 kg vehicle
+            // configured as 1.0), and the early samples' forces, scaled by
+            // the lagging estimate, bent the vertical policy 4.8 % off.
+            // (The observer gives the smoother's force the true net force,
+            // so it is divided by this mass too.)
+            for s in &mut samples {
+                s.mass_kg = self.mass_estimate_kg;
+            }
+        }
         Some(SolveRequest {
             generation: self.sup.generation(),
             time_us: last.time_us,
             method: self.cfg.learner.method,
             params: self.learn_params(),
             initial_actor: self.sup.behaviour().as_actor(self.cfg.cost.kappa_n),
-            samples: self.buffer.samples().to_vec(),
+            samples,
             smoother: self.cfg.learner.smoother.enabled.then_some(SmootherParams {
                 position_noise_m: self.cfg.learner.smoother.position_noise_m,
                 velocity_noise_mps: self.cfg.learner.smoother.velocity_noise_mps,

@@ -260,8 +260,7 @@ impl Learner {
     }
 
     /// Re-learn now (Remark 4): the learned policy becomes the behaviour
-    /// policy (or the configured one stays: `supervisor.relearn_behaviour`),
-    /// the data are cleared, probing is on. A solve still out is of
+    /// policy, the data are cleared, probing is on. A solve still out is of
     /// the old data; its result is ignored.
     pub fn relearn(&mut self, reason: &str, now_us: u64) {
         self.ctl.request_relearn(reason, now_us);

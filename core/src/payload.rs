@@ -9,13 +9,15 @@
 //!   in every phase, learning included, so that no gravity bias is left for
 //!   the position loop to hold: 1% of mass is ~10 cm of altitude offset at
 //!   the learned gain of 1 N/m. The total-force regression (m v~' from the
-//!   measured state) takes the mass of each sample, so a settling estimate
-//!   does not corrupt it (measured: re-learned actor within 0.003%).
+//!   measured state) takes the newest estimate for every sample of the
+//!   window (`Controller::take_solve_request`), so a settling estimate does
+//!   not corrupt it: with each sample's own mass a 0.8 kg vehicle
+//!   configured as 1.0 kg learned its vertical policy 4.8 % off, with the
+//!   newest 0.3 %.
 //!
 //! A change confirmed by the detector sets the mass to the settled estimate
 //! and starts re-learning (`Controller::request_relearn`: the learned policy
-//! becomes the behaviour policy unless `supervisor.relearn_behaviour` is
-//! `configured`, data cleared, probing on). The data of the
+//! becomes the behaviour policy, data cleared, probing on). The data of the
 //! re-learning start after the confirmation (`confirm_s` after the step),
 //! when the estimate has settled, so no pre-change or transient sample
 //! reaches the regression. At the next switch the record of that

@@ -8,7 +8,7 @@
 use nalgebra::{Matrix2, Vector3};
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ProbingConfig, RelearnBehaviour, SupervisorConfig};
+use crate::config::{ProbingConfig, SupervisorConfig};
 use crate::irl::policy::{actor, actor_from_gains, ActorWeights, Weights};
 use crate::irl::Solution;
 
@@ -648,15 +648,11 @@ impl Supervisor {
     }
 
     /// Remark 4: make the current learned policy (if any) the behaviour
-    /// policy (`relearn_behaviour: learned`; `configured` keeps the
-    /// configured one), clear learning state and start Algorithm 1 again
-    /// with probing. The caller clears the data buffer. Returns the new
-    /// generation.
+    /// policy, clear learning state and start Algorithm 1 again with probing.
+    /// The caller clears the data buffer. Returns the new generation.
     pub fn request_relearn(&mut self, reason: &str, now_us: u64) -> u64 {
         if let Some(w) = self.learned.take() {
-            if self.cfg.relearn_behaviour == RelearnBehaviour::Learned
-                && matches!(self.phase, Phase::Learned | Phase::Switching)
-            {
+            if matches!(self.phase, Phase::Learned | Phase::Switching) {
                 self.behaviour = BehaviourPolicy::Actor { weights: w.actor };
             }
         }
@@ -793,37 +789,6 @@ mod tests {
         assert_eq!(blend_factor(2.0, 0.0, 1.0), 1.0);
         assert!((blend_factor(0.5, 0.0, 1.0) - 0.5).abs() < 1e-15);
         assert_eq!(blend_factor(0.0, 0.0, 0.0), 1.0);
-    }
-
-    /// A re-learning flies the policy learned before it
-    /// (`relearn_behaviour: learned`) or the configured gains
-    /// (`configured`), with probing either way.
-    #[test]
-    fn a_relearning_flies_the_behaviour_it_is_configured_with() {
-        let b = BehaviourPolicy::Linear {
-            k_position: 1.5,
-            k_velocity: 1.5,
-        };
-        let kappa = 10.0;
-        let w = ideal_weights(1.5, 16.0, 1.0, 1.0, kappa);
-        for (which, expected) in [
-            (
-                RelearnBehaviour::Learned,
-                BehaviourPolicy::Actor { weights: w.actor },
-            ),
-            (RelearnBehaviour::Configured, b),
-        ] {
-            let cfg = SupervisorConfig {
-                relearn_behaviour: which,
-                ..Default::default()
-            };
-            let mut sup = Supervisor::new(cfg, b, kappa, 0.01, 3, true);
-            sup.restore_learned(w, 1_000_000);
-            sup.request_relearn("mass -23%", 2_000_000);
-            assert_eq!(sup.phase(), Phase::Learning, "{which:?}");
-            assert_eq!(sup.behaviour(), &expected, "{which:?}");
-            assert!(sup.learned().is_none(), "{which:?}");
-        }
     }
 
     /// Bounded time under probing noise: a window that ran out flies the

@@ -5,7 +5,7 @@
 //!
 //! | command | param1 | effect | ACK |
 //! |---|---|---|---|
-//! | `MAV_CMD_USER_1` (31010) | - | re-learn now (Remark 4: the policy flying becomes the behaviour policy (the configured one with `supervisor.relearn_behaviour: configured`), data cleared, Algorithm 1 again) | ACCEPTED while the learning controller flies; TEMPORARILY_REJECTED when it does not; DENIED when a failsafe stopped learning |
+//! | `MAV_CMD_USER_1` (31010) | - | re-learn now (Remark 4: the policy flying becomes the behaviour policy, data cleared, Algorithm 1 again) | ACCEPTED while the learning controller flies; TEMPORARILY_REJECTED when it does not; DENIED when a failsafe stopped learning |
 //! | `MAV_CMD_USER_2` (31011) | 0 = `mission.hand_back`, 1 = hold, 2 = land | hand the vehicle back now and end the run (outcome `commanded`) | ACCEPTED while the daemon has the vehicle; DENIED with `engage: pilot` (it commands no mode) or a bad param1; TEMPORARILY_REJECTED otherwise |
 //! | `MAV_CMD_USER_3` (31012) | 1 = pause, 0 = resume | learning paused: no solve, no switch; the policy flying flies on | ACCEPTED; DENIED for another param1 |
 //! | anything else | | | UNSUPPORTED |
