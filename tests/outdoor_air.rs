@@ -340,8 +340,9 @@ fn a_seed_flies_the_same_flight_twice() {
 /// sample, so every axis of the learned actor is within 1 % of the optimum
 /// for the mass in use and its quadratic terms within 0.01. With each
 /// sample's own mass the vertical axis learned 4.8 % / 0.038 off at 0.8 kg
-/// (beside PX4 SIH: 4.2 % / 0.060). Measured: 0.31 % / 0.006 at 0.8 kg,
-/// 0.35 % / 0.005 at 1.6 kg.
+/// (beside PX4 SIH: 4.2 % / 0.060). Measured: the vertical axis 0.39 % /
+/// 0.006 at 0.8 kg and 0.30 % / 0.005 at 1.6 kg, the horizontal within
+/// 0.7 %.
 #[test]
 fn a_guessed_mass_is_learned_for_on_every_axis() {
     let dir = tempfile::tempdir().unwrap();

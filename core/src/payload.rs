@@ -13,7 +13,7 @@
 //!   window (`Controller::take_solve_request`), so a settling estimate does
 //!   not corrupt it: with each sample's own mass a 0.8 kg vehicle
 //!   configured as 1.0 kg learned its vertical policy 4.8 % off, with the
-//!   newest 0.3 %.
+//!   newest 0.4 %.
 //!
 //! A change confirmed by the detector sets the mass to the settled estimate
 //! and starts re-learning (`Controller::request_relearn`: the learned policy
