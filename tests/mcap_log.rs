@@ -278,7 +278,7 @@ fn after_a_sigkill_the_mcap_holds_every_state_older_than_a_second() {
         std::thread::sleep(Duration::from_millis(20));
     }
     let killed_at = Instant::now();
-    irl_testkit::peers::kill(child.0.id() as i32, "-KILL").unwrap();
+    common::signal(&child.0, "-KILL");
     let _ = child.0.wait();
 
     let mcap_path = dir.path().join("flight.mcap");

@@ -115,8 +115,8 @@ fn payload_is_found_and_named(
     found_s: f64,
     switched_s: f64,
     rel: std::ops::Range<f64>,
-) -> (Vec<f64>, Vec<f64>) {
-    let (mut delays, mut switches) = (Vec::new(), Vec::new());
+) -> Vec<f64> {
+    let mut delays = Vec::new();
     for seed in 1..=seeds {
         let f = fly(scenario, seed, Some(170.0));
         let steps: Vec<f64> = f
@@ -158,10 +158,9 @@ fn payload_is_found_and_named(
             let size = r["rel_change"].as_f64().unwrap().abs();
             assert!(rel.contains(&size), "seed {seed}: {size}");
             assert!(switched <= switched_s, "seed {seed}: {r}");
-            switches.push(switched);
         }
     }
-    (delays, switches)
+    delays
 }
 
 /// A 30 % payload (`turbulence-payload-30.yaml`: picked up at 60 s, +30 %,
@@ -173,14 +172,14 @@ fn payload_is_found_and_named(
 /// needed 16-21 s (actor up to 12 % from the optimum).
 #[test]
 fn a_30_percent_payload_in_turbulence_is_found_within_3_s_and_relearned_within_15_s() {
-    let (d, sw) = payload_is_found_and_named(
+    let d = payload_is_found_and_named(
         "sitl/scenarios/turbulence-payload-30.yaml",
         4,
         3.0,
         15.0,
         0.18..0.4,
     );
-    eprintln!("30 % payload: found {d:.2?} s after the changes; switched {sw:.1?} s after them");
+    eprintln!("30 % payload: found {d:.2?} s after the changes");
 }
 
 /// A 20 % payload (`turbulence-payload.yaml`, +20 % at 60 s, -17 % at
@@ -191,7 +190,7 @@ fn a_30_percent_payload_in_turbulence_is_found_within_3_s_and_relearned_within_1
 /// 10.0-13.5 s; 10.0-16.4 s over seeds 1-8).
 #[test]
 fn a_20_percent_payload_in_turbulence_is_found_within_5_s_and_named() {
-    let (d, _) = payload_is_found_and_named(
+    let d = payload_is_found_and_named(
         "sitl/scenarios/turbulence-payload.yaml",
         3,
         5.0,
@@ -271,11 +270,9 @@ fn in_gusts_the_learned_policy_costs_least_on_the_vehicle_cost() {
 #[test]
 fn in_turbulence_the_residual_alone_finds_a_30_percent_payload() {
     let dir = tempfile::tempdir().unwrap();
-    let mut cfg = irl_pilot::config::Config::from_file(common::root().join("config/px4.yaml"))
-        .expect("config/px4.yaml");
-    cfg.controller.mass_change.rel_threshold = 0.9;
-    let path = dir.path().join("residual-only.yaml");
-    std::fs::write(&path, serde_yaml::to_string(&cfg).unwrap()).unwrap();
+    let path = lockstep::px4_config_with(dir.path(), |cfg| {
+        cfg.controller.mass_change.rel_threshold = 0.9;
+    });
     for seed in 1..=4 {
         let f = lockstep::fly(
             "sitl/scenarios/turbulence-payload-30.yaml",
@@ -346,14 +343,12 @@ fn a_seed_flies_the_same_flight_twice() {
 #[test]
 fn a_guessed_mass_is_learned_for_on_every_axis() {
     let dir = tempfile::tempdir().unwrap();
-    let mut cfg = irl_pilot::config::Config::from_file(common::root().join("config/px4.yaml"))
-        .expect("config/px4.yaml");
-    cfg.controller.vehicle.mass_kg = 1.0;
-    cfg.controller.cost.kappa_n = 9.0;
-    cfg.mission.hover_thrust = irl_pilot::config::HoverThrustSource::Config;
-    cfg.controller.vehicle.hover_thrust_norm = 1.0 * 9.80665 / 20.0;
-    let config = dir.path().join("guessed.yaml");
-    std::fs::write(&config, serde_yaml::to_string(&cfg).unwrap()).unwrap();
+    let config = lockstep::px4_config_with(dir.path(), |cfg| {
+        cfg.controller.vehicle.mass_kg = 1.0;
+        cfg.controller.cost.kappa_n = 9.0;
+        cfg.mission.hover_thrust = irl_pilot::config::HoverThrustSource::Config;
+        cfg.controller.vehicle.hover_thrust_norm = 1.0 * 9.80665 / 20.0;
+    });
     let text = std::fs::read_to_string(common::root().join("sitl/scenarios/px4-sih.yaml")).unwrap();
     for mass_kg in [0.8, 1.6] {
         let mut sc: serde_yaml::Value = serde_yaml::from_str(&text).unwrap();

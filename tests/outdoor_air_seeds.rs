@@ -21,8 +21,9 @@
 //!
 //! `IRL_SEEDS=N` flies N seeds instead of 100 (from `IRL_SEEDS_FIRST`, 1);
 //! `IRL_SEEDS_CONFIG=FILE` and `IRL_SEEDS_SCENARIO=FILE` fly another
-//! configuration or scenario (for measuring a change); `IRL_SEEDS_KEEP=DIR` keeps the flight log of every flight with
-//! a mass step or a re-learning in DIR/seed-N.
+//! configuration or scenario (for measuring a change); `IRL_SEEDS_KEEP=DIR`
+//! keeps the flight log of every flight with a mass step or a re-learning
+//! in DIR/seed-N.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -59,10 +60,10 @@ fn fly(scenario: &str, seed: u64, duration_s: f64) -> Tally {
         seed,
         Some(duration_s),
     );
-    let (log, summary, text) = (&f.log, &f.summary, &f.jsonl);
+    let (summary, text) = (&f.summary, &f.jsonl);
     let event = |kind: &str| {
-        log.iter()
-            .filter(|r| r["type"] == "event" && r["kind"] == kind)
+        f.events(kind)
+            .iter()
             .map(|e| format!("{} s: {}", e["t_s"], e["text"]))
             .collect::<Vec<_>>()
     };

@@ -31,11 +31,7 @@ pub struct GeoFrame {
 impl GeoFrame {
     /// Takes GPS_GLOBAL_ORIGIN or HOME_POSITION; true if the frame moved.
     pub fn update(&mut self, m: &MavMessage) -> bool {
-        // Every vehicle message passes here: the others return at once.
-        let before = match m {
-            MavMessage::GPS_GLOBAL_ORIGIN(_) | MavMessage::HOME_POSITION(_) => *self,
-            _ => return false,
-        };
+        let before = *self;
         match m {
             MavMessage::GPS_GLOBAL_ORIGIN(o) => {
                 self.origin = Some(GeoPoint::from_mavlink(o.latitude, o.longitude, o.altitude));
@@ -51,7 +47,7 @@ impl GeoFrame {
                     self.origin = Some(home.at_ned(&-local));
                 }
             }
-            _ => unreachable!("matched above"),
+            _ => return false,
         }
         *self != before
     }

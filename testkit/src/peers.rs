@@ -16,7 +16,6 @@ pub fn run_sh(peer: &str) -> Option<PathBuf> {
     prereq::peer(peer)
 }
 
-/// A child in its own process group; the whole group gets SIGTERM, then
 /// kill(2) with the signal named as the `kill` program takes it ("-TERM",
 /// "-KILL", "-INT", "-HUP"); a negative `pid` is a process group. No `kill`
 /// program is needed on PATH (a machine with only Rust may have none).
@@ -36,6 +35,7 @@ pub fn kill(pid: i32, sig: &str) -> std::io::Result<()> {
     }
 }
 
+/// A child in its own process group; the whole group gets SIGTERM, then
 /// SIGKILL after 5 s, on drop.
 pub struct Group(pub Child, pub &'static str);
 

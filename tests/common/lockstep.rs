@@ -47,6 +47,17 @@ impl Flight {
     }
 }
 
+/// `config/px4.yaml` changed by `edit`, written to `dir/px4-edited.yaml`
+/// (a test's variant of the shipped configuration).
+pub fn px4_config_with(dir: &Path, edit: impl FnOnce(&mut irl_pilot::config::Config)) -> PathBuf {
+    let mut cfg = irl_pilot::config::Config::from_file(root().join("config/px4.yaml"))
+        .expect("config/px4.yaml");
+    edit(&mut cfg);
+    let path = dir.join("px4-edited.yaml");
+    std::fs::write(&path, serde_yaml::to_string(&cfg).unwrap()).unwrap();
+    path
+}
+
 /// `scenario` flown by `config` (paths under the root, or absolute) in
 /// lockstep with noise seed `seed`, for `duration_s` (None: the mission's,
 /// or the demo's default), on the demo's runtime (simulated time: the
