@@ -242,8 +242,8 @@ controller:
     # The estimator's own persistence (1-4 s) has confirmed a step already.
     confirm_s: 0.5
     # 0.25: in 400 turbulence.yaml flights at constant mass the residual
-    # held over 3 windows reached 0.146 (it climbs as the estimate settles
+    # held over 3 windows reached 0.147 (it climbs as the estimate settles
     # a few % from the switch's mass; 0.15 re-learned 1 flight in 100 in
     # some runs); a +30 % payload that the estimate's test is not allowed to
-    # see gives 0.41-1.1 and is still found by this test alone.
+    # see gives 0.52-0.92 and is still found by this test alone.
     bellman_threshold: 0.25

@@ -7,7 +7,7 @@
 //! switches to its policy, tracks better under it than under the probing
 //! behaviour policy, and no failsafe fires. Mass steps are printed, not
 //! asserted: a downdraft of seconds in this air still looks like a payload
-//! now and then (8 flights in 100; docs/payload.md, "Outdoor air").
+//! now and then (10 flights in 100; docs/payload.md, "Outdoor air").
 
 use std::time::Instant;
 

@@ -169,7 +169,7 @@ fn payload_is_found_and_named(
 /// 10.0-13.4 s over seeds 1-8, the actor within 0.5 %). While the
 /// regression took each sample's own mass in use (lagging the truth after
 /// a step) and three converged solves, one re-learning in four or five
-/// needed 16-21 s (actor up to 12 % from the optimum).
+/// needed 17-21 s (actor up to 12 % from the optimum).
 #[test]
 fn a_30_percent_payload_in_turbulence_is_found_within_3_s_and_relearned_within_15_s() {
     let d = payload_is_found_and_named(
@@ -265,8 +265,8 @@ fn in_gusts_the_learned_policy_costs_least_on_the_vehicle_cost() {
 /// is still found by the policy residual, four seeds, each within 10 s of
 /// the pick-up and named by it ("policy residual 0.68 over 0.25; ... (+29%
 /// since the switch)"). A threshold raised far enough to hide the air
-/// would hide this too. Measured over 10 seeds: 4.2-6.8 s, residuals
-/// 0.46-0.81 against thresholds 0.25-0.63.
+/// would hide this too. Measured over 10 seeds: 4.2-4.8 s, residuals
+/// 0.52-0.92 against thresholds 0.25-0.40.
 #[test]
 fn in_turbulence_the_residual_alone_finds_a_30_percent_payload() {
     let dir = tempfile::tempdir().unwrap();

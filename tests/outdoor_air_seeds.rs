@@ -199,10 +199,11 @@ impl Many {
 /// 100 seeds of 90 s in turbulence at constant mass: no mass step, no
 /// re-learning, no failsafe, every flight switched, the learned policy
 /// within 5 % of the closed-form optimum. Measured: 0 steps and 0
-/// re-learnings in seeds 1-400, 16 s per 100 on two cores; the largest
-/// residual held over the Bellman test's 3 windows 0.143 (seed 62), under
+/// re-learnings in seeds 1-400, 14-17 s per 100 on two cores; the largest
+/// residual held over the Bellman test's 3 windows 0.147 (seed 319), under
 /// the 0.25 floor (with 0.15, when the take-over instant still followed
-/// the wall clock, that seed re-learned in one run of three, and on CI).
+/// the wall clock, seed 62 at 0.146 re-learned in one run of three, and on
+/// CI).
 /// Before the heavier-step persistence 21-22 steps in 19-21 flights and
 /// 6-9 re-learnings.
 #[test]
